@@ -39,7 +39,16 @@ from study.errors import UserError
 from study.scenes import Fixture, Scene, SceneObject
 from study.worlds import gen3
 from study.worlds.base import GripperCommand, Observation, TaskState, TaskStatus, World, WorldCommand
-from study.worlds.sim_render import connect, disconnect, load_egl_plugin, look_at, p, render, sensor_depth
+from study.worlds.sim_render import (
+    RenderResult,
+    connect,
+    disconnect,
+    load_egl_plugin,
+    look_at,
+    p,
+    render,
+    sensor_depth,
+)
 from vosa.camera import CameraIntrinsics, RGBDFrame
 
 PHYSICS_HZ = 240.0
@@ -926,6 +935,13 @@ class PyBulletWorld(World):
         quiet = self._quiet_render(intr)
         res = render(self.client, pose, intr, self._renderer, near=0.1, far=4.0, segmentation=False, quiet=quiet)
         return res.rgb, pose, intr
+
+    def render_view(self, base_T_camera: np.ndarray, intrinsics: CameraIntrinsics, near: float = 0.05,
+                    far: float = 8.0) -> RenderResult:
+        """Render any camera now (base_T_camera in OpenCV axes, clipping planes in metres): noise-free rgb,
+        depth and segmentation (body ids, -1 background). The participant's view and its tests use it."""
+        quiet = self._quiet_render(intrinsics)
+        return render(self.client, base_T_camera, intrinsics, self._renderer, near=near, far=far, quiet=quiet)
 
     def _open_video(self, path: str) -> None:
         import cv2
