@@ -13,6 +13,8 @@ Layout (``protocols/paper.toml`` is the full example; task, treatment and practi
     speed_m_s = 0.05                  # m/s, end-effector speed at full command
     perception_rate_hz = 2            # Hz, VOSA's clustering rate (<= control_rate_hz)
     [camera]      width = 320, height = 240          # pixels, the simulated wrist camera
+    [viewer]      eye, target (m, base frame), fov_deg, width, height, fullscreen, display: the participant's
+                  window (a third-person view of the simulation with the heads-up display)
     [assistance]  w1, w2, alpha_function, alpha_low, alpha_high (piecewise / linear) or alpha_midpoint,
                   alpha_steepness (sigmoid), alpha_max, idle_takeover, normalise_input
     [counter]     kind = "geometric" | "yolo" (+ weights = "path/to/yolov5s.onnx"); "oracle" is refused
@@ -83,6 +85,27 @@ class Camera:
 
     width: int = 320
     height: int = 240
+
+
+@dataclass(frozen=True)
+class Viewer:
+    """The participant's window: a third-person camera on the table and the window it is shown in.
+
+    eye, target: where the camera is and what it looks at (m, base frame: x forward from the arm's base, y
+    left, z up, table top at z = 0); the image's up is the world's +z. The default stands beside the arm,
+    behind its base on its right, and frames the arm, the objects and the fixtures (x -0.1 to 1.0 m, y -0.4 to
+    0.6 m, z 0 to 0.4 m). fov_deg: vertical field of view in degrees. width, height: the window in pixels
+    (the view is rendered at this size). fullscreen: fill the monitor ``display`` (0 the first; a lab shows
+    the participant's window full screen on a second monitor).
+    """
+
+    eye: tuple[float, float, float] = (-0.75, -0.75, 0.85)
+    target: tuple[float, float, float] = (0.50, 0.08, 0.10)
+    fov_deg: float = 45.0
+    width: int = 960
+    height: int = 640
+    fullscreen: bool = False
+    display: int = 0
 
 
 @dataclass(frozen=True)
@@ -207,6 +230,7 @@ class Protocol:
     speed_m_s: float
     perception_rate_hz: float
     camera: Camera
+    viewer: Viewer
     assistance: AssistanceParams
     counter: CounterConfig
     treatments: tuple[Treatment, ...]
@@ -484,6 +508,43 @@ def _existing_file(table: _Table, name: str, base: Path, check: bool, expected: 
     return rel, path
 
 
+def _viewer(table: _Table | None) -> Viewer:
+    """The ``[viewer]`` table (every key optional; defaults: ``Viewer()``)."""
+    default = Viewer()
+    if table is None:
+        return default
+
+    def point(name: str, fallback: tuple[float, float, float]) -> tuple[float, float, float]:
+        value = table.raw(name, False, "")
+        if value is None:
+            return fallback
+        expected = "a list of 3 numbers (x, y, z in metres, base frame)"
+        if not isinstance(value, list) or len(value) != 3:
+            raise table.error(name, expected, value)
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value):
+            raise table.error(name, expected, value)
+        return (float(value[0]), float(value[1]), float(value[2]))
+
+    eye = point("eye", default.eye)
+    target = point("target", default.target)
+    if math.dist(eye, target) < 0.05:
+        raise table.error("target", "a point at least 0.05 m from eye", list(target))
+    if math.hypot(target[0] - eye[0], target[1] - eye[1]) < 1e-3:
+        # Looking straight up or down leaves the image's up (the world's +z) undefined.
+        raise table.error("target", "a point not straight above or below eye", list(target))
+    viewer = Viewer(
+        eye=eye,
+        target=target,
+        fov_deg=table.number("fov_deg", default.fov_deg, 10, 120),
+        width=table.integer("width", default.width, 160, 7680),
+        height=table.integer("height", default.height, 120, 4320),
+        fullscreen=table.boolean("fullscreen", default.fullscreen),
+        display=table.integer("display", default.display, 0, 16),
+    )
+    table.done()
+    return viewer
+
+
 def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) -> dict[str, Any]:
     base = path.parent
     top = _Table(file, data)
@@ -506,6 +567,7 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
             width=cam.integer("width", 320, 16, 4096), height=cam.integer("height", 240, 16, 4096)
         )
         cam.done()
+    fields["viewer"] = _viewer(top.table("viewer", required=False))
 
     asst = top.table("assistance", required=False) or _Table(file, {}, "assistance.")
     alpha_function = asst.string("alpha_function", "piecewise", choices=ALPHA_FUNCTIONS)

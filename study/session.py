@@ -381,7 +381,7 @@ def run_session(
                 if step.kind is StepKind.ATTEMPT:
                     if world is None:
                         world = world_factory(protocol)
-                    source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
+                    source = _task_of(protocol, step)
                     # Practice and study tasks are separate namespaces: a practice may share a task's name.
                     scene_key = (step.phase, step.task)
                     if scene_key not in scenes:
@@ -431,6 +431,11 @@ def _describe(step: Step) -> str:
     return f"task {step.task_index + 1} of {step.task_count}, {step.label}, {what}"
 
 
+def _task_of(protocol: Any, step: Step) -> Any:
+    """The protocol's task (or practice task) that ``step`` belongs to."""
+    return protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
+
+
 def _note(store: Any, code: str, text: str, step: Step) -> None:
     store.log_event(code, "note", {"text": text, "step": step.key})
 
@@ -467,8 +472,8 @@ def _run_attempt_step(
 ) -> None:
     finished, begun = _prior_attempts(store, code, step)
     io.say(f"\n{_describe(step)}")
-    source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
-    if getattr(source, "instructions", ""):
+    source = _task_of(protocol, step)
+    if source.instructions:
         io.say(f"  instructions: {source.instructions}")
     # Attempt numbers are the store's: they count interrupted attempts too.
     decision = experimenter.before_attempt(step, begun + 1)
@@ -542,6 +547,7 @@ def _attempt(
                 display=display,
                 seed=seed,
                 label=step.label,
+                instructions=_task_of(protocol, step).instructions,
                 mapper=protocol_mapper(protocol),
             )
     except BaseException as exc:

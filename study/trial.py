@@ -58,9 +58,27 @@ class Policy(Protocol):
     # Optional: ``wants_frame(time_s) -> bool``, whether a frame at that time would be used.
 
 
+# The assistance's phases in the experimenter's words (the names are the phase machine's, vosa.phases).
+PHASE_WORDS = {
+    "object_sensing": "looking at the objects",
+    "grasping": "reaching to grasp",
+    "placing": "carrying to a place",
+    "active_sensing": "looking again after a release",
+    "done": "done",
+}
+MODE_WORDS = {"xy": "x-y", "z": "z"}
+
+
+def phase_words(phase: str) -> str:
+    """The phase in plain words ("-" before the first tick; an unknown name as it is)."""
+    return PHASE_WORDS.get(phase, phase.replace("_", " ")) if phase else "-"
+
+
 @dataclass(frozen=True)
 class LiveStatus:
-    """What the experimenter's live line shows. elapsed_s: seconds since the start; input_magnitude: authors' units."""
+    """One tick's live status. elapsed_s / time_limit_s: seconds on the world's clock; input_magnitude: the
+    authors' units; alpha, predicted_goal ((3,) m, base frame, or None): the experimenter's diagnostics only.
+    mode: the joystick mode ("xy" or "z"); gripper_closed: the gripper's state; instructions: the task's."""
 
     label: str
     phase: str
@@ -70,6 +88,9 @@ class LiveStatus:
     alpha: float
     predicted_goal: np.ndarray | None
     message: str = ""
+    mode: str = "xy"
+    gripper_closed: bool = False
+    instructions: str = ""
 
 
 class StatusDisplay(Protocol):
@@ -197,6 +218,7 @@ def run_attempt(
     mapper: JoystickMapper | None = None,
     seed: int | None = None,
     label: str = "",
+    instructions: str = "",
 ) -> AttemptResult:
     """Run one attempt of ``scene`` to success, failure, abort or interruption, and return its measures.
 
@@ -207,7 +229,8 @@ def run_attempt(
     ``policy.needs_frames`` (at or above the control rate: every tick), and only when the policy's
     ``wants_frame(time)`` (if it has one) agrees. time_limit_s: seconds on the world's
     clock before the attempt fails with "time limit". on_sample(row): called every tick with ``sample_row``.
-    on_intents(time_s, intent_set): called when the perceived intent set changes. display: the live status.
+    on_intents(time_s, intent_set): called when the perceived intent set changes. display: the live status
+    (``label`` and ``instructions`` are passed on to it).
     should_stop: polled every tick; (outcome, reason) ends the attempt. mapper: the joystick mapping (default:
     ``JoystickMapper()`` with the authors' Xbox 360 layout); it is reset here. The device must already be open.
     A device with an ``observe(observation, ground_truth, diagnostics)`` method (the simulated operator) gets
@@ -229,6 +252,7 @@ def run_attempt(
     tick_wall: list[float] = []
     t0 = 0.0
     alpha, phase, goal = 0.0, "", None
+    mode = "xy"
     obs: Observation | None = None
     try:
         policy.reset()
@@ -252,6 +276,7 @@ def run_attempt(
                     display.message(f"{DISCONNECTED}: the arm is stopped")
                 break
             human = mapper.map(state, gripper_closed=obs.gripper_closed)
+            mode = human.mode.value
             mode_switches += bool(human.mode_switched)
             gripper_actions += human.gripper is not GripperAction.NONE
             out = policy.step(
@@ -298,7 +323,8 @@ def run_attempt(
                 completion = elapsed
             if display is not None:
                 display.update(
-                    LiveStatus(label, phase, elapsed, time_limit_s, AUTHORS_RATE_HZ * integral, alpha, goal)
+                    LiveStatus(label, phase, elapsed, time_limit_s, AUTHORS_RATE_HZ * integral, alpha, goal,
+                               mode=mode, gripper_closed=bool(obs.gripper_closed), instructions=instructions)
                 )
             tick_wall.append(time.perf_counter() - tick_start)
             if outcome:
@@ -326,8 +352,30 @@ def run_attempt(
     )
 
 
+class DisplayGroup:
+    """Several live displays fed as one (the experimenter's line and the participant's screen)."""
+
+    def __init__(self, *displays: StatusDisplay) -> None:
+        self.displays = displays
+
+    def update(self, status: LiveStatus) -> None:
+        for display in self.displays:
+            display.update(status)
+
+    def message(self, text: str) -> None:
+        for display in self.displays:
+            display.message(text)
+
+    def close(self) -> None:
+        for display in self.displays:
+            close = getattr(display, "close", None)
+            if callable(close):
+                close()
+
+
 class RichStatusDisplay:
-    """The experimenter's live status line (rich Live): phase, elapsed / limit, input so far, alpha, predicted goal.
+    """The experimenter's live status line (rich Live): the phase in plain words, elapsed / limit, the mode, the
+    gripper, the input so far, alpha and the predicted goal.
 
     Redraws at most ``refresh_hz`` times a second of wall time, so a fast simulated loop is not slowed by it.
     """
@@ -348,7 +396,8 @@ class RichStatusDisplay:
         goal = "none" if s.predicted_goal is None else "(" + ", ".join(f"{v:.2f}" for v in s.predicted_goal) + ") m"
         # Text, not a str: rich's number highlighting would recolour every figure on each redraw.
         return Text.from_markup(
-            f"[bold]{s.label}[/]  phase {s.phase or '-'}  {s.elapsed_s:5.1f} / {s.time_limit_s:g} s  "
+            f"[bold]{s.label}[/]  {s.elapsed_s:5.1f} / {s.time_limit_s:g} s  mode {MODE_WORDS.get(s.mode, s.mode)}  "
+            f"gripper {'closed' if s.gripper_closed else 'open'}  phase: {phase_words(s.phase)}  "
             f"input {s.input_magnitude:6.1f}  alpha {s.alpha:.2f}  goal {goal}"
         )
 

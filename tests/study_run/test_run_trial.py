@@ -169,7 +169,7 @@ def test_should_stop_aborts():
     assert result.completion_time_s == pytest.approx(1.0)
 
 
-def test_rich_live_status_renders_phase_time_input_alpha_and_goal():
+def test_rich_live_status_renders_phase_words_time_mode_gripper_input_alpha_and_goal():
     import io
 
     from rich.console import Console
@@ -177,14 +177,16 @@ def test_rich_live_status_renders_phase_time_input_alpha_and_goal():
     from study.trial import LiveStatus, RichStatusDisplay
 
     buffer = io.StringIO()
-    display = RichStatusDisplay(Console(file=buffer, force_terminal=True, color_system=None, width=160), refresh_hz=1e6)
-    display.update(LiveStatus("Treatment II", "grasping", 3.25, 60.0, 12.5, 0.64, np.array([0.6, 0.2, 0.05])))
+    display = RichStatusDisplay(Console(file=buffer, force_terminal=True, color_system=None, width=200), refresh_hz=1e6)
+    display.update(LiveStatus("Treatment II", "active_sensing", 3.25, 60.0, 12.5, 0.64, np.array([0.6, 0.2, 0.05]),
+                              mode="z", gripper_closed=True))
     display.message("input device disconnected: the arm is stopped")
     display.close()
     text = buffer.getvalue()
-    for fragment in ("Treatment II", "grasping", "3.2 / 60 s", "input   12.5", "alpha 0.64", "(0.60, 0.20, 0.05) m",
-                     "disconnected"):  # fmt: skip
+    for fragment in ("Treatment II", "looking again after a release", "3.2 / 60 s", "mode z", "gripper closed",
+                     "input   12.5", "alpha 0.64", "(0.60, 0.20, 0.05) m", "disconnected"):  # fmt: skip
         assert fragment in text
+    assert "active_sensing" not in text and "_" not in text
 
 
 def test_the_protocols_time_limit_reaches_a_world_that_enforces_one():
