@@ -99,9 +99,9 @@ class Viewer:
     the participant's window full screen on a second monitor).
     """
 
-    eye: tuple[float, float, float] = (-0.75, -0.75, 0.85)
-    target: tuple[float, float, float] = (0.50, 0.08, 0.10)
-    fov_deg: float = 45.0
+    eye: tuple[float, float, float] = (0.0, -1.25, 0.70)
+    target: tuple[float, float, float] = (0.45, 0.10, 0.15)
+    fov_deg: float = 40.0
     width: int = 960
     height: int = 640
     fullscreen: bool = False

@@ -1,10 +1,13 @@
 """``vosa-study run CODE``: run (or resume) one participant's session (SPEC 3.3).
 
     vosa-study run P07 --world sim --input joystick            # the PyBullet simulation, the Xbox 360 controller
-    vosa-study run P07 --world sim --input keyboard --gui      # a desk without a controller, with the 3-D window
+    vosa-study run P07 --world sim --input keyboard --gui      # a desk without a controller; the participant's window
     vosa-study run P07 --input scripted --script demo.csv      # a scripted replay (every attempt plays the file)
     vosa-study run P07 --input scripted --script scripts/      # one script per task (see ``_script_for``)
     vosa-study run P07 --world kinova --kinova-ip 192.168.1.10 # the real arm (credentials: options or environment)
+
+``--gui`` opens the participant's window (``study.screen``): in simulation a third-person view of the table
+from the protocol's ``[viewer]`` with the heads-up display; on the real arm the heads-up display alone.
 
 Every prompt reads a line from standard input, so a pipe can drive a whole session. Exit codes: 0 when the
 session completed, was stopped by the experimenter (q) or the participant was aborted; 130 after Ctrl-C (the
@@ -87,29 +90,30 @@ def _device_factory(kind: str, script: Path | None, protocol: Any) -> Any:
 
         if not sys.stdin.isatty():
             raise UserError("--input keyboard needs a terminal on standard input; use --input scripted for a pipe")
-        return lambda context: KeyboardDevice()
+        # The legend at every attempt's start: the keys are what the participant has in front of them.
+        return lambda context: KeyboardDevice(speed_m_s=protocol.speed_m_s, legend_to=sys.stdout)
     raise UserError(f"--input: expected joystick, keyboard or scripted, got {kind!r}")
 
 
-def _world_factory(kind: str, gui: bool, kinova: dict[str, Any], realtime: bool = False) -> Any:
+def _world_factory(kind: str, screen: Any, kinova: dict[str, Any], realtime: bool = False) -> Any:
+    """The session's world factory; ``screen`` (a ``ParticipantScreen`` or None) follows a simulated world."""
     if kind == "sim":
 
         def make_sim(protocol: Any) -> Any:
             from study.worlds.pybullet_world import PyBulletWorld
 
-            return PyBulletWorld(
+            # Headless even with --gui: the participant's window renders a mirror of it in its own process.
+            world = PyBulletWorld(
                 control_rate_hz=protocol.control_rate_hz,
                 speed_limit_m_s=protocol.speed_m_s,
                 camera_width=protocol.camera.width,
                 camera_height=protocol.camera.height,
-                gui=gui,
                 realtime=realtime,
             )
+            return world if screen is None else screen.follow(world)
 
         return make_sim
     if kind == "kinova":
-        if gui:
-            raise UserError("--gui is for --world sim only")
 
         def make_kinova(protocol: Any) -> Any:
             from study.worlds.kinova import make_kinova_world
@@ -125,7 +129,12 @@ def run(
     world: Annotated[str, typer.Option("--world", help="sim (PyBullet) or kinova (the real arm).")] = "sim",
     input_kind: Annotated[str, typer.Option("--input", help="joystick, keyboard or scripted.")] = "joystick",
     script: Annotated[Path | None, typer.Option("--script", help="Script file (or folder): --input scripted.")] = None,
-    gui: Annotated[bool, typer.Option("--gui", help="Show the simulation's 3-D window (--world sim).")] = False,
+    gui: Annotated[
+        bool,
+        # metavar "": a flag takes no value; without it the help shows "--gui <bool>".
+        typer.Option("--gui", metavar="", help="Open the participant's window: the 3-D view and the heads-up "
+                     "display (sim), the heads-up display alone (kinova). Needs a display."),
+    ] = False,
     db: Annotated[Path | None, typer.Option("--db", help="Study database (default: the only one in data/).")] = None,
     kinova_ip: Annotated[str | None, typer.Option("--kinova-ip", help="The arm's address (or VOSA_KINOVA_IP).")] = None,
     kinova_username: Annotated[str | None, typer.Option("--kinova-username", help="Or VOSA_KINOVA_USERNAME.")] = None,
@@ -143,7 +152,7 @@ def run(
     from study.session import SessionEnd, run_session
     from study.storage import StudyStore, resolve_db_path
     from study.survey import TerminalIO
-    from study.trial import RichStatusDisplay
+    from study.trial import DisplayGroup, RichStatusDisplay
 
     world = world.strip().lower()
     input_kind = input_kind.strip().lower()
@@ -166,12 +175,28 @@ def run(
         store.participant(code)  # a UserError naming the code when it is not enrolled
         devices = _device_factory(input_kind, script, protocol)
         credentials = {"kinova_ip": kinova_ip, "kinova_username": kinova_username, "kinova_password": kinova_password}
-        worlds = _world_factory(world, gui, credentials, realtime=pace == "realtime")
         io = TerminalIO()
-        display_factory = None
-        if sys.stdout.isatty():
-            console = Console()
-            display_factory = lambda: RichStatusDisplay(console)  # noqa: E731
-        outcome = run_session(store, code, worlds, devices, io, display_factory=display_factory)
+        screen = None
+        if gui:
+            from study.inputs.keyboard import KEY_LEGEND
+            from study.screen.screen import ParticipantScreen
+
+            screen = ParticipantScreen(protocol.viewer, keys=KEY_LEGEND if input_kind == "keyboard" else "",
+                                       hud_only=world == "kinova", notify=io.say)  # fmt: skip
+            screen.open()
+        worlds = _world_factory(world, screen, credentials, realtime=pace == "realtime")
+        console = Console() if sys.stdout.isatty() else None
+
+        def display_factory() -> Any:
+            displays = [RichStatusDisplay(console)] if console is not None else []
+            if screen is not None:
+                displays.append(screen.attempt_display())
+            return DisplayGroup(*displays) if displays else None
+
+        try:
+            outcome = run_session(store, code, worlds, devices, io, display_factory=display_factory)
+        finally:
+            if screen is not None:
+                screen.close()
     if outcome.end is SessionEnd.INTERRUPTED:
         raise typer.Exit(130)
