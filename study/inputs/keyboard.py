@@ -1,15 +1,20 @@
 """A keyboard stand-in for the Xbox 360 controller, for desks without one.
 
-Keys (documented in docs/experimenter-guide.md, "Running a session"):
+Keys (``KEY_LEGEND``; also in docs/experimenter-guide.md, "The keyboard instead of a controller"):
 
 - arrow keys or W A S D: the left stick (up / left / down / right). A terminal sends no key-up, only the
   key's auto-repeat, so a key holds the stick for ``hold_s`` seconds after its last repeat; keep the key
   down to keep moving. Up and down share one axis, left and right the other, so two keys make a diagonal.
+- I J K L or Shift + arrow: one fine step (up / left / down / right): the stick held for just long enough,
+  on the world's clock, to move 1 cm at the protocol's speed (``FINE_STEP_M``; 0.2 s at 5 cm/s). Each press
+  is one step; presses queue.
 - b: the B button (toggle x-y / z mode); c: the left trigger (close the gripper); o: the right trigger
   (open it); h: the Y button (home, with the gripper open).
 
 The terminal is put in cbreak mode (keys arrive unbuffered and unechoed; Ctrl-C still interrupts) while the
-device is open, and restored on close, also after an exception.
+device is open, and restored on close, also after an exception. Keys still waiting in the terminal when the
+device opens or closes are discarded (``discard_pending_input``), so a held arrow key never spills into the
+next prompt or a questionnaire answer.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import termios
 import time
 import tty
 from collections.abc import Callable
+from typing import TextIO
 
 from study.errors import UserError
 from study.inputs.base import InputDevice, xbox_state
@@ -30,17 +36,48 @@ from vosa.joystick import JoystickState
 # A terminal's auto-repeat starts about 0.5 s after the first key-down and then repeats at about 30 Hz, so the
 # hold must bridge that first gap or a held key would stutter.
 DEFAULT_HOLD_S = 0.6
+FINE_STEP_M = 0.01
+DEFAULT_SPEED_M_S = 0.05
+KEY_LEGEND = ("keys: arrows / W A S D move (hold)   I J K L or Shift+arrow: 1 cm step   "
+              "B: x-y / z mode   C: close   O: open   H: home")  # fmt: skip
 
-# byte sequence -> (axis index in the stick tuple, value in SDL's convention: y down +)
+_UP, _DOWN, _LEFT, _RIGHT = (1, -1.0), (1, 1.0), (0, -1.0), (0, 1.0)
+# key -> (axis index in the stick tuple, value in SDL's convention: y down +)
 _STICK_KEYS: dict[bytes, tuple[int, float]] = {
-    b"\x1b[A": (1, -1.0), b"\x1bOA": (1, -1.0), b"w": (1, -1.0), b"W": (1, -1.0),
-    b"\x1b[B": (1, 1.0), b"\x1bOB": (1, 1.0), b"s": (1, 1.0), b"S": (1, 1.0),
-    b"\x1b[D": (0, -1.0), b"\x1bOD": (0, -1.0), b"a": (0, -1.0), b"A": (0, -1.0),
-    b"\x1b[C": (0, 1.0), b"\x1bOC": (0, 1.0), b"d": (0, 1.0), b"D": (0, 1.0),
+    b"\x1b[A": _UP, b"\x1bOA": _UP, b"w": _UP, b"W": _UP,
+    b"\x1b[B": _DOWN, b"\x1bOB": _DOWN, b"s": _DOWN, b"S": _DOWN,
+    b"\x1b[D": _LEFT, b"\x1bOD": _LEFT, b"a": _LEFT, b"A": _LEFT,
+    b"\x1b[C": _RIGHT, b"\x1bOC": _RIGHT, b"d": _RIGHT, b"D": _RIGHT,
+}  # fmt: skip
+_FINE_KEYS: dict[bytes, tuple[int, float]] = {
+    b"i": _UP, b"I": _UP, b"\x1b[1;2A": _UP,
+    b"k": _DOWN, b"K": _DOWN, b"\x1b[1;2B": _DOWN,
+    b"j": _LEFT, b"J": _LEFT, b"\x1b[1;2D": _LEFT,
+    b"l": _RIGHT, b"L": _RIGHT, b"\x1b[1;2C": _RIGHT,
 }  # fmt: skip
 _PRESS_KEYS: dict[bytes, str] = {
     b"b": "B", b"B": "B", b"h": "Y", b"H": "Y", b"c": "close", b"C": "close", b"o": "open", b"O": "open",
 }  # fmt: skip
+
+
+def discard_pending_input(fd: int) -> None:
+    """Throw away what was typed on terminal ``fd`` and not read yet (nothing happens if it is no terminal)."""
+    if os.isatty(fd):
+        termios.tcflush(fd, termios.TCIFLUSH)
+
+
+def _escape_length(buf: bytes) -> int:
+    """Length of the escape sequence at the start of ``buf`` (ESC [ params final, or ESC O x); 0: incomplete."""
+    if len(buf) < 2:
+        return 0
+    if buf[1:2] == b"O":
+        return 3 if len(buf) >= 3 else 0
+    if buf[1:2] != b"[":
+        return 1  # a lone ESC: dropped
+    for k in range(2, len(buf)):
+        if 0x40 <= buf[k] <= 0x7E:  # a CSI sequence's final byte
+            return k + 1
+    return 0
 
 
 class KeyboardDevice(InputDevice):
@@ -48,20 +85,34 @@ class KeyboardDevice(InputDevice):
 
     fd: the terminal's file descriptor (default: standard input); it must be a TTY. hold_s: seconds a stick
     key keeps the stick deflected after its last (repeated) key event. clock: wall-clock seconds (the hold is
-    a property of the person's keyboard, not of the simulated clock).
+    a property of the person's keyboard, not of the simulated clock). speed_m_s: the end effector's speed at
+    full deflection (the protocol's), which sets a fine step's duration on the world's clock. legend_to:
+    where the key legend is written when the device opens (None: nowhere).
     """
 
     def __init__(
-        self, fd: int | None = None, *, hold_s: float = DEFAULT_HOLD_S, clock: Callable[[], float] = time.monotonic
+        self,
+        fd: int | None = None,
+        *,
+        hold_s: float = DEFAULT_HOLD_S,
+        clock: Callable[[], float] = time.monotonic,
+        speed_m_s: float = DEFAULT_SPEED_M_S,
+        legend_to: TextIO | None = None,
     ) -> None:
+        if speed_m_s <= 0:
+            raise ValueError(f"speed_m_s must be > 0, got {speed_m_s}")
         self.name = "keyboard"
         self._fd = fd
         self.hold_s = hold_s
+        self.fine_step_s = FINE_STEP_M / speed_m_s
         self._clock = clock
+        self._legend_to = legend_to
         self._saved: list | None = None
         self._buffer = b""
         self._stick_until = [0.0, 0.0]
         self._stick_value = [0.0, 0.0]
+        self._fine: collections.deque[tuple[int, float]] = collections.deque()
+        self._fine_until: float | None = None
         self._presses: collections.deque[str] = collections.deque()
         self._pressed_last_read = False
         self._open = False
@@ -73,7 +124,15 @@ class KeyboardDevice(InputDevice):
         self._fd = fd
         self._saved = termios.tcgetattr(fd)
         tty.setcbreak(fd)
+        discard_pending_input(fd)
+        self._buffer = b""
+        self._fine.clear()
+        self._fine_until = None
+        self._presses.clear()
         self._open = True
+        if self._legend_to is not None:
+            self._legend_to.write(KEY_LEGEND + "\n")
+            self._legend_to.flush()
 
     def _drain(self) -> None:
         assert self._fd is not None
@@ -89,26 +148,35 @@ class KeyboardDevice(InputDevice):
         buf = self._buffer
         while buf:
             if buf.startswith(b"\x1b"):
-                if len(buf) < 3:
-                    # An escape sequence split across reads: wait for its rest (a lone ESC is dropped then).
-                    if len(buf) == 1 or buf[1:2] in (b"[", b"O"):
-                        break
-                    buf = buf[1:]
-                    continue
-                seq, buf = buf[:3], buf[3:]
-                if seq in _STICK_KEYS:
-                    axis, value = _STICK_KEYS[seq]
-                    self._stick_value[axis] = value
-                    self._stick_until[axis] = now + self.hold_s
-                continue
-            key, buf = buf[:1], buf[1:]
+                n = _escape_length(buf)
+                if n == 0:
+                    break  # an escape sequence split across reads: wait for its rest
+                key, buf = buf[:n], buf[n:]
+            else:
+                key, buf = buf[:1], buf[1:]
             if key in _STICK_KEYS:
                 axis, value = _STICK_KEYS[key]
                 self._stick_value[axis] = value
                 self._stick_until[axis] = now + self.hold_s
+            elif key in _FINE_KEYS:
+                self._fine.append(_FINE_KEYS[key])
             elif key in _PRESS_KEYS:
                 self._presses.append(_PRESS_KEYS[key])
         self._buffer = buf
+
+    def _fine_stick(self, t: float) -> tuple[float, float] | None:
+        """The stick of the fine step under way at world time ``t`` (s), starting the next one if due."""
+        if self._fine_until is not None and t >= self._fine_until - 1e-9:
+            self._fine.popleft()
+            self._fine_until = None
+        if not self._fine:
+            return None
+        if self._fine_until is None:
+            self._fine_until = t + self.fine_step_s
+        axis, value = self._fine[0]
+        stick = [0.0, 0.0]
+        stick[axis] = value
+        return (stick[0], stick[1])
 
     def read(self, now: float | None = None) -> JoystickState:
         t = 0.0 if now is None else float(now)
@@ -117,6 +185,11 @@ class KeyboardDevice(InputDevice):
         self._drain()
         wall = self._clock()
         stick = tuple(v if wall < until else 0.0 for v, until in zip(self._stick_value, self._stick_until, strict=True))
+        if stick == (0.0, 0.0):
+            # A fine step runs on the world's clock (the simulated one in simulation), so it is 1 cm whatever
+            # the pace; without a world clock, on the wall clock.
+            fine = self._fine_stick(wall if now is None else t)
+            stick = fine if fine is not None else stick
         press = None
         # A press is one read with the button down and then at least one with it up, so the mapper sees an edge
         # for every key, even when two presses arrive within one tick.
@@ -135,5 +208,8 @@ class KeyboardDevice(InputDevice):
 
     def close(self) -> None:
         if self._open and self._fd is not None and self._saved is not None:
+            # What was typed during the attempt and not read (a held arrow's repeats) must not reach the
+            # next prompt.
+            discard_pending_input(self._fd)
             termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)
         self._open = False
