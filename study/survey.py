@@ -18,6 +18,7 @@ stored: a half-stored set is never taken for a finished one, and nothing is dupl
 
 from __future__ import annotations
 
+import io
 import re
 import sys
 from collections.abc import Sequence
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from study.errors import UserError
+from study.inputs.keyboard import discard_pending_input
 
 INPUT_ENDED = "input ended before the session was finished; run the same command again to resume"
 BACK = ("b", "<")
@@ -43,8 +45,19 @@ class TerminalIO:
         self.stdout.write(text + "\n")
         self.stdout.flush()
 
+    def discard_pending(self) -> None:
+        """Throw away keys typed ahead on a terminal (a held arrow key's repeats after an attempt); a pipe's
+        or a file's lines are kept, since they are a script's answers."""
+        try:
+            fd = self.stdin.fileno()
+        except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
+            return
+        discard_pending_input(fd)
+
     def ask(self, prompt: str) -> str:
-        """Show ``prompt`` and return the next line without its line ending; end of input -> ``UserError``."""
+        """Show ``prompt`` and return the next line without its line ending; end of input -> ``UserError``.
+        Keys typed on a terminal before the prompt showed are discarded first."""
+        self.discard_pending()
         self.stdout.write(prompt)
         self.stdout.flush()
         line = self.stdin.readline()
