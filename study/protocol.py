@@ -100,7 +100,7 @@ class Viewer:
     """
 
     eye: tuple[float, float, float] = (0.0, -1.25, 0.70)
-    target: tuple[float, float, float] = (0.45, 0.10, 0.15)
+    target: tuple[float, float, float] = (0.45, 0.10, 0.10)
     fov_deg: float = 40.0
     width: int = 960
     height: int = 640

@@ -79,6 +79,17 @@ def hud_text(state: HudState) -> list[str]:
     return lines
 
 
+def band_heights(height: int) -> tuple[int, int]:
+    """(top, bottom) band heights in pixels for a window ``height`` pixels high; the view is what is left."""
+    return max(70, height // 7), max(44, height // 11)
+
+
+def view_size(width: int, height: int) -> tuple[int, int]:
+    """The participant's view's size in pixels inside a ``width`` x ``height`` window."""
+    top, bottom = band_heights(height)
+    return width, height - top - bottom
+
+
 class HudPainter:
     """Draws ``HudState`` on a pygame surface; fonts are made once per surface height."""
 
@@ -96,8 +107,7 @@ class HudPainter:
     def bands(self, width: int, height: int) -> tuple[Any, Any, Any]:
         """(top band, view area, bottom band) as pygame Rects for a ``width`` x ``height`` surface."""
         rect = self.pg.Rect
-        top_h = max(70, height // 7)
-        bottom_h = max(44, height // 11)
+        top_h, bottom_h = band_heights(height)
         return (rect(0, 0, width, top_h), rect(0, top_h, width, height - top_h - bottom_h),
                 rect(0, height - bottom_h, width, bottom_h))  # fmt: skip
 

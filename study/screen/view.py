@@ -18,6 +18,10 @@ from vosa.camera import CameraIntrinsics
 # a room's far wall a few metres.
 VIEW_NEAR_M = 0.05
 VIEW_FAR_M = 8.0
+# The task's region (m, base frame): the arm's base, every object, placement and fixture of the paper's tasks.
+TASK_REGION_MIN = np.array([-0.1, -0.4, 0.0])
+TASK_REGION_MAX = np.array([1.0, 0.6, 0.4])
+MAX_TASK_BODY_M = 2.0  # a body larger than this across is the room (floor, walls), not the task
 
 
 def viewer_camera(viewer: Viewer, width: int, height: int) -> tuple[np.ndarray, CameraIntrinsics]:
@@ -30,7 +34,26 @@ def viewer_camera(viewer: Viewer, width: int, height: int) -> tuple[np.ndarray, 
     return look_at(np.asarray(viewer.eye, float), np.asarray(viewer.target, float)), intrinsics
 
 
-def scene_fraction(segmentation: np.ndarray, background: tuple[int, ...] = (-1,)) -> float:
-    """Fraction of the image's pixels that show a body (segmentation ids not in ``background``)."""
-    seg = np.asarray(segmentation)
-    return float(np.mean(~np.isin(seg, background)))
+def task_bodies(client: int) -> list[int]:
+    """The bodies of the task in a PyBullet client: the arm, the table, the objects and the fixtures, i.e. every
+    body whose bounding box has its centre above the task region (``TASK_REGION_MIN`` / ``MAX`` in x and y)
+    and is at most ``MAX_TASK_BODY_M`` across; a room's walls and floor are not counted."""
+    from study.worlds.sim_render import p
+
+    bodies = []
+    for i in range(p.getNumBodies(physicsClientId=client)):
+        uid = p.getBodyUniqueId(i, physicsClientId=client)
+        lo, hi = (np.asarray(v, float) for v in p.getAABB(uid, physicsClientId=client))
+        for link in range(p.getNumJoints(uid, physicsClientId=client)):
+            link_lo, link_hi = p.getAABB(uid, link, physicsClientId=client)
+            lo, hi = np.minimum(lo, link_lo), np.maximum(hi, link_hi)
+        centre = (lo + hi) / 2.0
+        inside = np.all(centre[:2] >= TASK_REGION_MIN[:2]) and np.all(centre[:2] <= TASK_REGION_MAX[:2])
+        if inside and float(np.max(hi - lo)) <= MAX_TASK_BODY_M:
+            bodies.append(int(uid))
+    return bodies
+
+
+def scene_fraction(segmentation: np.ndarray, bodies: list[int]) -> float:
+    """Fraction of an image's pixels that show one of ``bodies`` (segmentation: body ids, -1 background)."""
+    return float(np.mean(np.isin(np.asarray(segmentation), bodies)))

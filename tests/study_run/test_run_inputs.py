@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import pty
+import time
 import types
 
 import numpy as np
@@ -226,3 +227,123 @@ def test_xbox_state_layout():
     s = xbox_state((0.5, -1.0), left_trigger=True, pressed={"Y"}, time=2.0)
     assert s.axes[0] == 0.5 and s.axes[1] == -1.0 and s.axes[2] == 1.0 and s.axes[5] == -1.0
     assert s.buttons[3] and not s.buttons[1] and s.time == 2.0
+
+
+def _pending(fd: int) -> bytes:
+    import select
+
+    data = b""
+    while select.select([fd], [], [], 0.05)[0]:
+        data += os.read(fd, 1024)
+    return data
+
+
+def test_fine_keys_are_one_centimetre_steps_on_the_worlds_clock():
+    master, slave = pty.openpty()
+    device = KeyboardDevice(slave, speed_m_s=0.05, clock=lambda: 0.0)
+    try:
+        with device:
+            mapper = JoystickMapper()
+            os.write(master, b"i")  # up = +x
+            dirs = [mapper.map(device.read(t)).direction for t in (0.0, 0.1, 0.2, 0.3)]
+            # 0.2 s of full stick at 5 cm/s: two 10 Hz ticks, 1 cm.
+            assert np.allclose(dirs[0], [1, 0, 0]) and np.allclose(dirs[1], [1, 0, 0])
+            assert np.allclose(dirs[2], 0) and np.allclose(dirs[3], 0)
+            os.write(master, b"\x1b[1;2Dj")  # Shift+left, then j: two steps to the left (+y), one after the other
+            dirs = [mapper.map(device.read(t)).direction for t in np.arange(1.0, 1.6, 1 / 30)]
+            moving = [d for d in dirs if np.linalg.norm(d) > 0]
+            assert len(moving) == 12 and all(np.allclose(d, [0, 1, 0]) for d in moving)  # 0.4 s at 30 Hz
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_fine_step_moves_the_simulated_arm_one_centimetre():
+    from study.scenes import load_scene, scene_path
+    from study.trial import run_attempt
+    from study.worlds.pybullet_world import PyBulletWorld
+    from vosa.assistance import make_policy
+
+    master, slave = pty.openpty()
+    rows = []
+    device = KeyboardDevice(slave, speed_m_s=0.05)
+    try:
+        with PyBulletWorld() as world, device:
+            os.write(master, b"l")  # right = -y
+            run_attempt(world, device, make_policy("teleop"), load_scene(scene_path("pick_and_place")),
+                        control_rate_hz=10.0, perception_rate_hz=2.0, time_limit_s=1.5, on_sample=rows.append,
+                        on_intents=lambda t, s: None)  # fmt: skip
+    finally:
+        os.close(master)
+        os.close(slave)
+    start, end = np.array(rows[0]["ee_position"]), np.array(rows[-1]["ee_position"])
+    assert end[1] - start[1] == pytest.approx(-0.010, abs=0.0015)
+    assert abs(end[0] - start[0]) < 0.002 and abs(end[2] - start[2]) < 0.002
+
+
+def test_the_key_legend_is_shown_when_the_device_opens():
+    import io
+
+    master, slave = pty.openpty()
+    out = io.StringIO()
+    try:
+        with KeyboardDevice(slave, legend_to=out):
+            pass
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert "1 cm step" in out.getvalue() and "mode" in out.getvalue() and out.getvalue().count("\n") == 1
+
+
+def test_keys_left_at_the_end_of_an_attempt_are_discarded():
+    master, slave = pty.openpty()
+    try:
+        device = KeyboardDevice(slave)
+        device.open()
+        os.write(master, b"\x1b[A" * 40)  # a held arrow's repeats that the loop never read
+        time.sleep(0.05)
+        device.close()
+        assert _pending(slave) == b""
+        os.write(master, b"5\n")
+        assert _pending(slave) == b"5\n"  # what is typed after the attempt is read as usual
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_every_prompt_discards_keys_typed_ahead_on_a_terminal():
+    import io
+    import threading
+
+    from study.survey import TerminalIO
+
+    master, slave = pty.openpty()
+    stdin = os.fdopen(slave, "r", closefd=False)
+    answers = []
+    try:
+        terminal = TerminalIO(stdin, io.StringIO())
+        os.write(master, b"\x1b[A\x1b[A7\n")  # typed before the prompt: an arrow's repeats and a stray answer
+        time.sleep(0.05)
+        asking = threading.Thread(target=lambda: answers.append(terminal.ask("your answer: ")))
+        asking.start()
+        time.sleep(0.3)
+        os.write(master, b"5\n")
+        asking.join(5)
+    finally:
+        stdin.close()
+        os.close(master)
+        os.close(slave)
+    assert answers == ["5"]
+
+
+def test_a_pipes_lines_are_never_discarded():
+    import io
+
+    from study.survey import TerminalIO
+
+    r, w = os.pipe()
+    os.write(w, b"6\n2\n")
+    os.close(w)
+    with os.fdopen(r) as stdin:
+        terminal = TerminalIO(stdin, io.StringIO())
+        assert terminal.ask("a: ") == "6" and terminal.ask("b: ") == "2"
