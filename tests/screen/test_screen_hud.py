@@ -52,11 +52,9 @@ def test_the_display_shows_the_mode_change_after_b(recording_screen, pygame):
     painter = HudPainter(pygame)
     surface = pygame.Surface((960, 640))
     painter.draw(surface, before, None)
-    blue_before, orange_before = _colour_pixels(surface, MODE_COLOURS[MODE_XY]), _colour_pixels(
-        surface, MODE_COLOURS[MODE_Z])
+    blue_before, orange_before = (_colour_pixels(surface, MODE_COLOURS[m]) for m in (MODE_XY, MODE_Z))
     painter.draw(surface, after, None)
-    blue_after, orange_after = _colour_pixels(surface, MODE_COLOURS[MODE_XY]), _colour_pixels(
-        surface, MODE_COLOURS[MODE_Z])
+    blue_after, orange_after = (_colour_pixels(surface, MODE_COLOURS[m]) for m in (MODE_XY, MODE_Z))
     # The mode's colour fills a large part of the screen (a fifth at least) and changes with B.
     assert blue_before > 0.2 * 960 * 640 and orange_before == 0
     assert orange_after > 0.2 * 960 * 640 and blue_after == 0
@@ -71,7 +69,8 @@ def test_the_mode_box_beside_the_view_changes_colour_too(pygame):
     view.fill((178, 178, 204))
     for mode, other in ((MODE_XY, MODE_Z), (MODE_Z, MODE_XY)):
         painter.draw(surface, HudState(label="Treatment I", mode=mode, waiting=False, time_limit_s=240), view)
-        assert _colour_pixels(surface, MODE_COLOURS[mode]) > 10_000 and _colour_pixels(surface, MODE_COLOURS[other]) == 0
+        assert _colour_pixels(surface, MODE_COLOURS[mode]) > 10_000
+        assert _colour_pixels(surface, MODE_COLOURS[other]) == 0
 
 
 def test_time_label_instruction_and_keys_are_shown(recording_screen):
