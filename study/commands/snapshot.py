@@ -7,6 +7,10 @@ frame VOSA perceives, enlarged 2x). On both: VOSA's perceived intents (green cir
 goals (magenta crosses, ``S1``...) and the placement intents (orange squares, ``P1``...), projected from the
 base frame into each camera. NAME is a scene name from ``protocols/scenes/`` when no protocol is given, else a
 task or practice task of the protocol. ``--gui`` also opens PyBullet's window (needs a display).
+
+``--participant-view`` writes instead what the participant's window shows at the start of an attempt (``run
+--gui``): the view from the protocol's ``[viewer]`` (the default viewer without ``--protocol``) with the
+heads-up display, the keyboard's keys at the bottom.
 """
 
 from __future__ import annotations
@@ -126,6 +130,29 @@ def render_snapshot(world: object, scene: object, seed: int = 0) -> tuple[np.nda
     return np.concatenate([banner, image], axis=0), summary
 
 
+def _participant_view(
+    world: object, scene: object, task: str, protocol: Path | None, seed: int
+) -> tuple[np.ndarray, str]:
+    """The participant's window at the start of an attempt of ``scene``, and a one-line summary."""
+    from study.inputs.keyboard import KEY_LEGEND
+    from study.protocol import Viewer, load_protocol
+    from study.screen.hud import HudState
+    from study.screen.still import participant_still
+
+    viewer, instructions, limit = Viewer(), "", float(scene.time_limit_s)  # type: ignore[attr-defined]
+    if protocol is not None:
+        proto = load_protocol(protocol)
+        viewer = proto.viewer
+        source = next(t for t in (*proto.tasks, *proto.practice) if t.name == task)
+        instructions, limit = source.instructions, source.time_limit_s
+    world.reset(scene, seed=seed)  # type: ignore[attr-defined]
+    state = HudState(label="Treatment I", time_limit_s=limit, instructions=instructions, keys=KEY_LEGEND,
+                     waiting=False)  # fmt: skip
+    image = participant_still(world, viewer, state)
+    eye = ", ".join(f"{v:g}" for v in viewer.eye)
+    return image, f"{scene.name}: the participant's window from ({eye}) m, {viewer.width}x{viewer.height} pixels"  # type: ignore[attr-defined]
+
+
 def write_png(image_rgb: np.ndarray, out: Path) -> None:
     """Write ``image_rgb`` as a PNG at ``out`` atomically (a temporary file renamed), so nothing is half-written."""
     import cv2
@@ -151,6 +178,9 @@ def snapshot(
     scene: Annotated[Path | None, typer.Option("--scene", help="Use this scene file instead.")] = None,
     gui: Annotated[bool, typer.Option("--gui", help="Also open PyBullet's window (needs a display).")] = False,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the depth noise.")] = 0,
+    participant_view: Annotated[
+        bool, typer.Option("--participant-view", metavar="", help="Write the participant's window instead (run --gui).")
+    ] = False,
 ) -> None:
     """Render a task's scene: overview and wrist camera, with VOSA's intents, SAG's oracle and placements."""
     if out.suffix.lower() != ".png":
@@ -161,7 +191,10 @@ def snapshot(
     from study.worlds.pybullet_world import PyBulletWorld
 
     with PyBulletWorld(gui=gui, seed=seed) as world:
-        image, summary = render_snapshot(world, the_scene, seed=seed)
+        if participant_view:
+            image, summary = _participant_view(world, the_scene, task, protocol, seed)
+        else:
+            image, summary = render_snapshot(world, the_scene, seed=seed)
         write_png(image, out)
         typer.echo(f"{out}: {summary}")
         if gui and sys.stdin.isatty():
