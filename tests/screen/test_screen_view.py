@@ -16,6 +16,7 @@ from study.screen.view import TASK_REGION_MAX, TASK_REGION_MIN, scene_fraction, 
 from study.worlds.base import WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_render import connect, disconnect, p, project_points, render
+from tests.screen.frames import window_scene_fraction
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 VIEW = view_size(Viewer().width, Viewer().height)
@@ -128,3 +129,22 @@ def test_a_viewer_table_is_read_and_defaults_fill_the_rest(tmp_path):
     viewer = load_protocol(path).viewer
     assert viewer.eye == (-0.5, 0.9, 0.8) and viewer.fullscreen and viewer.display == 1
     assert viewer.target == Viewer().target and viewer.fov_deg == Viewer().fov_deg
+
+
+def test_snapshot_writes_the_participants_window(tmp_path, monkeypatch):
+    import cv2
+    from typer.testing import CliRunner
+
+    from study.cli import app
+    from study.screen.hud import MODE_COLOURS, MODE_XY
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    out = tmp_path / "participant.png"
+    args = ["snapshot", "--task", "pick_and_place", "--protocol", str(PROTOCOLS / "paper.toml"), "--participant-view"]
+    result = CliRunner().invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    image = cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB)
+    viewer = load_protocol(PROTOCOLS / "paper.toml").viewer
+    assert image.shape == (viewer.height, viewer.width, 3)
+    assert np.all(image == np.array(MODE_COLOURS[MODE_XY]), axis=-1).sum() > 10_000  # the mode, in its colour
+    assert window_scene_fraction(image) >= 0.25  # the view below the band shows the scene
