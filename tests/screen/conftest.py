@@ -2,28 +2,16 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
 from study.protocol import Viewer
-from study.screen.hud import HudState
-from study.screen.screen import ParticipantScreen
-
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+from tests.screen.recording import RecordingScreen
 
 
-class RecordingScreen(ParticipantScreen):
-    """A ``ParticipantScreen`` that keeps every state it shows (and sends it on when its window is open)."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.shown: list[HudState] = []
-
-    def show(self, state: HudState) -> None:
-        self.shown.append(state)
-        super().show(state)
+@pytest.fixture(autouse=True)
+def dummy_video(monkeypatch):
+    """pygame draws into memory (a test that needs a real display, under Xvfb, removes this)."""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
 
 
 @pytest.fixture

@@ -88,16 +88,9 @@ def quiet_session() -> None:
 
 def test_run_gui_opens_the_participants_window_and_keeps_the_terminal_clean(tmp_path):
     db = make_store(tmp_path)
-    env_before = os.environ.get("SDL_VIDEODRIVER")
-    os.environ["SDL_VIDEODRIVER"] = "dummy"
-    try:
-        cli = Cli("run", "P01", "--world", "sim", "--input", "scripted", "--script", str(SCRIPTS), "--db", str(db),
-                  "--gui")  # fmt: skip
-    finally:
-        if env_before is None:
-            del os.environ["SDL_VIDEODRIVER"]
-        else:
-            os.environ["SDL_VIDEODRIVER"] = env_before
+    # The conftest's dummy video driver reaches the command (and its window process) through the environment.
+    cli = Cli("run", "P01", "--world", "sim", "--input", "scripted", "--script", str(SCRIPTS), "--db", str(db),
+              "--gui")  # fmt: skip
     cli.wait_for("Practice 1 of 1, attempt 1")
     cli.send("")
     cli.wait_for("attempt 1: Enter/s", count=2)
