@@ -176,7 +176,9 @@ def main() -> None:
     parser.add_argument("--render-scale", type=float, default=0.75, help="rendered pixels per window pixel, a side")
     args = parser.parse_args()
     if shutil.which("Xvfb") is None:
-        raise SystemExit("bench_viewer needs Xvfb (apt-get install xvfb)")
+        # make bench runs every benchmark: say why there are no figures, and let the others run.
+        print("bench_viewer: skipped, it needs Xvfb (apt-get install xvfb)")
+        return
     fbdir = Path(tempfile.mkdtemp(prefix="bench_viewer_"))
     number = _free_display()
     size = f"{SCREEN[0]}x{SCREEN[1]}x24"
