@@ -13,6 +13,8 @@ and counts how often the picture changed: the frames a participant sees, whichev
 - ``gui``: PyBullet's own window (``p.GUI``), its panels and previews off and its camera set to the
   protocol's viewer (distance, yaw, pitch; its field of view cannot be set), the simulation in that client.
 
+Both render the wrist camera at 2 Hz, as under VOSA (the heaviest treatment).
+
 Printed per way: frames a second on screen (changes seen by the sampler), the window's own count where it
 has one, and the pace (simulated seconds per wall second; 1.00 is real time) with the worst tick's lateness.
 """
@@ -89,8 +91,12 @@ class ScreenSampler:
         self._thread.join()
 
 
+WRIST_EVERY = 5  # wrist frames at 2 Hz with 10 Hz control: VOSA's load, the heaviest treatment
+
+
 def _moving_attempt(world, seconds: float, on_tick) -> tuple[float, float]:
-    """Drive the arm back and forth for ``seconds`` of simulated time; (pace, worst lateness s)."""
+    """Drive the arm back and forth for ``seconds`` of simulated time, rendering the wrist camera as VOSA
+    does (every ``WRIST_EVERY``-th tick); (pace, worst lateness s)."""
     world.reset(load_scene(scene_path("pick_and_place")))
     ticks = round(seconds * world.control_rate_hz)
     start = time.monotonic()
@@ -99,7 +105,7 @@ def _moving_attempt(world, seconds: float, on_tick) -> tuple[float, float]:
     for k in range(ticks):
         phase = (k // 15) % 2
         v = np.array([0.04 if phase else -0.04, 0.03 if phase else -0.03, 0.0])
-        obs = world.step(WorldCommand(velocity=v))
+        obs = world.step(WorldCommand(velocity=v), want_frame=k % WRIST_EVERY == 0)
         on_tick(obs)
         worst = max(worst, (time.monotonic() - start) - (world.time - t_sim0))
     wall = time.monotonic() - start
@@ -197,13 +203,17 @@ def main() -> None:
                 rows[f"egl + pygame x{scale:g}"] = bench_egl(viewer, args.seconds, fbdir / "Xvfb_screen0",
                                                              args.max_fps, scale)  # fmt: skip
         if args.way in ("both", "gui"):
-            rows["PyBullet GUI"] = bench_gui(viewer, args.seconds, fbdir / "Xvfb_screen0")
+            from study.worlds.sim_render import quiet_stdout
+
+            # PyBullet's window prints its OpenGL vendor lines and more from its own thread: not our figures.
+            with quiet_stdout():
+                rows["PyBullet GUI"] = bench_gui(viewer, args.seconds, fbdir / "Xvfb_screen0")
     finally:
         xvfb.terminate()
         xvfb.wait()
         shutil.rmtree(fbdir, ignore_errors=True)
-    print(f"participant's view {viewer.width}x{viewer.height}, {args.seconds:g} s of motion in real time, "
-          f"{os.cpu_count()} cores")  # fmt: skip
+    print(f"participant's view {viewer.width}x{viewer.height}, {args.seconds:g} s of motion in real time with "
+          f"wrist frames at 2 Hz (VOSA), {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(f"{'way':22s} {'fps on screen':>14s} {'fps (window)':>13s} {'render ms':>10s} {'sim pace':>9s} "
           f"{'worst late s':>13s}")  # fmt: skip
     for name, r in rows.items():
