@@ -96,7 +96,7 @@ class Viewer:
     behind its base on its right, and frames the arm, the objects and the fixtures (x -0.1 to 1.0 m, y -0.4 to
     0.6 m, z 0 to 0.4 m). fov_deg: vertical field of view in degrees. width, height: the window in pixels
     (the view is rendered at this size). fullscreen: fill the monitor ``display`` (0 the first; a lab shows
-    the participant's window full screen on a second monitor).
+    the participant's window full screen on a second monitor) at its own resolution, width and height unused.
     """
 
     eye: tuple[float, float, float] = (0.0, -1.25, 0.70)

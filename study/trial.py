@@ -94,11 +94,14 @@ class LiveStatus:
 
 
 class StatusDisplay(Protocol):
-    """A live status sink; ``update`` is called every tick and must throttle itself."""
+    """A live status sink; ``update`` is called every tick and must throttle itself; ``close`` ends it (the
+    session calls it after each attempt)."""
 
     def update(self, status: LiveStatus) -> None: ...
 
     def message(self, text: str) -> None: ...
+
+    def close(self) -> None: ...
 
 
 @dataclass
@@ -368,9 +371,7 @@ class DisplayGroup:
 
     def close(self) -> None:
         for display in self.displays:
-            close = getattr(display, "close", None)
-            if callable(close):
-                close()
+            display.close()
 
 
 class RichStatusDisplay:

@@ -14,6 +14,7 @@ window dies, the session goes on without it and the experimenter is told once.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import select
@@ -196,7 +197,7 @@ class ParticipantDisplay:
         self.screen.send_scene(status.elapsed_s)
 
     def message(self, text: str) -> None:
-        self._state = HudState(**{**self._state.__dict__, "message": text})
+        self._state = dataclasses.replace(self._state, message=text)
         self.screen.show(self._state)
 
     def close(self) -> None:

@@ -113,11 +113,13 @@ def run_window(config: WindowConfig, messages: BinaryIO, report: Any) -> None:
     pg = import_pygame()
     pg.display.init()
     viewer = config.viewer
-    flags = pg.FULLSCREEN if viewer.fullscreen else 0
+    # Full screen: the monitor's own resolution (size 0, 0), so nothing is rescaled by the monitor.
+    window_size, flags = ((0, 0), pg.FULLSCREEN) if viewer.fullscreen else ((viewer.width, viewer.height), 0)
     try:
-        window = pg.display.set_mode((viewer.width, viewer.height), flags, display=viewer.display)
+        window = pg.display.set_mode(window_size, flags, display=viewer.display)
     except pg.error as exc:
-        report.write(f"error: the participant's window did not open: {exc}\n")
+        report.write(f"error: --gui: the participant's window did not open on monitor {viewer.display} ({exc}); "
+                     "check the protocol's [viewer] display and fullscreen\n")
         report.flush()
         return
     pg.display.set_caption(config.title)

@@ -100,3 +100,10 @@ def test_run_gui_opens_the_participants_window_and_keeps_the_terminal_clean(tmp_
     assert "Success in" in text and "stopped after" in text
     for noise in NOISE:
         assert noise not in text, (noise, text)
+
+
+def test_a_monitor_that_is_not_there_is_one_clear_line():
+    with pytest.raises(UserError) as info:
+        ParticipantScreen(Viewer(display=7)).open()
+    message = str(info.value)
+    assert "monitor 7" in message and "[viewer] display" in message and "\n" not in message
