@@ -48,7 +48,7 @@ class WindowConfig:
     max_fps: float = 30.0
     render_scale: float = 0.75
     stats_path: str = ""
-    title: str = "VOSA study"
+    title: str = "Robot arm study"  # never a treatment's name: the participant reads the title bar too
 
 
 @dataclass

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from study.inputs.scripted import ScriptedDevice, parse_script
+from study.protocol import Viewer
 from study.screen.hud import MODE_COLOURS, MODE_XY, MODE_Z, WAITING, HudPainter, HudState, hud_text
+from study.screen.window import WindowConfig
 from study.trial import run_attempt
 from tests.study_run.doubles import FakeDiagnostics, FakeOutput, FakeScene, KinematicWorld, TeleopPolicy
 
@@ -87,6 +89,7 @@ def test_the_display_never_reveals_the_treatment(recording_screen):
     assert "Treatment II" in shown
     for word in (*TREATMENT_NAMES, "alpha", "goal", "confidence", "0.73", "0.61", "0.48"):
         assert word not in shown, word
+    assert not any(word.lower() in WindowConfig(Viewer()).title.lower() for word in TREATMENT_NAMES)
     # Nothing the display is given could carry them either.
     assert not {"alpha", "predicted_goal", "goals", "treatment", "phase"} & set(HudState.__dataclass_fields__)
 
