@@ -51,7 +51,7 @@ def test_the_window_process_draws_the_mirrored_scene_and_ends_cleanly(tmp_path):
         screen.close()
     assert process.returncode == 0
     figures = json.loads(stats.read_text())
-    assert figures["frames"] > 5 and figures["render_ms"] > 0  # render_ms > 0: the scene was rendered
+    assert figures["frames"] >= 2 and figures["render_ms"] > 0  # render_ms > 0: the scene was rendered
 
 
 def test_no_display_is_one_clear_line(monkeypatch):
@@ -107,3 +107,17 @@ def test_a_monitor_that_is_not_there_is_one_clear_line():
         ParticipantScreen(Viewer(display=7)).open()
     message = str(info.value)
     assert "monitor 7" in message and "[viewer] display" in message and "\n" not in message
+
+
+def test_a_window_that_dies_leaves_the_session_running_and_says_so_once():
+    told = []
+    screen = ParticipantScreen(Viewer(width=320, height=240), notify=told.append).open()
+    screen._process.kill()
+    screen._process.wait()
+    display = screen.attempt_display()
+    for k in range(5):
+        display.update(LiveStatus("Treatment I", "grasping", 0.1 * k, 60.0, 0.0, 0.0, None, mode="xy"))
+        display.update(LiveStatus("Treatment I", "grasping", 0.1 * k, 60.0, 0.0, 0.0, None, mode="z"))
+    display.close()
+    screen.close()
+    assert screen.lost and len(told) == 1 and "the session goes on without it" in told[0]

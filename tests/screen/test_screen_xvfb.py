@@ -43,17 +43,20 @@ def test_the_scene_fills_a_quarter_of_the_participants_window(monkeypatch):
                 screen.follow(world)
                 world.reset(load_scene(scene_path("pick_and_place")))
                 display = screen.attempt_display()
-                for _ in range(20):  # the first attempt has started
+                # The first attempt has started; the window is read back until the scene shows (a loaded
+                # machine may take a few seconds to draw the first frames) or 20 s have passed.
+                deadline = time.monotonic() + 20.0
+                fraction = 0.0
+                while fraction < 0.25 and time.monotonic() < deadline:
                     obs = world.step(WorldCommand(velocity=np.array([0.03, 0.0, 0.0])))
                     display.update(LiveStatus("Practice 1 of 1", "object_sensing", obs.time, 60, 0, 0, None))
                     time.sleep(0.05)
-                time.sleep(0.5)
-                window = read_xwd(fbdir / "Xvfb_screen0")
+                    if obs.time > 1.0:
+                        fraction = window_scene_fraction(read_xwd(fbdir / "Xvfb_screen0"))
         finally:
             screen.close()
     finally:
         xvfb.terminate()
         xvfb.wait()
         shutil.rmtree(fbdir, ignore_errors=True)
-    fraction = window_scene_fraction(window)
     assert fraction >= 0.25, f"the scene fills {fraction:.0%} of the window"
