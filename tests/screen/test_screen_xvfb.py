@@ -1,0 +1,62 @@
+"""Under a virtual X display (Xvfb; skipped where there is none, as in CI): once an attempt has started, the
+scene fills at least a quarter of the participant's real window, read back from the X server's framebuffer."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from study.protocol import Viewer
+from study.scenes import load_scene, scene_path
+from study.screen.screen import ParticipantScreen
+from study.trial import LiveStatus
+from study.worlds.base import WorldCommand
+from study.worlds.pybullet_world import PyBulletWorld
+from tests.screen.frames import read_xwd, window_scene_fraction
+
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(shutil.which("Xvfb") is None, reason="needs Xvfb")]
+
+
+def test_the_scene_fills_a_quarter_of_the_participants_window(monkeypatch):
+    viewer = Viewer()
+    fbdir = Path(tempfile.mkdtemp(prefix="xvfb_"))
+    number = next(n for n in range(150, 200) if not Path(f"/tmp/.X{n}-lock").exists())
+    size = f"{viewer.width}x{viewer.height}x24"
+    command = ["Xvfb", f":{number}", "-screen", "0", size, "-fbdir", str(fbdir), "-nolisten", "tcp"]
+    xvfb = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(100):
+            if (fbdir / "Xvfb_screen0").exists():
+                break
+            time.sleep(0.05)
+        monkeypatch.setenv("DISPLAY", f":{number}")
+        monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+        screen = ParticipantScreen(viewer).open()
+        try:
+            with PyBulletWorld() as world:
+                screen.follow(world)
+                world.reset(load_scene(scene_path("pick_and_place")))
+                display = screen.attempt_display()
+                # The first attempt has started; the window is read back until the scene shows (a loaded
+                # machine may take a few seconds to draw the first frames) or 20 s have passed.
+                deadline = time.monotonic() + 20.0
+                fraction = 0.0
+                while fraction < 0.25 and time.monotonic() < deadline:
+                    obs = world.step(WorldCommand(velocity=np.array([0.03, 0.0, 0.0])))
+                    display.update(LiveStatus("Practice 1 of 1", "object_sensing", obs.time, 60, 0, 0, None))
+                    time.sleep(0.05)
+                    if obs.time > 1.0:
+                        fraction = window_scene_fraction(read_xwd(fbdir / "Xvfb_screen0"))
+        finally:
+            screen.close()
+    finally:
+        xvfb.terminate()
+        xvfb.wait()
+        shutil.rmtree(fbdir, ignore_errors=True)
+    assert fraction >= 0.25, f"the scene fills {fraction:.0%} of the window"
