@@ -59,6 +59,9 @@ class StudyData:
     attempt_rule: the rule asked for; attempt_summary: one sentence on how it applied; attempt_notes: the
     cells it left out, one line each. ignored_measures: measures in the data that the analysis does not know.
     names: canonical key -> the data's spelling, for tasks, treatments and measures together.
+    allocations: each participant's treatment order per task (columns participant, task_key, position (0-based),
+    treatment_key), from an export or a database; None for a tidy CSV. protocol: (file name, text) of the
+    protocol the study ran under, from an export's ``materials/`` or a database; None when the source has none.
     """
 
     measures: pd.DataFrame
@@ -70,6 +73,8 @@ class StudyData:
     attempt_notes: tuple[str, ...] = ()
     ignored_measures: tuple[str, ...] = ()
     names: dict[str, str] = field(default_factory=dict)
+    allocations: pd.DataFrame | None = None
+    protocol: tuple[str, str] | None = None
 
     def spell(self, key: str) -> str:
         """The data's spelling of a canonical task, treatment or measure key (the key itself if unseen)."""
@@ -153,7 +158,29 @@ def read_export(directory: str | Path, attempt: str = "successful") -> StudyData
     prefs_path = _one_table(data_dir, "preferences", required=False)
     if prefs_path is not None:
         data = _with_preferences(data, _read_csv(prefs_path), str(prefs_path))
-    return data
+    allocations_path = _one_table(data_dir, "allocations", required=False)
+    allocations = None if allocations_path is None else _allocations(_read_csv(allocations_path), str(allocations_path))
+    return dataclasses.replace(data, allocations=allocations, protocol=_materials_protocol(directory / "materials"))
+
+
+def _allocations(frame: pd.DataFrame, source: str) -> pd.DataFrame:
+    """An export's allocations table as participant, task_key, position (0-based int), treatment_key."""
+    frame = _normalised_columns(frame)
+    _require_columns(frame, ("participant", "task", "position", "treatment"), source, "the allocations table")
+    lines = pd.Series(np.arange(len(frame)) + 2, index=frame.index)
+    return pd.DataFrame({
+        "participant": frame["participant"].str.strip(),
+        "task_key": frame["task"].map(task_key),
+        "position": _numbers(frame["position"], lines, source, "position").astype(int),
+        "treatment_key": frame["treatment"].map(treatment_key),
+    })
+
+
+def _materials_protocol(materials: Path) -> tuple[str, str] | None:
+    """(file name, text) of the protocol an export keeps in ``materials/`` (the one TOML at its top level;
+    scenes sit in sub-folders), or None when there is none or several."""
+    found = sorted(materials.glob("*.toml")) if materials.is_dir() else []
+    return (found[0].name, found[0].read_text(encoding="utf-8")) if len(found) == 1 else None
 
 
 def read_database(path: str | Path, attempt: str = "successful") -> StudyData:

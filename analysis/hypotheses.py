@@ -15,6 +15,7 @@ at ``options.margin_pct`` (``analysis.equivalence``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from analysis import apa
 from analysis.equivalence import noninferiority
@@ -52,6 +53,36 @@ class Hypothesis:
         if held == 0:
             return "not supported"
         return f"partly supported ({held} of {len(self.claims)} claims)"
+
+
+@dataclass(frozen=True)
+class ClaimSpec:
+    """What one claim states, before any data: ``kind`` "better" (``a`` is better than ``b``: the gated
+    post-hoc procedure) or "not_inferior" (``a`` is not inferior to ``b`` at the options' margin), on
+    ``measure`` in ``task`` (canonical keys)."""
+
+    kind: str
+    task: str
+    measure: str
+    a: str
+    b: str
+
+
+@dataclass(frozen=True)
+class HypothesisSpec:
+    """One hypothesis before any data: its ``code``, the paper's ``statement`` and its claims."""
+
+    code: str
+    statement: str
+    claims: tuple[ClaimSpec, ...]
+
+
+def better_holds(gate_p: Any, p: Any, mean_diff: Any, lower_is_better: bool, alpha: float) -> Any:
+    """The decision of a "better" claim: the omnibus test rejects (``gate_p`` < alpha), the post-hoc test
+    rejects (``p`` < alpha) and the difference a - b (``mean_diff``) lies on a's better side. Floats give a
+    bool; numpy arrays (one value per resample) an array of them. A NaN p never rejects."""
+    on_better_side = mean_diff < 0 if lower_is_better else mean_diff > 0
+    return (gate_p < alpha) & (p < alpha) & on_better_side
 
 
 def _lookup(results: StudyResults, task: str, measure: str, *treatments: str) -> tuple[Entry | None, str]:
@@ -101,7 +132,6 @@ def better(results: StudyResults, task: str, measure: str, a: str, b: str) -> Cl
     row = entry.pair(a, b)
     if row is None or row[o.p_column] is None:
         return Claim(f"{head}: {omnibus}; the paired t-test could not be computed.", None)
-    on_better_side = row["mean_diff"] < 0 if info.lower_is_better else row["mean_diff"] > 0
     significant = row[o.p_column] < o.alpha
     corr = {"none": "uncorrected", "holm": "Holm", "bonferroni": "Bonferroni"}[o.correction]
     sentence = f"{head}: {omnibus}; paired {apa.t_test(row, o.p_column, info.unit, p_label=corr)}"
@@ -109,7 +139,7 @@ def better(results: StudyResults, task: str, measure: str, a: str, b: str) -> Cl
         wil = next((w for w in entry.record["wilcoxon"] if {w["a"], w["b"]} == {sa, sb}), None)
         if wil is not None:
             sentence += f"; Wilcoxon W = {apa.number(wil['W'], 1)}, {apa.p_value(wil['p_holm'])} (Holm)"
-    if significant and on_better_side:
+    if better_holds(gate, row[o.p_column], row["mean_diff"], info.lower_is_better, o.alpha):
         return Claim(f"{sentence}: shown.", True)
     if significant:
         return Claim(f"{sentence}: the difference is significant but goes the other way: not shown.", False)
@@ -144,39 +174,48 @@ def not_inferior(results: StudyResults, task: str, measure: str, a: str, b: str)
     return Claim(f"{sentence}: {'shown' if ni['noninferior'] else 'not shown'}.", bool(ni["noninferior"]))
 
 
+HYPOTHESES: tuple[HypothesisSpec, ...] = (
+    HypothesisSpec(
+        "H1",
+        "In pick and place, VOSA takes less time than Teleop and is not inferior to SAG (SAG with accurate "
+        "knowledge of every intent).",
+        (ClaimSpec("better", "pick_and_place", "time_s", "vosa", "teleop"),
+         ClaimSpec("not_inferior", "pick_and_place", "time_s", "vosa", "sag")),
+    ),
+    HypothesisSpec(
+        "H2",
+        "In pick and place, VOSA requires less human input than Teleop and is not inferior to SAG.",
+        (ClaimSpec("better", "pick_and_place", "input_magnitude", "vosa", "teleop"),
+         ClaimSpec("not_inferior", "pick_and_place", "input_magnitude", "vosa", "sag")),
+    ),
+    HypothesisSpec(
+        "H3",
+        "VOSA is superior to SAG (less time, less input) when SAG's knowledge of the intents is incomplete "
+        "(deceptive grasping) or inaccurate (shelving).",
+        tuple(ClaimSpec("better", t, m, "vosa", "sag")
+              for t in INCOMPLETE_OR_INACCURATE for m in ("time_s", "input_magnitude")),
+    ),
+    HypothesisSpec(
+        "H4",
+        "Participants rate VOSA better than SAG at recognising the objective in deceptive grasping and "
+        "shelving.",
+        tuple(ClaimSpec("better", t, "recognition", "vosa", "sag") for t in INCOMPLETE_OR_INACCURATE),
+    ),
+    HypothesisSpec(
+        "H5",
+        "Participants rate VOSA more helpful than SAG in deceptive grasping and shelving.",
+        tuple(ClaimSpec("better", t, "helpfulness", "vosa", "sag") for t in INCOMPLETE_OR_INACCURATE),
+    ),
+)
+
+
+def judge(results: StudyResults, spec: ClaimSpec) -> Claim:
+    """The claim ``spec`` judged on ``results``."""
+    rule = better if spec.kind == "better" else not_inferior
+    return rule(results, spec.task, spec.measure, spec.a, spec.b)
+
+
 def evaluate(results: StudyResults) -> list[Hypothesis]:
-    """H1-H5 of the paper, judged on ``results`` (task names pick_and_place, deceptive_grasping, shelving;
-    treatments teleop, sag, vosa; all matched without case)."""
-    h3 = [better(results, t, m, "vosa", "sag") for t in INCOMPLETE_OR_INACCURATE for m in ("time_s", "input_magnitude")]
-    return [
-        Hypothesis(
-            "H1",
-            "In pick and place, VOSA takes less time than Teleop and is not inferior to SAG (SAG with accurate "
-            "knowledge of every intent).",
-            [better(results, "pick_and_place", "time_s", "vosa", "teleop"),
-             not_inferior(results, "pick_and_place", "time_s", "vosa", "sag")],
-        ),
-        Hypothesis(
-            "H2",
-            "In pick and place, VOSA requires less human input than Teleop and is not inferior to SAG.",
-            [better(results, "pick_and_place", "input_magnitude", "vosa", "teleop"),
-             not_inferior(results, "pick_and_place", "input_magnitude", "vosa", "sag")],
-        ),
-        Hypothesis(
-            "H3",
-            "VOSA is superior to SAG (less time, less input) when SAG's knowledge of the intents is incomplete "
-            "(deceptive grasping) or inaccurate (shelving).",
-            h3,
-        ),
-        Hypothesis(
-            "H4",
-            "Participants rate VOSA better than SAG at recognising the objective in deceptive grasping and "
-            "shelving.",
-            [better(results, t, "recognition", "vosa", "sag") for t in INCOMPLETE_OR_INACCURATE],
-        ),
-        Hypothesis(
-            "H5",
-            "Participants rate VOSA more helpful than SAG in deceptive grasping and shelving.",
-            [better(results, t, "helpfulness", "vosa", "sag") for t in INCOMPLETE_OR_INACCURATE],
-        ),
-    ]
+    """H1-H5 of the paper (``HYPOTHESES``), judged on ``results`` (task names pick_and_place,
+    deceptive_grasping, shelving; treatments teleop, sag, vosa; all matched without case)."""
+    return [Hypothesis(h.code, h.statement, [judge(results, c) for c in h.claims]) for h in HYPOTHESES]
