@@ -227,14 +227,19 @@ def resample_data(data: StudyData, drawn: np.ndarray) -> StudyData:
     return dataclasses.replace(data, measures=measures, preferences=None, allocations=None)
 
 
+def hypotheses_only(data: StudyData) -> StudyData:
+    """``data`` with only the measures the hypotheses read. Each task x measure is analysed on its own, so the
+    others cannot change a verdict; leaving them out spares their tests (the Likert items' Wilcoxon tests
+    are slow on small samples)."""
+    used = {c.measure for h in HYPOTHESES for c in h.claims}
+    return dataclasses.replace(data, measures=data.measures[data.measures["measure_key"].isin(used)])
+
+
 def report_claims(data: StudyData, drawn: np.ndarray, options: AnalysisOptions) -> list[list[bool | None]]:
     """The report's own verdict on one resample: each hypothesis's claims' ``holds`` (``analysis.hypotheses
-    .evaluate`` on ``analysis.results.analyze``), in ``HYPOTHESES`` order. The slow path the vectorised one
-    stands for. Only the measures the hypotheses read are analysed: each task x measure is analysed on its
-    own, so the others cannot change a verdict (and skipping them makes the slow path less slow)."""
-    used = {c.measure for h in HYPOTHESES for c in h.claims}
-    resample = resample_data(data, drawn)
-    resample = dataclasses.replace(resample, measures=resample.measures[resample.measures["measure_key"].isin(used)])
+    .evaluate`` on ``analysis.results.analyze`` of ``hypotheses_only``), in ``HYPOTHESES`` order. The slow path
+    the vectorised one stands for."""
+    resample = hypotheses_only(resample_data(data, drawn))
     return [[c.holds for c in h.claims] for h in evaluate(analyze(resample, options))]
 
 
@@ -256,7 +261,7 @@ def compute_power(data: StudyData, settings: PowerSettings, protocol: Path | Non
     plan = plan_sampling(data, protocol)
     n_grid, rounded = check_settings(settings, plan)
     options = settings.options
-    results = analyze(data, options)
+    results = analyze(hypotheses_only(data), options)
     verdicts = evaluate(results)
     untestable = {}
     for spec, judged in zip(HYPOTHESES, verdicts, strict=True):

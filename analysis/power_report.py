@@ -67,20 +67,16 @@ def power_figure(study: PowerStudy) -> Figure:
                     color=PALETTE[2], label="resampling (the report's verdict), 95 % CI")
         n, bound, _, _ = _verdict_rows(study, h.code, ANALYTIC_BOUND)
         ax.plot(n, bound, "-", color=PALETTE[1], label="analytic bound (weakest test, pingouin)")
-    for ax in axes[3:]:
+    for ax in axes[2:5]:
         ax.set_xlabel("participants N")
+        ax.tick_params(labelbottom=True)
     for ax in axes[::3]:
         ax.set_ylabel("P(hypothesis supported)")
     legend = axes[5]
     legend.axis("off")
-    handles, labels = axes[0].get_legend_handles_labels()
-    for ax in axes[:5]:
-        if ax.get_legend_handles_labels()[0]:
-            handles, labels = ax.get_legend_handles_labels()
-            break
-    handles.append(axes[0].lines[0])
-    labels.append("80 %")
-    legend.legend(handles, labels, loc="center", frameon=False)
+    drawn = next((ax for ax in axes[:5] if len(ax.lines) > 1), axes[0])
+    handles, labels = drawn.get_legend_handles_labels()
+    legend.legend([*handles, drawn.lines[0]], [*labels, "80 %"], loc="center", frameon=False)
     simulated = " (simulated participants)" if study.data.simulated == "all" else ""
     fig.suptitle(f"Power of H1-H5 from {Path(study.data.source).name}{simulated}: {study.settings.reps} resamples "
                  f"per N", fontsize=11)
@@ -157,8 +153,9 @@ def power_markdown(study: PowerStudy) -> str:
         "mean correlation between treatments, and epsilon where sphericity is rejected) and `power_ttest` "
         "(paired) for the post-hoc test (the source's d_z, on the claim's side) and for the non-inferiority "
         "test (d = (mean difference - margin) / SD). A hypothesis needs every one of its tests to reject, so the "
-        "analytic line per hypothesis is its weakest test's power: an upper bound, and its N for 80 % a lower "
-        "bound on the N needed. Every test's own powers are in power.csv.",
+        "analytic line per hypothesis is its weakest test's power: under the analytic model (normal data with "
+        "the source's effect sizes) an upper bound, and its N for 80 % a lower bound on the N needed. Every "
+        "test's own powers are in power.csv.",
         "",
         "## What resampling a small pool can and cannot say",
         "",

@@ -31,7 +31,9 @@ def _pool(participants: int, k: int, seed: int, likert: bool = False) -> np.ndar
     return np.clip(np.rint(4 + 1.3 * y), 1, 7) if likert else 80 + 15 * y
 
 
-def _resamples(pool: np.ndarray, n: int, reps: int, seed: int, mask_share: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def _resamples(
+    pool: np.ndarray, n: int, reps: int, seed: int, mask_share: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     idx = rng.integers(len(pool), size=(reps, n))
     keep = rng.random((reps, n)) >= mask_share
