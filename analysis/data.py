@@ -168,10 +168,14 @@ def _allocations(frame: pd.DataFrame, source: str) -> pd.DataFrame:
     frame = _normalised_columns(frame)
     _require_columns(frame, ("participant", "task", "position", "treatment"), source, "the allocations table")
     lines = pd.Series(np.arange(len(frame)) + 2, index=frame.index)
+    positions = _numbers(frame["position"], lines, source, "position")
+    if positions.isna().any():
+        raise UserError(f"{source}: line {int(lines[positions.isna()].iloc[0])}: column 'position' is empty; "
+                        "expected the treatment's 0-based place in the order")
     return pd.DataFrame({
         "participant": frame["participant"].str.strip(),
         "task_key": frame["task"].map(task_key),
-        "position": _numbers(frame["position"], lines, source, "position").astype(int),
+        "position": positions.astype(int),
         "treatment_key": frame["treatment"].map(treatment_key),
     })
 

@@ -129,6 +129,9 @@ def check_settings(settings: PowerSettings, plan: SamplingPlan) -> tuple[tuple[i
     problems = settings.options.problems()
     if problems:
         raise UserError(problems[0])
+    if settings.options.anova != "rm":
+        # The vectorised verdict gates on the repeated-measures ANOVA, the design's test.
+        raise UserError(f"anova {settings.options.anova!r}: power judges with the repeated-measures ANOVA only")
     if settings.reps < MIN_REPS:
         raise UserError(f"--reps {settings.reps}: expected at least {MIN_REPS} resamples per N (the Monte Carlo "
                         f"error of a power from 100 resamples is already +-0.05)")

@@ -77,6 +77,48 @@ def test_a_rerun_replaces_its_own_outputs(written: Written, study_csv: Path) -> 
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temporary folder left
 
 
+@pytest.fixture(scope="module")
+def database(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A real study database of 14 simulated participants, allocated by the paper's Williams design at
+    enrollment (the Likert items the hypotheses read only, to keep it quick)."""
+    import numpy as np
+
+    from study.protocol import load_protocol
+    from study.storage import StudyStore
+
+    path = tmp_path_factory.mktemp("db") / "vosapaper.db"
+    store = StudyStore.create(path, load_protocol(REPO / "protocols" / "paper.toml"))
+    rng = np.random.default_rng(0)
+    try:
+        for i in range(14):
+            code = f"P{i + 1:02d}"
+            store.enroll(code, simulated=True)
+            for task in ("pick_and_place", "deceptive_grasping", "shelving"):
+                for treatment, mean in (("teleop", 90.0), ("sag", 70.0), ("vosa", 60.0)):
+                    ok = store.begin_attempt(code, task, treatment, started_at=2.0)
+                    store.finish_attempt(ok, "success", "", {
+                        "completion_time_s": mean + float(rng.normal(0, 15)),
+                        "input_magnitude": 3 * mean + float(rng.normal(0, 40)), "input_integral_s": mean / 3})
+                    for item in ("recognition", "helpfulness"):
+                        store.save_answer(code, task, treatment, item, int(rng.integers(1, 8)))
+    finally:
+        store.close()
+    return path
+
+
+def test_a_database_is_resampled_balanced_over_its_stored_design(database: Path, tmp_path: Path) -> None:
+    out = tmp_path / "power"
+    proc = power(database, "--n", "6,12", "--reps", "100", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    settings = json.loads((out / "power.json").read_text())
+    assert settings["balanced"] is True and settings["design_block"] == 6 and settings["participants"] == 14
+    assert "the source's protocol paper.toml" in settings["protocol"]
+    assert any("from each of the 6 sequences" in note for note in settings["sampling_notes"])
+    assert settings["untestable"] == {}
+    table = pd.read_csv(out / "power.csv")
+    assert set(table["hypothesis"]) == {"H1", "H2", "H3", "H4", "H5"}
+
+
 def _refused(proc: subprocess.CompletedProcess[str], words: str) -> None:
     assert proc.returncode == 2, proc.stdout + proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
@@ -121,3 +163,15 @@ def test_a_folder_with_someone_elses_files_is_refused_and_left_alone(study_csv: 
 
 def test_a_missing_source_is_refused(tmp_path: Path) -> None:
     _refused(power(tmp_path / "nope.db", "--out", tmp_path / "power"), "no such file or directory")
+
+
+def test_power_never_imports_the_simulator_and_its_command_loads_light() -> None:
+    code = (
+        "import sys, typer, study.commands.power as c; c.register(typer.Typer()); "
+        "heavy = [m for m in ('pandas', 'pingouin', 'matplotlib') if m in sys.modules]; "
+        "import analysis.power, analysis.power_report, analysis.vectorised, analysis.resampling; "
+        "bad = [m for m in ('pybullet', 'study.worlds') if m in sys.modules]; "
+        "print(heavy, bad); sys.exit(bool(heavy or bad))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
