@@ -93,10 +93,10 @@ def _n_text(n: int | None, study: PowerStudy, method: str) -> str:
 
 def _simulated_paragraph(simulated: str) -> str:
     return {
-        "all": "**These data are simulated** (every participant's `simulated` flag is true). Powers computed from "
-               "simulated participants say how the protocol and the analysis behave on the simulator's operator "
-               "model; they say nothing about the effects in people, so they cannot size a study of people. Size "
-               "it from a real pilot's data (below).",
+        "all": "**These data are simulated** (the data's `simulated` column is true for every participant). "
+               "Powers computed from simulated participants say how the protocol and the analysis behave on the "
+               "simulator's operator model; they say nothing about the effects in people, so they cannot size a "
+               "study of people. Size it from a real pilot's data (docs/analysis.md, \"The planning workflow\").",
         "some": "**Some participants are simulated** (the data's `simulated` column). The resamples mix them with "
                 "people; the powers describe that mixture, not people.",
         "none": "Every participant is marked as a person (not simulated).",
@@ -117,7 +117,7 @@ def power_markdown(study: PowerStudy) -> str:
         "",
         "## N for 80 % power",
         "",
-        "| Hypothesis | The report on the source | Resampling: N for 80 % | Analytic bound: N for 80 % |",
+        "| Hypothesis | The report on the source | Resampling: N for 80 % | Analytic: N for 80 % (a lower bound) |",
         "|---|---|---|---|",
     ]
     for h in HYPOTHESES:
@@ -248,7 +248,8 @@ def power_json(study: PowerStudy, source: str | Path) -> str:
         "n_rounded": [{"asked": a, "used": u} for a, u in study.rounded],
         "reps": s.reps,
         "seed": s.seed,
-        "protocol": plan.design,
+        "protocol": plan.protocol,
+        "design": plan.design,
         "design_block": plan.block,
         "balanced": plan.balanced,
         "sampling_notes": list(plan.notes),

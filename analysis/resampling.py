@@ -31,6 +31,8 @@ class SamplingPlan:
     indices of the participants allocated to it (empty where the source has nobody in it; drawn from
     everyone then); a single stratum of everyone when resamples are not balanced. design: the design in
     words (kind, rows), or None. notes: what a reader must know about the draw, one sentence each.
+    protocol: the protocol the design came from (the --protocol path, or the file name the source keeps),
+    or None.
     """
 
     participants: tuple[str, ...]
@@ -38,6 +40,7 @@ class SamplingPlan:
     strata: tuple[tuple[int, ...], ...]
     design: str | None
     notes: tuple[str, ...]
+    protocol: str | None = None
 
     @property
     def balanced(self) -> bool:
@@ -70,11 +73,11 @@ def plan_sampling(data: StudyData, protocol: Path | None = None) -> SamplingPlan
     participants = tuple(data.participants)
     if protocol is not None:
         loaded = load_protocol(protocol)
-        where = str(protocol)
+        where = protocol_name = str(protocol)
     elif data.protocol is not None:
         name, text = data.protocol
         loaded = parse_protocol(text, name, files=())
-        where = f"the source's protocol {name}"
+        where, protocol_name = f"the source's protocol {name}", name
     else:
         everyone = (tuple(range(len(participants))),)
         return SamplingPlan(participants, 1, everyone, None, (
@@ -93,13 +96,13 @@ def plan_sampling(data: StudyData, protocol: Path | None = None) -> SamplingPlan
         why = "it has no rows to balance" if not rows else "everyone has the same order"
         return SamplingPlan(participants, 1, everyone, design, (
             f"The {loaded.design.kind} design is not balanced by blocks ({why}): participants are drawn from the "
-            "whole pool.",))
+            "whole pool.",), protocol_name)
     block = len(rows)
     if data.allocations is None:
         everyone = (tuple(range(len(participants))),)
         return SamplingPlan(participants, block, everyone, design, (
             f"N is planned in whole blocks of {block} (the {design}), but the source holds no allocations, so "
-            "participants are drawn from the whole pool without regard to their sequence.",))
+            "participants are drawn from the whole pool without regard to their sequence.",), protocol_name)
     sequences = [
         tuple((task_key(t), tuple(treatment_key(x) for x in order))
               for t, order in allocate(loaded.design, treatments, tasks, i).items())
@@ -125,7 +128,7 @@ def plan_sampling(data: StudyData, protocol: Path | None = None) -> SamplingPlan
         shown = ", ".join(unmatched[:5]) + (", ..." if len(unmatched) > 5 else "")
         notes.append(f"{len(unmatched)} participant(s) ({shown}) have no allocation matching a sequence of the "
                      "design; they are drawn only in place of an empty sequence.")
-    return SamplingPlan(participants, block, tuple(tuple(s) for s in strata), design, tuple(notes))
+    return SamplingPlan(participants, block, tuple(tuple(s) for s in strata), design, tuple(notes), protocol_name)
 
 
 def _observed_sequences(data: StudyData) -> dict[str, dict[str, tuple[str, ...]]]:

@@ -112,7 +112,7 @@ def test_a_database_is_resampled_balanced_over_its_stored_design(database: Path,
     assert proc.returncode == 0, proc.stderr
     settings = json.loads((out / "power.json").read_text())
     assert settings["balanced"] is True and settings["design_block"] == 6 and settings["participants"] == 14
-    assert "the source's protocol paper.toml" in settings["protocol"]
+    assert settings["protocol"] == "paper.toml" and "williams design, 6 sequences" in settings["design"]
     assert any("from each of the 6 sequences" in note for note in settings["sampling_notes"])
     assert settings["untestable"] == {}
     table = pd.read_csv(out / "power.csv")
