@@ -148,7 +148,7 @@ def check_settings(settings: PowerSettings, plan: SamplingPlan) -> tuple[tuple[i
 
 
 @dataclass(frozen=True)
-class _Entry:
+class EntryArrays:
     """One task x measure as arrays: values (participants x the task's treatments), complete (participants
     with every value), treatments (keys, columns of values)."""
 
@@ -157,7 +157,7 @@ class _Entry:
     treatments: tuple[str, ...]
 
 
-def _entries(data: StudyData, keys: set[tuple[str, str]]) -> dict[tuple[str, str], _Entry]:
+def entry_arrays(data: StudyData, keys: set[tuple[str, str]]) -> dict[tuple[str, str], EntryArrays]:
     """The arrays of each (task, measure) in ``keys``, with the task's treatments as ``analyze`` finds them
     (those anyone has a value for in the task) and participants in ``data.participants`` order."""
     m = data.measures
@@ -170,12 +170,12 @@ def _entries(data: StudyData, keys: set[tuple[str, str]]) -> dict[tuple[str, str
         wide = rows.pivot(index="participant", columns="treatment_key", values="value")
         wide = wide.reindex(index=data.participants, columns=list(treatments))
         values = wide.to_numpy(float)
-        out[(task, measure)] = _Entry(values, np.isfinite(values).all(axis=1), treatments)
+        out[(task, measure)] = EntryArrays(values, np.isfinite(values).all(axis=1), treatments)
     return out
 
 
 def claim_outcomes(
-    entries: dict[tuple[str, str], _Entry], claims: list[ClaimSpec], idx: np.ndarray, options: AnalysisOptions,
+    entries: dict[tuple[str, str], EntryArrays], claims: list[ClaimSpec], idx: np.ndarray, options: AnalysisOptions,
 ) -> dict[ClaimSpec, dict[str, np.ndarray]]:
     """For resamples ``idx`` (R, N: participant indices), per claim: "holds" (the report's decision) and each
     of its tests' rejections ("rm_anova" and "paired_t" for a "better" claim, "noninferiority" for the
@@ -277,7 +277,7 @@ def compute_power(data: StudyData, settings: PowerSettings, protocol: Path | Non
         raise UserError(f"{data.source}: none of H1-H5 can be tested from these data (e.g. {first}); expected the "
                         "tasks pick_and_place, deceptive_grasping, shelving under teleop, sag and vosa")
     claims = [c for h in testable for c in h.claims]
-    entries = _entries(data, {(c.task, c.measure) for c in claims})
+    entries = entry_arrays(data, {(c.task, c.measure) for c in claims})
     rows: list[dict[str, object]] = []
     powers: dict[TestLabel, dict[str, list[float]]] = {}
 
@@ -341,7 +341,7 @@ def _first_reaching(n_grid: tuple[int, ...], values: list[float]) -> int | None:
 
 
 def _resampled_counts(
-    plan: SamplingPlan, entries: dict[tuple[str, str], _Entry], testable: list[HypothesisSpec],
+    plan: SamplingPlan, entries: dict[tuple[str, str], EntryArrays], testable: list[HypothesisSpec],
     claims: list[ClaimSpec], n: int, settings: PowerSettings,
 ) -> dict[tuple[str, ClaimSpec | None, str], int]:
     """How many of the ``settings.reps`` resamples of ``n`` participants support each hypothesis ("verdict"),

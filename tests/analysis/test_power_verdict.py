@@ -10,7 +10,7 @@ import pytest
 from analysis.data import StudyData, tidy_from_frame
 from analysis.hypotheses import HYPOTHESES
 from analysis.options import AnalysisOptions
-from analysis.power import _entries, claim_outcomes, report_claims
+from analysis.power import claim_outcomes, entry_arrays, report_claims
 from analysis.synthetic import generate_study
 
 pytestmark = pytest.mark.slow  # the report's own path: about a second per resample
@@ -36,7 +36,7 @@ def data() -> StudyData:
 ])
 def test_vectorised_claims_equal_the_reports(data: StudyData, options: AnalysisOptions, sizes: tuple[int, ...]) -> None:
     rng = np.random.default_rng(11)
-    entries = _entries(data, {(c.task, c.measure) for c in CLAIMS})
+    entries = entry_arrays(data, {(c.task, c.measure) for c in CLAIMS})
     seen: set[bool] = set()
     for n in sizes:
         drawn = rng.integers(len(data.participants), size=(1, n))
