@@ -197,11 +197,11 @@ def _sentence(study: PowerStudy, code: str) -> str:
     resampled = n80[RESAMPLING]
     if resampled is not None:
         at = rows[rows["n"] == resampled].iloc[0]
-        first = (f"{code} is supported in 80 % of resamples from N = {resampled} (power {at['power']:.2f}, 95 % CI "
-                 f"{at['ci_low']:.2f} to {at['ci_high']:.2f})")
+        first = (f"{code} is supported in 80 % of resamples from N = {resampled} (power {at['power']:.3f}, 95 % CI "
+                 f"{at['ci_low']:.3f} to {at['ci_high']:.3f})")
     else:
-        first = (f"{code} does not reach 80 % within N = {int(last['n'])} (power there {last['power']:.2f}, 95 % CI "
-                 f"{last['ci_low']:.2f} to {last['ci_high']:.2f})")
+        first = (f"{code} does not reach 80 % within N = {int(last['n'])} (power there {last['power']:.3f}, 95 % CI "
+                 f"{last['ci_low']:.3f} to {last['ci_high']:.3f})")
     bound = n80[ANALYTIC_BOUND]
     second = (f"the analytic tests need at least N = {bound}" if bound is not None else
               "at least one of its tests never reaches 80 % analytically (its effect in the source is on the wrong "
