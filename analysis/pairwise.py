@@ -91,13 +91,31 @@ def paired_ttests(
     return table[list(POSTHOC_COLUMNS)]
 
 
+EXACT_WILCOXON_MAX_N = 50
+
+
+def wilcoxon_method(differences: np.ndarray) -> str:
+    """scipy's ``method`` for a signed-rank test of paired ``differences``: "exact" for at most
+    ``EXACT_WILCOXON_MAX_N`` non-zero differences with no ties among their absolute values, else "approx".
+
+    Said explicitly because scipy's own "auto" turns to a permutation test for small samples with ties or
+    zeros, which is what Likert ratings always have: 2^n sign flips, about a second a pair at n = 12, a
+    different p than the docstring promised, and minutes for one study's analysis.
+    """
+    d = np.asarray(differences, dtype=float)
+    nonzero = np.abs(d[d != 0])
+    exact = len(nonzero) == len(d) and len(nonzero) <= EXACT_WILCOXON_MAX_N and len(np.unique(nonzero)) == len(nonzero)
+    return "exact" if exact else "approx"
+
+
 def pairwise_wilcoxon(
     data: pd.DataFrame, dv: str, within: str, subject: str, levels: list[str] | None = None
 ) -> pd.DataFrame:
     """Wilcoxon signed-rank test for every pair of levels (complete subjects only), Holm-adjusted.
 
     W: the smaller of the signed-rank sums (scipy's statistic, zero differences dropped, ``wilcox``); p
-    two-sided (exact for small n without ties, normal approximation otherwise, scipy's ``auto``); rbc: the
+    two-sided, by ``wilcoxon_method``: exact for n <= 50 without ties or zeros, else the normal approximation
+    with tie and continuity corrections (R's ``wilcox.test`` rule); rbc: the
     matched-pairs rank-biserial correlation, positive when a tends to exceed b. A pair whose differences are
     all zero gets W = 0, p = 1 (no evidence of a difference). Columns: ``WILCOXON_COLUMNS``.
     """
@@ -112,7 +130,7 @@ def pairwise_wilcoxon(
             warnings.simplefilter("ignore", UserWarning)
             warnings.simplefilter("ignore", RuntimeWarning)
             warnings.filterwarnings("ignore", module="pingouin")
-            res = pg.wilcoxon(x, y).iloc[0]
+            res = pg.wilcoxon(x, y, method=wilcoxon_method(x - y)).iloc[0]
         rows.append({"a": a, "b": b, "n": len(x), "W": float(res["W_val"]), "p": float(res["p_val"]),
                      "rbc": float(res["RBC"])})
     table = pd.DataFrame(rows)

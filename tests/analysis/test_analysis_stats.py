@@ -230,3 +230,32 @@ def test_rm_anova_with_too_few_subjects_for_mauchly_matches_the_sums_of_squares(
     full = _rm_anova_without_mauchly(wide)
     assert full["F"] == pytest.approx(780 / 22) and full["np2"] == pytest.approx(156 / 178)
     assert full["eps_gg"] == pytest.approx(rm_anova(hand, "value", "treatment", "subject")["eps_gg"])
+
+
+def test_wilcoxon_method_is_exact_only_without_ties_or_zeros() -> None:
+    """Likert differences always tie: those get the normal approximation (R's rule), never scipy's slow
+    permutation test; distinct non-zero differences get the exact distribution."""
+    import numpy as np
+    import scipy.stats
+
+    from analysis.pairwise import pairwise_wilcoxon, wilcoxon_method
+
+    assert wilcoxon_method(np.array([1.0, -2.0, 3.5, 4.0])) == "exact"
+    assert wilcoxon_method(np.array([1.0, -1.0, 2.0])) == "approx"  # tied absolute values
+    assert wilcoxon_method(np.array([0.0, 1.0, 2.0])) == "approx"  # a zero difference
+    assert wilcoxon_method(np.arange(1.0, 60.0)) == "approx"  # past the exact table's size
+
+    x = np.array([3, 4, 5, 5, 6, 2, 3, 4, 5, 6, 7, 1.0])
+    y = np.array([2, 4, 4, 6, 5, 2, 2, 3, 4, 4, 5, 2.0])
+    import pandas as pd
+
+    long = pd.DataFrame(
+        {
+            "subject": list(range(12)) * 2,
+            "treatment": ["a"] * 12 + ["b"] * 12,
+            "rating": np.concatenate([x, y]),
+        }
+    )
+    row = pairwise_wilcoxon(long, "rating", "treatment", "subject").iloc[0]
+    expected = scipy.stats.wilcoxon(x, y, method="approx", correction=True).pvalue
+    assert row["p"] == pytest.approx(expected, rel=1e-12)
