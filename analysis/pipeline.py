@@ -1,7 +1,9 @@
 """``analyze``: read a source, run every test, and write results.json, Table I, the figures and report.md.
 
-Everything is computed and rendered in memory first; only then is anything written, each file through a
-temporary file and a rename (``analysis.io``). Bad input therefore leaves the output folder untouched.
+Everything is computed and rendered in memory first; only then is anything written: the files go into a
+temporary folder that replaces the earlier analysis as a whole (``study.outputs``). Bad input or a full disk
+therefore leaves the output folder as it was (or absent: never an empty folder), and a folder holding files
+the analysis did not write is refused, so nothing of the user's is ever deleted.
 """
 
 from __future__ import annotations
@@ -11,12 +13,12 @@ from pathlib import Path
 from analysis.data import load_source
 from analysis.figures import figure_arbitration, figure_measures, figure_preferences, render
 from analysis.hypotheses import Hypothesis, evaluate
-from analysis.io import write_atomic
 from analysis.options import AnalysisOptions
 from analysis.report import build_report
 from analysis.results import StudyResults, analyze, results_json
 from analysis.tables import likert_table, table_csv, table_latex, table_markdown
 from study.errors import UserError
+from study.outputs import OutputFolder, claim, publish
 
 RESULTS_JSON = "results.json"
 TABLE1 = "table1"
@@ -24,12 +26,10 @@ FIG3, FIG4, FIG5 = "fig3_arbitration", "fig4_time_input", "fig5_preferences"
 REPORT = "report.md"
 
 
-def prepare_output(out_dir: str | Path) -> Path:
-    """The output folder, created if needed; a path that exists and is not a folder is refused."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a directory; expected a directory for the outputs")
-    return out
+def prepare_output(out_dir: str | Path) -> OutputFolder:
+    """The output folder, checked before anything is computed: new, empty, or an earlier analysis (its own
+    files only); anything else is refused with one line."""
+    return claim(out_dir, "analysis", "--out")
 
 
 def run_analysis(
@@ -66,6 +66,10 @@ def run_analysis(
         for fmt, content in render(fig).items():
             files[f"{stem}.{fmt}"] = content
     files[REPORT] = build_report(results, hypotheses, md_table, [f"{stem}.png" for stem in figures])
-    out.mkdir(parents=True, exist_ok=True)
-    written = [write_atomic(out / name, content) for name, content in files.items()]
+
+    def build(tmp: Path) -> None:
+        for name, content in files.items():
+            (tmp / name).write_bytes(content.encode("utf-8") if isinstance(content, str) else content)
+
+    written = publish(out, build)
     return written, results, hypotheses

@@ -8,7 +8,9 @@ Errors a person can fix (``UserError``) print one line and exit with code 2.
 from __future__ import annotations
 
 import importlib
+import sqlite3
 import sys
+from typing import NoReturn
 
 import typer
 from rich.console import Console
@@ -25,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "study.commands.check",
     "study.commands.pilot",
     "study.commands.snapshot",
+    "study.commands.backup",
 )
 
 app = typer.Typer(
@@ -55,12 +58,24 @@ for _name in COMMAND_MODULES:
 
 
 def main() -> None:
-    """Console entry point: run the app, turning a ``UserError`` into one line and exit code 2."""
+    """Console entry point: run the app, turning a ``UserError`` into one line and exit code 2.
+
+    The environment's failures that no command foresaw (a full disk, a read-only folder, a damaged database
+    met mid-command) are one line too, naming the file and the cause, exit code 2.
+    """
+    from study.errors import environment_error
+
     try:
         app()
     except UserError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
-        sys.exit(exc.exit_code)
+        _fail(exc)
+    except (OSError, sqlite3.Error) as exc:
+        _fail(environment_error(exc))
+
+
+def _fail(exc: UserError) -> NoReturn:
+    err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+    sys.exit(exc.exit_code)
 
 
 if __name__ == "__main__":

@@ -17,24 +17,22 @@ in their own table, never joined into trial data. Practice attempts appear in ``
 "practice") but not in ``measures``.
 
 The export is built in a temporary folder beside ``out_dir`` and renamed into place, so ``out_dir`` is either
-the previous export or the complete new one, never a half-written mix.
+the previous export or the complete new one, never a half-written mix; a folder holding files the export did
+not write (its manifest, ``.vosa-study-files.json``, lists its own) is refused, and nothing else is deleted.
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import datetime as dt
 import json
-import os
-import shutil
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from study.design import roman
-from study.errors import UserError
+from study.outputs import claim, publish
 from study.storage import StudyStore
 
 
@@ -228,39 +226,29 @@ def _intent_rows(conn: Any) -> Iterator[tuple[Any, ...]]:
 def export_study(db_path: Path | str, out_dir: Path | str) -> Path:
     """Export the study in ``db_path`` to ``out_dir`` (see the module docstring); returns ``out_dir``.
 
-    ``out_dir`` may be new, an empty folder, or a previous export (replaced); anything else is refused with a
-    UserError before anything is written.
+    ``out_dir`` may be new, an empty folder, or an earlier export (its own files, listed in its manifest, are
+    replaced); a folder holding anything else is refused with a UserError before anything is written, and
+    nothing but the earlier export's own files is ever deleted (``study.outputs``).
     """
-    out = Path(out_dir)
-    if out.exists():
-        if not out.is_dir():
-            raise UserError(f"{out} is a file: expected a folder for the export")
-        if any(out.iterdir()) and not (out / "dataset_description.json").is_file():
-            raise UserError(f"{out} is not empty and holds no earlier export: choose a new or empty folder")
-    store = StudyStore.open(db_path, verify=False)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        (tmp / "data").mkdir(parents=True)
-        conn = store.connection
-        # One read transaction: a consistent snapshot even while a session is writing (WAL readers see a
-        # fixed commit).
-        conn.execute("BEGIN")
-        try:
-            counts = _write_tables(store, tmp / "data")
-            _write_materials(store, tmp / "materials")
-        finally:
-            conn.execute("COMMIT")
-        _write_codebook(tmp / "codebook.csv")
-        _write_description(store, tmp / "dataset_description.json", counts)
-        _swap_into_place(tmp, out)
-    finally:
-        store.close()
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return out
+    folder = claim(out_dir, "export", "export")
+    with StudyStore.open(db_path, verify=False) as store:
+
+        def build(tmp: Path) -> None:
+            (tmp / "data").mkdir()
+            conn = store.connection
+            # One read transaction: a consistent snapshot even while a session is writing (WAL readers see a
+            # fixed commit).
+            conn.execute("BEGIN")
+            try:
+                counts = _write_tables(store, tmp / "data")
+                _write_materials(store, tmp / "materials")
+            finally:
+                conn.execute("COMMIT")
+            _write_codebook(tmp / "codebook.csv")
+            _write_description(store, tmp / "dataset_description.json", counts)
+
+        publish(folder, build)
+    return folder.path
 
 
 def _write_tables(store: StudyStore, data_dir: Path) -> dict[str, int]:
@@ -449,18 +437,3 @@ def _write_description(store: StudyStore, path: Path, counts: dict[str, int]) ->
         "variableMeasured": list(variables.values()),
     }
     path.write_text(json.dumps(description, indent=2) + "\n", encoding="utf-8")
-
-
-def _swap_into_place(tmp: Path, out: Path) -> None:
-    if not out.exists():
-        os.rename(tmp, out)
-        return
-    old = out.parent / f".{out.name}.old-{os.getpid()}"
-    os.rename(out, old)
-    try:
-        os.rename(tmp, out)
-    except BaseException:
-        os.rename(old, out)
-        raise
-    with contextlib.suppress(OSError):
-        shutil.rmtree(old)

@@ -150,6 +150,11 @@ MIGRATIONS: tuple[str, ...] = (_SCHEMA_V1,)
 assert len(MIGRATIONS) == SCHEMA_VERSION
 
 
+class StorageError(UserError):
+    """The study database cannot be read or written (damaged, disk full, read-only, busy): one line naming the
+    file, the cause and what to do; what was confirmed before stays stored."""
+
+
 def _now() -> str:
     return dt.datetime.now(dt.UTC).isoformat(timespec="microseconds")
 
@@ -175,13 +180,26 @@ def _connect(path: Path, check_same_thread: bool = True) -> sqlite3.Connection:
 @contextlib.contextmanager
 def _transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
     """BEGIN IMMEDIATE ... COMMIT: the write lock is taken up front, so a busy database waits, never deadlocks."""
-    conn.execute("BEGIN IMMEDIATE")
+    try:
+        conn.execute("BEGIN IMMEDIATE")
+    except sqlite3.Error as exc:
+        raise _refusal(_db_name(conn), exc) from None
     try:
         yield conn
-    except BaseException:
-        conn.execute("ROLLBACK")
+        conn.execute("COMMIT")
+    except sqlite3.IntegrityError:
+        with contextlib.suppress(sqlite3.Error):
+            conn.execute("ROLLBACK")
         raise
-    conn.execute("COMMIT")
+    except sqlite3.Error as exc:
+        # A full disk or a read-only file shows at the write or at COMMIT; the transaction is undone whole.
+        with contextlib.suppress(sqlite3.Error):
+            conn.execute("ROLLBACK")
+        raise _refusal(_db_name(conn), exc) from None
+    except BaseException:
+        with contextlib.suppress(sqlite3.Error):
+            conn.execute("ROLLBACK")
+        raise
 
 
 def _json(value: Any) -> str:
@@ -835,6 +853,47 @@ class StudyStore:
                 (_now(), _json({"old_hash": old_hash, "new_hash": protocol.hash, "reason": "no participants yet"})),
             )
 
+    def backup(self, dest: Path | str, pages_per_step: int = 256) -> Path:
+        """A consistent copy of the study database at ``dest`` (a new file), safe while a session writes.
+
+        SQLite's online backup API copies the database as one snapshot, including what is committed but still
+        in the ``-wal`` file (a plain file copy of the ``.db`` alone misses it). The copy is written under a
+        temporary name beside ``dest``, checked (``quick_check``), flushed to disk and renamed into place, so
+        ``dest`` is the whole copy or absent. UserError when ``dest`` exists or cannot be written.
+        """
+        dest = Path(dest)
+        shown = _show(dest)
+        if dest.exists() or dest.is_symlink():
+            raise UserError(f"{shown} already exists: a backup never replaces a file; choose a new name")
+        if not dest.parent.is_dir():
+            raise UserError(f"{_show(dest.parent)} is not an existing folder: create it first")
+        tmp = dest.with_name(f".{dest.name}.{os.getpid()}.backup-tmp")
+        try:
+            copy = sqlite3.connect(str(tmp), isolation_level=None)
+            try:
+                # Pages are copied in steps; a writer committing between steps restarts the copy from a fresh
+                # snapshot (SQLite's rule for a source written by another connection), so the result is consistent.
+                self.connection.backup(copy, pages=pages_per_step)
+                problems = [r[0] for r in copy.execute("PRAGMA quick_check(1)")]
+                if problems != ["ok"]:
+                    raise UserError(f"{shown}: the copy failed its check ({problems[0]}); nothing was kept")
+                # One self-contained file: nothing of the copy may live in a -wal beside it.
+                copy.execute("PRAGMA journal_mode = DELETE")
+            finally:
+                copy.close()
+            with open(tmp, "rb+") as handle:
+                os.fsync(handle.fileno())
+            os.link(tmp, dest)  # refuses to replace a file that appeared meanwhile
+        except FileExistsError:
+            raise UserError(f"{shown} already exists: a backup never replaces a file; choose a new name") from None
+        except sqlite3.Error as exc:
+            raise _refusal(shown, exc) from None
+        finally:
+            for suffix in ("", "-journal", "-wal", "-shm"):
+                with contextlib.suppress(OSError):
+                    os.unlink(f"{tmp}{suffix}")
+        return dest
+
     def close(self) -> None:
         """Close every open trajectory writer (committing their samples), then the connection."""
         try:
@@ -1329,26 +1388,85 @@ def _statements(script: str) -> list[str]:
     return [s.strip() for s in script.split(";") if s.strip()]
 
 
-def _open_checked(db_path: Path) -> sqlite3.Connection:
-    """Open the database after checking, without writing to it, that it is a vosa-study database we support."""
-    shown = _show(db_path)
-    if not db_path.exists():
-        raise UserError(f"{shown} does not exist: create the study with `vosa-study init PROTOCOL`, or pass --db PATH")
-    if not db_path.is_file():
-        raise UserError(f"{shown} is not a file: expected a vosa-study database")
+# Every table of the current schema with its columns: a file lacking one is damaged or not ours.
+def _expected_columns() -> dict[str, tuple[str, ...]]:
+    conn = sqlite3.connect(":memory:")
     try:
+        for script in MIGRATIONS:
+            for statement in _statements(script):
+                conn.execute(statement)
+        tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        return {t: tuple(r[1] for r in conn.execute(f"PRAGMA table_info({t})")) for t in tables}
+    finally:
+        conn.close()
+
+
+_RESTORE = "restore the latest backup (made with `vosa-study backup DEST`) and keep this file for inspection"
+
+
+def _refusal(shown: str, exc: sqlite3.Error) -> StorageError:
+    """One line for an SQLite error on the study database: the file, the cause, what to do."""
+    text = str(exc)
+    low = text.lower()
+    if "disk is full" in low or "no space" in low:
+        return StorageError(f"{shown}: the disk is full (sqlite: {text}); free some space and run the command "
+                            "again: everything confirmed before is kept")
+    if "readonly" in low or "read-only" in low:
+        return StorageError(f"{shown}: the file or its folder is read-only (sqlite: {text}); give write "
+                            "permission (or copy the study to writable storage) and run the command again")
+    if "unable to open" in low or "cannot open" in low:
+        return StorageError(f"{shown}: cannot be opened (sqlite: {text}); check the permissions of the file, its "
+                            "-wal and -shm files and its folder")
+    if "locked" in low or "busy" in low:
+        return StorageError(f"{shown}: busy (sqlite: {text}); another process holds it: wait, then run again")
+    if "i/o error" in low:
+        return StorageError(f"{shown}: the storage failed to read or write (sqlite: {text}); check the disk")
+    return StorageError(f"{shown} is damaged or not a vosa-study database (sqlite: {text}); nothing was "
+                        f"written: {_RESTORE}")
+
+
+def _db_name(conn: sqlite3.Connection) -> str:
+    """The connection's main database file, as shown to the user (for error lines)."""
+    try:
+        row = conn.execute("PRAGMA database_list").fetchone()
+        return _show(Path(row[2])) if row and row[2] else "the study database"
+    except sqlite3.Error:
+        return "the study database"
+
+
+def _open_checked(db_path: Path) -> sqlite3.Connection:
+    """The one gate every command opens a study database through.
+
+    Checks, before anything is written: the file exists and is readable, starts with SQLite's header, passes
+    SQLite's ``quick_check`` (page structure, cheap), has a schema version this vosa-study supports, and holds
+    every table and column of our schema plus the study's metadata. Anything else is refused with one line
+    (UserError) naming the file, the cause and what to do.
+    """
+    shown = _show(db_path)
+    try:
+        if not db_path.exists():
+            raise UserError(
+                f"{shown} does not exist: create the study with `vosa-study init PROTOCOL`, or pass --db PATH"
+            )
+        if not db_path.is_file():
+            raise UserError(f"{shown} is not a file: expected a vosa-study database")
         with open(db_path, "rb") as f:
             header = f.read(len(_SQLITE_MAGIC))
     except OSError as exc:
-        raise UserError(f"{shown} cannot be read ({exc.strerror})") from None
+        raise UserError(f"{shown} cannot be read ({exc.strerror or exc})") from None
+    except ValueError as exc:  # a NUL byte in the path
+        raise UserError(f"{shown!r} is not a usable path ({exc})") from None
     if header != _SQLITE_MAGIC:
         what = "empty" if not header else "not an SQLite database"
-        raise UserError(f"{shown} is {what}: expected a vosa-study database made by `vosa-study init`")
+        raise UserError(f"{shown} is {what}: expected a vosa-study database made by `vosa-study init`; "
+                        f"if it was one, {_RESTORE}")
+    conn: sqlite3.Connection | None = None
     try:
         conn = _connect(db_path)
-    except sqlite3.DatabaseError as exc:
-        raise UserError(f"{shown} is damaged or not a vosa-study database (sqlite: {exc})") from None
-    try:
+        problems = [r[0] for r in conn.execute("PRAGMA quick_check(3)")]
+        if problems != ["ok"]:
+            found = " ".join(" ".join(problems).replace("*** in database main ***", "").split())
+            raise UserError(f"{shown} is damaged (sqlite quick_check: {found[:200]}); nothing was written: {_RESTORE}")
         version = conn.execute("PRAGMA user_version").fetchone()[0]
         if version > SCHEMA_VERSION:
             raise UserError(
@@ -1362,13 +1480,28 @@ def _open_checked(db_path: Path) -> sqlite3.Connection:
             raise UserError(f"{shown} is not a vosa-study database (tables missing: schema version {version})")
         if version < SCHEMA_VERSION:
             _migrate(conn, version)
-    except sqlite3.DatabaseError as exc:
-        conn.close()
-        raise UserError(f"{shown} is damaged or not a vosa-study database (sqlite: {exc})") from None
+        for table, columns in _EXPECTED_COLUMNS.items():
+            have = tuple(r[1] for r in conn.execute(f"PRAGMA table_info({table})"))
+            if have != columns:
+                what = "is missing" if not have else "has other columns than expected"
+                raise UserError(f"{shown} is damaged: its table {table} {what}; nothing was written: {_RESTORE}")
+        meta = dict(conn.execute("SELECT key, value FROM meta").fetchall())
+        missing = [k for k in ("study_id", "protocol_hash", "protocol_path") if not meta.get(k)]
+        if missing:
+            raise UserError(f"{shown} is damaged: its metadata lack {', '.join(missing)}; nothing was written: "
+                            f"{_RESTORE}")
+    except sqlite3.Error as exc:
+        if conn is not None:
+            conn.close()
+        raise _refusal(shown, exc) from None
     except BaseException:
-        conn.close()
+        if conn is not None:
+            conn.close()
         raise
     return conn
+
+
+_EXPECTED_COLUMNS = _expected_columns()
 
 
 def _stored_protocol(conn: sqlite3.Connection, db_path: Path) -> Protocol:

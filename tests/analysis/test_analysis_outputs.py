@@ -47,8 +47,8 @@ def analysed(study: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory)
 
 def test_every_output_is_written_and_non_empty(analysed: Path) -> None:
     files = {p.name for p in analysed.iterdir()}
-    assert files == EXPECTED_FILES  # and no temporary file left behind
-    for name in files:
+    assert files == EXPECTED_FILES | {".vosa-study-files.json"}  # its manifest; no temporary file left
+    for name in EXPECTED_FILES:
         assert (analysed / name).stat().st_size > 500 or name.startswith("table1"), name
     assert (analysed / "fig4_time_input.png").read_bytes().startswith(b"\x89PNG")
     assert (analysed / "fig5_preferences.pdf").read_bytes().startswith(b"%PDF")

@@ -143,6 +143,6 @@ def test_an_output_path_that_is_a_file_is_refused(tmp_path: Path) -> None:
     from study.errors import UserError
 
     (tmp_path / "taken").write_text("x")
-    with pytest.raises(UserError, match="exists and is not a directory"):
+    with pytest.raises(UserError, match="a file, not a folder"):
         prepare_output(tmp_path / "taken")
-    assert prepare_output(tmp_path / "new") == tmp_path / "new"
+    assert prepare_output(tmp_path / "new").path == tmp_path / "new"
