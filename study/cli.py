@@ -64,7 +64,9 @@ def main() -> None:
     met mid-command) are one line too, naming the file and the cause, exit code 2.
     """
     from study.errors import environment_error
+    from study.signals import terminate_as_interrupt
 
+    terminate_as_interrupt()
     try:
         app()
     except UserError as exc:

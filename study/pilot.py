@@ -25,8 +25,10 @@ same database is refused. A database holding real participants is refused.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
+import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -53,6 +55,8 @@ EXPERIENCE_EVENT = "simulated_experience"
 ANSWER_EVENT = "simulated_answers"
 LOCK_RETRY_S = 2.0
 LOCKED = "locked"
+MAX_PARTICIPANTS = 10_000  # a pilot plans a study; more is a typo (and fills the disk)
+BYTES_PER_PARTICIPANT = 2_000_000  # a low estimate of one simulated session's database rows (trajectories)
 
 
 @dataclass(frozen=True)
@@ -202,9 +206,14 @@ class SimulatedParticipant:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _quiet_worker(log_path: str) -> None:
-    """Worker initialiser: send the process's own output (PyBullet and EGL print from C) to the log file, so
-    the parent's progress bar stays readable; results and errors come back through the futures."""
+def _quiet_worker(log_path: str, parent_pid: int) -> None:
+    """Worker initialiser: end with the pilot's main process (even when it is killed: no worker runs on
+    forever), take SIGTERM as Ctrl-C (the arm stops, the attempt is kept as interrupted), and send the process's
+    own output (PyBullet and EGL print from C) to the log file, so the parent's progress bar stays readable;
+    results and errors come back through the futures."""
+    from study.signals import end_with_parent
+
+    end_with_parent(parent_pid)
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
@@ -276,8 +285,7 @@ def prepare_pilot(db_path: Path, protocol_path: Path, participants: int, seed: i
     from study.protocol import load_protocol
     from study.storage import StudyStore
 
-    if participants < 1:
-        raise UserError(f"--participants: expected a whole number >= 1, got {participants}")
+    check_participant_count(participants, db_path)
     if db_path.exists():
         store = StudyStore.open(db_path, protocol_path)
     else:
@@ -293,6 +301,19 @@ def prepare_pilot(db_path: Path, protocol_path: Path, participants: int, seed: i
         while len(store.participants()) < participants:
             store.enroll(None, simulated=True)
         return [p.code for p in store.participants()]
+
+
+def check_participant_count(participants: int, db_path: Path) -> None:
+    """Refuse (UserError) a count below 1 or above ``MAX_PARTICIPANTS``, and one whose data would not fit on
+    the disk holding ``db_path`` (at ``BYTES_PER_PARTICIPANT`` each, a low estimate)."""
+    if not 1 <= participants <= MAX_PARTICIPANTS:
+        raise UserError(f"--participants: expected a whole number from 1 to {MAX_PARTICIPANTS:,}, got {participants}")
+    folder = next((p for p in (db_path.parent, *db_path.parents) if p.is_dir()), Path("."))
+    free = shutil.disk_usage(folder).free
+    need = participants * BYTES_PER_PARTICIPANT
+    if need > free:
+        raise UserError(f"--participants {participants}: needs about {need / 1e9:.1f} GB for the pilot's data, "
+                        f"but {folder} has {free / 1e9:.1f} GB free; run fewer participants or free some space")
 
 
 def _steps_done(store: Any, codes: Sequence[str]) -> tuple[int, int]:
@@ -328,17 +349,20 @@ def run_pilot(
     started = time.perf_counter()
     db_path, out_dir, protocol_path = Path(db_path), Path(out_dir), Path(protocol_path)
     jobs = max(1, int(jobs or os.cpu_count() or 1))
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--out {out_dir}: exists and is not a directory; expected a directory for the outputs")
+    if analyze:
+        from study.outputs import claim
+
+        # Refused now, not after an hour of sessions: a folder holding files the analysis did not write.
+        claim(out_dir, "analysis", "--out")
+        claim(out_dir / "export", "export", "--out")
     codes = prepare_pilot(db_path, protocol_path, participants, seed)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    log_path = out_dir / "pilot-workers.log"
+    log_path = db_path.with_name(f"{db_path.stem}-workers.log")
     with StudyStore.open(db_path, verify=False) as store:
         todo = [c for c in codes if store.progress(c).steps_done < store.progress(c).steps_total]
         completed: set[str] = set(codes) - set(todo)
         context = get_context("spawn")  # a clean interpreter per worker: no physics server or EGL state copied
         pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_quiet_worker,
-                                   initargs=(str(log_path),))
+                                   initargs=(str(log_path), os.getpid()))
         pending: dict[Future, str] = {}
         retry_at: dict[str, float] = {}
         queue = list(todo)
@@ -372,6 +396,11 @@ def run_pilot(
         except BaseException:
             for future in pending:
                 future.cancel()
+            # A SIGTERM reaches this process only (Ctrl-C at a terminal reaches the workers too): pass it on, so
+            # every worker stops its arm and keeps its attempt as interrupted now, not after its session.
+            for process in list(getattr(pool, "_processes", {}).values()):
+                with contextlib.suppress(OSError):
+                    process.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
             raise
         pool.shutdown(wait=True)

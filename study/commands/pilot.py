@@ -43,10 +43,10 @@ def pilot(
         TimeRemainingColumn,
     )
 
-    from study.pilot import default_paths, run_pilot
+    from study.pilot import MAX_PARTICIPANTS, default_paths, run_pilot
 
-    if participants < 1:
-        raise UserError(f"--participants: expected a whole number >= 1, got {participants}")
+    if not 1 <= participants <= MAX_PARTICIPANTS:
+        raise UserError(f"--participants: expected a whole number from 1 to {MAX_PARTICIPANTS:,}, got {participants}")
     if jobs is not None and jobs < 1:
         raise UserError(f"--jobs: expected a whole number >= 1, got {jobs}")
     if not protocol.is_file():

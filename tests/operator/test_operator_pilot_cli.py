@@ -19,7 +19,8 @@ def _pilot(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
-        (["--participants", "0"], "--participants: expected a whole number >= 1, got 0"),
+        (["--participants", "0"], "--participants: expected a whole number from 1 to 10,000, got 0"),
+        (["--participants", "99999999999999999999"], "from 1 to 10,000, got 99999999999999999999"),
         (["--participants", "2", "--jobs", "0"], "--jobs: expected a whole number >= 1, got 0"),
         (["--participants", "2", "--protocol", "nope.toml"], "--protocol nope.toml: no such file"),
     ],

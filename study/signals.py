@@ -1,0 +1,54 @@
+"""SIGTERM handled as Ctrl-C, and worker processes that end with their parent.
+
+A service manager, ``kill PID`` or a closing terminal sends SIGTERM; it must stop the arm, keep the attempt
+as interrupted and log the session's end exactly as Ctrl-C does, so the handler raises KeyboardInterrupt.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+from types import FrameType
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+ORPHAN_GRACE_S = 10.0  # after the parent died: time to stop the arm and store the attempt, then exit
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def terminate_as_interrupt() -> None:
+    """From now on SIGTERM raises KeyboardInterrupt in the main thread (call it from the main thread)."""
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
+def end_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Make this (worker) process end when ``parent_pid`` ends, even on the parent's SIGKILL.
+
+    On Linux the kernel sends SIGTERM at the parent's death (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon
+    thread also checks that the parent is still ours, sends SIGTERM to this process when not (handled as
+    Ctrl-C: the arm stops, the attempt is kept as interrupted) and exits hard after ``ORPHAN_GRACE_S``.
+    """
+    terminate_as_interrupt()
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watch thread below still ends the worker
+    if os.getppid() != parent_pid:  # the parent died before the kernel was told
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(ORPHAN_GRACE_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
