@@ -1461,6 +1461,8 @@ def _open_checked(db_path: Path) -> sqlite3.Connection:
         raise UserError(f"{shown} is {what}: expected a vosa-study database made by `vosa-study init`; "
                         f"if it was one, {_RESTORE}")
     conn: sqlite3.Connection | None = None
+    companions = [Path(f"{db_path}{suffix}") for suffix in ("-wal", "-shm")]
+    made = [p for p in companions if not p.exists()]
     try:
         conn = _connect(db_path)
         problems = [r[0] for r in conn.execute("PRAGMA quick_check(3)")]
@@ -1490,15 +1492,25 @@ def _open_checked(db_path: Path) -> sqlite3.Connection:
         if missing:
             raise UserError(f"{shown} is damaged: its metadata lack {', '.join(missing)}; nothing was written: "
                             f"{_RESTORE}")
-    except sqlite3.Error as exc:
+    except BaseException as exc:
         if conn is not None:
             conn.close()
-        raise _refusal(shown, exc) from None
-    except BaseException:
-        if conn is not None:
-            conn.close()
+        _remove_unused(made)
+        if isinstance(exc, sqlite3.Error):
+            raise _refusal(shown, exc) from None
         raise
     return conn
+
+
+def _remove_unused(companions: list[Path]) -> None:
+    """Delete the -wal / -shm files that opening a refused database created: they hold nothing (a -wal of
+    zero bytes), so a refusal leaves the folder as it was."""
+    wal = [p for p in companions if p.name.endswith("-wal")]
+    if any(p.exists() and p.stat().st_size > 0 for p in wal):
+        return
+    for p in companions:
+        with contextlib.suppress(OSError):
+            p.unlink()
 
 
 _EXPECTED_COLUMNS = _expected_columns()

@@ -54,6 +54,10 @@ def pilot(
     default_db, default_out = default_paths(protocol)
     db_path, out_dir = db or default_db, out or default_out
     n_jobs = jobs or os.cpu_count() or 1
+    if db_path.exists():
+        from study.storage import StudyStore
+
+        StudyStore.open(db_path, protocol).close()  # a damaged or foreign database: one line, before the header
     console = Console(stderr=True)
     console.print(f"Pilot of {protocol}: {participants} simulated participant(s), {n_jobs} worker(s), seed {seed}; "
                   f"database {db_path}, analysis into {out_dir}/", highlight=False)
