@@ -75,6 +75,9 @@ class ProtocolFile:
     relpath: str
     path: Path
     sha256: str
+    # The text as it was hashed (protocol and scene files; None for weights): what a session uses, so a file
+    # edited on disk after the hash was taken is never read.
+    text: str | None = dataclasses.field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -262,6 +265,21 @@ class Protocol:
                 keys.append(f"task/{task.name}/{treatment}/questionnaire")
             keys.append(f"task/{task.name}/preference")
         return keys
+
+    def scene_for(self, task: Task) -> Any:
+        """The task's (or practice task's) scene parsed from the text frozen with this protocol (hashed at load,
+        or stored in the study database), never from the file on disk now: a scene edited during a session is
+        not used. ConfigError if the text no longer matches its hash or the scene is wrong."""
+        entry = next((f for f in self.files if f.role == "scene" and f.relpath == task.scene), None)
+        if entry is None or entry.text is None:
+            raise ConfigError(_display(self.path), f"tasks.{task.name}.scene", "a scene stored with the protocol",
+                              task.scene)
+        if sha256_hex(entry.text.encode("utf-8")) != entry.sha256:
+            raise ConfigError(_display(entry.path), "(file)", "the scene as hashed when the study was created",
+                              "a different text")
+        if not _scenes_available():
+            raise RuntimeError("study.scenes is not installed: scenes cannot be parsed")
+        return importlib.import_module("study.scenes").load_scene_text(entry.text, entry.path)
 
     def load_scenes(self) -> dict[str, Any]:
         """Parse every scene (tasks and practice) with ``study.scenes.load_scene``; {relative path: Scene}.
@@ -472,8 +490,17 @@ class _Table:
 
 
 def _file_entry(role: str, relpath: str, base: Path) -> ProtocolFile:
+    """The file's digest and, for a scene, its text, from one read (what is hashed is what is used)."""
     path = (base / relpath).resolve()
-    return ProtocolFile(role=role, relpath=relpath, path=path, sha256=sha256_hex(path.read_bytes()))
+    data = path.read_bytes()
+    text = None
+    if role == "scene":
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ConfigError(_display(path), "(file)", "UTF-8 text",
+                              f"undecodable byte at offset {exc.start}") from None
+    return ProtocolFile(role=role, relpath=relpath, path=path, sha256=sha256_hex(data), text=text)
 
 
 def _existing_file(table: _Table, name: str, base: Path, check: bool, expected: str) -> tuple[str, Path]:
@@ -663,7 +690,7 @@ def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | 
     fields = _parse(file, data, path, check_files=files is None)
     named = fields.pop("_named_files")
     if files is None:
-        entries = [ProtocolFile("protocol", path.name, path, sha256_hex(text.encode("utf-8")))]
+        entries = [ProtocolFile("protocol", path.name, path, sha256_hex(text.encode("utf-8")), text=text)]
         seen = set()
         for role, rel in named:
             if rel not in seen:

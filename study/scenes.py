@@ -364,13 +364,24 @@ def load_scene(path: str | Path) -> Scene:
     path = Path(path)
     file = str(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(file, "(file)", "an existing scene file", "missing") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise ConfigError(file, "(file)", "a readable UTF-8 TOML file", str(exc)) from None
+    return load_scene_text(text, file)
+
+
+def load_scene_text(text: str, source: str | Path) -> Scene:
+    """Validate a scene from its text (the copy frozen with a study's protocol); ``source`` names it in errors.
+    Raises ConfigError(file, key, expected, got) on any mistake."""
+    file = str(source)
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(file, "(syntax)", "valid TOML", str(exc)) from None
+    except RecursionError:
+        raise ConfigError(file, "(syntax)", "TOML nested a few levels deep", "nested too deeply") from None
     top = _Reader(file, data)
     top.check_keys(
         {

@@ -346,14 +346,16 @@ def run_session(
     per attempt (opened and closed here). io: the terminal the experimenter and the participant use.
     experimenter / participant: default to the terminal ones on ``io``. display_factory: a live status per
     attempt (None: no live status). policy_factory(protocol, treatment, scene): default ``build_policy``.
-    scene_loader(task_or_practice): default ``task.load_scene()``.
+    scene_loader(task_or_practice): default ``protocol.scene_for`` (the scene text frozen with the protocol).
     Raises ``UserError`` when the participant is unknown, aborted, or locked by another process.
     """
     protocol = store.protocol
     experimenter = experimenter or TerminalExperimenter(io, lambda text, step: _note(store, code, text, step))
     participant = participant or TerminalParticipant(io)
     policy_factory = policy_factory or build_policy
-    scene_loader = scene_loader or (lambda t: t.load_scene())
+    # Scenes come from the text frozen with the protocol (hashed when the study was opened), never from disk
+    # at the task's start: a scene file edited while the session waits at a prompt is not used.
+    scene_loader = scene_loader or protocol.scene_for
     with store.lock(code):
         allocation = store.allocation(code)
         steps = session_steps(protocol, allocation)
@@ -371,21 +373,23 @@ def run_session(
             return outcome
         first = remaining[0]
         resumed = len(done) > 0
+        # Every scene is parsed once, before the session starts; practice and study tasks are separate
+        # namespaces (a practice may share a task's name).
+        scenes: dict[tuple[str, str], Any] = {}
+        for step in remaining:
+            if step.kind is StepKind.ATTEMPT and (step.phase, step.task) not in scenes:
+                source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
+                scenes[(step.phase, step.task)] = scene_loader(source)
         store.log_event(code, "session_start", {"resumed": resumed, "step": first.key})
         io.say(f"{'Resuming' if resumed else 'Starting'} session {code}: {len(steps) - len(remaining)} of "
                f"{len(steps)} steps done; next: {_describe(first)}")  # fmt: skip
         world: World | None = None
-        scenes: dict[tuple[str, str], Any] = {}
         try:
             for step in remaining:
                 if step.kind is StepKind.ATTEMPT:
                     if world is None:
                         world = world_factory(protocol)
-                    source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
-                    # Practice and study tasks are separate namespaces: a practice may share a task's name.
                     scene_key = (step.phase, step.task)
-                    if scene_key not in scenes:
-                        scenes[scene_key] = scene_loader(source)
                     _run_attempt_step(store, code, step, protocol, world, scenes[scene_key], device_factory, io,
                                       experimenter, display_factory, policy_factory, outcome)  # fmt: skip
                 elif step.kind is StepKind.QUESTIONNAIRE:

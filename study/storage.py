@@ -698,7 +698,7 @@ class StudyStore:
             if f.role == "weights":
                 contents.append(None)
                 continue
-            data = protocol.text.encode("utf-8") if f.role == "protocol" else f.path.read_bytes()
+            data = (f.text if f.text is not None else protocol.text).encode("utf-8")
             if sha256_hex(data) != f.sha256:
                 raise UserError(f"{_show(f.path)} changed while the study was being created; run init again")
             contents.append(data.decode("utf-8"))
@@ -841,7 +841,7 @@ class StudyStore:
                 if f.role == "protocol":
                     content = protocol.text
                 elif f.role == "scene":
-                    content = f.path.read_text("utf-8")
+                    content = f.text
                 c.execute(
                     "INSERT INTO protocol_files VALUES (?, ?, ?, ?, ?)", (i, f.role, f.relpath, f.sha256, content)
                 )
@@ -1527,8 +1527,8 @@ def _stored_protocol(conn: sqlite3.Connection, db_path: Path) -> Protocol:
         raise UserError(f"{_show(db_path)} holds no protocol: it was not made by `vosa-study init`")
     path = Path(meta["protocol_path"])
     files = tuple(
-        ProtocolFile(role, rel, path if role == "protocol" else (path.parent / rel).resolve(), sha)
-        for role, rel, sha, _ in rows
+        ProtocolFile(role, rel, path if role == "protocol" else (path.parent / rel).resolve(), sha, text=content)
+        for role, rel, sha, content in rows
     )
     return parse_protocol(rows[0][3], path, files=files)
 

@@ -35,7 +35,8 @@ def backup(
             stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
             target = dest / f"{path.stem}-{stamp}.db"
         store.backup(target)
-        counts = store.connection.execute(
+    with StudyStore.open(target, verify=False) as copy:  # the copy passes the same gate as the study
+        counts = copy.connection.execute(
             "SELECT (SELECT count(*) FROM participants), (SELECT count(*) FROM attempts)"
         ).fetchone()
     typer.echo(f"Backed up {path} to {target}: {counts[0]} participants, {counts[1]} attempts; restore by copying "

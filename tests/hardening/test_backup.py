@@ -1,0 +1,70 @@
+"""``vosa-study backup``: a consistent copy through SQLite's online backup, safe while a session writes, and it
+holds what is still in the -wal file."""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+import time
+
+from study.storage import StudyStore
+
+
+def _rows(path, sql):
+    conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        return conn.execute(sql).fetchall()
+    finally:
+        conn.close()
+
+
+def test_backup_while_a_writer_commits_holds_every_row_committed_before_it(study_db, tmp_path):
+    stop = threading.Event()
+    committed: list[int] = []
+
+    def writer():
+        with StudyStore.open(study_db, verify=False) as store:
+            while not stop.is_set():
+                committed.append(store.log_event("P01", "note", {"text": "x" * 2000}))
+
+    thread = threading.Thread(target=writer)
+    thread.start()
+    try:
+        while len(committed) < 50:
+            time.sleep(0.01)
+        with StudyStore.open(study_db, verify=False) as store:
+            before = committed[-1]
+            copy = store.backup(tmp_path / "copy.db", pages_per_step=4)  # small steps: commits land in between
+    finally:
+        stop.set()
+        thread.join()
+    assert _rows(copy, "PRAGMA integrity_check") == [("ok",)]
+    ids = {r[0] for r in _rows(copy, "SELECT id FROM events")}
+    assert set(range(1, before + 1)) <= ids  # every event committed before the backup began
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("copy")) == ["copy.db"]  # no -wal
+    with StudyStore.open(copy, verify=False) as restored:  # the copy passes the gate: it is a whole study
+        assert len(restored.participants()) == 4
+
+
+def test_backup_includes_what_is_only_in_the_wal(study_db, tmp_path, run_cli):
+    # A writer that never checkpoints (as after a crash): the rows live in the -wal only.
+    conn = sqlite3.connect(study_db, isolation_level=None)
+    conn.execute("PRAGMA wal_autocheckpoint = 0")
+    conn.execute("INSERT INTO events (code, at, kind, payload) VALUES ('P01', 'now', 'only_in_wal', '{}')")
+    assert (study_db.parent / (study_db.name + "-wal")).stat().st_size > 0
+    code, out, err = run_cli("backup", "bk.db", "--db", str(study_db))
+    conn.close()
+    assert code == 0, err
+    assert "Backed up" in out
+    assert _rows(tmp_path / "bk.db", "SELECT kind FROM events WHERE kind = 'only_in_wal'") == [("only_in_wal",)]
+
+
+def test_backup_into_a_folder_names_the_copy_and_never_replaces_a_file(study_db, tmp_path, run_cli):
+    (tmp_path / "usb").mkdir()
+    code, _, _ = run_cli("backup", "usb", "--db", str(study_db))
+    assert code == 0
+    [copy] = list((tmp_path / "usb").iterdir())
+    assert copy.name.startswith("pilotshort-") and copy.suffix == ".db"
+    (tmp_path / "taken.db").write_text("mine")
+    code, _, err = run_cli("backup", "taken.db", "--db", str(study_db))
+    assert code == 2 and "already exists" in err and (tmp_path / "taken.db").read_text() == "mine"
