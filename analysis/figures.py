@@ -27,6 +27,14 @@ from vosa.arbitration import make_alpha_function
 PALETTE: tuple[str, ...] = ("#999999", "#E69F00", "#0072B2", "#009E73", "#CC79A7", "#56B4E9", "#D55E00")
 FIG4_MEASURES: tuple[str, ...] = ("time_s", "input_magnitude")
 FIG4_LABELS: dict[str, str] = {"time_s": "Completion time (s)", "input_magnitude": "Input magnitude"}
+LABEL_MAX_CHARS = 32  # a figure's tick or legend label; the report and results.json keep the full names
+
+
+def short(name: str, limit: int = LABEL_MAX_CHARS) -> str:
+    """A name fit for a figure label: underscores as spaces, at most ``limit`` characters (an ellipsis marks
+    the cut), so a long task or treatment name neither crashes the layout nor hides the plot."""
+    text = " ".join(str(name).replace("_", " ").split())
+    return text if len(text) <= limit else text[: limit - 1].rstrip() + "…"
 
 
 def render(fig: Figure, dpi: int = 150) -> dict[str, bytes]:
@@ -101,12 +109,12 @@ def figure_measures(results: StudyResults, seed: int = 0) -> Figure:
                            zorder=3)
                 if stats["mean"] is not None:
                     ax.bar(x, stats["mean"], width * 0.9, color=colour, alpha=0.55, zorder=2,
-                           label=stats["treatment"] if ti == 0 else None)
+                           label=short(stats["treatment"]) if ti == 0 else None)
                     ax.errorbar(x, stats["mean"], yerr=stats["se"] or 0.0, fmt="_", color="black", markersize=12,
                                 capsize=3, linewidth=1.2, zorder=5)
         ax.set_xticks(range(len(tasks)))
-        ax.set_xticklabels([data.spell(t).replace("_", " ") for t in tasks], fontsize=9)
-        ax.set_ylabel(FIG4_LABELS[measure] if data.spell(measure) == measure else data.spell(measure))
+        ax.set_xticklabels([short(data.spell(t)) for t in tasks], fontsize=9)
+        ax.set_ylabel(FIG4_LABELS[measure] if data.spell(measure) == measure else short(data.spell(measure)))
         top = max((float(np.nanmax(e.data[DV])) for t in tasks if (e := results.entry(t, measure)) is not None
                    and len(e.data)), default=1.0)
         ax.set_ylim(0, top * 1.25)
@@ -143,12 +151,12 @@ def figure_preferences(data: StudyData) -> Figure:
         xs = np.arange(len(tasks)) - 0.4 + width * (j + 0.5)
         heights = [counts[t][option] for t in tasks]
         colour = "#FFFFFF" if option == NO_PREFERENCE else PALETTE[j % len(PALETTE)]
-        label = NO_PREFERENCE if option == NO_PREFERENCE else data.spell(option)
+        label = NO_PREFERENCE if option == NO_PREFERENCE else short(data.spell(option))
         ax.bar(xs, heights, width * 0.9, color=colour, edgecolor="black", linewidth=0.6, label=label)
         for x, h in zip(xs, heights, strict=True):
             ax.annotate(str(h), (x, h), xytext=(0, 2), textcoords="offset points", ha="center", fontsize=7)
     ax.set_xticks(range(len(tasks)))
-    ax.set_xticklabels([data.spell(t).replace("_", " ") for t in tasks], fontsize=9)
+    ax.set_xticklabels([short(data.spell(t)) for t in tasks], fontsize=9)
     ax.set_ylabel("Participants")
     ax.set_title("Preferred treatment per task", fontsize=10)
     # Headroom above the tallest bar so the legend and the count labels never cover a bar.

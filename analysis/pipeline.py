@@ -13,6 +13,7 @@ from pathlib import Path
 from analysis.data import load_source
 from analysis.figures import figure_arbitration, figure_measures, figure_preferences, render
 from analysis.hypotheses import Hypothesis, evaluate
+from analysis.measures import treatment_key
 from analysis.options import AnalysisOptions
 from analysis.report import build_report
 from analysis.results import StudyResults, analyze, results_json
@@ -47,6 +48,10 @@ def run_analysis(
         raise UserError(problems[0])
     out = prepare_output(out_dir)
     data = load_source(source, preferences=preferences, attempt=options.attempt)
+    for flag, name in (("--treatment", options.treatment), ("--reference", options.reference)):
+        if treatment_key(name) not in data.treatments:
+            present = ", ".join(data.spell(t) for t in data.treatments)
+            raise UserError(f"{flag} {name}: no such treatment in {data.source}; expected one of {present}")
     results = analyze(data, options)
     hypotheses = evaluate(results)
     table = likert_table(results)

@@ -505,9 +505,14 @@ def _file_entry(role: str, relpath: str, base: Path) -> ProtocolFile:
 
 def _existing_file(table: _Table, name: str, base: Path, check: bool, expected: str) -> tuple[str, Path]:
     rel = table.string(name, expected=expected)
-    path = (base / rel).resolve()
-    if check and not path.is_file():
-        raise table.error(name, f"{expected}; no file at {path}", rel)
+    try:
+        path = (base / rel).resolve()
+        if check and not path.is_file():
+            raise table.error(name, f"{expected}; no file at {path}", rel)
+        if check:
+            path.open("rb").close()
+    except (OSError, ValueError, RuntimeError) as exc:  # NUL byte, link loop, unreadable
+        raise table.error(name, f"{expected} at a usable path", f"{rel} ({exc})") from None
     return rel, path
 
 
@@ -687,6 +692,8 @@ def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | 
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(file, "(file)", "valid TOML", str(exc)) from None
+    except RecursionError:
+        raise ConfigError(file, "(file)", "TOML nested a few levels deep", "nested too deeply") from None
     fields = _parse(file, data, path, check_files=files is None)
     named = fields.pop("_named_files")
     if files is None:
@@ -704,9 +711,15 @@ def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | 
 def load_protocol(path: Path | str) -> Protocol:
     """Read and validate the protocol at ``path``; ConfigError (one line: file, key, expected) on any mistake."""
     path = Path(path)
-    file = _display(path)
+    try:
+        file = _display(path)
+        path.stat()
+    except FileNotFoundError:
+        raise ConfigError(str(path), "(file)", "an existing protocol TOML file", "no such file") from None
+    except (OSError, ValueError, RuntimeError) as exc:  # a NUL byte, a symbolic link loop, a path too long
+        raise ConfigError(repr(str(path)), "(file)", "a usable path to a protocol TOML file", str(exc)) from None
     if not path.is_file():
-        raise ConfigError(file, "(file)", "an existing protocol TOML file", "no such file")
+        raise ConfigError(file, "(file)", "an existing protocol TOML file", "not a file")
     try:
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -380,10 +380,19 @@ def run_session(
             if step.kind is StepKind.ATTEMPT and (step.phase, step.task) not in scenes:
                 source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
                 scenes[(step.phase, step.task)] = scene_loader(source)
-        store.log_event(code, "session_start", {"resumed": resumed, "step": first.key})
+        world: World | None = None
+        if any(step.kind is StepKind.ATTEMPT for step in remaining):
+            # Built before the session is logged as started: a world that cannot start (no arm address, no
+            # connection) ends the command with nothing recorded.
+            world = world_factory(protocol)
+        try:
+            store.log_event(code, "session_start", {"resumed": resumed, "step": first.key})
+        except BaseException:
+            if world is not None:
+                world.close()
+            raise
         io.say(f"{'Resuming' if resumed else 'Starting'} session {code}: {len(steps) - len(remaining)} of "
                f"{len(steps)} steps done; next: {_describe(first)}")  # fmt: skip
-        world: World | None = None
         try:
             for step in remaining:
                 if step.kind is StepKind.ATTEMPT:

@@ -43,6 +43,7 @@ import math
 import os
 import queue
 import re
+import shutil
 import socket
 import sqlite3
 import threading
@@ -1408,6 +1409,8 @@ def _refusal(shown: str, exc: sqlite3.Error) -> StorageError:
     """One line for an SQLite error on the study database: the file, the cause, what to do."""
     text = str(exc)
     low = text.lower()
+    if "i/o error" in low and _nearly_full(shown):
+        low = "disk is full"  # SQLite reports a -wal or -shm it cannot grow as an I/O error
     if "disk is full" in low or "no space" in low:
         return StorageError(f"{shown}: the disk is full (sqlite: {text}); free some space and run the command "
                             "again: everything confirmed before is kept")
@@ -1423,6 +1426,13 @@ def _refusal(shown: str, exc: sqlite3.Error) -> StorageError:
         return StorageError(f"{shown}: the storage failed to read or write (sqlite: {text}); check the disk")
     return StorageError(f"{shown} is damaged or not a vosa-study database (sqlite: {text}); nothing was "
                         f"written: {_RESTORE}")
+
+
+def _nearly_full(shown: str) -> bool:
+    try:
+        return shutil.disk_usage(Path(shown).parent).free < 1_000_000
+    except (OSError, ValueError):
+        return False
 
 
 def _db_name(conn: sqlite3.Connection) -> str:

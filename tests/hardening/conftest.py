@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.study_data.conftest import proto_dir, run_cli  # noqa: F401 - fixtures shared with the data tests
+from tests.study_data.conftest import edit_protocol, proto_dir, run_cli  # noqa: F401 - fixtures shared with the data tests
 
 REPO = Path(__file__).resolve().parents[2]
 
