@@ -254,7 +254,11 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
                 if "being run by another process" in str(exc):
                     return code, LOCKED, 0, 0
                 raise
-        return code, outcome.end.value, outcome.steps_done, outcome.steps_total
+    from study.signals import orphaned
+
+    if orphaned():  # the pilot was killed: the attempt is stored as interrupted, nobody waits for the result
+        os._exit(0)
+    return code, outcome.end.value, outcome.steps_done, outcome.steps_total
 
 
 # ---------------------------------------------------------------------------------------------------------

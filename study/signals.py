@@ -15,11 +15,22 @@ import time
 from types import FrameType
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
-ORPHAN_GRACE_S = 10.0  # after the parent died: time to stop the arm and store the attempt, then exit
+ORPHAN_GRACE_S = 30.0  # after the parent died: time to stop the arm and store the attempt, then exit
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:
+    # Once only: a second SIGTERM (the kernel's parent-death signal and the watch thread both send one) must
+    # not break into the clean-up the first one started (stopping the arm, storing the attempt).
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+_parent_pid: int | None = None
+
+
+def orphaned() -> bool:
+    """True in a worker (``end_with_parent``) whose parent has ended: its work can no longer be reported."""
+    return _parent_pid is not None and os.getppid() != _parent_pid
 
 
 def terminate_as_interrupt() -> None:
@@ -34,6 +45,8 @@ def end_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
     thread also checks that the parent is still ours, sends SIGTERM to this process when not (handled as
     Ctrl-C: the arm stops, the attempt is kept as interrupted) and exits hard after ``ORPHAN_GRACE_S``.
     """
+    global _parent_pid
+    _parent_pid = parent_pid
     terminate_as_interrupt()
     if sys.platform.startswith("linux"):
         try:
