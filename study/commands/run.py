@@ -125,7 +125,9 @@ def run(
     world: Annotated[str, typer.Option("--world", help="sim (PyBullet) or kinova (the real arm).")] = "sim",
     input_kind: Annotated[str, typer.Option("--input", help="joystick, keyboard or scripted.")] = "joystick",
     script: Annotated[Path | None, typer.Option("--script", help="Script file (or folder): --input scripted.")] = None,
-    gui: Annotated[bool, typer.Option("--gui", help="Show the simulation's 3-D window (--world sim).")] = False,
+    gui: Annotated[
+        bool, typer.Option("--gui", metavar="", help="Show the simulation's 3-D window (--world sim).")
+    ] = False,  # metavar "": a flag, shown as --gui, not --gui <bool>
     db: Annotated[Path | None, typer.Option("--db", help="Study database (default: the only one in data/).")] = None,
     kinova_ip: Annotated[str | None, typer.Option("--kinova-ip", help="The arm's address (or VOSA_KINOVA_IP).")] = None,
     kinova_username: Annotated[str | None, typer.Option("--kinova-username", help="Or VOSA_KINOVA_USERNAME.")] = None,
