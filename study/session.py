@@ -131,8 +131,10 @@ class Decision(enum.Enum):
 class Experimenter(Protocol):
     """The experimenter's decisions; ``TerminalExperimenter`` asks at the terminal, the pilot decides itself."""
 
-    def before_attempt(self, step: Step, attempt_number: int) -> Decision:
-        """START, STOP (end the session, resumable) or ABORT (this participant)."""
+    def before_attempt(self, step: Step, attempt_number: int, interrupted: int = 0) -> Decision:
+        """START, STOP (end the session, resumable) or ABORT (this participant). attempt_number: this attempt
+        among those that count against ``step.max_attempts`` (from 1); interrupted: the step's attempts cut
+        off so far (they do not count)."""
         ...
 
     def after_failure(self, step: Step, result: AttemptResult, can_retry: bool) -> Decision:
@@ -166,7 +168,11 @@ class TerminalExperimenter:
 
     def _confirm_abort(self) -> bool:
         answer = self.io.ask("  abort this participant for good? type yes to confirm: ").strip().lower()
-        return answer == "yes"
+        if answer == "yes":
+            self.io.say("  aborting: this participant's session ends for good (the data so far are kept)")
+            return True
+        self.io.say("  not aborted: the session goes on")
+        return False
 
     def _choose(self, step: Step, prompt: str, own: Mapping[str, Decision], hint: str) -> Decision:
         """Ask until a choice: ``own`` maps this prompt's keys to decisions; n (note), q (stop) and a (abort,
@@ -185,8 +191,9 @@ class TerminalExperimenter:
             else:
                 self.io.say(f"  please type {hint}")
 
-    def before_attempt(self, step: Step, attempt_number: int) -> Decision:
-        prompt = (f"[experimenter] {step.label}, attempt {attempt_number}: "
+    def before_attempt(self, step: Step, attempt_number: int, interrupted: int = 0) -> Decision:
+        cut = f", {interrupted} interrupted" if interrupted else ""
+        prompt = (f"[experimenter] {step.label}, attempt {attempt_number} of {step.max_attempts}{cut}: "
                   "Enter/s = start, n = note, q = stop session, a = abort participant: ")
         start = {"": Decision.START, "s": Decision.START, "start": Decision.START}
         return self._choose(step, prompt, start, "Enter (or s), n, q or a")
@@ -203,7 +210,7 @@ class TerminalExperimenter:
 class AutoExperimenter:
     """Starts every attempt and re-attempts a failure while attempts are left (the pilot's experimenter)."""
 
-    def before_attempt(self, step: Step, attempt_number: int) -> Decision:
+    def before_attempt(self, step: Step, attempt_number: int, interrupted: int = 0) -> Decision:
         return Decision.START
 
     def after_failure(self, step: Step, result: AttemptResult, can_retry: bool) -> Decision:
@@ -483,8 +490,9 @@ def _run_attempt_step(
     source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
     if getattr(source, "instructions", ""):
         io.say(f"  instructions: {source.instructions}")
-    # Attempt numbers are the store's: they count interrupted attempts too.
-    decision = experimenter.before_attempt(step, begun + 1)
+    # The store numbers every attempt (interrupted ones too: seeds and the data use that number); the
+    # experimenter is shown the attempts that count against the limit, and the interrupted ones apart.
+    decision = experimenter.before_attempt(step, finished + 1, begun - finished)
     while True:
         if decision is Decision.STOP:
             raise _Stop(SessionEnd.STOPPED)
@@ -521,7 +529,7 @@ def _run_attempt_step(
             store.record_step_done(code, step.key, {"attempt_id": attempt_id, "outcome": result.outcome})
             return
         if decision is Decision.RETRY:
-            decision = experimenter.before_attempt(step, begun + 1)
+            decision = experimenter.before_attempt(step, finished + 1, begun - finished)
 
 
 def _attempt(

@@ -1351,6 +1351,10 @@ class StudyStore:
                 "SELECT coalesce(outcome, 'open'), count(*) FROM attempts WHERE code = ? GROUP BY 1", (code,)
             ).fetchall()
         )
+        running = self.running(code)
+        # An attempt left open while nobody runs the participant was cut off (a kill, a power cut): counted
+        # as interrupted now, before the next run marks it so.
+        cut_off = counts.get("open", 0) if running is None else 0
         return Progress(
             code=code,
             steps_done=sum(1 for k in keys if k in done),
@@ -1358,8 +1362,8 @@ class StudyStore:
             current_step=next((k for k in keys if k not in done), None),
             attempts=sum(counts.values()),
             failures=counts.get("failure", 0),
-            interrupted=counts.get("interrupted", 0),
-            running=self.running(code),
+            interrupted=counts.get("interrupted", 0) + cut_off,
+            running=running,
         )
 
 

@@ -44,14 +44,27 @@ class TerminalIO:
         self.stdout.flush()
 
     def ask(self, prompt: str) -> str:
-        """Show ``prompt`` and return the next line without its line ending; end of input -> ``UserError``."""
-        self.stdout.write(prompt)
-        self.stdout.flush()
-        line = self.stdin.readline()
-        if line == "":
+        """Show ``prompt`` and return the next line without its line ending.
+
+        The end of a pipe's input is a ``UserError`` (the session ends, resumable). On a terminal, Ctrl-D
+        on an empty line only re-asks: a stray key must not end a participant's session.
+        """
+        while True:
+            self.stdout.write(prompt)
+            self.stdout.flush()
+            line = self.stdin.readline()
+            if line != "":
+                return line.rstrip("\r\n")
             self.stdout.write("\n")
-            raise UserError(INPUT_ENDED)
-        return line.rstrip("\r\n")
+            if not self._is_terminal():
+                raise UserError(INPUT_ENDED)
+            self.say("  (Ctrl-D ignored: please type an answer; q at the experimenter's prompt stops the session)")
+
+    def _is_terminal(self) -> bool:
+        try:
+            return bool(self.stdin.isatty())
+        except (AttributeError, ValueError):
+            return False
 
 
 @dataclass(frozen=True)
@@ -165,6 +178,11 @@ class PreferenceAnswer:
     comment: str
 
 
+# The answers that mean "no preference" (the protocol's "none" option). "0" and "-" are not among them: a
+# slip of the finger must be re-asked, not stored as a preference.
+NONE_ANSWERS: tuple[str, ...] = ("none", "no preference")
+
+
 def _parse_choice(raw: str, labels: Sequence[str]) -> str | None:
     text = raw.strip().upper()
     if text.startswith("TREATMENT "):
@@ -172,7 +190,7 @@ def _parse_choice(raw: str, labels: Sequence[str]) -> str | None:
     for k, label in enumerate(labels, start=1):
         if text in (label.upper(), str(k)):
             return label
-    if text in ("NONE", "NO PREFERENCE", "0", "-"):
+    if text.lower() in NONE_ANSWERS:
         return "none"
     return None
 
@@ -190,7 +208,7 @@ def ask_preference(io: TerminalIO, question: str, labels: Sequence[str], comment
             choice = _parse_choice(io.ask("  your choice: "), labels)
             if choice is not None:
                 break
-            io.say(f"  please type {options}, or none")
+            io.say(f"  please type {options}, or {' / '.join(NONE_ANSWERS)} for no preference")
         comment = io.ask(f"  {comment_prompt or 'Any comment? (optional; press Enter to skip)'}: ").strip()
         comment = "".join(ch for ch in comment if ch.isprintable())[:MAX_COMMENT]
         shown = "no preference" if choice == "none" else f"Treatment {choice}"

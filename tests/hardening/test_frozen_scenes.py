@@ -34,7 +34,7 @@ def test_a_scene_edited_while_the_real_command_waits_at_a_prompt_is_not_used(stu
     cli.wait_for("Practice 1 of 1, attempt 1")
     (data / "scenes" / "grasp_one.toml").write_text(EDITED)  # the task's scene, read later by the old code
     cli.send("")
-    cli.wait_for("attempt 1: Enter/s")  # the task's first attempt: its scene is the frozen one
+    cli.wait_for("attempt 1 of 2: Enter/s")  # the task's first attempt: its scene is the frozen one
     cli.send("s")
     cli.wait_for("question 1 of 2")
     cli.send("q")  # not an answer: stop here

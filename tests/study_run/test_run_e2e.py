@@ -40,7 +40,7 @@ def test_whole_participant_through_the_real_command_and_the_lock(tmp_path):
     assert len(lines) == 1 and "P01 is being run by another process" in lines[0], second.output
     cli.send("what", "n", "chair moved closer", "")  # junk is re-asked, the note is stored
     for position in range(3):
-        cli.wait_for("attempt 1: Enter/s", count=position + 2)
+        cli.wait_for("attempt 1 of 2: Enter/s", count=position + 2)
         cli.send("s")
         cli.wait_for("question 1 of 2", count=position + 1)
         cli.send("8", ANSWERS[position][0], ANSWERS[position][1], "y")
@@ -131,7 +131,7 @@ def test_sigkill_and_ctrl_c_mid_attempt_mid_questionnaire_and_between_steps_then
     # 2. resumed: the cut-off attempt is kept as interrupted and repeated; Ctrl-C in the repeat (paced, so
     # that the signal surely lands while the attempt runs)
     cli = Cli(*run_args(db), "--pace", "realtime")
-    cli.wait_for("Practice 1 of 1, attempt 2")
+    cli.wait_for("Practice 1 of 1, attempt 1 of 2, 1 interrupted")
     assert "1 attempt(s) cut off last time are kept as interrupted" in cli.output
     cli.send("")
     wait_until(lambda: db_rows(db, begun)[0][0] > 0, cli)
@@ -142,10 +142,10 @@ def test_sigkill_and_ctrl_c_mid_attempt_mid_questionnaire_and_between_steps_then
     assert "Traceback" not in cli.output
     # 3. resumed again; killed after one answer
     cli = Cli(*run_args(db))
-    cli.wait_for("Practice 1 of 1, attempt 3")
+    cli.wait_for("Practice 1 of 1, attempt 1 of 2, 2 interrupted")
     assert "cut off last time" not in cli.output  # Ctrl-C finished its attempt as interrupted itself
     cli.send("")
-    cli.wait_for("attempt 1: Enter/s")
+    cli.wait_for("attempt 1 of 2: Enter/s")
     cli.send("s")
     cli.wait_for("question 1 of 2")
     cli.send(ANSWERS[0][0])
@@ -162,7 +162,7 @@ def test_sigkill_and_ctrl_c_mid_attempt_mid_questionnaire_and_between_steps_then
     # 5. resumed at the next treatment's attempt: finish the session
     cli = Cli(*run_args(db))
     for position in (1, 2):
-        cli.wait_for("attempt 1: Enter/s", count=position)
+        cli.wait_for("attempt 1 of 2: Enter/s", count=position)
         cli.send("s")
         cli.wait_for("question 1 of 2", count=position)
         cli.send(*ANSWERS[position], "y")
