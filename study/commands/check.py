@@ -42,6 +42,25 @@ class CheckResult:
     detail: str
 
 
+def guarded(device: str, run: Callable[[], CheckResult]) -> CheckResult:
+    """``run()``'s verdict, or a FAIL naming the error in one line: a device that fails in an unforeseen way
+    (Kortex's KServerException or KClientException, an RPC that timed out, a driver error) must not hide the
+    other devices' checks behind a traceback."""
+    try:
+        return run()
+    except UserError as exc:
+        return CheckResult(device, False, str(exc))
+    except TimeoutError as exc:
+        return CheckResult(device, False, f"no answer in time (RPC time-out{': ' + _flat(exc) if str(exc) else ''}); "
+                                          "check the cable and the device's power")
+    except Exception as exc:  # the vendor APIs raise their own types; each is one line here
+        return CheckResult(device, False, f"{type(exc).__name__}: {_flat(exc)}")
+
+
+def _flat(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:300] or type(exc).__name__
+
+
 def _choice(value: str, choices: tuple[str, ...], option: str) -> str:
     if value not in choices:
         raise UserError(f"{option}: expected one of {', '.join(choices)}, got {value!r}")
@@ -223,15 +242,15 @@ def check(
         raise UserError("--seconds, --width, --height and --fps must be positive")
     results: list[CheckResult] = []
     if world == "kinova":
-        results.append(check_kinova({"kinova_ip": kinova_ip, "kinova_username": kinova_username,
-                                     "kinova_password": kinova_password}, move=move))
+        arm = {"kinova_ip": kinova_ip, "kinova_username": kinova_username, "kinova_password": kinova_password}
+        results.append(guarded("kinova", lambda: check_kinova(arm, move=move)))
     if camera == "realsense":
         from study.worlds.realsense import RealSenseConfig
 
-        results.append(check_realsense(RealSenseConfig(width=width, height=height, fps=fps, serial=camera_serial),
-                                       seconds=seconds))
+        config = RealSenseConfig(width=width, height=height, fps=fps, serial=camera_serial)
+        results.append(guarded("realsense", lambda: check_realsense(config, seconds=seconds)))
     if input_device == "joystick":
-        results.append(check_joystick(JOYSTICK_FACTORY(joystick_index), seconds=seconds))
+        results.append(guarded("joystick", lambda: check_joystick(JOYSTICK_FACTORY(joystick_index), seconds=seconds)))
     if not results:
         raise UserError("nothing to check: every device is 'none'")
     typer.echo("")

@@ -148,6 +148,10 @@ class ArmFeedback:
     arm_state: str
 
 
+# The events that end a run of an action (Kortex Base.ActionEvent).
+_ACTION_ENDS = ("ACTION_END", "ACTION_ABORT", "ACTION_PREPROCESS_ABORT")
+
+
 def _one_line(exc: BaseException) -> str:
     """A vendor exception's text on one line (some span several)."""
     return " ".join(str(exc).split()) or type(exc).__name__
@@ -180,6 +184,10 @@ class KinovaArm:
         self._action_done = threading.Event()
         self._action_event: str | None = None
         self._action_detail = ""
+        # The action we started: its handle identifier, and how many ends of earlier runs are still owed.
+        self._action_lock = threading.Lock()
+        self._action_handle: int | None = None
+        self._action_stale = 0
         self._handles: dict[str, Any] = {}
 
     # -- connection -------------------------------------------------------------------------------------
@@ -323,15 +331,45 @@ class KinovaArm:
 
     # -- named actions ----------------------------------------------------------------------------------
     def _on_action(self, notification: Any) -> None:
+        """The arm's action notifications, on the router's thread, in the order the arm sent them.
+
+        Only the action we started counts: a notification for another handle is ignored, and so is the
+        end of an earlier run of the same action (a Home stopped, then started again: its late ACTION_ABORT
+        must not end the new run). Each run ends with exactly one of ACTION_END, ACTION_ABORT or
+        ACTION_PREPROCESS_ABORT (its preprocessing failed); the runs' ends arrive in the order of the runs, so
+        the ends still owed to earlier runs are skipped first. ACTION_POSTPROCESS_ABORT, after the run's end,
+        turns the latest run's result into an abort.
+        """
         b = self.api.Base_pb2
-        if notification.action_event in (b.ACTION_END, b.ACTION_ABORT):
-            self._action_event = b.ActionEvent.Name(notification.action_event)
-            detail = int(getattr(notification, "abort_details", 0))
-            try:
-                self._action_detail = self.api.Errors_pb2.SubErrorCodes.Name(detail) if detail else ""
-            except ValueError:
-                self._action_detail = f"sub-error {detail}"
-            self._action_done.set()
+        try:
+            event = b.ActionEvent.Name(notification.action_event)
+        except ValueError:
+            return
+        detail = int(notification.abort_details)
+        with self._action_lock:
+            if self._action_handle is None or notification.handle.identifier != self._action_handle:
+                return
+            if event == "ACTION_POSTPROCESS_ABORT":
+                if self._action_stale == 0:
+                    self._finish_action(event, detail)
+                return
+            if event not in _ACTION_ENDS:
+                return
+            if self._action_stale > 0:
+                self._action_stale -= 1
+                return
+            if not self._action_done.is_set():
+                self._finish_action(event, detail)
+
+    def _finish_action(self, event: str, detail: int) -> None:
+        self._action_event = "ACTION_END" if event == "ACTION_END" else "ACTION_ABORT"
+        try:
+            self._action_detail = self.api.Errors_pb2.SubErrorCodes.Name(detail) if detail else ""
+        except ValueError:
+            self._action_detail = f"sub-error {detail}"
+        if event != self._action_event:
+            self._action_detail = f"{event}{': ' + self._action_detail if self._action_detail else ''}"
+        self._action_done.set()
 
     def start_action(self, name: str) -> None:
         """Start the arm's saved joint-angle action ``name`` (e.g. "Home"); ``action_result`` tells its end."""
@@ -343,10 +381,23 @@ class KinovaArm:
                 self._handles.setdefault(action.name, action.handle)
             if name not in self._handles:
                 raise UserError(f"the arm has no saved action {name!r} (found: {', '.join(sorted(self._handles))})")
-        self._action_done.clear()
-        self._action_event = None
-        with self._lock:
-            self.base.ExecuteActionFromReference(self._handles[name])
+        handle = self._handles[name]
+        with self._action_lock:
+            if self._action_handle == handle.identifier and not self._action_done.is_set():
+                self._action_stale += 1  # the earlier run's end is still on its way
+            elif self._action_handle != handle.identifier:
+                self._action_stale = 0
+            self._action_handle = handle.identifier
+            self._action_done.clear()
+            self._action_event = None
+            self._action_detail = ""
+        try:
+            with self._lock:
+                self.base.ExecuteActionFromReference(handle)
+        except BaseException:
+            with self._action_lock:
+                self._action_handle = None  # refused: no run of ours will end
+            raise
 
     def action_result(self) -> str | None:
         """How the last started action ended ("ACTION_END" or "ACTION_ABORT"), or None while it runs."""
@@ -690,6 +741,8 @@ class KinovaWorld(World):
         Returns the largest displacement measured from cyclic feedback (metres), for ``check --move``.
         """
         self._check_open()
+        # Twists are taken in single-level servoing only; the arm may have been left in another mode.
+        self.arm.set_single_level_servoing()
         self._feedback = self.arm.feedback()
         start = self._feedback.base_T_tool[:3, 3].copy()
         self._reference_rotation = self._feedback.base_T_tool[:3, :3].copy()

@@ -8,6 +8,7 @@ devices are module state).
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -23,7 +24,8 @@ def _purge() -> None:
 
 
 class FakeClock:
-    """A wall clock for tests: ``sleep`` advances it instantly (seconds)."""
+    """A wall clock for tests: ``sleep`` advances it at once (seconds), after a real millisecond that lets the
+    fake router's thread deliver the arm's notifications, as real time would."""
 
     def __init__(self, start: float = 1000.0) -> None:
         self.t = start
@@ -34,6 +36,7 @@ class FakeClock:
 
     def sleep(self, dt: float) -> None:
         self.sleeps.append(dt)
+        time.sleep(0.001)
         self.t += max(0.0, dt)
 
 

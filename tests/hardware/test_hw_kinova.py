@@ -210,6 +210,7 @@ def test_a_home_aborted_mid_attempt_ends_homing_and_is_noted(make_world, robot):
     world.step(WorldCommand(velocity=np.array([0.0, 0.05, 0.0])))
     assert world.step(WorldCommand(go_home=True)).homing
     robot.inject_fault()
+    robot.wait_notifications()  # the ABORT reaches us before the next tick
     obs = world.step(WorldCommand())
     assert not obs.homing
     assert any("Home aborted" in text for _, text in world.events)

@@ -5,12 +5,14 @@ production code sent, in order, as ``(time_s, method, payload_dict)``. The arm's
 Denavit-Hartenberg table from Kinova's user guide (independent of the URDF chain in ``study/worlds/gen3.py``).
 Twists in the base frame move the tool point by damped least squares on the geometric Jacobian; a saved action
 moves the joints at ``action_speed_deg_s`` and ends with ACTION_END; ``Stop`` or a twist during an action aborts
-it with ACTION_ABORT. Faults (``inject_fault``) make motion requests fail until ``ClearFaults``.
+it with ACTION_ABORT. Notifications reach the subscribers on another thread after ``notification_delay_s``, as
+the real router delivers them. Faults (``inject_fault``) make motion requests fail until ``ClearFaults``.
 """
 
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -112,6 +114,9 @@ class FakeGen3:
         self._lock = threading.RLock()
         self._pending: list[Any] = []
         self._next_id = 100
+        self.notification_delay_s = 0.005
+        self._outbox: queue.Queue[tuple[float, Any]] = queue.Queue()
+        self._courier: threading.Thread | None = None
 
     # -- bookkeeping --------------------------------------------------------------------------------------
     def record(self, method: str, payload: dict[str, Any] | None = None) -> None:
@@ -207,13 +212,32 @@ class FakeGen3:
         self._pending.append(n)
 
     def flush_notifications(self) -> None:
-        # Delivered outside the robot's lock, after the request that caused them, as the router's thread would.
+        """Hand the notifications raised so far to the router's thread: like the real API, they reach the
+        subscribers on another thread, in order, ``notification_delay_s`` (real seconds) after the request that
+        caused them, so a caller may already have sent its next request when they arrive."""
         with self._lock:
             pending, self._pending = self._pending, []
-            callbacks = list(self.subscribers.values())
+            if pending and self._courier is None:
+                self._courier = threading.Thread(target=self._deliver, name=f"fake-router-{self.ip}", daemon=True)
+                self._courier.start()
         for n in pending:
+            self._outbox.put((time.monotonic() + self.notification_delay_s, n))
+
+    def _deliver(self) -> None:
+        while True:
+            due, n = self._outbox.get()
+            time.sleep(max(0.0, due - time.monotonic()))
+            with self._lock:
+                callbacks = list(self.subscribers.values())
             for cb in callbacks:
                 cb(n)
+            self._outbox.task_done()
+
+    def wait_notifications(self, timeout_s: float = 5.0) -> None:
+        """Block until every notification handed over so far was delivered (tests)."""
+        deadline = time.monotonic() + timeout_s
+        while self._outbox.unfinished_tasks and time.monotonic() < deadline:
+            time.sleep(0.001)
 
     def new_id(self) -> int:
         self._next_id += 1

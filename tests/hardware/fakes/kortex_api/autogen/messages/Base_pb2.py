@@ -10,9 +10,12 @@ from kortex_api.autogen.messages.Common_pb2 import (  # noqa: F401 - generated c
     NotificationOptions,
 )
 
+# As published in Kinova's Kortex API reference (enums/Base/ActionEvent).
 ActionEvent = EnumType("ActionEvent", {
     "UNSPECIFIED_ACTION_EVENT": 0, "ACTION_END": 1, "ACTION_ABORT": 2, "ACTION_PAUSE": 3, "ACTION_START": 4,
     "ACTION_PREPROCESS_START": 5, "ACTION_PREPROCESS_ABORT": 6, "ACTION_PREPROCESS_END": 7,
+    "ACTION_POSTPROCESS_START": 8, "ACTION_POSTPROCESS_ABORT": 9, "ACTION_POSTPROCESS_END": 10,
+    "ACTION_FEEDBACK": 11,
 })
 export_enum(globals(), ActionEvent)
 ActionType = EnumType("ActionType", {"UNSPECIFIED_ACTION": 0, "SEND_TWIST_COMMAND": 1, "REACH_POSE": 6,

@@ -7,10 +7,11 @@ class CartesianTransform(Message):
     FIELDS = frozen({"x": float, "y": float, "z": float, "theta_x": float, "theta_y": float, "theta_z": float})
 
 
-class CartesianTranslation(Message):
+class Position(Message):
+    """ControlConfig.Position (metres), the type of the tool's mass centre in Kinova's API."""
+
     FIELDS = frozen({"x": float, "y": float, "z": float})
 
 
 class ToolConfiguration(Message):
-    FIELDS = frozen({"tool_transform": CartesianTransform, "tool_mass": float,
-                     "tool_mass_center": CartesianTranslation})
+    FIELDS = frozen({"tool_transform": CartesianTransform, "tool_mass": float, "tool_mass_center": Position})

@@ -3,8 +3,7 @@
 from kortex_api._fake_messages import EnumType, export_enum
 
 ErrorCodes = EnumType("ErrorCodes", {
-    "ERROR_NONE": 0, "ERROR_PROTOCOL_SERVER": 1, "ERROR_PROTOCOL_CLIENT": 2, "ERROR_DEVICE": 3, "ERROR_TIMEOUT": 4,
-    "ERROR_INTERNAL": 5,
+    "ERROR_NONE": 0, "ERROR_PROTOCOL_SERVER": 1, "ERROR_PROTOCOL_CLIENT": 2, "ERROR_DEVICE": 3, "ERROR_INTERNAL": 4,
 })
 export_enum(globals(), ErrorCodes)
 SubErrorCodes = EnumType("SubErrorCodes", {
