@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from study.errors import UserError, environment_error
+from study.signals import process_alive
 
 MANIFEST = ".vosa-study-files.json"
 _MARK = ".vosa-study-building"  # inside a temporary folder: proof that it is ours to delete
@@ -50,16 +51,6 @@ def _read_manifest(folder: Path) -> dict | None:
     return data
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _siblings(path: Path, kind: str) -> list[tuple[Path, int]]:
     """Temporary folders of ``path`` (kind "tmp" or "old") left by processes that are gone."""
     out = []
@@ -68,7 +59,7 @@ def _siblings(path: Path, kind: str) -> list[tuple[Path, int]]:
         for entry in path.parent.iterdir():
             if entry.name.startswith(prefix) and entry.name[len(prefix):].isdigit():
                 pid = int(entry.name[len(prefix):])
-                if pid != os.getpid() and not _pid_alive(pid):
+                if pid != os.getpid() and not process_alive(pid):
                     out.append((entry, pid))
     return out
 

@@ -33,6 +33,17 @@ def orphaned() -> bool:
     return _parent_pid is not None and os.getppid() != _parent_pid
 
 
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (a temporary file named after a pid that is gone was left by a kill)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # it exists, as another user's
+    return True
+
+
 def terminate_as_interrupt() -> None:
     """From now on SIGTERM raises KeyboardInterrupt in the main thread (call it from the main thread)."""
     signal.signal(signal.SIGTERM, _interrupt)

@@ -54,8 +54,9 @@ from pathlib import Path
 from typing import Any
 
 from study.design import ROMAN, allocate
-from study.errors import UserError
+from study.errors import UserError, environment_error
 from study.protocol import Protocol, ProtocolFile, diff_keys, load_protocol, parse_protocol, sha256_hex
+from study.signals import process_alive
 
 SCHEMA_VERSION = 1
 BUSY_TIMEOUT_MS = 10_000
@@ -692,7 +693,11 @@ class StudyStore:
         db_path = Path(db_path)
         if db_path.exists():
             raise UserError(f"{_show(db_path)} already exists: open it, or pass another --db PATH")
-        db_path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            db_path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise environment_error(exc, _show(db_path.parent)) from None
+        _remove_stale_builds(db_path)
         tmp = db_path.with_name(f".{db_path.name}.{os.getpid()}.tmp")
         contents: list[str | None] = []
         for f in protocol.files:
@@ -1514,6 +1519,18 @@ def _open_checked(db_path: Path) -> sqlite3.Connection:
             raise _refusal(shown, exc) from None
         raise
     return conn
+
+
+def _remove_stale_builds(db_path: Path) -> None:
+    """Delete what a killed ``init`` left beside ``db_path``: its half-built ``.<name>.<pid>.tmp`` file (and its
+    -wal / -shm) when process <pid> is gone. Never the database itself: only that exact temporary name."""
+    pattern = re.compile(rf"\.{re.escape(db_path.name)}\.(\d+)\.tmp(-wal|-shm|-journal)?")
+    with contextlib.suppress(OSError):
+        for entry in db_path.parent.iterdir():
+            match = pattern.fullmatch(entry.name)
+            if match and int(match.group(1)) != os.getpid() and not process_alive(int(match.group(1))):
+                with contextlib.suppress(OSError):
+                    entry.unlink()
 
 
 def _remove_unused(companions: list[Path]) -> None:

@@ -95,6 +95,8 @@ def test_read_only_media_is_one_line(run_cli, template_db, tiny_disk, proto_dir)
     code, out, err = run_cli("enroll", "P90", "--db", str(db))
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in out + err, err
     assert "read-only" in err or "cannot be opened" in err, err
+    code, out, err = run_cli("export", str(tiny_disk / "out"), "--db", str(template_db))
+    assert code == 2 and err.count("\n") == 1 and "read-only" in err and "Traceback" not in out + err, err
 
 
 def test_a_protocol_nested_5000_deep_is_one_line(run_cli, proto_dir, tmp_path):

@@ -129,3 +129,15 @@ def test_an_earlier_output_is_replaced_file_by_its_manifest_and_nested_outputs_a
     written = publish(claim(tmp_path / "res", "analysis", "--out"), build(["a.md"]))
     assert [p.name for p in written] == ["a.md"]
     assert sorted(_tree(tmp_path / "res")) == [MANIFEST, "a.md", f"export/{MANIFEST}", "export/codebook.csv"]
+
+
+def test_init_cleans_what_a_killed_init_left_and_nothing_else(run_cli, proto_dir, tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    data = tmp_path / "data"
+    data.mkdir()
+    left = [data / f".vosapaper.db.{int(dead.stdout)}.tmp", data / f".vosapaper.db.{int(dead.stdout)}.tmp-wal"]
+    for path in left:
+        path.write_bytes(b"half-built")
+    (data / "notes.tmp").write_text("mine")
+    assert run_cli("init", "protocols/paper.toml")[0] == 0
+    assert sorted(p.name for p in data.iterdir()) == ["notes.tmp", "vosapaper.db"]
