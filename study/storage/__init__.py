@@ -1,4 +1,8 @@
-"""The study database (SPEC 3.6): one SQLite file per study, every confirmed thing committed when it happens.
+"""The study database: one SQLite file per study, every confirmed thing committed when it happens.
+
+The package: ``schema`` (tables and migrations), ``gate`` (connections and the one gate every command opens a
+database through), ``records`` (what the store returns; code and demographics checks), ``trajectory`` (the
+background writer of samples), ``store`` (``StudyStore``).
 
 ``StudyStore`` is the only writer of study data. Durability: WAL journal, ``synchronous=FULL``, foreign keys on,
 a busy timeout, and every event, answer, step and attempt outcome in its own transaction, so a crash, a Ctrl-C

@@ -1,7 +1,7 @@
 """Connections to the study database and the one gate every command opens it through.
 
-``_open_checked`` refuses, before anything is written, a file that is missing, not SQLite, damaged
-(``quick_check``), of another schema or not ours; ``_transaction`` turns SQLite's failures (disk full,
+``open_checked`` refuses, before anything is written, a file that is missing, not SQLite, damaged
+(``quick_check``), of another schema or not ours; ``transaction`` turns SQLite's failures (disk full,
 read-only, busy) into one line (``StorageError``) naming the file."""
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from pathlib import Path
 from study.errors import UserError
 from study.signals import process_alive
 from study.storage.schema import (
-    _EXPECTED_COLUMNS,
+    EXPECTED_COLUMNS,
     SCHEMA_VERSION,
-    _migrate,
+    migrate,
 )
-from study.storage.values import _show
+from study.storage.values import display_path
 
 BUSY_TIMEOUT_MS = 10_000
 
@@ -34,7 +34,7 @@ class StorageError(UserError):
     file, the cause and what to do; what was confirmed before stays stored."""
 
 
-def _connect(path: Path, check_same_thread: bool = True) -> sqlite3.Connection:
+def connect(path: Path, check_same_thread: bool = True) -> sqlite3.Connection:
     """A connection in autocommit mode (transactions are explicit) with the durability pragmas set."""
     conn = sqlite3.connect(
         str(path), timeout=BUSY_TIMEOUT_MS / 1000, isolation_level=None, check_same_thread=check_same_thread
@@ -46,12 +46,12 @@ def _connect(path: Path, check_same_thread: bool = True) -> sqlite3.Connection:
 
 
 @contextlib.contextmanager
-def _transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
+def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
     """BEGIN IMMEDIATE ... COMMIT: the write lock is taken up front, so a busy database waits, never deadlocks."""
     try:
         conn.execute("BEGIN IMMEDIATE")
     except sqlite3.Error as exc:
-        raise _refusal(_db_name(conn), exc) from None
+        raise refusal(_db_name(conn), exc) from None
     try:
         yield conn
         conn.execute("COMMIT")
@@ -63,7 +63,7 @@ def _transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
         # A full disk or a read-only file shows at the write or at COMMIT; the transaction is undone whole.
         with contextlib.suppress(sqlite3.Error):
             conn.execute("ROLLBACK")
-        raise _refusal(_db_name(conn), exc) from None
+        raise refusal(_db_name(conn), exc) from None
     except BaseException:
         with contextlib.suppress(sqlite3.Error):
             conn.execute("ROLLBACK")
@@ -73,7 +73,7 @@ def _transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
 _RESTORE = "restore the latest backup (made with `vosa-study backup DEST`) and keep this file for inspection"
 
 
-def _refusal(shown: str, exc: sqlite3.Error) -> StorageError:
+def refusal(shown: str, exc: sqlite3.Error) -> StorageError:
     """One line for an SQLite error on the study database: the file, the cause, what to do."""
     text = str(exc)
     low = text.lower()
@@ -107,12 +107,12 @@ def _db_name(conn: sqlite3.Connection) -> str:
     """The connection's main database file, as shown to the user (for error lines)."""
     try:
         row = conn.execute("PRAGMA database_list").fetchone()
-        return _show(Path(row[2])) if row and row[2] else "the study database"
+        return display_path(Path(row[2])) if row and row[2] else "the study database"
     except sqlite3.Error:
         return "the study database"
 
 
-def _open_checked(db_path: Path) -> sqlite3.Connection:
+def open_checked(db_path: Path) -> sqlite3.Connection:
     """The one gate every command opens a study database through.
 
     Checks, before anything is written: the file exists and is readable, starts with SQLite's header, passes
@@ -120,7 +120,7 @@ def _open_checked(db_path: Path) -> sqlite3.Connection:
     every table and column of our schema plus the study's metadata. Anything else is refused with one line
     (UserError) naming the file, the cause and what to do.
     """
-    shown = _show(db_path)
+    shown = display_path(db_path)
     try:
         if not db_path.exists():
             raise UserError(
@@ -142,7 +142,7 @@ def _open_checked(db_path: Path) -> sqlite3.Connection:
     companions = [Path(f"{db_path}{suffix}") for suffix in ("-wal", "-shm")]
     made = [p for p in companions if not p.exists()]
     try:
-        conn = _connect(db_path)
+        conn = connect(db_path)
         problems = [r[0] for r in conn.execute("PRAGMA quick_check(3)")]
         if problems != ["ok"]:
             found = " ".join(" ".join(problems).replace("*** in database main ***", "").split())
@@ -159,8 +159,8 @@ def _open_checked(db_path: Path) -> sqlite3.Connection:
         if not {"meta", "protocol_files", "participants"} <= tables:
             raise UserError(f"{shown} is not a vosa-study database (tables missing: schema version {version})")
         if version < SCHEMA_VERSION:
-            _migrate(conn, version)
-        for table, columns in _EXPECTED_COLUMNS.items():
+            migrate(conn, version)
+        for table, columns in EXPECTED_COLUMNS.items():
             have = tuple(r[1] for r in conn.execute(f"PRAGMA table_info({table})"))
             if have != columns:
                 what = "is missing" if not have else "has other columns than expected"
@@ -175,12 +175,12 @@ def _open_checked(db_path: Path) -> sqlite3.Connection:
             conn.close()
         _remove_unused(made)
         if isinstance(exc, sqlite3.Error):
-            raise _refusal(shown, exc) from None
+            raise refusal(shown, exc) from None
         raise
     return conn
 
 
-def _remove_stale_builds(db_path: Path) -> None:
+def remove_stale_builds(db_path: Path) -> None:
     """Delete what a killed ``init`` left beside ``db_path``: its half-built ``.<name>.<pid>.tmp`` file (and its
     -wal / -shm) when process <pid> is gone. Never the database itself: only that exact temporary name."""
     pattern = re.compile(rf"\.{re.escape(db_path.name)}\.(\d+)\.tmp(-wal|-shm|-journal)?")

@@ -89,7 +89,7 @@ MIGRATIONS: tuple[str, ...] = (_SCHEMA_V1,)
 assert len(MIGRATIONS) == SCHEMA_VERSION
 
 
-def _migrate(conn: sqlite3.Connection, version: int) -> None:
+def migrate(conn: sqlite3.Connection, version: int) -> None:
     """Apply MIGRATIONS[version:], each with its user_version bump in one transaction."""
     for v in range(version, SCHEMA_VERSION):
         conn.execute("BEGIN IMMEDIATE")
@@ -122,4 +122,4 @@ def _expected_columns() -> dict[str, tuple[str, ...]]:
         conn.close()
 
 
-_EXPECTED_COLUMNS = _expected_columns()
+EXPECTED_COLUMNS = _expected_columns()

@@ -17,11 +17,11 @@ from study.design import ROMAN, allocate
 from study.errors import UserError, environment_error
 from study.protocol import Protocol, ProtocolFile, diff_keys, load_protocol, parse_protocol, sha256_hex
 from study.storage.gate import (
-    _connect,
-    _open_checked,
-    _refusal,
-    _remove_stale_builds,
-    _transaction,
+    connect,
+    open_checked,
+    refusal,
+    remove_stale_builds,
+    transaction,
 )
 from study.storage.records import (
     DEMOGRAPHIC_KEYS,
@@ -39,14 +39,14 @@ from study.storage.records import (
     validate_demographics,
 )
 from study.storage.schema import (
-    _migrate,
+    migrate,
 )
 from study.storage.trajectory import (
-    _INSERT_INTENTS,
+    INSERT_INTENTS,
     TrajectoryWriter,
-    _intents_row,
+    intents_row,
 )
-from study.storage.values import _json, _now, _plain, _show
+from study.storage.values import display_path, now_iso, plain, to_json
 
 DATA_DIR = Path("data")
 
@@ -99,12 +99,12 @@ class StudyStore:
         """
         db_path = Path(db_path)
         if db_path.exists():
-            raise UserError(f"{_show(db_path)} already exists: open it, or pass another --db PATH")
+            raise UserError(f"{display_path(db_path)} already exists: open it, or pass another --db PATH")
         try:
             db_path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise environment_error(exc, _show(db_path.parent)) from None
-        _remove_stale_builds(db_path)
+            raise environment_error(exc, display_path(db_path.parent)) from None
+        remove_stale_builds(db_path)
         tmp = db_path.with_name(f".{db_path.name}.{os.getpid()}.tmp")
         contents: list[str | None] = []
         for f in protocol.files:
@@ -113,20 +113,20 @@ class StudyStore:
                 continue
             data = (f.text if f.text is not None else protocol.text).encode("utf-8")
             if sha256_hex(data) != f.sha256:
-                raise UserError(f"{_show(f.path)} changed while the study was being created; run init again")
+                raise UserError(f"{display_path(f.path)} changed while the study was being created; run init again")
             contents.append(data.decode("utf-8"))
         try:
-            conn = _connect(tmp)
+            conn = connect(tmp)
             try:
                 conn.execute("PRAGMA journal_mode = WAL")
-                _migrate(conn, 0)
-                with _transaction(conn):
+                migrate(conn, 0)
+                with transaction(conn):
                     meta = {
                         "study_id": protocol.study_id,
                         "protocol_hash": protocol.hash,
                         "protocol_path": str(protocol.path),
-                        "protocol_path_relative": _show(protocol.path),
-                        "created_at": _now(),
+                        "protocol_path_relative": display_path(protocol.path),
+                        "created_at": now_iso(),
                         "created_by": _version(),
                     }
                     conn.executemany("INSERT INTO meta VALUES (?, ?)", meta.items())
@@ -139,14 +139,14 @@ class StudyStore:
                     )
                     conn.execute(
                         "INSERT INTO events (code, at, kind, payload) VALUES (NULL, ?, 'study_created', ?)",
-                        (_now(), _json({"protocol": str(protocol.path), "hash": protocol.hash})),
+                        (now_iso(), to_json({"protocol": str(protocol.path), "hash": protocol.hash})),
                     )
             finally:
                 conn.close()
             try:
                 os.link(tmp, db_path)
             except FileExistsError:
-                raise UserError(f"{_show(db_path)} already exists: open it, or pass another --db PATH") from None
+                raise UserError(f"{display_path(db_path)} already exists: open it, or pass another --db PATH") from None
         finally:
             for suffix in ("", "-wal", "-shm"):
                 with contextlib.suppress(FileNotFoundError):
@@ -165,7 +165,7 @@ class StudyStore:
         nothing on disk but the database is read and ``protocol`` is the stored copy.
         """
         db_path = Path(db_path)
-        conn = _open_checked(db_path)
+        conn = open_checked(db_path)
         try:
             stored = _stored_protocol(conn, db_path)
             store = cls(db_path, conn, stored)
@@ -187,7 +187,8 @@ class StudyStore:
                 path = Path(relative)
         if not path.is_file():
             raise UserError(
-                f"the protocol file {_show(path)} of {_show(self.path)} is missing: restore it, or pass --protocol PATH"
+                f"the protocol file {display_path(path)} of {display_path(self.path)} is missing: restore it, "
+                "or pass --protocol PATH"
             )
         current = load_protocol(path)
         changes = self.protocol_changes(current)
@@ -196,7 +197,7 @@ class StudyStore:
         if current.study_id != self.protocol.study_id or self._count_participants():
             n = self._count_participants()
             raise UserError(
-                f"{'; '.join(changes)}; {_show(self.path)} has {n} enrolled participant{'s' if n != 1 else ''} "
+                f"{'; '.join(changes)}; {display_path(self.path)} has {n} enrolled participant{'s' if n != 1 else ''} "
                 "and its protocol is frozen: restore the file, or start a new study with a new study_id"
             )
         self._replace_protocol(current)
@@ -225,7 +226,7 @@ class StudyStore:
             key = (role, rel if role != "protocol" else "")
             old_keys.add(key)
             new = by_rel.get(key)
-            shown = _show(current.path) if role == "protocol" else _show(current.path.parent / rel)
+            shown = display_path(current.path) if role == "protocol" else display_path(current.path.parent / rel)
             if new is None:
                 changes.append(f"the protocol no longer names {rel}")
             elif new.sha256 != sha:
@@ -247,7 +248,7 @@ class StudyStore:
 
     def _replace_protocol(self, protocol: Protocol) -> None:
         old_hash = self.protocol.hash
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             c.execute("DELETE FROM protocol_files")
             for i, f in enumerate(protocol.files):
                 content = None
@@ -260,10 +261,11 @@ class StudyStore:
                 )
             c.execute("UPDATE meta SET value = ? WHERE key = 'protocol_hash'", (protocol.hash,))
             c.execute("UPDATE meta SET value = ? WHERE key = 'protocol_path'", (str(protocol.path),))
-            c.execute("UPDATE meta SET value = ? WHERE key = 'protocol_path_relative'", (_show(protocol.path),))
+            c.execute("UPDATE meta SET value = ? WHERE key = 'protocol_path_relative'", (display_path(protocol.path),))
             c.execute(
                 "INSERT INTO events (code, at, kind, payload) VALUES (NULL, ?, 'protocol_updated', ?)",
-                (_now(), _json({"old_hash": old_hash, "new_hash": protocol.hash, "reason": "no participants yet"})),
+                (now_iso(),
+                 to_json({"old_hash": old_hash, "new_hash": protocol.hash, "reason": "no participants yet"})),
             )
 
     def backup(self, dest: Path | str, pages_per_step: int = 256) -> Path:
@@ -275,11 +277,11 @@ class StudyStore:
         ``dest`` is the whole copy or absent. UserError when ``dest`` exists or cannot be written.
         """
         dest = Path(dest)
-        shown = _show(dest)
+        shown = display_path(dest)
         if dest.exists() or dest.is_symlink():
             raise UserError(f"{shown} already exists: a backup never replaces a file; choose a new name")
         if not dest.parent.is_dir():
-            raise UserError(f"{_show(dest.parent)} is not an existing folder: create it first")
+            raise UserError(f"{display_path(dest.parent)} is not an existing folder: create it first")
         tmp = dest.with_name(f".{dest.name}.{os.getpid()}.backup-tmp")
         try:
             copy = sqlite3.connect(str(tmp), isolation_level=None)
@@ -300,7 +302,7 @@ class StudyStore:
         except FileExistsError:
             raise UserError(f"{shown} already exists: a backup never replaces a file; choose a new name") from None
         except sqlite3.Error as exc:
-            raise _refusal(shown, exc) from None
+            raise refusal(shown, exc) from None
         finally:
             for suffix in ("", "-journal", "-wal", "-shm"):
                 with contextlib.suppress(OSError):
@@ -343,7 +345,8 @@ class StudyStore:
         validate_code(code)
         row = self.connection.execute("SELECT code FROM participants WHERE code = ?", (code,)).fetchone()
         if row is None:
-            raise UserError(f"no participant {code} in {_show(self.path)}: enroll them with `vosa-study enroll {code}`")
+            raise UserError(f"no participant {code} in {display_path(self.path)}: enroll them with "
+                            f"`vosa-study enroll {code}`")
         return row[0]
 
     def _next_code(self) -> str:
@@ -368,16 +371,17 @@ class StudyStore:
             validate_code(code)
         demo = validate_demographics(demographics)
         p = self.protocol
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             index = c.execute("SELECT count(*) FROM participants").fetchone()[0]
             if code is None:
                 code = self._next_code()
             else:
                 row = c.execute("SELECT code, enrolled_at FROM participants WHERE code = ?", (code,)).fetchone()
                 if row is not None:
-                    raise UserError(f"participant {row[0]} is already enrolled in {_show(self.path)} (at {row[1]})")
+                    raise UserError(f"participant {row[0]} is already enrolled in {display_path(self.path)} "
+                                    f"(at {row[1]})")
             allocation = allocate(p.design, p.treatment_names, p.task_names, index)
-            enrolled_at = _now()
+            enrolled_at = now_iso()
             c.execute("INSERT INTO participants VALUES (?, ?, ?, ?)", (code, index, int(bool(simulated)), enrolled_at))
             c.executemany(
                 "INSERT INTO allocations VALUES (?, ?, ?, ?)",
@@ -390,7 +394,7 @@ class StudyStore:
                 )
             c.execute(
                 "INSERT INTO events (code, at, kind, payload) VALUES (?, ?, 'enrolled', ?)",
-                (code, enrolled_at, _json({"index": index, "simulated": bool(simulated)})),
+                (code, enrolled_at, to_json({"index": index, "simulated": bool(simulated)})),
             )
         return Participant(code, index, bool(simulated), enrolled_at, allocation)
 
@@ -455,22 +459,22 @@ class StudyStore:
                 raise UserError(
                     f"{code} is being run by another process ({who}); wait for it to end or stop it"
                 ) from None
-            with _transaction(self.connection) as c:
+            with transaction(self.connection) as c:
                 stale = c.execute("SELECT pid, hostname, started_at FROM locks WHERE code = ?", (code,)).fetchone()
                 c.execute(
                     "INSERT OR REPLACE INTO locks VALUES (?, ?, ?, ?)",
-                    (code, os.getpid(), socket.gethostname(), _now()),
+                    (code, os.getpid(), socket.gethostname(), now_iso()),
                 )
                 if stale is not None:
                     payload = {"pid": stale[0], "hostname": stale[1], "started_at": stale[2]}
                     c.execute(
                         "INSERT INTO events (code, at, kind, payload) VALUES (?, ?, 'stale_lock_cleared', ?)",
-                        (code, _now(), _json(payload)),
+                        (code, now_iso(), to_json(payload)),
                     )
             try:
                 yield
             finally:
-                with _transaction(self.connection) as c:
+                with transaction(self.connection) as c:
                     c.execute("DELETE FROM locks WHERE code = ? AND pid = ?", (code, os.getpid()))
         finally:
             handle.close()  # closing the descriptor releases the flock
@@ -499,10 +503,10 @@ class StudyStore:
         code = self._canonical(code)
         if not isinstance(step_key, str) or not step_key:
             raise ValueError(f"step_key must be a non-empty string, got {step_key!r}")
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             c.execute(
                 "INSERT OR IGNORE INTO steps VALUES (?, ?, ?, ?)",
-                (code, step_key, _now(), None if payload is None else _json(payload)),
+                (code, step_key, now_iso(), None if payload is None else to_json(payload)),
             )
 
     def completed_steps(self, code: str) -> set[str]:
@@ -528,7 +532,7 @@ class StudyStore:
         if treatment not in p.treatment_names:
             raise ValueError(f"unknown treatment {treatment!r}; the protocol has {p.treatment_names}")
         started = time.time() if started_at is None else float(started_at)
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             row = c.execute(
                 "SELECT coalesce(max(attempt), 0) FROM attempts WHERE code = ? AND task = ? AND treatment = ?",
                 (code, task, treatment),
@@ -560,10 +564,10 @@ class StudyStore:
             except RuntimeError as exc:
                 # The outcome and measures must not be lost with the trajectory: store them, note the gap.
                 m["trajectory_error"] = str(exc)
-        values = {k: _plain(m.pop(k, None)) for k in MEASURE_KEYS}
+        values = {k: plain(m.pop(k, None)) for k in MEASURE_KEYS}
         if values["ended_at"] is None:
             values["ended_at"] = time.time()
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             cur = c.execute(
                 "UPDATE attempts SET outcome = ?, reason = ?, completion_time_s = ?, input_magnitude = ?, "
                 "input_integral_s = ?, mode_switches = ?, gripper_actions = ?, ended_at = ?, extra = ? "
@@ -577,7 +581,7 @@ class StudyStore:
                     values["mode_switches"],
                     values["gripper_actions"],
                     values["ended_at"],
-                    _json(m) if m else None,
+                    to_json(m) if m else None,
                     attempt_id,
                 ),
             )
@@ -587,7 +591,7 @@ class StudyStore:
                 c.execute(
                     "INSERT INTO events (code, at, kind, payload) SELECT code, ?, 'trajectory_write_failed', ? "
                     "FROM attempts WHERE id = ?",
-                    (_now(), _json({"attempt_id": attempt_id, "error": m["trajectory_error"]}), attempt_id),
+                    (now_iso(), to_json({"attempt_id": attempt_id, "error": m["trajectory_error"]}), attempt_id),
                 )
 
     def mark_interrupted_attempts(self, code: str) -> list[int]:
@@ -596,18 +600,19 @@ class StudyStore:
         Call at resume, while holding the participant's lock (otherwise a running attempt would be marked).
         """
         code = self._canonical(code)
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             ids = [r[0] for r in c.execute("SELECT id FROM attempts WHERE code = ? AND outcome IS NULL", (code,))]
             for attempt_id in ids:
                 last = c.execute("SELECT max(t) FROM trajectory WHERE attempt_id = ?", (attempt_id,)).fetchone()[0]
                 c.execute(
                     "UPDATE attempts SET outcome = 'interrupted', reason = ?, extra = ? WHERE id = ?",
-                    ("the session ended before the attempt finished", _json({"last_sample_time_s": last}), attempt_id),
+                    ("the session ended before the attempt finished", to_json({"last_sample_time_s": last}),
+                     attempt_id),
                 )
             if ids:
                 c.execute(
                     "INSERT INTO events (code, at, kind, payload) VALUES (?, ?, 'attempts_interrupted', ?)",
-                    (code, _now(), _json({"attempt_ids": ids})),
+                    (code, now_iso(), to_json({"attempt_ids": ids})),
                 )
         return ids
 
@@ -647,9 +652,9 @@ class StudyStore:
         if writer is not None:
             writer.append_intents(time_s, intents)
             return
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             seq = c.execute("SELECT coalesce(max(seq) + 1, 0) FROM intents WHERE attempt_id = ?", (attempt_id,))
-            c.execute(_INSERT_INTENTS, _intents_row(attempt_id, seq.fetchone()[0], time_s, intents))
+            c.execute(INSERT_INTENTS, intents_row(attempt_id, seq.fetchone()[0], time_s, intents))
 
     def trajectory(self, attempt_id: int) -> list[dict[str, Any]]:
         """The attempt's stored samples, in order, as dicts of the trajectory table's columns."""
@@ -676,11 +681,11 @@ class StudyStore:
             raise ValueError(f"unknown questionnaire item {item!r}; the protocol has {q.item_ids}")
         if isinstance(value, bool) or not isinstance(value, int) or not q.scale_min <= value <= q.scale_max:
             raise ValueError(f"answer must be an integer {q.scale_min}-{q.scale_max}, got {value!r}")
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             c.execute(
                 "INSERT INTO answers VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (code, task, treatment, item) "
                 "DO UPDATE SET value = excluded.value, answered_at = excluded.answered_at",
-                (code, task, treatment, item, value, _now()),
+                (code, task, treatment, item, value, now_iso()),
             )
 
     def save_preference(self, code: str, task: str, preference: str, comment: str = "") -> None:
@@ -697,12 +702,12 @@ class StudyStore:
         if not isinstance(comment, str):
             raise ValueError(f"comment must be a string, got {comment!r}")
         treatment = None if preference == "none" else alloc[task][ROMAN.index(preference)]
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             c.execute(
                 "INSERT INTO preferences VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (code, task) DO UPDATE SET "
                 "preference = excluded.preference, treatment = excluded.treatment, comment = excluded.comment, "
                 "answered_at = excluded.answered_at",
-                (code, task, preference, treatment, comment, _now()),
+                (code, task, preference, treatment, comment, now_iso()),
             )
 
     def answers(self, code: str | None = None) -> list[Answer]:
@@ -735,10 +740,10 @@ class StudyStore:
             code = self._canonical(code)
         if not isinstance(kind, str) or not kind:
             raise ValueError(f"event kind must be a non-empty string, got {kind!r}")
-        with _transaction(self.connection) as c:
+        with transaction(self.connection) as c:
             cur = c.execute(
                 "INSERT INTO events (code, at, kind, payload) VALUES (?, ?, ?, ?)",
-                (code, _now(), kind, _json(payload or {})),
+                (code, now_iso(), kind, to_json(payload or {})),
             )
             return int(cur.lastrowid)
 
@@ -791,9 +796,9 @@ def _stored_protocol(conn: sqlite3.Connection, db_path: Path) -> Protocol:
         meta = dict(conn.execute("SELECT key, value FROM meta").fetchall())
         rows = conn.execute("SELECT role, relpath, sha256, content FROM protocol_files ORDER BY position").fetchall()
     except sqlite3.DatabaseError as exc:
-        raise UserError(f"{_show(db_path)} is damaged or not a vosa-study database (sqlite: {exc})") from None
+        raise UserError(f"{display_path(db_path)} is damaged or not a vosa-study database (sqlite: {exc})") from None
     if not rows or rows[0][0] != "protocol" or "protocol_path" not in meta:
-        raise UserError(f"{_show(db_path)} holds no protocol: it was not made by `vosa-study init`")
+        raise UserError(f"{display_path(db_path)} holds no protocol: it was not made by `vosa-study init`")
     path = Path(meta["protocol_path"])
     files = tuple(
         ProtocolFile(role, rel, path if role == "protocol" else (path.parent / rel).resolve(), sha, text=content)

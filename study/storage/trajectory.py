@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from study.storage.gate import (
-    _connect,
-    _transaction,
+    connect,
+    transaction,
 )
-from study.storage.values import _json, _plain
+from study.storage.values import plain, to_json
 
 
 class _Stop:
@@ -63,12 +63,12 @@ def _sample_row(attempt_id: int, seq: int, s: Mapping[str, Any]) -> tuple[Any, .
         None if pred is None or pred < 0 else int(pred),
         *_vec3(s.get("predicted_goal")),
         None if conf is None else _json_floats(conf),
-        None if goals is None else _json(goals),
-        None if phase is None else str(_plain(phase)),
-        None if mode is None else str(_plain(mode)),
+        None if goals is None else to_json(goals),
+        None if phase is None else str(plain(phase)),
+        None if mode is None else str(plain(mode)),
         _flag(s.get("gripper_closed")),
         _flag(s.get("homing")),
-        _json(extra) if extra else None,
+        to_json(extra) if extra else None,
     )
 
 
@@ -77,10 +77,10 @@ def _json_floats(values: Any) -> str:
     seq = values.tolist() if hasattr(values, "tolist") else list(values)
     if all(isinstance(v, float) and math.isfinite(v) for v in seq):
         return json.dumps(seq, separators=(",", ":"))
-    return _json(seq)
+    return to_json(seq)
 
 
-def _intents_row(attempt_id: int, seq: int, t: float, intents: Any) -> tuple[Any, ...]:
+def intents_row(attempt_id: int, seq: int, t: float, intents: Any) -> tuple[Any, ...]:
     """An IntentSet (vosa.intents) or a sequence of Intents or of (3,) positions -> one intents row."""
     frozen, reason, count = False, None, None
     items = intents
@@ -91,20 +91,20 @@ def _intents_row(attempt_id: int, seq: int, t: float, intents: Any) -> tuple[Any
     for it in items:
         if hasattr(it, "position"):
             out.append({
-                "position": _plain(it.position),
+                "position": plain(it.position),
                 "point_count": int(it.point_count),
-                "extent": _plain(it.extent),
+                "extent": plain(it.extent),
                 "top_height": float(it.top_height),
             })
         else:
-            out.append({"position": _plain(it)})
-    return (attempt_id, seq, float(t), int(frozen), reason, count, _json(out))
+            out.append({"position": plain(it)})
+    return (attempt_id, seq, float(t), int(frozen), reason, count, to_json(out))
 
 
 _INSERT_SAMPLE = f"INSERT INTO trajectory VALUES ({', '.join('?' * 27)})"
 
 
-_INSERT_INTENTS = "INSERT INTO intents VALUES (?, ?, ?, ?, ?, ?, ?)"
+INSERT_INTENTS = "INSERT INTO intents VALUES (?, ?, ?, ?, ?, ?, ?)"
 
 
 class TrajectoryWriter:
@@ -143,7 +143,7 @@ class TrajectoryWriter:
         self.committed = 0
         self.batches = 0
         # Made here so a bad path fails in the caller; from then on only the writer thread uses it.
-        conn = _connect(db_path, check_same_thread=False)
+        conn = connect(db_path, check_same_thread=False)
         try:
             # Continue numbering after samples already stored for this attempt (a writer reopened on it).
             row = conn.execute("SELECT max(seq) FROM trajectory WHERE attempt_id = ?", (attempt_id,)).fetchone()
@@ -221,9 +221,9 @@ class TrajectoryWriter:
             last = time.monotonic()
             if not samples and not intents:
                 return
-            with _transaction(conn):
+            with transaction(conn):
                 conn.executemany(_INSERT_SAMPLE, samples)
-                conn.executemany(_INSERT_INTENTS, intents)
+                conn.executemany(INSERT_INTENTS, intents)
             self.committed += len(samples)
             self.batches += 1
             samples.clear()
@@ -249,7 +249,7 @@ class TrajectoryWriter:
                         samples.append(_sample_row(self.attempt_id, self._seq, item[1]))
                         self._seq += 1
                     else:
-                        intents.append(_intents_row(self.attempt_id, self._intent_seq, *item[1]))
+                        intents.append(intents_row(self.attempt_id, self._intent_seq, *item[1]))
                         self._intent_seq += 1
                 full = len(samples) >= self.batch_size
                 if full:
