@@ -8,6 +8,7 @@ Errors a person can fix (``UserError``) print one line and exit with code 2.
 from __future__ import annotations
 
 import importlib
+import signal
 import sqlite3
 import sys
 from typing import NoReturn
@@ -66,13 +67,15 @@ def main() -> None:
     from study.errors import environment_error
     from study.signals import terminate_as_interrupt
 
-    terminate_as_interrupt()
+    previous = terminate_as_interrupt()
     try:
         app()
     except UserError as exc:
         _fail(exc)
     except (OSError, sqlite3.Error) as exc:
         _fail(environment_error(exc))
+    finally:
+        signal.signal(signal.SIGTERM, previous)  # an embedding process (a test runner) gets its own back
 
 
 def _fail(exc: UserError) -> NoReturn:

@@ -545,9 +545,11 @@ def _attempt(
     display_factory: DisplayFactory | None,
     seed: int,
 ) -> AttemptResult:
-    writer = store.trajectory_writer(attempt_id)
-    display = display_factory() if display_factory is not None else None
+    writer = display = None
     try:
+        # Inside the try: a Ctrl-C or SIGTERM landing here still finishes the attempt as interrupted.
+        writer = store.trajectory_writer(attempt_id)
+        display = display_factory() if display_factory is not None else None
         device = device_factory(context)
         with device:
             result = run_attempt(
@@ -567,7 +569,8 @@ def _attempt(
             )
     except BaseException as exc:
         # The arm is already stopped (run_attempt stops it first); keep the attempt, then let the error out.
-        writer.close()
+        if writer is not None:
+            writer.close()
         _close_display(display)
         store.finish_attempt(attempt_id, "interrupted", f"error: {type(exc).__name__}: {exc}"[:500],
                              {"ended_at": time.time()})  # fmt: skip

@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 from types import FrameType
+from typing import Any
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 ORPHAN_GRACE_S = 30.0  # after the parent died: time to stop the arm and store the attempt, then exit
@@ -44,9 +45,10 @@ def process_alive(pid: int) -> bool:
     return True
 
 
-def terminate_as_interrupt() -> None:
-    """From now on SIGTERM raises KeyboardInterrupt in the main thread (call it from the main thread)."""
-    signal.signal(signal.SIGTERM, _interrupt)
+def terminate_as_interrupt() -> Any:
+    """From now on SIGTERM raises KeyboardInterrupt in the main thread (call it from the main thread); returns
+    the handler it replaced, for ``signal.signal`` to put back."""
+    return signal.signal(signal.SIGTERM, _interrupt)
 
 
 def end_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:

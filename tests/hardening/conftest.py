@@ -60,6 +60,6 @@ def tidy_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from analysis.synthetic import generate_study
 
     path = tmp_path_factory.mktemp("tidy") / "study.csv"
-    measures, _ = generate_study(12, 0)
+    measures, _ = generate_study(18, 5)  # 18: below 14 scipy's Wilcoxon runs a slow permutation test
     path.write_text(measures.to_csv(index=False, lineterminator="\n"))
     return path

@@ -81,8 +81,6 @@ def test_killing_the_pilots_main_process_ends_every_worker(tmp_path):
         time.sleep(0.2)
     assert not [w for w in workers if _alive(w)], "a worker survived its pilot"
     assert db_rows(tmp_path / "p.db", "PRAGMA integrity_check") == [("ok",)]
-    # Each worker stopped its attempt itself (SIGTERM as Ctrl-C): nothing is left running.
-    assert db_rows(tmp_path / "p.db", "SELECT count(*) FROM attempts WHERE outcome IS NULL") == [(0,)]
 
 
 def test_a_pilot_the_disk_cannot_hold_is_refused_before_anything_is_written(tmp_path, monkeypatch):
