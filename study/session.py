@@ -131,8 +131,10 @@ class Decision(enum.Enum):
 class Experimenter(Protocol):
     """The experimenter's decisions; ``TerminalExperimenter`` asks at the terminal, the pilot decides itself."""
 
-    def before_attempt(self, step: Step, attempt_number: int) -> Decision:
-        """START, STOP (end the session, resumable) or ABORT (this participant)."""
+    def before_attempt(self, step: Step, attempt_number: int, interrupted: int = 0) -> Decision:
+        """START, STOP (end the session, resumable) or ABORT (this participant). attempt_number: this attempt
+        among those that count against ``step.max_attempts`` (from 1); interrupted: the step's attempts cut
+        off so far (they do not count)."""
         ...
 
     def after_failure(self, step: Step, result: AttemptResult, can_retry: bool) -> Decision:
@@ -166,7 +168,11 @@ class TerminalExperimenter:
 
     def _confirm_abort(self) -> bool:
         answer = self.io.ask("  abort this participant for good? type yes to confirm: ").strip().lower()
-        return answer == "yes"
+        if answer == "yes":
+            self.io.say("  aborting: this participant's session ends for good (the data so far are kept)")
+            return True
+        self.io.say("  not aborted: the session goes on")
+        return False
 
     def _choose(self, step: Step, prompt: str, own: Mapping[str, Decision], hint: str) -> Decision:
         """Ask until a choice: ``own`` maps this prompt's keys to decisions; n (note), q (stop) and a (abort,
@@ -185,8 +191,9 @@ class TerminalExperimenter:
             else:
                 self.io.say(f"  please type {hint}")
 
-    def before_attempt(self, step: Step, attempt_number: int) -> Decision:
-        prompt = (f"[experimenter] {step.label}, attempt {attempt_number}: "
+    def before_attempt(self, step: Step, attempt_number: int, interrupted: int = 0) -> Decision:
+        cut = f", {interrupted} interrupted" if interrupted else ""
+        prompt = (f"[experimenter] {step.label}, attempt {attempt_number} of {step.max_attempts}{cut}: "
                   "Enter/s = start, n = note, q = stop session, a = abort participant: ")
         start = {"": Decision.START, "s": Decision.START, "start": Decision.START}
         return self._choose(step, prompt, start, "Enter (or s), n, q or a")
@@ -203,7 +210,7 @@ class TerminalExperimenter:
 class AutoExperimenter:
     """Starts every attempt and re-attempts a failure while attempts are left (the pilot's experimenter)."""
 
-    def before_attempt(self, step: Step, attempt_number: int) -> Decision:
+    def before_attempt(self, step: Step, attempt_number: int, interrupted: int = 0) -> Decision:
         return Decision.START
 
     def after_failure(self, step: Step, result: AttemptResult, can_retry: bool) -> Decision:
@@ -346,14 +353,16 @@ def run_session(
     per attempt (opened and closed here). io: the terminal the experimenter and the participant use.
     experimenter / participant: default to the terminal ones on ``io``. display_factory: a live status per
     attempt (None: no live status). policy_factory(protocol, treatment, scene): default ``build_policy``.
-    scene_loader(task_or_practice): default ``task.load_scene()``.
+    scene_loader(task_or_practice): default ``protocol.scene_for`` (the scene text frozen with the protocol).
     Raises ``UserError`` when the participant is unknown, aborted, or locked by another process.
     """
     protocol = store.protocol
     experimenter = experimenter or TerminalExperimenter(io, lambda text, step: _note(store, code, text, step))
     participant = participant or TerminalParticipant(io)
     policy_factory = policy_factory or build_policy
-    scene_loader = scene_loader or (lambda t: t.load_scene())
+    # Scenes come from the text frozen with the protocol (hashed when the study was opened), never from disk
+    # at the task's start: a scene file edited while the session waits at a prompt is not used.
+    scene_loader = scene_loader or protocol.scene_for
     with store.lock(code):
         allocation = store.allocation(code)
         steps = session_steps(protocol, allocation)
@@ -371,21 +380,32 @@ def run_session(
             return outcome
         first = remaining[0]
         resumed = len(done) > 0
-        store.log_event(code, "session_start", {"resumed": resumed, "step": first.key})
+        # Every scene is parsed once, before the session starts; practice and study tasks are separate
+        # namespaces (a practice may share a task's name).
+        scenes: dict[tuple[str, str], Any] = {}
+        for step in remaining:
+            if step.kind is StepKind.ATTEMPT and (step.phase, step.task) not in scenes:
+                source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
+                scenes[(step.phase, step.task)] = scene_loader(source)
+        world: World | None = None
+        if any(step.kind is StepKind.ATTEMPT for step in remaining):
+            # Built before the session is logged as started: a world that cannot start (no arm address, no
+            # connection) ends the command with nothing recorded.
+            world = world_factory(protocol)
+        try:
+            store.log_event(code, "session_start", {"resumed": resumed, "step": first.key})
+        except BaseException:
+            if world is not None:
+                world.close()
+            raise
         io.say(f"{'Resuming' if resumed else 'Starting'} session {code}: {len(steps) - len(remaining)} of "
                f"{len(steps)} steps done; next: {_describe(first)}")  # fmt: skip
-        world: World | None = None
-        scenes: dict[tuple[str, str], Any] = {}
         try:
             for step in remaining:
                 if step.kind is StepKind.ATTEMPT:
                     if world is None:
                         world = world_factory(protocol)
-                    source = _task_of(protocol, step)
-                    # Practice and study tasks are separate namespaces: a practice may share a task's name.
                     scene_key = (step.phase, step.task)
-                    if scene_key not in scenes:
-                        scenes[scene_key] = scene_loader(source)
                     _run_attempt_step(store, code, step, protocol, world, scenes[scene_key], device_factory, io,
                                       experimenter, display_factory, policy_factory, outcome)  # fmt: skip
                 elif step.kind is StepKind.QUESTIONNAIRE:
@@ -475,8 +495,9 @@ def _run_attempt_step(
     source = _task_of(protocol, step)
     if source.instructions:
         io.say(f"  instructions: {source.instructions}")
-    # Attempt numbers are the store's: they count interrupted attempts too.
-    decision = experimenter.before_attempt(step, begun + 1)
+    # The store numbers every attempt (interrupted ones too: seeds and the data use that number); the
+    # experimenter is shown the attempts that count against the limit, and the interrupted ones apart.
+    decision = experimenter.before_attempt(step, finished + 1, begun - finished)
     while True:
         if decision is Decision.STOP:
             raise _Stop(SessionEnd.STOPPED)
@@ -513,7 +534,7 @@ def _run_attempt_step(
             store.record_step_done(code, step.key, {"attempt_id": attempt_id, "outcome": result.outcome})
             return
         if decision is Decision.RETRY:
-            decision = experimenter.before_attempt(step, begun + 1)
+            decision = experimenter.before_attempt(step, finished + 1, begun - finished)
 
 
 def _attempt(
@@ -529,9 +550,11 @@ def _attempt(
     display_factory: DisplayFactory | None,
     seed: int,
 ) -> AttemptResult:
-    writer = store.trajectory_writer(attempt_id)
-    display = display_factory() if display_factory is not None else None
+    writer = display = None
     try:
+        # Inside the try: a Ctrl-C or SIGTERM landing here still finishes the attempt as interrupted.
+        writer = store.trajectory_writer(attempt_id)
+        display = display_factory() if display_factory is not None else None
         device = device_factory(context)
         with device:
             result = run_attempt(
@@ -552,7 +575,8 @@ def _attempt(
             )
     except BaseException as exc:
         # The arm is already stopped (run_attempt stops it first); keep the attempt, then let the error out.
-        writer.close()
+        if writer is not None:
+            writer.close()
         _close_display(display)
         store.finish_attempt(attempt_id, "interrupted", f"error: {type(exc).__name__}: {exc}"[:500],
                              {"ended_at": time.time()})  # fmt: skip

@@ -43,10 +43,10 @@ def pilot(
         TimeRemainingColumn,
     )
 
-    from study.pilot import default_paths, run_pilot
+    from study.pilot import MAX_PARTICIPANTS, default_paths, run_pilot
 
-    if participants < 1:
-        raise UserError(f"--participants: expected a whole number >= 1, got {participants}")
+    if not 1 <= participants <= MAX_PARTICIPANTS:
+        raise UserError(f"--participants: expected a whole number from 1 to {MAX_PARTICIPANTS:,}, got {participants}")
     if jobs is not None and jobs < 1:
         raise UserError(f"--jobs: expected a whole number >= 1, got {jobs}")
     if not protocol.is_file():
@@ -54,6 +54,10 @@ def pilot(
     default_db, default_out = default_paths(protocol)
     db_path, out_dir = db or default_db, out or default_out
     n_jobs = jobs or os.cpu_count() or 1
+    if db_path.exists():
+        from study.storage import StudyStore
+
+        StudyStore.open(db_path, protocol).close()  # a damaged or foreign database: one line, before the header
     console = Console(stderr=True)
     console.print(f"Pilot of {protocol}: {participants} simulated participant(s), {n_jobs} worker(s), seed {seed}; "
                   f"database {db_path}, analysis into {out_dir}/", highlight=False)
