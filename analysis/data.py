@@ -316,7 +316,9 @@ def _check_values(df: pd.DataFrame, source: str) -> None:
         ((key == "time_s") & (value <= 0.0), "a positive time in seconds"),
         ((key == "input_magnitude") & (value < 0.0), "a non-negative input magnitude"),
         (key.isin(LIKERT_ITEMS) & ((value < low) | (value > high)), f"a Likert answer from {low} to {high}"),
-        (key.isin(LIKERT_ITEMS) & (value != np.floor(value)), f"a whole-number Likert answer from {low} to {high}"),
+        # A missing value (NaN) is a missing cell, dropped by the complete-case rule, not a fractional answer.
+        (key.isin(LIKERT_ITEMS) & value.notna() & (value != np.floor(value)),
+         f"a whole-number Likert answer from {low} to {high}"),
     ]
     for bad, expected in checks:
         if bad.any():
