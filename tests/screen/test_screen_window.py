@@ -93,7 +93,7 @@ def test_run_gui_opens_the_participants_window_and_keeps_the_terminal_clean(tmp_
               "--gui")  # fmt: skip
     cli.wait_for("Practice 1 of 1, attempt 1")
     cli.send("")
-    cli.wait_for("attempt 1: Enter/s", count=2)
+    cli.wait_for("attempt 1 of 2: Enter/s", count=2)
     cli.send("q")
     assert cli.finish(120) == 0, cli.output
     text = cli.output
