@@ -27,10 +27,20 @@ INCOMPLETE_OR_INACCURATE: tuple[str, ...] = ("deceptive_grasping", "shelving")
 
 @dataclass(frozen=True)
 class Claim:
-    """One testable statement: holds is True, False, or None (cannot be tested; ``text`` says why)."""
+    """One testable statement: holds is True, False, or None (cannot be tested; ``text`` says why).
+    effect_dz: Cohen's d_z of the claim's pair (a - b), signed so that positive favours ``a`` (lower time or
+    input, higher ratings); None when the pair was not computed."""
 
     text: str
     holds: bool | None
+    effect_dz: float | None = None
+
+
+def _effect(entry: Entry, a: str, b: str, lower_is_better: bool) -> float | None:
+    row = entry.pair(a, b)
+    if row is None or row["dz"] is None:
+        return None
+    return -float(row["dz"]) if lower_is_better else float(row["dz"])
 
 
 @dataclass(frozen=True)
@@ -88,6 +98,7 @@ def better(results: StudyResults, task: str, measure: str, a: str, b: str) -> Cl
         spell = results.data.spell
         return Claim(f"{spell(a)} {word} {spell(b)} in {spell(task)}: cannot be tested: {why}.", None)
     sa, sb = entry.spelled(a), entry.spelled(b)
+    effect = _effect(entry, a, b, info.lower_is_better)
     head = f"{entry.record['task']}: {sa} {word} {sb} (n = {entry.record['n']}; {_means(entry, a, b)})"
     gate = entry.omnibus_p(o.anova, o.alpha)
     corrected = o.anova == "rm" and entry.sphericity_violated(o.alpha)
@@ -95,12 +106,13 @@ def better(results: StudyResults, task: str, measure: str, a: str, b: str) -> Cl
     test = entry.record["rm_anova" if o.anova == "rm" else "between_anova"]
     omnibus = f"{label} {apa.anova(test, o.anova, corrected)}"
     if gate is None:
-        return Claim(f"{head}: the ANOVA could not be computed ({'; '.join(entry.record['notes'])}).", None)
+        return Claim(f"{head}: the ANOVA could not be computed ({'; '.join(entry.record['notes'])}).", None, effect)
     if gate >= o.alpha:
-        return Claim(f"{head}: {omnibus}; the ANOVA does not reject, so no pairwise test is read: not shown.", False)
+        return Claim(f"{head}: {omnibus}; the ANOVA does not reject, so no pairwise test is read: not shown.", False,
+                     effect)
     row = entry.pair(a, b)
     if row is None or row[o.p_column] is None:
-        return Claim(f"{head}: {omnibus}; the paired t-test could not be computed.", None)
+        return Claim(f"{head}: {omnibus}; the paired t-test could not be computed.", None, effect)
     on_better_side = row["mean_diff"] < 0 if info.lower_is_better else row["mean_diff"] > 0
     significant = row[o.p_column] < o.alpha
     corr = {"none": "uncorrected", "holm": "Holm", "bonferroni": "Bonferroni"}[o.correction]
@@ -110,10 +122,11 @@ def better(results: StudyResults, task: str, measure: str, a: str, b: str) -> Cl
         if wil is not None:
             sentence += f"; Wilcoxon W = {apa.number(wil['W'], 1)}, {apa.p_value(wil['p_holm'])} (Holm)"
     if significant and on_better_side:
-        return Claim(f"{sentence}: shown.", True)
+        return Claim(f"{sentence}: shown.", True, effect)
     if significant:
-        return Claim(f"{sentence}: the difference is significant but goes the other way: not shown.", False)
-    return Claim(f"{sentence}: the difference is not significant: not shown.", False)
+        return Claim(f"{sentence}: the difference is significant but goes the other way: not shown.", False,
+                     effect)
+    return Claim(f"{sentence}: the difference is not significant: not shown.", False, effect)
 
 
 def not_inferior(results: StudyResults, task: str, measure: str, a: str, b: str) -> Claim:
@@ -141,7 +154,8 @@ def not_inferior(results: StudyResults, task: str, measure: str, a: str, b: str)
         f"{apa.p_value(ni['p'])}; the data support a margin of {apa.number(ni['smallest_margin_pct'], 1)} % "
         f"({apa.number(ni['smallest_margin'])}{u})"
     )
-    return Claim(f"{sentence}: {'shown' if ni['noninferior'] else 'not shown'}.", bool(ni["noninferior"]))
+    return Claim(f"{sentence}: {'shown' if ni['noninferior'] else 'not shown'}.", bool(ni["noninferior"]),
+                 _effect(entry, a, b, info.lower_is_better))
 
 
 def evaluate(results: StudyResults) -> list[Hypothesis]:

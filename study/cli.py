@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "study.commands.check",
     "study.commands.pilot",
     "study.commands.snapshot",
+    "study.commands.sweep",
 )
 
 app = typer.Typer(

@@ -57,7 +57,7 @@ import hashlib
 import math
 from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -130,6 +130,61 @@ class OperatorParams:
         return math.cos(math.radians(20.0 + 50.0 * self.trust))
 
 
+@dataclass(frozen=True)
+class Population:
+    """The distributions ``draw_params`` draws each participant's ``OperatorParams`` from.
+
+    Lognormals are given by their median and the standard deviation of the log (reaction_*: s; noise_*: deg;
+    switch_extra_*: s, the pause after B beyond the reaction time); the betas by their mean in (0, 1) and
+    concentration a + b > 0 (a = mean x concentration, b = (1 - mean) x concentration). The defaults are the
+    population of docs/simulated-participants.md. A field's name is the factor name a sweep file varies
+    (``population.<field>``), so a new field is a new factor.
+    """
+
+    reaction_median_s: float = 0.30
+    reaction_log_sd: float = 0.25
+    noise_median_deg: float = 10.0
+    noise_log_sd: float = 0.35
+    trust_mean: float = 4 / 6
+    trust_concentration: float = 6.0
+    skill_mean: float = 5 / 8
+    skill_concentration: float = 8.0
+    switch_extra_median_s: float = 0.25
+    switch_extra_log_sd: float = 0.40
+
+    @staticmethod
+    def field_range(name: str) -> tuple[float, float, bool, bool]:
+        """(low, high, low_open, high_open) of a field's allowed values, from its name's suffix."""
+        if name.endswith("_mean"):
+            return 0.0, 1.0, True, True
+        if name.endswith("_log_sd"):
+            return 0.0, 5.0, False, False
+        return 0.0, math.inf, True, True  # medians and concentrations: positive
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], source: str) -> Population:
+        """A population with ``values`` replacing the defaults; ConfigError (file ``source``, the key, what is
+        expected) for an unknown name, a value that is not a number, or one out of its field's range."""
+        from study.errors import ConfigError
+
+        names = [f.name for f in fields(cls)]
+        for name, value in values.items():
+            if name not in names:
+                raise ConfigError(source, f"population.{name}", f"one of {', '.join(names)}", name)
+            low, high, low_open, high_open = cls.field_range(name)
+            expected = (f"a number {'>' if low_open else '>='} {low:g}"
+                        + (f" and {'<' if high_open else '<='} {high:g}" if math.isfinite(high) else ""))
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise ConfigError(source, f"population.{name}", expected, value)
+            if value < low or (low_open and value == low) or value > high or (high_open and value == high):
+                raise ConfigError(source, f"population.{name}", expected, value)
+        return replace(cls(), **{k: float(v) for k, v in values.items()})
+
+
+def _beta(rng: np.random.Generator, mean: float, concentration: float) -> float:
+    return float(rng.beta(mean * concentration, (1.0 - mean) * concentration))
+
+
 PARAMETER_DISTRIBUTIONS: dict[str, str] = {
     "reaction_time_s": "lognormal, median 0.30 s, log-sd 0.25, clipped to [0.15, 0.80] s",
     "direction_noise_rad": "lognormal, median 10 deg, log-sd 0.35, clipped to [3, 30] deg",
@@ -139,15 +194,22 @@ PARAMETER_DISTRIBUTIONS: dict[str, str] = {
 }
 
 
-def draw_params(pilot_seed: int, participant_code: str) -> OperatorParams:
-    """The participant's parameters, drawn from ``PARAMETER_DISTRIBUTIONS`` with a generator seeded by
-    a stable hash of (pilot_seed, participant_code): the same pair always gives the same person."""
+def draw_params(
+    pilot_seed: int, participant_code: str, population: Population = Population()
+) -> OperatorParams:
+    """The participant's parameters, drawn from ``population`` (the default is the distributions of
+    ``PARAMETER_DISTRIBUTIONS``) with a generator seeded by a stable hash of (pilot_seed,
+    participant_code): the same pair always gives the same person (under another population the lognormal
+    draws keep their standard-normal deviates, so a person's relative place in them is kept)."""
+    pop = population
     rng = np.random.default_rng(stable_seed("operator-params", pilot_seed, participant_code))
-    reaction = float(np.clip(0.30 * math.exp(0.25 * rng.standard_normal()), 0.15, 0.80))
-    noise_deg = float(np.clip(10.0 * math.exp(0.35 * rng.standard_normal()), 3.0, 30.0))
-    trust = float(rng.beta(4.0, 2.0))
-    skill = float(rng.beta(5.0, 3.0))
-    extra = float(np.clip(0.25 * math.exp(0.40 * rng.standard_normal()), 0.05, 1.5))
+    reaction = float(np.clip(pop.reaction_median_s * math.exp(pop.reaction_log_sd * rng.standard_normal()),
+                             0.15, 0.80))
+    noise_deg = float(np.clip(pop.noise_median_deg * math.exp(pop.noise_log_sd * rng.standard_normal()), 3.0, 30.0))
+    trust = _beta(rng, pop.trust_mean, pop.trust_concentration)
+    skill = _beta(rng, pop.skill_mean, pop.skill_concentration)
+    extra = float(np.clip(pop.switch_extra_median_s * math.exp(pop.switch_extra_log_sd * rng.standard_normal()),
+                          0.05, 1.5))
     return OperatorParams(
         reaction_time_s=reaction,
         direction_noise_rad=math.radians(noise_deg),

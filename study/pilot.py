@@ -30,13 +30,20 @@ import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 from study.errors import UserError
-from study.operator import AttemptExperience, SimulatedOperator, draw_params, plan_from_scene, stable_seed
+from study.operator import (
+    AttemptExperience,
+    Population,
+    SimulatedOperator,
+    draw_params,
+    plan_from_scene,
+    stable_seed,
+)
 from study.responses import (
     TreatmentExperience,
     answer_items,
@@ -103,16 +110,19 @@ class PilotOperator(SimulatedOperator):
         )
 
 
-def operator_factory(store: Any, code: str, pilot_seed: int, speed_m_s: float) -> Callable[[Any], PilotOperator]:
+def operator_factory(
+    store: Any, code: str, pilot_seed: int, speed_m_s: float, population: Population | None = None
+) -> Callable[[Any], PilotOperator]:
     """The runner's device factory for participant ``code``: a fresh ``PilotOperator`` per attempt, the same
-    person (parameters from (pilot seed, code)) every time, with noise keyed by the step and attempt."""
-    params = draw_params(pilot_seed, code)
+    person (parameters from (pilot seed, code) under ``population``) every time, with noise keyed by the step
+    and the try (an interrupted attempt's repeat gets the noise of the attempt it repeats)."""
+    params = draw_params(pilot_seed, code, population or Population())
     seed = stable_seed("operator", pilot_seed, code)
 
     def factory(context: Any) -> PilotOperator:
         device = PilotOperator(store, code, context, params=params, seed=seed, speed_m_s=speed_m_s)
         scene = context.scene
-        device.begin_attempt(plan_from_scene(scene), f"{context.step.key}/{context.attempt_number}",
+        device.begin_attempt(plan_from_scene(scene), f"{context.step.key}/{context.try_number}",
                              table_height_m=float(scene.table.height))
         return device
 
@@ -226,6 +236,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
         if store.running(code) is not None:
             return code, LOCKED, 0, 0
         protocol = store.protocol
+        population = pilot_population(store)
 
         def world_factory(p: Any) -> Any:
             width, height = p.camera_resolution
@@ -237,7 +248,8 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
             terminal = TerminalIO(stdin=io.StringIO(""), stdout=sink)
             try:
                 outcome = run_session(
-                    store, code, world_factory, operator_factory(store, code, pilot_seed, protocol.speed_m_s),
+                    store, code, world_factory,
+                    operator_factory(store, code, pilot_seed, protocol.speed_m_s, population),
                     terminal, experimenter=AutoExperimenter(),
                     participant=SimulatedParticipant(store, code, pilot_seed),
                 )  # fmt: skip
@@ -248,13 +260,99 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
         return code, outcome.end.value, outcome.steps_done, outcome.steps_total
 
 
+@dataclass(frozen=True)
+class ParticipantJob:
+    """One simulated participant's session to run (or resume): the pilot database, the code, the pilot seed."""
+
+    db_path: str
+    code: str
+    seed: int
+
+
+def worker_pool(jobs: int, log_path: Path) -> ProcessPoolExecutor:
+    """``jobs`` worker processes for ``run_participant``, each a clean interpreter (spawned: no physics server
+    or EGL state copied) whose output goes to ``log_path``."""
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_quiet_worker,
+                               initargs=(str(log_path),))
+
+
+def run_participants(
+    submit: Callable[[ParticipantJob], Future],
+    jobs: Sequence[ParticipantJob],
+    capacity: int | Callable[[], int],
+    log_path: Path | str,
+    *,
+    on_done: Callable[[ParticipantJob], None] | None = None,
+    on_tick: Callable[[], None] | None = None,
+) -> None:
+    """Run every job's session to its end through ``submit`` (a process pool's or a Dask executor's: it
+    returns a future of ``run_participant``'s result), at most ``capacity`` at a time (a number, or a
+    function read at every tick: a cluster's worker count changes).
+
+    A participant held by another process (a pilot killed a moment ago whose worker is still finishing) is
+    tried again after ``LOCK_RETRY_S``. ``on_done(job)`` after each completed session; ``on_tick()`` about
+    twice a second. A session that ends otherwise (stopped, aborted) raises UserError naming ``log_path``; any
+    exception cancels the futures not started and is re-raised.
+    """
+    pending: dict[Future, ParticipantJob] = {}
+    retry_at: dict[ParticipantJob, float] = {}
+    queue = list(jobs)
+    try:
+        while queue or pending or retry_at:
+            now = time.monotonic()
+            for job, when in list(retry_at.items()):
+                if when <= now:
+                    queue.append(job)
+                    del retry_at[job]
+            limit = max(1, capacity() if callable(capacity) else capacity)
+            while queue and len(pending) < limit:
+                job = queue.pop(0)
+                pending[submit(job)] = job
+            if pending:
+                finished, _ = wait(list(pending), timeout=0.5, return_when=FIRST_COMPLETED)
+            else:
+                time.sleep(0.2)
+                finished = set()
+            for future in finished:
+                job = pending.pop(future)
+                _, end, done, total = future.result()
+                if end == LOCKED:
+                    retry_at[job] = time.monotonic() + LOCK_RETRY_S
+                elif end == "completed":
+                    if on_done is not None:
+                        on_done(job)
+                else:
+                    raise UserError(f"simulated participant {job.code} of {job.db_path}: the session ended {end} "
+                                    f"after {done} of {total} steps; see {log_path}")
+            if on_tick is not None:
+                on_tick()
+    except BaseException:
+        for future in pending:
+            future.cancel()
+        raise
+
+
 # ---------------------------------------------------------------------------------------------------------
 # The pilot
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _pilot_seed(store: Any, seed: int) -> None:
-    """Store the seed at the first run; refuse another one later (the participants would change mid-way)."""
+def _population_payload(population: Population) -> dict[str, float]:
+    return {f.name: getattr(population, f.name) for f in fields(population)}
+
+
+def pilot_population(store: Any) -> Population:
+    """The operator population the pilot in ``store`` was started with (``prepare_pilot``); the default
+    population for a pilot that stored none (started before populations could be chosen)."""
+    for event in store.events():
+        if event.kind == PILOT_EVENT:
+            return Population.from_mapping(event.payload.get("population", {}), str(store.path))
+    return Population()
+
+
+def _pilot_settings(store: Any, seed: int, population: Population) -> None:
+    """Store the seed and the population at the first run; refuse others later (the participants would
+    change mid-way)."""
     for event in store.events():
         if event.kind == PILOT_EVENT:
             stored = int(event.payload.get("seed", seed))
@@ -263,15 +361,26 @@ def _pilot_seed(store: Any, seed: int) -> None:
                     f"{store.path}: this pilot was started with --seed {stored}; run it again with --seed {stored} "
                     f"to continue, or pass another --db for a new pilot"
                 )
+            before = pilot_population(store)
+            if before != population:
+                changed = [f"{k}: {v:g} -> {getattr(population, k):g}"
+                           for k, v in _population_payload(before).items() if getattr(population, k) != v]
+                raise UserError(f"{store.path}: this pilot was started with another operator population "
+                                f"({'; '.join(changed)}); pass another database for a new pilot")
             return
-    store.log_event(None, PILOT_EVENT, {"seed": seed})
+    store.log_event(None, PILOT_EVENT, {"seed": seed, "population": _population_payload(population)})
 
 
-def prepare_pilot(db_path: Path, protocol_path: Path, participants: int, seed: int) -> list[str]:
+def prepare_pilot(
+    db_path: Path, protocol_path: Path, participants: int, seed: int,
+    population: Population | None = None,
+) -> list[str]:
     """Create (or open) the pilot's database and enroll simulated participants up to ``participants``.
 
-    Returns every participant's code in enrollment order. Refuses (UserError, nothing written) a database
-    holding real participants or started with another seed, and a count below 1.
+    The seed and the operator ``population`` (default: ``Population()``) are stored with the pilot, so its
+    database says who ran. Returns every participant's code in enrollment order. Refuses (UserError, nothing
+    written) a database holding real participants or started with another seed or population, and a count
+    below 1.
     """
     from study.protocol import load_protocol
     from study.storage import StudyStore
@@ -289,7 +398,7 @@ def prepare_pilot(db_path: Path, protocol_path: Path, participants: int, seed: i
                 f"{db_path}: holds real participants ({', '.join(real[:3])}{'...' if len(real) > 3 else ''}); "
                 f"pilot into a database of its own with --db"
             )
-        _pilot_seed(store, seed)
+        _pilot_settings(store, seed, population or Population())
         while len(store.participants()) < participants:
             store.enroll(None, simulated=True)
         return [p.code for p in store.participants()]
@@ -336,42 +445,15 @@ def run_pilot(
     with StudyStore.open(db_path, verify=False) as store:
         todo = [c for c in codes if store.progress(c).steps_done < store.progress(c).steps_total]
         completed: set[str] = set(codes) - set(todo)
-        context = get_context("spawn")  # a clean interpreter per worker: no physics server or EGL state copied
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_quiet_worker,
-                                   initargs=(str(log_path),))
-        pending: dict[Future, str] = {}
-        retry_at: dict[str, float] = {}
-        queue = list(todo)
+        pool = worker_pool(jobs, log_path)
         try:
-            while queue or pending or retry_at:
-                now = time.monotonic()
-                for code, when in list(retry_at.items()):
-                    if when <= now:
-                        queue.append(code)
-                        del retry_at[code]
-                while queue and len(pending) < jobs:
-                    code = queue.pop(0)
-                    pending[pool.submit(run_participant, str(db_path), code, seed)] = code
-                if pending:
-                    finished, _ = wait(list(pending), timeout=0.5, return_when=FIRST_COMPLETED)
-                else:
-                    time.sleep(0.2)
-                    finished = set()
-                for future in finished:
-                    code = pending.pop(future)
-                    _, end, done, total = future.result()
-                    if end == LOCKED:
-                        retry_at[code] = time.monotonic() + LOCK_RETRY_S
-                    elif end == "completed":
-                        completed.add(code)
-                    else:
-                        raise UserError(f"simulated participant {code}'s session ended {end} after {done} of "
-                                        f"{total} steps; see {log_path}")
-                if progress is not None:
-                    progress(*_steps_done(store, codes))
+            run_participants(
+                lambda job: pool.submit(run_participant, job.db_path, job.code, job.seed),
+                [ParticipantJob(str(db_path), code, seed) for code in todo], jobs, log_path,
+                on_done=lambda job: completed.add(job.code),
+                on_tick=None if progress is None else lambda: progress(*_steps_done(store, codes)),
+            )
         except BaseException:
-            for future in pending:
-                future.cancel()
             pool.shutdown(wait=True, cancel_futures=True)
             raise
         pool.shutdown(wait=True)
@@ -440,6 +522,7 @@ def default_paths(protocol_path: Path | str) -> tuple[Path, Path]:
 
 
 __all__ = [
+    "ParticipantJob",
     "PilotOperator",
     "PilotSummary",
     "SimulatedParticipant",
@@ -447,7 +530,10 @@ __all__ = [
     "check_pilot_database",
     "default_paths",
     "operator_factory",
+    "pilot_population",
     "prepare_pilot",
     "run_participant",
+    "run_participants",
     "run_pilot",
+    "worker_pool",
 ]

@@ -110,6 +110,9 @@ class AttemptContext:
 
     code: the participant. step: the step. attempt_number: 1-based among this step's attempts. scene: the
     task's ``study.scenes.Scene``. world: the world the attempt runs in. seed: the world's reset seed.
+    try_number: 1-based among this step's attempts that were not interrupted, this one included: the repeat of
+    an interrupted attempt has the try number (and the seed) of the attempt it repeats, so a resumed session
+    replays it as it would have run.
     """
 
     code: str
@@ -118,6 +121,7 @@ class AttemptContext:
     scene: Any
     world: World
     seed: int
+    try_number: int
 
 
 class Decision(enum.Enum):
@@ -479,11 +483,11 @@ def _run_attempt_step(
             _abort(store, code, step)
         begun += 1
         number = begun
-        seed = attempt_seed(code, step.key, number)
+        seed = attempt_seed(code, step.key, finished + 1)
         assert step.treatment is not None
         policy = policy_factory(protocol, step.treatment, scene)
         attempt_id = store.begin_attempt(code, step.task, step.treatment, phase=step.phase, started_at=time.time())
-        context = AttemptContext(code, step, number, scene, world, seed)
+        context = AttemptContext(code, step, number, scene, world, seed, finished + 1)
         result = _attempt(store, attempt_id, world, policy, scene, protocol, step, device_factory, context,
                           display_factory, seed)  # fmt: skip
         outcome.attempts.append(result)

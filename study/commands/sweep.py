@@ -1,0 +1,79 @@
+"""``vosa-study sweep``: many simulated pilots over a grid of settings, then where each hypothesis holds.
+
+    vosa-study sweep SWEEP.toml --out DIR [--workers N | --scheduler ADDRESS] [--local-pool]
+
+The sweep file names the base protocol, the participants per cell, the seed and the factors
+(docs/sensitivity.md). Participants run on Dask distributed (a local cluster of N worker processes, or an
+existing scheduler; docs/scaling.md), or on the local process pool without Dask. Interrupted, the same command
+continues where it stopped. Heavy imports happen when the command runs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from study.errors import UserError
+
+
+def register(app: typer.Typer) -> None:
+    app.command("sweep")(sweep)
+
+
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="The sweep file (TOML): protocol, participants, seed, factors.")],
+    out: Annotated[Path, typer.Option("--out", help="The sweep's folder: cells, sweep.csv, sweep.md, heat maps.")],
+    workers: Annotated[int | None, typer.Option("--workers", "-n", help="Local worker processes (default: all "
+                                                                         "cores).")] = None,
+    scheduler: Annotated[str | None, typer.Option("--scheduler", help="An existing Dask scheduler's address, "
+                                                                       "e.g. tcp://10.0.0.5:8786.")] = None,
+    local_pool: Annotated[bool, typer.Option("--local-pool", help="The local process pool even where Dask is "
+                                                                   "installed.")] = False,
+) -> None:
+    """Run a simulated pilot per cell of a grid of settings, then the sensitivity report."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from study.sweeps.backends import Backend
+    from study.sweeps.runner import SweepProgress, run_sweep
+
+    if workers is not None and workers < 1:
+        raise UserError(f"--workers: expected a whole number >= 1, got {workers}")
+    if scheduler is not None and (workers is not None or local_pool):
+        raise UserError("--scheduler: the scheduler's workers run the sweep; give --workers / --local-pool only "
+                        "without it")
+    console = Console(stderr=True)
+    columns = (TextColumn("{task.description:<12}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TextColumn("left"), TimeRemainingColumn())
+    with Progress(*columns, console=console, transient=False) as bar:
+        people = bar.add_task("participants", total=None)
+        cells = bar.add_task("cells", total=None)
+
+        def show(p: SweepProgress) -> None:
+            bar.update(people, completed=p.participants_done, total=p.participants_total)
+            bar.update(cells, completed=p.cells_done, total=p.cells_total)
+
+        def announce(backend: Backend) -> None:
+            console.print(f"Running on {backend.description}.", highlight=False)
+            if backend.dashboard:
+                console.print(f"Dask dashboard: {backend.dashboard}", highlight=False)
+
+        try:
+            summary = run_sweep(sweep_file, out, workers=workers, scheduler=scheduler, local_pool=local_pool,
+                                progress=show, announce=announce)
+        except KeyboardInterrupt:
+            console.print("\nSweep interrupted: the data are kept; run the same command again to continue.")
+            raise typer.Exit(130) from None
+    console.print(f"{len(summary.cells)} cell(s); {summary.participants_run} participant session(s) run now, in "
+                  f"{summary.wall_s / 60:.1f} min. Simulated data.", highlight=False)
+    report = next((f for f in summary.files if f.name == "sweep.md"), None)
+    console.print(f"Summary: {report}; table: {out / 'sweep.csv'}; cells: {out / 'cells'}/", highlight=False)
