@@ -44,23 +44,27 @@ def sweep(
     )
 
     from study.sweeps.backends import Backend
+    from study.sweeps.cells import plan_cells
     from study.sweeps.runner import SweepProgress, run_sweep
+    from study.sweeps.spec import load_sweep
 
     if workers is not None and workers < 1:
         raise UserError(f"--workers: expected a whole number >= 1, got {workers}")
     if scheduler is not None and (workers is not None or local_pool):
         raise UserError("--scheduler: the scheduler's workers run the sweep; give --workers / --local-pool only "
                         "without it")
+    cells = plan_cells(load_sweep(sweep_file))  # every mistake refused before the progress bar and any work
     console = Console(stderr=True)
+    console.print(f"Sweep {sweep_file}: {len(cells)} cell(s) into {out}/", highlight=False)
     columns = (TextColumn("{task.description:<12}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                TextColumn("left"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as bar:
         people = bar.add_task("participants", total=None)
-        cells = bar.add_task("cells", total=None)
+        finished = bar.add_task("cells", total=len(cells))
 
         def show(p: SweepProgress) -> None:
             bar.update(people, completed=p.participants_done, total=p.participants_total)
-            bar.update(cells, completed=p.cells_done, total=p.cells_total)
+            bar.update(finished, completed=p.cells_done, total=p.cells_total)
 
         def announce(backend: Backend) -> None:
             console.print(f"Running on {backend.description}.", highlight=False)

@@ -188,12 +188,16 @@ def _validate(spec: SweepSpec, cell: Cell) -> None:
         try:
             load_protocol(folder / PROTOCOL_FILE).load_scenes()
         except ConfigError as exc:
-            file = Path(exc.file).name
-            key = exc.key if file == PROTOCOL_FILE else f"scene.{Path(exc.file).stem}.{exc.key}"
             names = [name for name, _ in cell.settings]
-            factor = key if key in names else next((n for n in names if key.startswith(f"{n}.")), key)
-            raise ConfigError(spec.source, f"factors.{factor}", f"{exc.expected} (in the cell {cell.describe()})",
-                              exc.got) from None
+            where = f"in the cell {cell.describe()}"
+            if Path(exc.file).name == PROTOCOL_FILE:
+                factor = exc.key if exc.key in names else next(
+                    (n for n in names if n.startswith("assistance.") or n.startswith("counter.")), exc.key)
+            else:
+                task = Path(exc.file).stem
+                factor = next((n for n in names if n.startswith(f"scene.{task}.")), f"scene.{task}")
+                where = f"the scene's {exc.key}; {where}"
+            raise ConfigError(spec.source, f"factors.{factor}", f"{exc.expected} ({where})", exc.got) from None
 
 
 def plan_cells(spec: SweepSpec) -> list[Cell]:
