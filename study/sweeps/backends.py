@@ -37,6 +37,7 @@ except ImportError:  # pragma: no cover - exercised where Dask is not installed
 
 SCALE_EXTRA = "pip install -e '.[scale]'"
 INFO_REFRESH_S = 2.0
+CONNECT_TIMEOUT_S = 20.0
 
 
 class Backend(ABC):
@@ -167,7 +168,7 @@ def make_backend(workers: int | None, scheduler: str | None, log_path: Path, loc
 
     if scheduler is not None:
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError) as exc:
             raise UserError(f"--scheduler {scheduler}: cannot connect ({exc}); expected the address of a running "
                             "Dask scheduler, such as tcp://10.0.0.5:8786") from None

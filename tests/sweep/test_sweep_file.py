@@ -3,6 +3,7 @@ each cell's derived protocol, scenes and population are."""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import tomllib
@@ -129,3 +130,10 @@ def test_the_command_refuses_a_bad_sweep_with_exit_2_and_writes_nothing(tmp_path
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "factors.assistance.alpha_max" in lines[0], proc.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("path", sorted((REPO / "protocols" / "sweeps").glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_sweep_file_plans(path: Path) -> None:
+    spec = load_sweep(path)
+    cells = plan_cells(spec)
+    assert len(cells) == math.prod(len(f.values) for f in spec.factors) and spec.heatmap is not None
