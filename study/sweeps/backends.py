@@ -9,7 +9,7 @@ drives either exactly as it drives the pilot's pool.
   (``--scheduler tcp://host:8786``, e.g. a dask-jobqueue SLURM cluster's, docs/scaling.md). SQLite's WAL lets
   several processes write one database only when they share a host, so on a cluster of several hosts each
   cell's participants are kept on one host (Dask's ``workers=`` restriction by host name), cells spread over
-  the hosts.
+  the hosts; a cell whose host leaves the cluster moves to another.
 * ``ProcessPoolBackend``: ``study.pilot.worker_pool``, the pilot's own pool, when Dask is not installed (or
   ``--local-pool``).
 """
@@ -119,8 +119,10 @@ class DaskBackend(Backend):
             if host is None:
                 self._executors[host] = self.client.get_executor(pure=False)
             else:
+                # Loose: a task waits for its host's workers while that host has any, and runs elsewhere only
+                # once the host has left the cluster (its writers gone with it), rather than waiting forever.
                 self._executors[host] = self.client.get_executor(pure=False, workers=[host],
-                                                                 allow_other_workers=False)
+                                                                 allow_other_workers=True)
         return self._executors[host]
 
     def host_for(self, db_path: str) -> str | None:

@@ -222,6 +222,8 @@ def plan_cells(spec: SweepSpec) -> list[Cell]:
 
 
 def _write_atomic(path: Path, text: str) -> None:
+    if path.is_file() and path.read_text(encoding="utf-8") == text:
+        return  # a rerun leaves the cell's files as they were
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text, encoding="utf-8")

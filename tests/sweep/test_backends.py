@@ -27,6 +27,8 @@ class FakeExecutor:
         self.log, self.kwargs = log, kwargs
 
     def submit(self, fn: Any, *args: Any) -> Future:
+        if "workers" in self.kwargs:  # loose, so a task whose host left runs elsewhere instead of waiting
+            assert self.kwargs["allow_other_workers"] is True
         self.log.append((self.kwargs.get("workers"), args[0]))
         future: Future = Future()
         future.set_result((args[1], "completed", 1, 1))
