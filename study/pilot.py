@@ -279,15 +279,15 @@ def worker_pool(jobs: int, log_path: Path) -> ProcessPoolExecutor:
 def run_participants(
     submit: Callable[[ParticipantJob], Future],
     jobs: Sequence[ParticipantJob],
-    capacity: int | Callable[[], int],
+    capacity: Callable[[], int],
     log_path: Path | str,
     *,
     on_done: Callable[[ParticipantJob], None] | None = None,
     on_tick: Callable[[], None] | None = None,
 ) -> None:
     """Run every job's session to its end through ``submit`` (a process pool's or a Dask executor's: it
-    returns a future of ``run_participant``'s result), at most ``capacity`` at a time (a number, or a
-    function read at every tick: a cluster's worker count changes).
+    returns a future of ``run_participant``'s result), at most ``capacity()`` at a time (read at every tick:
+    a cluster's worker count changes).
 
     A participant held by another process (a pilot killed a moment ago whose worker is still finishing) is
     tried again after ``LOCK_RETRY_S``. ``on_done(job)`` after each completed session; ``on_tick()`` about
@@ -304,7 +304,7 @@ def run_participants(
                 if when <= now:
                     queue.append(job)
                     del retry_at[job]
-            limit = max(1, capacity() if callable(capacity) else capacity)
+            limit = max(1, capacity())
             while queue and len(pending) < limit:
                 job = queue.pop(0)
                 pending[submit(job)] = job
@@ -449,7 +449,7 @@ def run_pilot(
         try:
             run_participants(
                 lambda job: pool.submit(run_participant, job.db_path, job.code, job.seed),
-                [ParticipantJob(str(db_path), code, seed) for code in todo], jobs, log_path,
+                [ParticipantJob(str(db_path), code, seed) for code in todo], lambda: jobs, log_path,
                 on_done=lambda job: completed.add(job.code),
                 on_tick=None if progress is None else lambda: progress(*_steps_done(store, codes)),
             )

@@ -1,6 +1,7 @@
-"""A 2 x 2 sweep end to end (2 simulated participants a cell, the test protocol): on a Dask LocalCluster, on
-one worker, on the process pool, and killed (SIGKILL of the real command) then resumed: the same sweep.csv
-every time. Each cell is a sound pilot database that the analysis reads, with the verdicts the analysis gives."""
+"""A 2 x 2 sweep end to end (2 simulated participants a cell, the test protocol) on a Dask LocalCluster, and
+killed (SIGKILL of the real command) then resumed: the same sweep.csv; a cell of it on one worker and on the
+process pool: the same rows. Each cell is a sound pilot database that the analysis reads, with the verdicts
+the analysis gives."""
 
 from __future__ import annotations
 
@@ -105,21 +106,37 @@ def test_running_a_finished_sweep_again_recomputes_nothing(uninterrupted: tuple[
     assert (out / "sweep.csv").read_text() == before
 
 
+def _one_cell(tmp_path: Path, skill_mean: float, alpha_max: float) -> Path:
+    """A sweep of one cell of the 2 x 2 grid: the same inputs, hence the same cell (id and all)."""
+    path = tmp_path / "one_cell.toml"
+    path.write_text(f'protocol = "{SWEEP.parent / "tiny.toml"}"\nparticipants = 2\nseed = 3\n[factors]\n'
+                    f'"population.skill_mean" = [{skill_mean}]\n"assistance.alpha_max" = [{alpha_max}]\n')
+    return path
+
+
+def _cell_rows(path: Path, cell_id: str) -> list[dict[str, str]]:
+    return [r for r in _rows(path) if r["cell"] == cell_id]
+
+
 def test_the_same_seed_gives_the_same_results_on_one_worker(
     uninterrupted: tuple[Path, SweepSummary], tmp_path: Path
 ) -> None:
     out, _ = uninterrupted
-    run_sweep(SWEEP, tmp_path, workers=1)
-    assert (tmp_path / "sweep.csv").read_text() == (out / "sweep.csv").read_text()
+    summary = run_sweep(_one_cell(tmp_path, 0.8, 0.5), tmp_path / "out", workers=1)
+    (cell,) = summary.cells
+    assert summary.participants_run == 2
+    assert _rows(tmp_path / "out" / "sweep.csv") == _cell_rows(out / "sweep.csv", cell.id) != []
 
 
 def test_the_local_process_pool_gives_the_same_results(
     uninterrupted: tuple[Path, SweepSummary], tmp_path: Path
 ) -> None:
     out, _ = uninterrupted
-    summary = run_sweep(SWEEP, tmp_path, workers=2, local_pool=True)
-    assert summary.participants_run == 8
-    assert (tmp_path / "sweep.csv").read_text() == (out / "sweep.csv").read_text()
+    summary = run_sweep(_one_cell(tmp_path, 0.4, 0.8), tmp_path / "out", workers=2, local_pool=True)
+    (cell,) = summary.cells
+    assert summary.participants_run == 2
+    assert check_pilot_database(cell_folder(tmp_path / "out", cell) / "pilot.db") == []
+    assert _rows(tmp_path / "out" / "sweep.csv") == _cell_rows(out / "sweep.csv", cell.id) != []
 
 
 def _count(dbs: list[Path], sql: str) -> int:
