@@ -175,7 +175,7 @@ def make_backend(workers: int | None, scheduler: str | None, log_path: Path, loc
             raise UserError(f"--scheduler {scheduler}: cannot connect ({exc}); expected the address of a running "
                             "Dask scheduler, such as tcp://10.0.0.5:8786") from None
         return DaskBackend(client)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.CRITICAL)
     client = Client(cluster)
     client.register_plugin(QuietWorker(str(log_path)), name="vosa-quiet-worker")
     return DaskBackend(client, cluster)
