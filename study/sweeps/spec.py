@@ -121,7 +121,9 @@ def _check_factor(source: str, name: str, values: Any) -> Factor:
     for v in values:
         if isinstance(v, (dict, list)) or (isinstance(v, float) and not math.isfinite(v)):
             raise ConfigError(source, key, "a list of numbers, strings or booleans", v)
-    if len({repr(v) for v in values}) != len(values):
+    # 6 and 6.0 are one value: two cells with the same inputs would be one cell run twice.
+    same = {float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else repr(v) for v in values}
+    if len(same) != len(values):
         raise ConfigError(source, key, "each value once", values)
     factor = Factor(name, tuple(values))
     if kind == "population":

@@ -121,3 +121,16 @@ def test_the_slurm_example_writes_a_batch_script_of_single_threaded_workers(tmp_
     assert "#SBATCH -p compute" in script and "#SBATCH -A hri-lab" in script
     assert "--cpus-per-task=32" in script and "--nworkers 32" in script and "--nthreads 1" in script
     assert f"source {REPO / '.venv' / 'bin' / 'activate'}" in script
+
+
+def test_without_dask_the_process_pool_runs_and_scheduler_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from study.sweeps.backends import ProcessPoolBackend
+
+    monkeypatch.setattr("study.sweeps.backends.WorkerPlugin", object)  # what an install without [scale] has
+    with make_backend(2, None, tmp_path / "log") as backend:
+        assert isinstance(backend, ProcessPoolBackend) and backend.capacity() == 2
+        assert backend.dashboard is None
+    with pytest.raises(UserError, match=r"--scheduler tcp://x:8786: needs Dask distributed.*\[scale\]"):
+        make_backend(None, "tcp://x:8786", tmp_path / "log")

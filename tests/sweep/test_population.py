@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import astuple
+from pathlib import Path
 
 import pytest
 
@@ -61,3 +62,19 @@ def test_from_mapping_refuses_unknown_names_and_values_out_of_range(values: dict
     with pytest.raises(ConfigError) as info:
         Population.from_mapping(values, "sweep.toml")
     assert str(info.value).startswith(f"sweep.toml: {message}")
+
+
+def test_a_pilot_stores_its_population_and_refuses_another(tmp_path: Path) -> None:
+    from study.errors import UserError
+    from study.pilot import pilot_population, prepare_pilot
+    from study.storage import StudyStore
+
+    db = tmp_path / "pilot.db"
+    protocol = Path(__file__).parent / "protocols" / "tiny.toml"
+    low = Population(skill_mean=0.3)
+    assert prepare_pilot(db, protocol, 2, seed=1, population=low) == ["P01", "P02"]
+    with StudyStore.open(db, verify=False) as store:
+        assert pilot_population(store) == low
+    assert prepare_pilot(db, protocol, 3, seed=1, population=low) == ["P01", "P02", "P03"]
+    with pytest.raises(UserError, match=r"another operator population \(skill_mean: 0.3 -> 0.625\)"):
+        prepare_pilot(db, protocol, 3, seed=1)

@@ -95,6 +95,7 @@ def test_a_fixture_shift_moves_its_placements(tmp_path: Path) -> None:
      "factors.population.skill_mean: expected a number > 0 and < 1, got 1.2"),
     ('[factors]\n"population.skill_mean" = []\n', "factors.population.skill_mean: expected a non-empty list"),
     ('[factors]\n"population.skill_mean" = [0.5, 0.5]\n', "factors.population.skill_mean: expected each value once"),
+    ('[factors]\n"population.trust_concentration" = [6, 6.0]\n', "trust_concentration: expected each value once"),
     # Assistance and counter keys are whatever the protocol loader accepts: refused by it, named in the sweep.
     ('[factors]\n"assistance.alpha_maxx" = [0.5]\n', "factors.assistance.alpha_maxx: expected no such key"),
     ('[factors]\n"assistance.alpha_max" = [0.5, 1.5]\n', "factors.assistance.alpha_max: expected a number"),
