@@ -97,8 +97,8 @@ def _moved(coordinate: Any, delta: float) -> float:
     return round(float(coordinate) + delta, 9)
 
 
-def _shift(scene: dict[str, Any], name: str, axis: int, delta: float) -> bool:
-    """Move object or fixture ``name`` of a scene's TOML by ``delta`` m along x (0) or y (1); False if absent."""
+def _shift(scene: dict[str, Any], name: str, axis: int, delta: float) -> None:
+    """Move object or fixture ``name`` (checked to exist) of a scene's TOML by ``delta`` m along x (0) or y (1)."""
     for obj in scene.get("objects", []):
         if obj.get("name") == name:
             before = [float(c) for c in obj["position"][:2]]
@@ -106,15 +106,14 @@ def _shift(scene: dict[str, Any], name: str, axis: int, delta: float) -> bool:
             for point in scene.get("oracle", {}).get("positions", []):
                 if all(abs(float(point[i]) - before[i]) < SAME_POINT_M for i in (0, 1)):
                     point[axis] = _moved(point[axis], delta)
-            return True
+            return
     for fixture in scene.get("fixtures", []):
         if fixture.get("name") == name:
             fixture["position"][axis] = _moved(fixture["position"][axis], delta)
             for placement in scene.get("placements", []):
                 if placement.get("fixture") == name:
                     placement["position"][axis] = _moved(placement["position"][axis], delta)
-            return True
-    return False
+            return
 
 
 class _Base:
@@ -161,11 +160,12 @@ class _Base:
                 if f"assistance.{key}" not in settings:
                     assistance.pop(key, None)
         counter = data.get("counter", {})
-        if "weights" in counter and "counter.weights" not in settings:
-            if counter.get("kind") == "yolo":
-                counter["weights"] = str((self.spec.protocol_path.parent / counter["weights"]).resolve())
+        if "weights" in counter:
+            if counter.get("kind") == "yolo" or "counter.weights" in settings:
+                # Relative to the base protocol (a factor's too), wherever the cell's protocol is written.
+                counter["weights"] = str((self.spec.protocol_path.parent / str(counter["weights"])).resolve())
             else:
-                del counter["weights"]
+                del counter["weights"]  # a cell that counts without YOLO names no weights
         scenes: dict[str, str] = {}
         for table, task, _ in _scene_refs(data):
             scene = copy.deepcopy(self.scenes[task])

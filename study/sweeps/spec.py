@@ -49,7 +49,7 @@ class Factor:
 
     @property
     def kind(self) -> str:
-        """"population", "assistance", "counter" or "scene"."""
+        """The kind: population, assistance, counter or scene."""
         return self.name.split(".", 1)[0]
 
     @property
