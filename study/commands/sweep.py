@@ -61,10 +61,12 @@ def sweep(
     with Progress(*columns, console=console, transient=False) as bar:
         people = bar.add_task("participants", total=None)
         finished = bar.add_task("cells", total=len(cells))
+        analysed = bar.add_task("analysed", total=len(cells))
 
         def show(p: SweepProgress) -> None:
             bar.update(people, completed=p.participants_done, total=p.participants_total)
             bar.update(finished, completed=p.cells_done, total=p.cells_total)
+            bar.update(analysed, completed=p.cells_analysed)
 
         def announce(backend: Backend) -> None:
             console.print(f"Running on {backend.description}.", highlight=False)

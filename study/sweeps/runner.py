@@ -41,12 +41,14 @@ SWEEP_COPY = "sweep.toml"
 
 @dataclass(frozen=True)
 class SweepProgress:
-    """Where a sweep stands: participants finished of all, cells whose participants have all finished."""
+    """Where a sweep stands: participants finished of all, cells whose participants have all finished, and
+    cells analysed (after every participant has finished)."""
 
     participants_done: int
     participants_total: int
     cells_done: int
     cells_total: int
+    cells_analysed: int = 0
 
 
 @dataclass(frozen=True)
@@ -122,9 +124,9 @@ def run_sweep(
         done[0] += 1
         left[by_db[job.db_path]] -= 1
 
-    def tick() -> None:
+    def tick(analysed: int = 0) -> None:
         if progress is not None:
-            progress(SweepProgress(done[0], total, sum(1 for n in left.values() if n == 0), len(cells)))
+            progress(SweepProgress(done[0], total, sum(1 for n in left.values() if n == 0), len(cells), analysed))
 
     tick()
     if jobs:
@@ -139,7 +141,10 @@ def run_sweep(
             if own:
                 active.close()
     tick()
-    folders = [cell_folder(out_dir, c) for c in cells]
-    aggregates = [aggregate_cell(f, f / DB_FILE, f / PROTOCOL_FILE) for f in folders]
+    aggregates = []
+    for cell in cells:
+        folder = cell_folder(out_dir, cell)
+        aggregates.append(aggregate_cell(folder, folder / DB_FILE, folder / PROTOCOL_FILE))
+        tick(len(aggregates))
     files = write_sweep_outputs(out_dir, spec, cells, aggregates)
     return SweepSummary(tuple(cells), tuple(aggregates), tuple(files), time.perf_counter() - started, len(jobs))
