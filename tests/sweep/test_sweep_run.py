@@ -174,7 +174,10 @@ def test_a_sweep_killed_mid_run_and_resumed_gives_the_same_sweep_csv(
         assert proc.poll() is None, "the sweep finished before it could be killed"
         os.kill(proc.pid, signal.SIGKILL)  # the command itself; its Dask workers end with it
         proc.wait(timeout=30)
-        time.sleep(1.0)
+        gone_by = time.monotonic() + 15
+        while _group_alive(proc.pid) and time.monotonic() < gone_by:
+            time.sleep(0.2)
+        assert not _group_alive(proc.pid), "the LocalCluster's workers outlived the killed command"
     finally:
         os.killpg(proc.pid, signal.SIGKILL) if _group_alive(proc.pid) else None
     finished_before = _count(dbs, "SELECT count(*) FROM steps WHERE step_key = 'task/pick_and_place/preference'")
