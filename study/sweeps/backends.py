@@ -2,7 +2,8 @@
 
 Every backend runs ``study.pilot.run_participant`` (one simulated participant's whole session, writing only
 to its own cell's database) and hands back a ``concurrent.futures.Future``, so ``study.pilot.run_participants``
-drives either exactly as it drives the pilot's pool.
+drives either exactly as it drives the pilot's pool; ``call`` runs any other function there (a finished
+cell's analysis, so analyses spread over the workers and overlap the cells still running).
 
 * ``DaskBackend``: a ``distributed.Client`` on a ``LocalCluster`` (one worker process per core,
   ``threads_per_worker=1``: PyBullet and the session are single-threaded), or on an existing scheduler
@@ -22,6 +23,7 @@ import os
 import time
 from abc import ABC, abstractmethod
 from collections import Counter
+from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
 from types import TracebackType
@@ -52,6 +54,10 @@ class Backend(ABC):
         """Start ``run_participant(job.db_path, job.code, job.seed)``; a future of its result."""
 
     @abstractmethod
+    def call(self, fn: Callable[..., Any], *args: Any) -> Future:
+        """Run ``fn(*args)`` on any worker (a cell's analysis); a future of its result."""
+
+    @abstractmethod
     def capacity(self) -> int:
         """How many jobs can run at once now (worker processes, or a cluster's worker threads)."""
 
@@ -76,6 +82,9 @@ class ProcessPoolBackend(Backend):
 
     def submit(self, job: ParticipantJob) -> Future:
         return self.pool.submit(run_participant, job.db_path, job.code, job.seed)
+
+    def call(self, fn: Callable[..., Any], *args: Any) -> Future:
+        return self.pool.submit(fn, *args)
 
     def capacity(self) -> int:
         return self.workers
@@ -142,6 +151,9 @@ class DaskBackend(Backend):
 
     def submit(self, job: ParticipantJob) -> Future:
         return self._executor(self.host_for(job.db_path)).submit(run_participant, job.db_path, job.code, job.seed)
+
+    def call(self, fn: Callable[..., Any], *args: Any) -> Future:
+        return self._executor(None).submit(fn, *args)
 
     def capacity(self) -> int:
         return sum(int(info.get("nthreads", 1)) for info in self._workers().values())

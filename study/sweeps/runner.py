@@ -10,8 +10,8 @@
 3. runs every unfinished participant through ``study.pilot.run_participant`` (the pilot's own session code)
    on a backend (``study.sweeps.backends``: Dask, or the local process pool), driven by
    ``study.pilot.run_participants`` as the pilot is;
-4. analyses each cell (cached, ``study.sweeps.aggregate``) and writes ``sweep.csv``, ``sweep_claims.csv``,
-   ``sweep.md`` and the heat maps.
+4. analyses each cell as soon as its participants have finished, as a task on the same workers (cached,
+   ``study.sweeps.aggregate``), and writes ``sweep.csv``, ``sweep_claims.csv``, ``sweep.md`` and the heat maps.
 
 Resuming: a killed sweep run again skips every finished participant (a participant cut off resumes at its
 first step not done, its interrupted attempt replayed with the same seed) and every cell whose aggregate is
@@ -23,6 +23,7 @@ from __future__ import annotations
 import shutil
 import time
 from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,7 +43,7 @@ SWEEP_COPY = "sweep.toml"
 @dataclass(frozen=True)
 class SweepProgress:
     """Where a sweep stands: participants finished of all, cells whose participants have all finished, and
-    cells analysed (after every participant has finished)."""
+    cells analysed (each as soon as its participants have finished)."""
 
     participants_done: int
     participants_total: int
@@ -120,31 +121,60 @@ def run_sweep(
     total = sum(len(v) for v in codes.values())
     done = [total - len(jobs)]
 
-    def on_done(job: ParticipantJob) -> None:
-        done[0] += 1
-        left[by_db[job.db_path]] -= 1
+    analyses: dict[str, Future] = {}
+    aggregates: list[CellAggregate] = []
 
-    def tick(analysed: int = 0) -> None:
+    def analysed() -> int:
+        return len(aggregates) + sum(1 for f in analyses.values() if f.done())
+
+    def tick() -> None:
         if progress is not None:
-            progress(SweepProgress(done[0], total, sum(1 for n in left.values() if n == 0), len(cells), analysed))
+            progress(SweepProgress(done[0], total, sum(1 for n in left.values() if n == 0), len(cells), analysed()))
+
+    def analyse(cell: Cell, on: Backend) -> None:
+        folder = cell_folder(out_dir, cell)
+        analyses[cell.id] = on.call(aggregate_cell, folder, folder / DB_FILE, folder / PROTOCOL_FILE)
 
     tick()
     if jobs:
         own = backend is None
         active = backend or make_backend(workers, scheduler, out_dir / LOG_FILE, local_pool)
+        by_id = {c.id: c for c in cells}
+
+        def on_done(job: ParticipantJob) -> None:
+            done[0] += 1
+            cell_id = by_db[job.db_path]
+            left[cell_id] -= 1
+            if left[cell_id] == 0:
+                analyse(by_id[cell_id], active)  # on the workers, while the other cells run
+
         try:
             if announce is not None:
                 announce(active)
+            for cell in cells:
+                if left[cell.id] == 0:
+                    analyse(cell, active)
             run_participants(active.submit, jobs, active.capacity, out_dir / LOG_FILE, on_done=on_done,
                              on_tick=tick)
+            while analysed() < len(cells):
+                wait([f for f in analyses.values() if not f.done()], timeout=0.5, return_when=FIRST_COMPLETED)
+                tick()
+            results = [analyses[c.id].result() for c in cells]
+        except BaseException:
+            for future in analyses.values():
+                future.cancel()
+            raise
         finally:
             if own:
                 active.close()
-    tick()
-    aggregates = []
-    for cell in cells:
-        folder = cell_folder(out_dir, cell)
-        aggregates.append(aggregate_cell(folder, folder / DB_FILE, folder / PROTOCOL_FILE))
-        tick(len(aggregates))
+        analyses.clear()
+        aggregates.extend(results)
+        tick()
+    else:
+        # Nothing left to run (a finished sweep run again): the cached aggregates are read here.
+        for cell in cells:
+            folder = cell_folder(out_dir, cell)
+            aggregates.append(aggregate_cell(folder, folder / DB_FILE, folder / PROTOCOL_FILE))
+            tick()
     files = write_sweep_outputs(out_dir, spec, cells, aggregates)
     return SweepSummary(tuple(cells), tuple(aggregates), tuple(files), time.perf_counter() - started, len(jobs))
