@@ -30,6 +30,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "study.commands.snapshot",
     "study.commands.power",
     "study.commands.backup",
+    "study.commands.sweep",
 )
 
 app = typer.Typer(
