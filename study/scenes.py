@@ -1,14 +1,22 @@
-"""Task scenes: what is on the table, what SAG is told, and what counts as success (SPEC 2.2).
+"""Task scenes: what is on the table, what SAG is told, and what counts as success.
 
 A scene is a TOML file in ``protocols/scenes/`` (the protocol names it by path). ``load_scene`` validates it
 once; every mistake raises ``ConfigError(file, key, expected, got)`` naming the dotted key. All positions
 are metres in the robot's base frame (x forward, y left, z up, origin at the base of joint 1); the table
 top is at ``table.height`` (0 in the shipped scenes: the arm stands on the table).
 
+The gripper is held level for the whole task (the orientation the authors' reset joint angles give: tool
+axis along base +x, fingers closing along base y), so every object is grasped from the front at
+``grasp_height`` (by default its mid-height) and every point the scene names must be reachable that way:
+``load_scene`` refuses a scene with a grasp point, SAG goal or placement goal out of the level gripper's
+reach (our Gen3 inverse kinematics, ``study.worlds.gen3``, within the joint limits), naming it and how far
+out it is.
+
 File layout (see ``protocols/scenes/pick_and_place.toml`` for a complete example)::
 
     name, description, practice, has_placing, time_limit_s
-    [sensing_pose] position = [x, y, z]          # TCP, tool pointing down; the wrist camera sees the table
+    placement_lift_m                             # the authors' rule: at grasp, placement goals' z = grasp z + this
+    [sensing_pose] joints_deg = [q1, ..., q7]    # the arm's joint angles (degrees, Kinova's 0..360 readings)
     [workspace] min = [..], max = [..]           # an object leaving this box fails the attempt
     [table] height, size = [sx, sy], centre = [x, y]
     [[objects]] name, kind (can|bottle|box), size = [sx, sy, sz], mass, colour = [r, g, b], position = [x, y],
@@ -24,6 +32,7 @@ File layout (see ``protocols/scenes/pick_and_place.toml`` for a complete example
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass
@@ -32,7 +41,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from study.errors import ConfigError
+from study.errors import ConfigError, UserError
+from study.worlds import gen3
 
 if TYPE_CHECKING:
     from vosa.perception import PerceptionConfig
@@ -52,7 +62,8 @@ class SceneObject:
     kind: can / bottle (cylinders: size[0] is the diameter) or box. size: (3,) m. mass: kg.
     colour: (3,) RGB in [0, 1]. position: (2,) m, the footprint's centre on the table. yaw: radians about z.
     present: on the table at the start (False: the roommate brings it in). grasp_height: m above the
-    object's bottom where the TCP closes on it (below the top, so the gripper's palm clears it).
+    object's bottom where the level TCP closes on it (default: its mid-height, where the authors' SAG goals
+    sit).
     """
 
     name: str
@@ -156,7 +167,12 @@ class Table:
 
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """One task's scene (see the module docstring for the file layout). Units: metres, seconds, kg."""
+    """One task's scene (see the module docstring for the file layout). Units: metres, seconds, kg.
+
+    sensing_joints: (7,) rad, the sensing (reset) posture; sensing_pose: (3,) m, the TCP there (base frame).
+    placement_lift_m: the authors' placement-height rule (None: off): when an object is grasped, every
+    placement goal's z becomes the grasp height plus this; the placements' own z is the goal before that.
+    """
 
     name: str
     description: str
@@ -164,6 +180,7 @@ class Scene:
     has_placing: bool
     time_limit_s: float
     sensing_pose: np.ndarray
+    sensing_joints: np.ndarray
     workspace_min: np.ndarray
     workspace_max: np.ndarray
     table: Table
@@ -177,6 +194,7 @@ class Scene:
     perception_crop_min: np.ndarray
     perception_crop_max: np.ndarray
     source: str = ""
+    placement_lift_m: float | None = None
 
     def object(self, name: str) -> SceneObject:
         """The object called ``name`` (KeyError when absent)."""
@@ -316,8 +334,7 @@ def _object(r: _Reader) -> SceneObject:
         raise r.error("size", "equal x and y sizes (the diameter) for a cylinder", size.tolist())
     if min(size[0], size[1]) > 0.08:
         raise r.error("size", "a footprint that fits the 0.085 m gripper (<= 0.08 m on one side)", size.tolist())
-    default_grasp = max(size[2] - 0.04, size[2] / 2.0)
-    grasp = r.number("grasp_height", default=default_grasp, positive=True)
+    grasp = r.number("grasp_height", default=size[2] / 2.0, positive=True)
     if grasp > size[2]:
         raise r.error("grasp_height", f"at most the object's height {size[2]}", grasp)
     return SceneObject(
@@ -374,9 +391,9 @@ def load_scene(path: str | Path) -> Scene:
     top = _Reader(file, data)
     top.check_keys(
         {
-            "name", "description", "practice", "has_placing", "time_limit_s", "sensing_pose", "workspace",
-            "table", "objects", "fixtures", "placements", "oracle", "targets", "roommate", "success",
-            "perception",
+            "name", "description", "practice", "has_placing", "time_limit_s", "placement_lift_m",
+            "sensing_pose", "workspace", "table", "objects", "fixtures", "placements", "oracle", "targets",
+            "roommate", "success", "perception",
         }
     )  # fmt: skip
     ws = top.table("workspace")
@@ -393,9 +410,16 @@ def load_scene(path: str | Path) -> Scene:
         colour=tr.vector("colour", 3, default=[0.82, 0.78, 0.7]),
     )
     sp = top.table("sensing_pose")
-    sp.check_keys({"position"})
-    sensing = sp.vector("position", 3)
-    _inside(sp, "position", sensing, ws_min, ws_max)
+    sp.check_keys({"joints_deg"})
+    sensing_q = gen3.wrap_joint_angles(sp.vector("joints_deg", 7))
+    if np.any(sensing_q < gen3.GEN3_LOWER) or np.any(sensing_q > gen3.GEN3_UPPER):
+        limits = ", ".join(f"{math.degrees(v):.1f}" for v in gen3.GEN3_UPPER[np.isfinite(gen3.GEN3_UPPER)])
+        raise sp.error("joints_deg", f"angles within the joint limits (joints 2, 4, 6: +- {limits} deg)",
+                       sp.raw("joints_deg"))
+    sensing = gen3.gen3_forward_kinematics(sensing_q, gen3.tcp_from_flange())[:3, 3]
+    _inside(sp, "joints_deg", sensing, ws_min, ws_max)
+    lift = top.raw("placement_lift_m", None)
+    lift_m = None if lift is None else top.number("placement_lift_m", positive=True)
 
     objects = tuple(_object(r) for r in top.tables("objects", required=True))
     if not objects:
@@ -485,13 +509,14 @@ def load_scene(path: str | Path) -> Scene:
     if np.any(crop_min >= crop_max):
         raise pr.error("crop_max", "each coordinate greater than perception.crop_min", crop_max.tolist())
 
-    return Scene(
+    scene = Scene(
         name=top.string("name"),
         description=top.string("description", default=""),
         practice=top.boolean("practice", default=False),
         has_placing=has_placing,
         time_limit_s=top.number("time_limit_s", default=DEFAULT_TIME_LIMIT_S, positive=True),
         sensing_pose=sensing,
+        sensing_joints=sensing_q,
         workspace_min=ws_min,
         workspace_max=ws_max,
         table=table,
@@ -505,7 +530,62 @@ def load_scene(path: str | Path) -> Scene:
         perception_crop_min=crop_min,
         perception_crop_max=crop_max,
         source=file,
+        placement_lift_m=lift_m,
     )
+    _check_reach(scene)
+    return scene
+
+
+class OutOfReachError(ConfigError):
+    """A point a scene names (grasp point, SAG goal, placement goal) that the level gripper cannot reach."""
+
+    def __init__(self, file: str, key: str, what: str, point: np.ndarray, shortfall_m: float) -> None:
+        where = ", ".join(f"{v:.3f}" for v in point)
+        UserError.__init__(
+            self,
+            f"{file}: {key}: {what} at ({where}) m is {shortfall_m:.2f} m out of reach of the gripper held level "
+            "(Gen3 inverse kinematics from the sensing pose, within the joint limits)",
+        )
+        self.file, self.key, self.expected, self.got = file, key, "a reachable point", point.tolist()
+
+
+@functools.lru_cache(maxsize=4096)
+def _shortfall(point: tuple[float, float, float], sensing_q: tuple[float, ...]) -> float:
+    sol = gen3.gen3_closest_pose(np.array(point), q0=np.array(sensing_q))
+    return 0.0 if sol.reached else max(sol.position_error_m, 0.001)
+
+
+def reach_points(scene: Scene) -> list[tuple[str, str, np.ndarray]]:
+    """Every TCP point the task needs, as (dotted key, what, (3,) m): each object's grasp point where it starts
+    and wherever the roommate puts it, SAG's oracle goals, and each placement goal, both as written and, with
+    ``placement_lift_m``, at the height the rule gives for each object that is placed there."""
+    th = scene.table.height
+    points = []
+    for i, o in enumerate(scene.objects):
+        points.append((f"objects[{i}].position", f"the grasp point of {o.name}", o.grasp_point(th)))
+        for k, ev in enumerate(scene.roommate):
+            if ev.object == o.name:
+                grasp = o.grasp_point(th, ev.position)
+                points.append((f"roommate[{k}].position", f"the grasp point of {o.name}", grasp))
+    for i, g in enumerate(scene.oracle_goals):
+        points.append((f"oracle.positions[{i}]", "SAG's goal", g))
+    for i, pl in enumerate(scene.placements):
+        points.append((f"placements[{i}].position", f"placement {pl.name}", pl.position))
+        if scene.placement_lift_m is not None:
+            for t in scene.targets:
+                if t.placement == pl.name:
+                    z = th + scene.object(t.object).grasp_height + scene.placement_lift_m
+                    lifted = np.array([pl.position[0], pl.position[1], z])
+                    points.append((f"placements[{i}].position", f"placement {pl.name} (lifted for {t.object})", lifted))
+    return points
+
+
+def _check_reach(scene: Scene) -> None:
+    q = tuple(float(v) for v in scene.sensing_joints)
+    for key, what, point in reach_points(scene):
+        short = _shortfall(tuple(round(float(v), 6) for v in point), q)
+        if short > 0.0:
+            raise OutOfReachError(scene.source or scene.name, key, what, point, short)
 
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "protocols" / "scenes"

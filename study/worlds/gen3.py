@@ -41,17 +41,19 @@ class JointSpec:
     child_mass: float  # kg
 
 
-# Kinova's published Gen3 7-DoF joint origins; every joint turns about its child link's local z.
+# Kinova's published Gen3 7-DoF joint origins; every joint turns about its child link's local z. Limits of
+# joints 2, 4 and 6: Kinova's user guide (+-128.9, +-147.8, +-120.3 degrees), tighter than the URDF's
+# +-2.41 / 2.66 / 2.23 rad, so that a motion the simulation allows is one the real arm's firmware allows.
 GEN3_JOINTS: tuple[JointSpec, ...] = (
     JointSpec("joint_1", "shoulder_link", (0.0, 0.0, 0.15643), (PI, 0.0, 0.0), None, None, 1.3963, 1.377),
-    JointSpec("joint_2", "half_arm_1_link", (0.0, 0.005375, -0.12838), (PI / 2, 0.0, 0.0), -2.41, 2.41, 1.3963, 1.163),
+    JointSpec("joint_2", "half_arm_1_link", (0.0, 0.005375, -0.12838), (PI / 2, 0.0, 0.0), -2.24, 2.24, 1.3963, 1.163),
     JointSpec("joint_3", "half_arm_2_link", (0.0, -0.21038, -0.006375), (-PI / 2, 0.0, 0.0), None, None, 1.3963, 1.163),
-    JointSpec("joint_4", "forearm_link", (0.0, 0.006375, -0.21038), (PI / 2, 0.0, 0.0), -2.66, 2.66, 1.3963, 0.930),
+    JointSpec("joint_4", "forearm_link", (0.0, 0.006375, -0.21038), (PI / 2, 0.0, 0.0), -2.57, 2.57, 1.3963, 0.930),
     JointSpec(
         "joint_5", "spherical_wrist_1_link", (0.0, -0.20843, -0.006375), (-PI / 2, 0.0, 0.0), None, None, 1.2218, 0.678
     ),
     JointSpec(
-        "joint_6", "spherical_wrist_2_link", (0.0, 0.00017505, -0.10593), (PI / 2, 0.0, 0.0), -2.23, 2.23, 1.2218, 0.678
+        "joint_6", "spherical_wrist_2_link", (0.0, 0.00017505, -0.10593), (PI / 2, 0.0, 0.0), -2.09, 2.09, 1.2218, 0.678
     ),
     JointSpec("joint_7", "bracelet_link", (0.0, -0.10593, -0.00017505), (-PI / 2, 0.0, 0.0), None, None, 1.2218, 0.500),
 )
@@ -67,6 +69,15 @@ GEN3_MAX_JOINT_SPEED = np.array([j.velocity for j in GEN3_JOINTS])
 
 # Kinova's "Home" configuration (0, 15, 180, 230, 0, 55, 90 degrees), wrapped into the joint limits.
 GEN3_HOME_Q = np.radians([0.0, 15.0, 180.0, -130.0, 0.0, 55.0, 90.0])
+
+# The authors' reset (sensing) joint angles in degrees, as their task files send them to the arm.
+AUTHORS_RESET_DEG = (287.87, 79.29, 152.622, 253.799, 281.052, 116.668, 90.08)
+
+
+def wrap_joint_angles(q_deg: tuple[float, ...] | np.ndarray) -> np.ndarray:
+    """Joint angles in degrees (Kinova's 0..360 readings) as radians in (-pi, pi], the range of our limits."""
+    q = np.radians(np.asarray(q_deg, dtype=float))
+    return np.pi - np.mod(np.pi - q, 2.0 * np.pi)
 
 # Gripper geometry (flange frame): body from the flange to GRIPPER_BODY_LENGTH, fingers below it.
 GRIPPER_BODY_SIZE = (0.09, 0.055, 0.075)  # x (closing axis), y, z in metres
@@ -90,9 +101,6 @@ GEN3_CAMERA_MOUNT = np.array(
     ]
 )
 
-# The tool pointing down with the closing axis (flange x) along base +y and flange y along base +x:
-# the wrist camera then sees the table with image up = away from the robot.
-TOOL_DOWN_ROTATION = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 LINK_RADII = {
     "base_link": 0.055,
@@ -207,44 +215,103 @@ def rotation_error(r_desired: np.ndarray, r_actual: np.ndarray) -> np.ndarray:
     return axis / s * angle
 
 
-def gen3_inverse_kinematics(
+# The sensing pose: the authors' reset angles, and the tool orientation they give (the tool axis, flange z,
+# along base +x and level within about 1 degree; the fingers close along base y; flange y points up). The
+# authors' twists carry no rotation, so this orientation is held for the whole task.
+GEN3_SENSING_Q = wrap_joint_angles(AUTHORS_RESET_DEG)
+LEVEL_TOOL_ROTATION = gen3_forward_kinematics(GEN3_SENSING_Q)[:3, :3]
+# The elbow (joint 4) must stay bent by at least this much to the side it is bent at the sensing pose: a
+# straight elbow is singular, and an arm stretched through it folds the other way and drops what it holds.
+GEN3_ELBOW_MIN_BEND_RAD = 0.15
+
+
+def gen3_working_limits(sensing_q: np.ndarray = GEN3_SENSING_Q) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) joint limits (7,) rad for the task: Kinova's limits, with the elbow kept bent to the
+    side it is bent in ``sensing_q`` by at least ``GEN3_ELBOW_MIN_BEND_RAD``."""
+    lower, upper = GEN3_LOWER.copy(), GEN3_UPPER.copy()
+    if sensing_q[3] < 0:
+        upper[3] = -GEN3_ELBOW_MIN_BEND_RAD
+    else:
+        lower[3] = GEN3_ELBOW_MIN_BEND_RAD
+    return lower, upper
+
+
+@dataclass(frozen=True, eq=False)
+class IKSolution:
+    """The closest damped-least-squares solution found: joint angles (7,) rad, within the working limits,
+    and its residuals: position (m) and orientation (rad) from the asked pose."""
+
+    q: np.ndarray
+    position_error_m: float
+    rotation_error_rad: float
+
+    @property
+    def reached(self) -> bool:
+        """Within 1 mm and 0.01 rad of the asked pose."""
+        return self.position_error_m <= 1e-3 and self.rotation_error_rad <= 1e-2
+
+
+def gen3_closest_pose(
     position: np.ndarray,
-    rotation: np.ndarray = TOOL_DOWN_ROTATION,
-    q0: np.ndarray = GEN3_HOME_Q,
+    rotation: np.ndarray = LEVEL_TOOL_ROTATION,
+    q0: np.ndarray = GEN3_SENSING_Q,
     tool: np.ndarray | None = None,
     iterations: int = 300,
     tolerance: float = 1e-5,
-) -> np.ndarray:
-    """Joint angles (7,) radians putting the tool at ``position`` (3,) m with ``rotation`` (3x3), base frame.
+) -> IKSolution:
+    """Damped least squares from ``q0`` toward the tool at ``position`` (3,) m with ``rotation`` (3x3), base
+    frame, within ``gen3_working_limits(q0)`` (clamped each step); the residual of an unreachable pose is its
+    distance from the reach.
 
-    Damped least squares from ``q0``, joint limits clamped each step. Raises ValueError when the pose is
-    not reached within 1 mm / 0.01 rad (out of reach with this orientation).
+    The orientation error is weighted 10x over the position error (rad against m): where both cannot be
+    met, the orientation gives way least and the position residual (m) measures how far the pose is out.
     """
     tool = tcp_from_flange() if tool is None else tool
-    q = np.clip(np.asarray(q0, dtype=float).copy(), GEN3_LOWER + 1e-3, GEN3_UPPER - 1e-3)
+    lower, upper = gen3_working_limits(np.asarray(q0, dtype=float))
+    q = np.clip(np.asarray(q0, dtype=float).copy(), lower + 1e-3, upper - 1e-3)
     target = np.asarray(position, dtype=float)
     err = np.zeros(6)
+    weight = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
     for _ in range(iterations):
         t = gen3_forward_kinematics(q, tool)
         err[:3] = target - t[:3, 3]
         err[3:] = rotation_error(rotation, t[:3, :3])
         if np.linalg.norm(err[:3]) < tolerance and np.linalg.norm(err[3:]) < tolerance * 10:
             break
-        jac = gen3_jacobian(q, tool)
-        step = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err)
+        jac = gen3_jacobian(q, tool) * weight[:, None]
+        step = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err * weight)
         norm = np.linalg.norm(step)
         if norm > 0.3:  # keep each step inside the linear region
             step *= 0.3 / norm
-        q = np.clip(q + step, GEN3_LOWER + 1e-3, GEN3_UPPER - 1e-3)
+        q = np.clip(q + step, lower + 1e-3, upper - 1e-3)
     t = gen3_forward_kinematics(q, tool)
-    pos_err = float(np.linalg.norm(target - t[:3, 3]))
-    rot_err = float(np.linalg.norm(rotation_error(rotation, t[:3, :3])))
-    if pos_err > 1e-3 or rot_err > 1e-2:
+    return IKSolution(
+        q,
+        float(np.linalg.norm(target - t[:3, 3])),
+        float(np.linalg.norm(rotation_error(rotation, t[:3, :3]))),
+    )
+
+
+def gen3_inverse_kinematics(
+    position: np.ndarray,
+    rotation: np.ndarray = LEVEL_TOOL_ROTATION,
+    q0: np.ndarray = GEN3_SENSING_Q,
+    tool: np.ndarray | None = None,
+    iterations: int = 300,
+    tolerance: float = 1e-5,
+) -> np.ndarray:
+    """Joint angles (7,) radians putting the tool at ``position`` (3,) m with ``rotation`` (3x3), base frame.
+
+    ``gen3_closest_pose`` from ``q0``. Raises ValueError when the pose is not reached within 1 mm / 0.01 rad
+    (out of reach with this orientation).
+    """
+    sol = gen3_closest_pose(position, rotation, q0, tool, iterations, tolerance)
+    if not sol.reached:
         raise ValueError(
-            f"pose {np.round(target, 3).tolist()} not reachable with this orientation "
-            f"(residual {pos_err * 1000:.1f} mm, {math.degrees(rot_err):.1f} deg)"
+            f"pose {np.round(np.asarray(position, dtype=float), 3).tolist()} not reachable with this orientation "
+            f"(residual {sol.position_error_m * 1000:.1f} mm, {math.degrees(sol.rotation_error_rad):.1f} deg)"
         )
-    return q
+    return sol.q
 
 
 # ---------------------------------------------------------------- URDF generation

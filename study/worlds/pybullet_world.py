@@ -1,17 +1,18 @@
-"""The PyBullet simulation of the study (SPEC 2.1): our Gen3 model, a wrist RGB-D camera and the task scene.
+"""The PyBullet simulation of the study: our Gen3 model, a wrist RGB-D camera and the task scene in a room.
 
-``PyBulletWorld`` implements ``study.worlds.base.World``. Each world owns its own physics client (several
-worlds in one process do not interfere). Physics runs at 240 Hz in fixed steps; ``step`` advances one
-control period (``round(240 / control_rate_hz)`` physics steps: 0.1 s at 10 Hz, 1/30 s at 30 Hz).
+``PyBulletWorld`` implements ``study.worlds.base.World`` and composes three parts: the scene builder
+(``study.worlds.sim_scene``: the room, the table, fixtures and objects), the arm controller
+(``study.worlds.sim_arm``: resolved-rate control holding the level tool orientation of the authors' sensing
+pose, and their back-off-then-joint-move return to it) and the task judge (``study.worlds.task_judge``:
+success and failure from the objects' states). The gripper, the roommate, the cameras and the video are
+here. Each world owns its own physics client (several worlds in one process do not interfere). Physics
+runs at 240 Hz in fixed steps; ``step`` advances one control period (``round(240 / control_rate_hz)``
+physics steps: 0.1 s at 10 Hz, 1/30 s at 30 Hz).
 
-Arm control is resolved-rate: each control tick computes the TCP's 6x7 Jacobian once (pybullet's
-``calculateJacobian``) and solves damped least squares for joint velocities that give the commanded
-linear velocity while an orientation error term holds the tool pointing down; a null-space term pulls the
-arm toward its sensing posture, joints about to pass a limit are locked for the tick, and joint and
-Cartesian speeds are capped. The joints run under pybullet's velocity motors, which sag under load; feedback
-(proportional and a bounded integral) on a reference that moves with the command makes the TCP, a held
-object included, move at the commanded speed. Where the tool-down arm cannot go on (joint 6 at its limit at
-the top of the workspace) it stops and holds instead of drifting.
+The gripper is level and points forward (tool axis along base +x); its fingers close along base y. An
+object is grasped when it stands between the open fingers, entered from the front: its whole extent along
+the closing axis inside the pads, the pads' centre line crossing it vertically, and the pads reaching at
+least ``GRASP_MIN_OVERLAP_M`` into it along x. A finger that lands on an object holds nothing.
 
 ``reset`` empties the physics server and restarts every piece of the controller's and gripper's state, so
 one world can serve a whole session: an attempt runs bit for bit as it would in a new world.
@@ -23,7 +24,6 @@ its frames unchanged.
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import shutil
@@ -31,93 +31,41 @@ import sys
 import tempfile
 import time as wallclock
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from study.errors import UserError
-from study.scenes import Fixture, Scene, SceneObject
+from study.scenes import Scene, SceneObject
 from study.worlds import gen3
 from study.worlds.base import GripperCommand, Observation, TaskState, TaskStatus, World, WorldCommand
+from study.worlds.sim_arm import ArmController, quat_matrix
 from study.worlds.sim_render import connect, disconnect, load_egl_plugin, look_at, p, render, sensor_depth
+from study.worlds.sim_scene import BuiltScene, build_static, spawn_object
+from study.worlds.task_judge import GroundTruth, ObjectState, TaskJudge, tilt_from_quaternion
 from vosa.camera import CameraIntrinsics, RGBDFrame
 
 PHYSICS_HZ = 240.0
-TIP_LIMIT_DEG = 45.0
 DEFAULT_TIME_LIMIT_S = 300.0
-# Control gains (1/s): position feedback on the integrated reference, orientation feedback, posture.
-POSITION_GAIN = 3.0
-# Integral action (1/s^2) removes the steady offset the few solver iterations leave under gravity (the joint
-# motors sag by a few hundredths of a rad/s); its state is capped so a blocked arm does not wind it up.
-INTEGRAL_GAIN = 4.0
-INTEGRAL_LIMIT = 0.006  # m s
-INTEGRAL_BAND = 0.005  # m: the integral only acts on errors smaller than this
-# The position feedback may exceed the speed cap by this fraction: with none, a command at the cap (the
-# study's 5 cm/s) saturates, the integral freezes at a stale value and a held payload rises 20 % slow.
-FEEDBACK_HEADROOM = 0.3
-# With joints locked at a limit, a linear velocity missed by more than this fraction: the arm cannot follow.
-BLOCKED_TOLERANCE = 0.25
-ORIENTATION_GAIN = 3.0
-POSTURE_GAIN = 0.5
-DLS_DAMPING = 0.03
-JOINT_LIMIT_MARGIN = 0.03  # rad
-JOINT_FORCE = 200.0  # N m: velocity motors strong enough to push objects and hold against gravity
 FINGER_FORCE = 40.0  # N
-PLACED_TOLERANCE_M = 0.015
 # Grasp: the object's extent along the closing axis may pass the pads' inner faces by this much (m), and
-# the pads must reach this far (m) down its side.
+# the pads must reach this far (m) into it along the tool axis.
 GRASP_TOLERANCE_M = 0.002
 GRASP_MIN_OVERLAP_M = 0.005
-PLACED_TILT_DEG = 20.0
 QUIET_FIRST_RENDERS = 4  # renders silenced at first (the EGL renderer prints "ven = ..." on the first two)
-
-
-@dataclass(frozen=True, eq=False)
-class ObjectState:
-    """Privileged state of one object: position (3,) m (centre), orientation (4,) xyzw, tilt from upright
-    in degrees, present (on the table; False until the roommate brings it), held by the gripper."""
-
-    name: str
-    kind: str
-    position: np.ndarray
-    orientation: np.ndarray
-    tilt_deg: float
-    present: bool
-    held: bool
-
-
-@dataclass(frozen=True, eq=False)
-class GroundTruth:
-    """The simulator's truth (tests, the oracle counter, the simulated operator): objects by name."""
-
-    time: float
-    objects: dict[str, ObjectState]
-    held: str | None
-
-    def positions(self, present_only: bool = True) -> dict[str, np.ndarray]:
-        return {n: s.position for n, s in self.objects.items() if s.present or not present_only}
 
 
 @dataclass
 class _Body:
     spec: SceneObject
     uid: int = -1
-    start_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
-
-
-def _quat_matrix(q: tuple[float, ...] | np.ndarray) -> np.ndarray:
-    return np.array(p.getMatrixFromQuaternion(list(q))).reshape(3, 3)
+    start_position: np.ndarray | None = None
 
 
 def _release(client: int, tmpdir: str) -> None:
     """Disconnect a world's physics client (quietly) and remove its temporary files."""
     disconnect(client)
     shutil.rmtree(tmpdir, True)
-
-
-def _tilt_deg(q: tuple[float, ...]) -> float:
-    r = _quat_matrix(q)
-    return math.degrees(math.acos(max(-1.0, min(1.0, r[2, 2]))))
 
 
 class PyBulletWorld(World):
@@ -131,6 +79,10 @@ class PyBulletWorld(World):
     video_path: optional MP4 of the attempt (overview and wrist views side by side). time_limit_s: the
     attempt's limit when ``reset`` is not given one (the protocol owns it; else the scene's).
     renderer: "auto" (EGL plugin, else TinyRenderer), "egl" or "tiny". depth_noise: D435i-like noise.
+    home_speed_m_s: the speed of the back-off that starts the return to the sensing pose (3 s of it).
+    solver_iterations: the physics solver's iterations per step. With 10 the joint velocity motors of the arm
+    stretched out toward the shelf's drink (0.86 m from the base) could not lift a held 0.45 kg bottle at
+    5 cm/s; 30 lift it at the commanded speed and cost little (``benchmarks/bench_sim.py``).
     """
 
     def __init__(
@@ -145,9 +97,9 @@ class PyBulletWorld(World):
         time_limit_s: float | None = None,
         renderer: str = "auto",
         depth_noise: bool = True,
-        home_speed_m_s: float = 0.1,
+        home_speed_m_s: float = 0.05,
         video_fps: float = 5.0,
-        solver_iterations: int = 10,
+        solver_iterations: int = 30,
         realtime: bool = False,
     ) -> None:
         if control_rate_hz <= 0 or control_rate_hz > PHYSICS_HZ:
@@ -191,7 +143,6 @@ class PyBulletWorld(World):
         self._video_path = video_path
         self._video_fps = video_fps
         self._writer = None
-        self._ik_cache: dict[tuple[float, ...], np.ndarray] = {}
         self._renders = 0
         self._render_sizes: set[tuple[int, int]] = set()
         self.scene: Scene | None = None
@@ -248,60 +199,19 @@ class PyBulletWorld(World):
         for link in self._fingers:
             p.changeDynamics(self.robot, link, lateralFriction=1.0, physicsClientId=c)
 
-    def _static_box(self, size: np.ndarray, centre: np.ndarray, colour: np.ndarray) -> int:
-        c = self.client
-        half = (np.asarray(size) / 2.0).tolist()
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*colour.tolist(), 1.0], physicsClientId=c)
-        return p.createMultiBody(0.0, col, vis, basePosition=np.asarray(centre).tolist(), physicsClientId=c)
-
-    def _build_fixture(self, f: Fixture, table_h: float) -> int:
-        size = f.size
-        return self._static_box(size, np.array([f.position[0], f.position[1], table_h + size[2] / 2.0]), f.colour)
-
     def _spawn(self, body: _Body, xy: np.ndarray, table_h: float) -> None:
-        c = self.client
-        o = body.spec
-        sx, sy, sz = o.size.tolist()
-        if o.kind == "box":
-            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=c)
-            vis = p.createVisualShape(
-                p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], rgbaColor=[*o.colour.tolist(), 1], physicsClientId=c
-            )
-        else:
-            col = p.createCollisionShape(p.GEOM_CYLINDER, radius=sx / 2, height=sz, physicsClientId=c)
-            vis = p.createVisualShape(
-                p.GEOM_CYLINDER, radius=sx / 2, length=sz, rgbaColor=[*o.colour.tolist(), 1], physicsClientId=c
-            )
-        pos = [float(xy[0]), float(xy[1]), table_h + sz / 2.0 + 1e-4]
-        orn = p.getQuaternionFromEuler([0.0, 0.0, o.yaw])
-        body.uid = p.createMultiBody(o.mass, col, vis, basePosition=pos, baseOrientation=orn, physicsClientId=c)
-        p.changeDynamics(
-            body.uid,
-            -1,
-            lateralFriction=o.friction,
-            rollingFriction=0.0005,
-            spinningFriction=0.001,
-            physicsClientId=c,
-        )
-        body.start_position = np.array(pos)
-        self._uid_to_name[body.uid] = o.name
+        body.uid = spawn_object(self.client, body.spec, xy, table_h)
+        body.start_position = np.array(p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client)[0])
+        self._uid_to_name[body.uid] = body.spec.name
 
     def sensing_joint_positions(self, scene: Scene) -> np.ndarray:
-        """(7,) rad: the arm posture putting the TCP at the scene's sensing pose, tool pointing down."""
-        key = tuple(np.round(scene.sensing_pose, 6).tolist())
-        if key not in self._ik_cache:
-            seed = np.array([0.0, 0.5, math.pi, -2.0, 0.0, -0.6, math.pi / 2])
-            try:
-                self._ik_cache[key] = gen3.gen3_inverse_kinematics(scene.sensing_pose, q0=seed)
-            except ValueError as exc:
-                raise UserError(f"{scene.source or scene.name}: sensing_pose.position: {exc}") from None
-        # A copy: a caller changing the array must not move every later attempt's sensing posture.
-        return self._ik_cache[key].copy()
+        """(7,) rad: the scene's sensing posture (the authors' reset angles), a copy."""
+        return np.asarray(scene.sensing_joints, dtype=float).copy()
 
     def reset(
         self,
         scene: object,
+        *,
         seed: int | None = None,
         time_limit_s: float | None = None,
         video_path: str | None = None,
@@ -315,7 +225,7 @@ class PyBulletWorld(World):
         if not isinstance(scene, Scene):
             raise TypeError(f"expected a study.scenes.Scene, got {type(scene).__name__}")
         self._check_open()
-        q_home = self.sensing_joint_positions(scene)  # an unreachable pose fails before anything changes
+        q_home = self.sensing_joint_positions(scene)
         # One session keeps one world for every attempt: nothing of the last attempt may reach this one.
         # The physics server is emptied (bodies, constraints, motors, collision filters, solver state) and
         # every piece of the controller's and the gripper's state starts over, as in a new world.
@@ -323,13 +233,12 @@ class PyBulletWorld(World):
         self.scene = scene
         self._setup_physics()
         self._load_robot(q_home)
-        self._q_rest = q_home.copy()
-        th = scene.table.height
-        table_size = np.array([scene.table.size[0], scene.table.size[1], 0.04])
-        self._table = self._static_box(
-            table_size, np.array([scene.table.centre[0], scene.table.centre[1], th - 0.02]), scene.table.colour
+        self.arm = ArmController(
+            self.client, self.robot, self._arm, self._tcp_link, self._movable, self.dt, self.home_speed_m_s
         )
-        self._fixtures = {f.name: self._build_fixture(f, th) for f in scene.fixtures}
+        self._judge = TaskJudge(scene)
+        th = scene.table.height
+        self._static = build_static(self.client, scene)
         for o in scene.objects:
             body = _Body(o)
             self._bodies[o.name] = body
@@ -342,7 +251,7 @@ class PyBulletWorld(World):
             else (self.default_time_limit_s if self.default_time_limit_s is not None else scene.time_limit_s)
         )
         self._apply_fingers()
-        self._set_joint_velocities(np.zeros(7))
+        self.arm.set_joint_velocities(np.zeros(7))
         # Let the objects settle on the table before the clock starts.
         for _ in range(12):
             p.stepSimulation(physicsClientId=self.client)
@@ -350,7 +259,7 @@ class PyBulletWorld(World):
             if body.uid >= 0:
                 pos = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client)[0]
                 body.start_position = np.array(pos)
-        self._x_ref = self._tcp_pose()[0]
+        self.arm.reset(q_home)
         path = video_path if video_path is not None else self._video_path
         if path is not None:
             self._open_video(path)
@@ -371,12 +280,8 @@ class PyBulletWorld(World):
         self._constraint = -1
         self._reenable: str | None = None
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
-        # Controller: no homing, tool-down target, no integral action; the reference is set once the arm is in.
-        self._homing: list[np.ndarray] = []
-        self._homing_started = 0.0
-        self._rot_des = gen3.TOOL_DOWN_ROTATION.copy()
-        self._integral = np.zeros(3)
-        self._x_ref = np.zeros(3)
+        # The arm controller and the judge are made anew for each attempt's robot and scene.
+        self._static: BuiltScene | None = None
         self._last_frame: RGBDFrame | None = None
         self._next_video = 0.0
         if self._writer is not None:  # the previous attempt's video is complete
@@ -389,19 +294,14 @@ class PyBulletWorld(World):
         if self._closed:
             raise RuntimeError("this PyBulletWorld is closed")
 
-    def _joint_positions(self) -> np.ndarray:
-        states = p.getJointStates(self.robot, self._arm, physicsClientId=self.client)
-        return np.array([s[0] for s in states])
-
     def _tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        ls = p.getLinkState(self.robot, self._tcp_link, computeForwardKinematics=True, physicsClientId=self.client)
-        return np.array(ls[4]), np.array(ls[5])
+        return self.arm.tcp_pose()
 
     def camera_pose(self) -> np.ndarray:
         """base_T_camera (4x4): the wrist camera's optical frame (OpenCV axes) now."""
         ls = p.getLinkState(self.robot, self._cam_link, computeForwardKinematics=True, physicsClientId=self.client)
         t = np.eye(4)
-        t[:3, :3] = _quat_matrix(ls[5])
+        t[:3, :3] = quat_matrix(ls[5])
         t[:3, 3] = ls[4]
         return t
 
@@ -410,16 +310,6 @@ class PyBulletWorld(World):
         return float(sum(s[0] for s in states))
 
     # ------------------------------------------------------------------ control
-
-    def _set_joint_velocities(self, qdot: np.ndarray) -> None:
-        p.setJointMotorControlArray(
-            self.robot,
-            self._arm,
-            p.VELOCITY_CONTROL,
-            targetVelocities=qdot.tolist(),
-            forces=[JOINT_FORCE] * 7,
-            physicsClientId=self.client,
-        )
 
     def _apply_fingers(self) -> None:
         p.setJointMotorControlArray(
@@ -432,149 +322,6 @@ class PyBulletWorld(World):
             physicsClientId=self.client,
         )
 
-    def _jacobian(self, q: np.ndarray) -> np.ndarray:
-        """6x7 TCP Jacobian (linear; angular) from pybullet, for the arm joints only."""
-        all_q = [s[0] for s in p.getJointStates(self.robot, self._movable, physicsClientId=self.client)]
-        zeros = [0.0] * len(all_q)
-        # The TCP link's centre of mass coincides with its frame (see gen3._dummy_link), so local offset 0.
-        lin, ang = p.calculateJacobian(
-            self.robot, self._tcp_link, [0.0, 0.0, 0.0], all_q, zeros, zeros, physicsClientId=self.client
-        )
-        jac = np.vstack([np.asarray(lin), np.asarray(ang)])
-        return jac[:, self._arm_cols]
-
-    def _resolved_rate(self, v: np.ndarray, cap: float) -> np.ndarray:
-        """Joint velocities (7,) rad/s for TCP linear velocity ``v`` (3,) m/s, tool held pointing down.
-
-        The feed-forward ``v`` is already within ``cap`` m/s; the feedback on the reference may add up to
-        ``FEEDBACK_HEADROOM`` of ``cap`` on top, so that a sagging arm (a held payload) still moves at the
-        commanded speed. Where a joint limit blocks the commanded motion (the edge of the tool-down
-        workspace) the arm stops along that direction instead of trading the command for a drift.
-        """
-        q = self._joint_positions()
-        x, quat = self._tcp_pose()
-        # A blocked arm must not wind up its reference: keep it within 2 cm of where the TCP is.
-        lag = self._x_ref - x
-        n = np.linalg.norm(lag)
-        if n > 0.02:
-            self._x_ref = x + lag * (0.02 / n)
-        # The error is to the reference now; the feed-forward carries the tick's motion. (Advancing the
-        # reference first made the feedback add a third of ``v`` again and the TCP ran ahead of it.)
-        error = self._x_ref - x
-        self._x_ref = self._x_ref + v * self.dt
-        linear = v + POSITION_GAIN * error + INTEGRAL_GAIN * self._integral
-        limit = cap * (1.0 + FEEDBACK_HEADROOM)
-        speed = float(np.linalg.norm(linear))
-        if speed > limit:
-            linear *= limit / speed
-        elif np.linalg.norm(error) < INTEGRAL_BAND:
-            # Anti-windup: integrate only unsaturated and near the reference. The integral is for the small
-            # steady sag; a transient lag (a start from rest) wound it up and the TCP then overshot the command.
-            self._integral = self._integral + error * self.dt
-            n = np.linalg.norm(self._integral)
-            if n > INTEGRAL_LIMIT:
-                self._integral *= INTEGRAL_LIMIT / n
-        twist = np.concatenate(
-            [
-                linear,
-                ORIENTATION_GAIN * gen3.rotation_error(self._rot_des, _quat_matrix(quat)),
-            ]
-        )
-        jac = self._jacobian(q)
-        qdot, locked = self._solve(jac, twist, q)
-        if locked:
-            # With joints locked the other six must give the whole twist; where they cannot (the arm is at
-            # its reach with the tool down, joint 6 at its limit, the six left singular) damped least squares
-            # answers with motion elsewhere: a held bottle commanded up sank and slid 17 cm sideways. Then the
-            # arm stops at the edge: the command's lead is dropped, the rest of the reference is held with all
-            # seven joints, and only as far as the limits let that go.
-            achieved = jac[:3] @ qdot
-            if np.linalg.norm(achieved - linear) > BLOCKED_TOLERANCE * max(float(np.linalg.norm(linear)), 0.01):
-                lag = self._x_ref - x
-                heading = v / max(float(np.linalg.norm(v)), 1e-12)
-                self._x_ref = x + lag - max(0.0, float(lag @ heading)) * heading
-                hold = POSITION_GAIN * (self._x_ref - x) + INTEGRAL_GAIN * self._integral
-                twist = np.concatenate([hold, twist[3:]])
-                free, _ = self._solve(jac, twist, q, lock=False)
-                qdot = free * self._limit_fraction(q, free)
-        scale = np.max(np.abs(qdot) / gen3.GEN3_MAX_JOINT_SPEED)
-        if scale > 1.0:
-            qdot /= scale
-        return qdot
-
-    def _solve(self, jac: np.ndarray, twist: np.ndarray, q: np.ndarray, lock: bool = True) -> tuple[np.ndarray, bool]:
-        """Damped least squares for ``twist`` (6,) plus the posture term: joint velocities (7,) rad/s, and
-        whether joints about to pass a limit were locked for the tick (``lock``)."""
-        active = np.ones(7, dtype=bool)
-        qdot = np.zeros(7)
-        for _ in range(2 if lock else 1):
-            ja = jac[:, active]
-            inv = ja.T @ np.linalg.inv(ja @ ja.T + DLS_DAMPING**2 * np.eye(6))
-            qa = inv @ twist
-            # Posture in the null space keeps the redundant DoF near the sensing posture, away from limits.
-            # The projector comes from the exact pseudo-inverse: the damped one leaks into the task space and
-            # would leave a steady offset against the position feedback.
-            null = np.eye(ja.shape[1]) - np.linalg.pinv(ja, rcond=1e-3) @ ja
-            qa += null @ (POSTURE_GAIN * (self._q_rest - q)[active])
-            qdot = np.zeros(7)
-            qdot[active] = qa
-            nxt = q + qdot * self.dt
-            hitting = ((nxt < gen3.GEN3_LOWER + JOINT_LIMIT_MARGIN) & (qdot < 0)) | (
-                (nxt > gen3.GEN3_UPPER - JOINT_LIMIT_MARGIN) & (qdot > 0)
-            )
-            if not hitting.any() or not lock:
-                break
-            active &= ~hitting
-        return qdot, not active.all()
-
-    def _limit_fraction(self, q: np.ndarray, qdot: np.ndarray) -> float:
-        """The largest s in [0, 1] for which ``q + s qdot dt`` stays inside the joint limits' margin."""
-        s = 1.0
-        lower, upper = gen3.GEN3_LOWER + JOINT_LIMIT_MARGIN, gen3.GEN3_UPPER - JOINT_LIMIT_MARGIN
-        for i in range(7):
-            step = qdot[i] * self.dt
-            if step < 0 and np.isfinite(lower[i]):
-                s = min(s, max(0.0, (lower[i] - q[i]) / step))
-            elif step > 0 and np.isfinite(upper[i]):
-                s = min(s, max(0.0, (upper[i] - q[i]) / step))
-        return s
-
-    def _homing_velocity(self) -> np.ndarray:
-        # The reference (not the lagging TCP) walks the waypoints, so it ends exactly on the sensing pose;
-        # homing is over once the TCP has caught up with it there.
-        while self._homing:
-            goal = self._homing[0]
-            d = goal - self._x_ref
-            dist = float(np.linalg.norm(d))
-            if dist < 1e-6:
-                if len(self._homing) > 1:
-                    self._homing.pop(0)
-                    continue
-                if np.linalg.norm(self._tcp_pose()[0] - goal) < 0.002:
-                    self._homing.pop(0)
-                return np.zeros(3)
-            return d / dist * min(self.home_speed_m_s, dist / self.dt)
-        return np.zeros(3)
-
-    def _start_homing(self) -> None:
-        assert self.scene is not None
-        x, _ = self._tcp_pose()
-        target = self.scene.sensing_pose
-        # Rise first, then go straight across: the fingertips (2 cm below the TCP) clear every object top
-        # near the gripper, so the motion does not drag a just-released object along.
-        rise_z = max(x[2], target[2])
-        for body in self._bodies.values():
-            if body.uid >= 0 and self._held != body.spec.name:
-                lo, hi = p.getAABB(body.uid, physicsClientId=self.client)
-                centre = (np.array(lo) + np.array(hi)) / 2.0
-                if np.linalg.norm(centre[:2] - x[:2]) < 0.12:
-                    rise_z = max(rise_z, hi[2] + 0.05)
-        rise = np.array([x[0], x[1], rise_z])
-        self._homing = [rise, target.copy()]
-        self._homing_started = self.time
-        self._x_ref = x
-        self.events.append((self.time, "homing started"))
-
     # ------------------------------------------------------------------ gripper
 
     def _pad_positions(self) -> tuple[float, float]:
@@ -585,7 +332,7 @@ class PyBulletWorld(World):
 
     def _half_width(self, body: _Body, orn: tuple[float, ...], axis: np.ndarray) -> float:
         """Half the extent (m) of ``body``'s solid, at orientation ``orn``, along the unit ``axis`` (base frame)."""
-        r = _quat_matrix(orn)
+        r = quat_matrix(orn)
         size = body.spec.size
         if body.spec.kind == "box":
             return float(np.abs(r.T @ axis) @ (size / 2.0))
@@ -594,33 +341,36 @@ class PyBulletWorld(World):
         return float(size[0] / 2.0 * math.sqrt(max(0.0, 1.0 - cos * cos)) + size[2] / 2.0 * cos)
 
     def _object_between_fingers(self) -> str | None:
-        """The object whose footprint lies between the finger pads (None: closing would hold nothing).
+        """The object standing between the finger pads (None: closing would hold nothing).
 
-        Along the closing axis the object's whole extent (centre offset +- its radius or half width) must lie
-        between the pads' inner faces, within ``GRASP_TOLERANCE_M``: an object that a finger would land on
-        is not between them. Across it, the pads' centre line must cross the object; vertically the pads
-        must reach at least ``GRASP_MIN_OVERLAP_M`` down its side. Of several, the one nearest the TCP.
+        In the TCP's frame (x the closing axis, y across the fingers, z the tool axis; held level: base y,
+        base z and base x). Along the closing axis the object's whole extent (centre offset +- its radius or
+        half width) must lie between the pads' inner faces, within ``GRASP_TOLERANCE_M``: an object that a
+        finger lands on is not between them. Across the fingers, the pads' centre line must cross the object
+        (for the level gripper: the TCP's height within the object's). Along the tool axis the pads must
+        reach at least ``GRASP_MIN_OVERLAP_M`` into the object (entered from the front). Of several, the one
+        nearest the TCP.
         """
         x, quat = self._tcp_pose()
-        r = _quat_matrix(quat)
-        closing, across, up = r[:, 0], r[:, 1], -r[:, 2]  # the fingers move along the TCP's x axis
+        r = quat_matrix(quat)
+        closing, across, back = r[:, 0], r[:, 1], -r[:, 2]  # back: from the fingertips toward the palm
         left, right = self._pad_positions()
-        # The pads span from the fingertips (2 cm below the TCP) up the fingers' length.
+        # The pads span from the fingertips (2 cm beyond the TCP) back along the fingers' length.
         tip = gen3.GRIPPER_BODY_SIZE[2] + gen3.GRIPPER_FINGER_LENGTH - gen3.GEN3_TCP_OFFSET
-        pad_low, pad_high = -tip, gen3.GRIPPER_FINGER_LENGTH - tip
+        pad_near, pad_far = -tip, gen3.GRIPPER_FINGER_LENGTH - tip
         best, best_d = None, math.inf
         for name, body in self._bodies.items():
             if body.uid < 0:
                 continue
             pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client)
             d = np.asarray(pos) - x
-            along, side, height = float(d @ closing), float(d @ across), float(d @ up)
+            along, side, depth = float(d @ closing), float(d @ across), float(d @ back)
             half_along = self._half_width(body, orn, closing)
             half_across = self._half_width(body, orn, across)
-            half_up = self._half_width(body, orn, up)
+            half_back = self._half_width(body, orn, back)
             between = along - half_along >= right - GRASP_TOLERANCE_M and along + half_along <= left + GRASP_TOLERANCE_M
             crossed = abs(side) <= half_across
-            overlap = min(height + half_up, pad_high) - max(height - half_up, pad_low)
+            overlap = min(depth + half_back, pad_far) - max(depth - half_back, pad_near)
             if between and crossed and overlap >= GRASP_MIN_OVERLAP_M and abs(along) + abs(side) < best_d:
                 best, best_d = name, abs(along) + abs(side)
         return best
@@ -655,7 +405,7 @@ class PyBulletWorld(World):
             for link in self._gripper_links:
                 p.setCollisionFilterPair(self.robot, body.uid, link, -1, 0, physicsClientId=self.client)
             _, quat = self._tcp_pose()
-            half_along = self._half_width(body, obj_orn, _quat_matrix(quat)[:, 0])
+            half_along = self._half_width(body, obj_orn, quat_matrix(quat)[:, 0])
             self._finger_target = min(gen3.GRIPPER_MAX_HALF_OPENING, half_along + 0.001)
             self._held = name
             self.events.append((self.time, f"grasped {name}"))
@@ -719,20 +469,16 @@ class PyBulletWorld(World):
             self._close_gripper()
         elif command.gripper is GripperCommand.OPEN and self._gripper_closed:
             self._open_gripper()
-        if command.go_home and not self._homing:
-            self._start_homing()
-        if self._homing:
-            v = self._homing_velocity()
-            if not self._homing or self.time - self._homing_started > 30.0:
-                self._homing = []
-                self.events.append((self.time, "homing finished"))
-        else:
-            v = np.asarray(command.velocity, dtype=float).reshape(3)
-            speed = float(np.linalg.norm(v))
-            if speed > self.speed_limit_m_s:
-                v = v * (self.speed_limit_m_s / speed)
-        cap = max(self.speed_limit_m_s, self.home_speed_m_s) if self._homing else self.speed_limit_m_s
-        self._set_joint_velocities(self._resolved_rate(v, cap))
+        if command.go_home and not self.arm.homing:
+            self.arm.start_homing(self.time)
+            self.events.append((self.time, "homing started"))
+        v = np.asarray(command.velocity, dtype=float).reshape(3)
+        speed = float(np.linalg.norm(v))
+        if speed > self.speed_limit_m_s:
+            v = v * (self.speed_limit_m_s / speed)
+        event = self.arm.step(v, self.speed_limit_m_s, self.time)
+        if event is not None:
+            self.events.append((self.time, event))
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=self.client)
         self.time += self.dt
@@ -766,9 +512,9 @@ class PyBulletWorld(World):
             ee_position=x,
             ee_orientation=quat,
             gripper_closed=self._gripper_closed,
-            homing=bool(self._homing),
+            homing=self.arm.homing,
             frame=frame,
-            joint_positions=self._joint_positions(),
+            joint_positions=self.arm.joint_positions(),
         )
 
     def status(self) -> TaskStatus:
@@ -779,10 +525,7 @@ class PyBulletWorld(World):
         """Zero joint velocities now and cancel homing. Idempotent."""
         if self._closed or self.robot < 0 or not p.isConnected(self.client):
             return
-        self._homing = []
-        self._set_joint_velocities(np.zeros(7))
-        # The integral is kept: it holds the arm against its sag; the reference is where the TCP is now.
-        self._x_ref = self._tcp_pose()[0]
+        self.arm.stop()
 
     def close(self) -> None:
         """Stop, finish the video, disconnect the physics server and remove the temporary URDF."""
@@ -802,64 +545,23 @@ class PyBulletWorld(World):
         for name, body in self._bodies.items():
             if body.uid >= 0:
                 pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client)
+                held = self._held == name
                 out[name] = ObjectState(
-                    name, body.spec.kind, np.array(pos), np.array(orn), _tilt_deg(orn), True, self._held == name
+                    name, body.spec.kind, np.array(pos), np.array(orn), tilt_from_quaternion(orn), True, held
                 )
             else:
                 absent = np.full(3, np.nan)
                 out[name] = ObjectState(name, body.spec.kind, absent, np.array([0, 0, 0, 1.0]), 0.0, False, False)
         return out
 
-    def _on_placement(self, state: ObjectState, placement_index: int) -> bool:
-        assert self.scene is not None
-        pl = self.scene.placements[placement_index]
-        surface = self.scene.placement_surface(pl)
-        h = self._bodies[state.name].spec.height
-        resting = abs(state.position[2] - (surface + h / 2.0)) <= PLACED_TOLERANCE_M
-        near = float(np.linalg.norm(state.position[:2] - pl.position[:2])) <= pl.radius
-        return (not state.held) and state.tilt_deg <= PLACED_TILT_DEG and resting and near
-
-    def _success(self, states: dict[str, ObjectState]) -> bool:
-        assert self.scene is not None
-        rule = self.scene.success
-        if rule.rule == "grasp_and_lift":
-            name = rule.objects[0]
-            st = states[name]
-            return st.held and st.position[2] >= self._bodies[name].start_position[2] + rule.lift_m
-        names = list(rule.objects)
-        if not all(states[n].present for n in names):
-            return False
-        n_pl = len(self.scene.placements)
-        ok = {n: [i for i in range(n_pl) if self._on_placement(states[n], i)] for n in names}
-        # Each object on its own placement: a matching of distinct placements (a handful at most).
-        return any(
-            all(assign[k] in ok[n] for k, n in enumerate(names))
-            for assign in itertools.permutations(range(n_pl), len(names))
-        )
-
     def _update_status(self) -> None:
         if self._status.state is not TaskState.RUNNING or self.scene is None:
             return
-        states = self._object_states()
-        if self._success(states):
-            self._status = TaskStatus(TaskState.SUCCESS)
+        starts = {n: b.start_position for n, b in self._bodies.items() if b.start_position is not None}
+        self._status = self._judge.judge(self._object_states(), starts, self.time, self._time_limit)
+        if self._status.state is TaskState.SUCCESS:
             self.events.append((self.time, "success"))
-            return
-        lo, hi = self.scene.workspace_min, self.scene.workspace_max
-        for st in states.values():
-            if not st.present:
-                continue
-            if np.any(st.position < lo) or np.any(st.position > hi):
-                where = ", ".join(f"{v:.2f}" for v in st.position)
-                self._status = TaskStatus(TaskState.FAILURE, f"out of workspace: {st.name} at ({where}) m")
-                break
-            if not st.held and st.tilt_deg > TIP_LIMIT_DEG:
-                self._status = TaskStatus(TaskState.FAILURE, f"tipped: {st.name} {st.tilt_deg:.0f} deg")
-                break
-        else:
-            if self.time >= self._time_limit - 1e-9:
-                self._status = TaskStatus(TaskState.FAILURE, f"time limit {self._time_limit:g} s reached")
-        if self._status.state is TaskState.FAILURE:
+        elif self._status.state is TaskState.FAILURE:
             self.events.append((self.time, f"failure: {self._status.reason}"))
 
     # ------------------------------------------------------------------ privileged access

@@ -5,9 +5,12 @@ published schedule), never the simulator's ground truth, so it runs unchanged on
 world tests and the simulation benchmark to run whole attempts; it is not the simulated participant (that
 one drives the joystick through the assistance policies).
 
-Motion: straight segments at ``speed_m_s`` (5 cm/s, the study's end-effector speed): over the object at the
-travel height, down to its grasp point, close, lift to the carrying height, over the placement, down to the
-release height, open, then the world's go-home motion back to the sensing pose.
+Motion, with the gripper held level and pointing along +x (the authors' orientation): straight segments at
+``speed_m_s`` (5 cm/s, the study's end-effector speed). To the pre-grasp point in front of the object (its
+grasp height, ``APPROACH_STANDOFF_M`` plus its half depth short of it in x), forward until the object
+stands between the fingers (the TCP at its centre), close, lift to the carrying height, across to above the
+placement, down to the release height, open, then the world's return to the sensing pose (the authors'
+back-off, then the joint move). Grasp-only targets are lifted ``lift_m`` + 3 cm.
 """
 
 from __future__ import annotations
@@ -19,9 +22,11 @@ import numpy as np
 from study.scenes import Scene
 from study.worlds.base import GripperCommand, Observation, WorldCommand
 
-# Clearances (m): the fingertips reach 2 cm below the TCP.
-TRAVEL_CLEARANCE_M = 0.07
-CARRY_CLEARANCE_M = 0.04
+# Clearances (m). The fingertips reach 2 cm beyond the TCP along +x: at the pre-grasp point they stand
+# APPROACH_STANDOFF_M - 2 cm in front of the object's front face. A carried object's bottom clears the
+# placement's surface by CARRY_CLEARANCE_M on the way and by RELEASE_CLEARANCE_M when let go.
+APPROACH_STANDOFF_M = 0.06
+CARRY_CLEARANCE_M = 0.03
 RELEASE_CLEARANCE_M = 0.01
 
 
@@ -48,9 +53,6 @@ class ScriptedOperator:
         self._plan: list[_Step] = []
         self._home_sent = False
         self.done = False
-        th = scene.table.height
-        tops = [th + o.height for o in scene.objects] + [f.top_height(th) for f in scene.fixtures]
-        self.travel_z = max(max(tops) + TRAVEL_CLEARANCE_M, th + 0.2)
 
     def _object_xy(self, name: str, time: float) -> np.ndarray | None:
         """Where the scene says ``name`` stands at ``time`` (None: the roommate has not brought it yet)."""
@@ -72,11 +74,10 @@ class ScriptedOperator:
         obj = self.scene.object(tgt.object)
         th = self.scene.table.height
         grasp = np.array([xy[0], xy[1], th + obj.grasp_height])
-        # Down (or up) to the travel height first: lower means more reach for the tool-down arm.
-        above = np.array([xy[0], xy[1], self.travel_z])
+        depth = float(obj.size[0]) / 2.0  # half the object's depth along x (upright, square or round)
+        pre_grasp = grasp - np.array([APPROACH_STANDOFF_M + depth, 0.0, 0.0])
         plan = [
-            _Step("move", np.array([obs.ee_position[0], obs.ee_position[1], above[2]])),
-            _Step("move", above),
+            _Step("move", pre_grasp),
             _Step("move", grasp),
             _Step("close"),
             _Step("wait", ticks=3),
@@ -85,15 +86,13 @@ class ScriptedOperator:
             pl = self.scene.placement(tgt.placement)
             surface = self.scene.placement_surface(pl)
             release_z = surface + obj.grasp_height + RELEASE_CLEARANCE_M
-            carry_z = max(self.travel_z, surface + obj.grasp_height + CARRY_CLEARANCE_M)
+            carry_z = surface + obj.grasp_height + CARRY_CLEARANCE_M
             plan += [
                 _Step("move", np.array([xy[0], xy[1], carry_z])),
                 _Step("move", np.array([pl.position[0], pl.position[1], carry_z])),
                 _Step("move", np.array([pl.position[0], pl.position[1], release_z])),
                 _Step("open"),
                 _Step("wait", ticks=5),
-                # Clear the released object's top with the fingertips before the world's go-home motion.
-                _Step("move", np.array([pl.position[0], pl.position[1], max(carry_z, surface + obj.height + 0.05)])),
                 _Step("home"),
             ]
         else:

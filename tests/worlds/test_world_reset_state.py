@@ -13,7 +13,8 @@ import pytest
 
 from study.scenes import load_scene, scene_path
 from study.worlds.base import GripperCommand, TaskState, WorldCommand
-from study.worlds.pybullet_world import INTEGRAL_LIMIT, PyBulletWorld
+from study.worlds.pybullet_world import PyBulletWorld
+from study.worlds.sim_arm import INTEGRAL_LIMIT
 from study.worlds.sim_scripted import ScriptedOperator
 
 # The study's set-up: the protocol's 5 cm/s is also the world's speed cap (study/commands/run.py).
@@ -49,7 +50,7 @@ def _wear(world: PyBulletWorld) -> None:
     op = ScriptedOperator(scene)
     while world.held_object is None:
         obs = world.step(op.command(obs))
-    for _ in range(150):  # a held bottle pushed up into the edge of the tool-down workspace
+    for _ in range(150):  # a held bottle pushed up into the edge of the level gripper's workspace
         world.step(WorldCommand(velocity=np.array([0.0, 0.0, SPEED])))
     world.stop()
     world.reset(_scene("practice_teleop_grasp"), seed=9)
@@ -65,15 +66,18 @@ def _wear(world: PyBulletWorld) -> None:
 def _attempt_state(world: PyBulletWorld) -> dict[str, object]:
     """Everything an attempt can change, Python side and physics side, as comparable values."""
     c = world.client
-    skip = {"client", "_tmpdir", "_urdf", "_finalizer", "_ik_cache", "_renders", "_render_sizes", "scene"}
+    skip = {"client", "_tmpdir", "_urdf", "_finalizer", "_renders", "_render_sizes", "scene", "_judge"}
     state: dict[str, object] = {}
     for key, value in vars(world).items():
         if key in skip:
             continue
         if key == "_bodies":
-            value = {n: (b.uid, b.start_position.tolist()) for n, b in value.items()}
+            value = {n: (b.uid, None if b.start_position is None else b.start_position.tolist())
+                     for n, b in value.items()}
         elif key == "_rng":
             value = value.bit_generator.state
+        elif key == "arm":  # the arm controller's whole state
+            value = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in vars(value).items() if k != "client"}
         elif isinstance(value, np.ndarray):
             value = value.tolist()
         state[key] = value
@@ -140,7 +144,7 @@ def test_world_held_bottle_rises_at_the_commanded_speed_and_stops_at_the_workspa
         obs = world.step(WorldCommand(velocity=up))
     v = (obs.ee_position - start) / (obs.time - t0)
     assert np.linalg.norm(v - up) < 0.1 * SPEED, v  # carried at 5 cm/s, no sideways drift
-    # On up to where the tool-down arm can reach (joint 6 at its limit), then 15 s more of +z: it stops there.
+    # On up to where the level gripper can reach (a joint at its limit), then 15 s more of +z: it stops there.
     for _ in range(60):
         obs = world.step(WorldCommand(velocity=up))
     top = obs.ee_position
@@ -152,7 +156,7 @@ def test_world_held_bottle_rises_at_the_commanded_speed_and_stops_at_the_workspa
     assert top[2] > 0.45
     assert lowest > top[2] - 0.01 and far < 0.01, (top, lowest, far)  # it sank 17 cm and slid before
     assert world.held_object == "drink_a"
-    assert np.linalg.norm(world._integral) <= INTEGRAL_LIMIT + 1e-12
+    assert np.linalg.norm(world.arm._integral) <= INTEGRAL_LIMIT + 1e-12
     # Nothing wound up: the arm answers a reversal at once and at the commanded speed.
     at = obs.ee_position
     for _ in range(3):

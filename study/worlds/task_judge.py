@@ -1,0 +1,121 @@
+"""The task judge: success and failure of an attempt from the objects' states alone (no simulator).
+
+``TaskJudge.judge`` reads the scene's rules and one snapshot of every object's state (``ObjectState``) and
+says whether the attempt succeeded, failed (with the reason) or runs on. The simulation world calls it
+every control tick with its privileged object states; it is pure, so tests run it on made-up states.
+
+Rules (the same for every world):
+- success, ``all_on_placements`` / ``all_on_slots``: each named object resting, not held, upright within
+  ``PLACED_TILT_DEG``, on a placement of its own (its centre within the placement's radius in x-y, its
+  bottom within ``PLACED_TOLERANCE_M`` of the fixture's top);
+- success, ``grasp_and_lift``: the object held and its centre ``lift_m`` above where it stood at the start;
+- failure: an object tipped over (more than ``TIP_LIMIT_DEG`` from upright, not held), an object outside
+  the scene's workspace box, or the time limit.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from study.scenes import Scene
+from study.worlds.base import TaskState, TaskStatus
+
+TIP_LIMIT_DEG = 45.0
+PLACED_TOLERANCE_M = 0.015
+PLACED_TILT_DEG = 20.0
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectState:
+    """Privileged state of one object: position (3,) m (centre, base frame), orientation (4,) xyzw, tilt from
+    upright in degrees, present (on the table; False until the roommate brings it), held by the gripper."""
+
+    name: str
+    kind: str
+    position: np.ndarray
+    orientation: np.ndarray
+    tilt_deg: float
+    present: bool
+    held: bool
+
+
+@dataclass(frozen=True, eq=False)
+class GroundTruth:
+    """The simulator's truth (tests, the oracle counter, the simulated operator): objects by name."""
+
+    time: float
+    objects: dict[str, ObjectState]
+    held: str | None
+
+    def positions(self, present_only: bool = True) -> dict[str, np.ndarray]:
+        return {n: s.position for n, s in self.objects.items() if s.present or not present_only}
+
+
+def tilt_from_quaternion(q: np.ndarray | tuple[float, ...]) -> float:
+    """Degrees between a body's z axis, for orientation ``q`` (x, y, z, w), and the world's z axis."""
+    x, y, z, w = (float(v) for v in q)
+    n = x * x + y * y + z * z + w * w
+    # The rotation matrix's (2, 2) entry: the body z axis's world z component.
+    r22 = 1.0 - 2.0 * (x * x + y * y) / n
+    return math.degrees(math.acos(max(-1.0, min(1.0, r22))))
+
+
+class TaskJudge:
+    """Decides one attempt in ``scene``; ``start_positions``: each object's centre (3,) m where it stood
+    when the attempt began (or when the roommate last put it down), for the lift rule."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+
+    def on_placement(self, state: ObjectState, placement_index: int) -> bool:
+        """Whether ``state``'s object rests on placement ``placement_index`` (see the module docstring)."""
+        pl = self.scene.placements[placement_index]
+        surface = self.scene.placement_surface(pl)
+        h = self.scene.object(state.name).height
+        resting = abs(state.position[2] - (surface + h / 2.0)) <= PLACED_TOLERANCE_M
+        near = float(np.linalg.norm(state.position[:2] - pl.position[:2])) <= pl.radius
+        return (not state.held) and state.tilt_deg <= PLACED_TILT_DEG and resting and near
+
+    def succeeded(self, states: dict[str, ObjectState], start_positions: dict[str, np.ndarray]) -> bool:
+        rule = self.scene.success
+        if rule.rule == "grasp_and_lift":
+            name = rule.objects[0]
+            st = states[name]
+            return st.held and st.position[2] >= start_positions[name][2] + rule.lift_m
+        names = list(rule.objects)
+        if not all(states[n].present for n in names):
+            return False
+        n_pl = len(self.scene.placements)
+        ok = {n: [i for i in range(n_pl) if self.on_placement(states[n], i)] for n in names}
+        # Each object on its own placement: a matching of distinct placements (a handful at most).
+        return any(
+            all(assign[k] in ok[n] for k, n in enumerate(names))
+            for assign in itertools.permutations(range(n_pl), len(names))
+        )
+
+    def judge(
+        self,
+        states: dict[str, ObjectState],
+        start_positions: dict[str, np.ndarray],
+        time_s: float,
+        time_limit_s: float,
+    ) -> TaskStatus:
+        """Success, failure with its reason, or running, at simulated time ``time_s`` (seconds)."""
+        if self.succeeded(states, start_positions):
+            return TaskStatus(TaskState.SUCCESS)
+        lo, hi = self.scene.workspace_min, self.scene.workspace_max
+        for st in states.values():
+            if not st.present:
+                continue
+            if np.any(st.position < lo) or np.any(st.position > hi):
+                where = ", ".join(f"{v:.2f}" for v in st.position)
+                return TaskStatus(TaskState.FAILURE, f"out of workspace: {st.name} at ({where}) m")
+            if not st.held and st.tilt_deg > TIP_LIMIT_DEG:
+                return TaskStatus(TaskState.FAILURE, f"tipped: {st.name} {st.tilt_deg:.0f} deg")
+        if time_s >= time_limit_s - 1e-9:
+            return TaskStatus(TaskState.FAILURE, f"time limit {time_limit_s:g} s reached")
+        return TaskStatus(TaskState.RUNNING)
