@@ -551,8 +551,7 @@ class OutOfReachError(ConfigError):
 
 @functools.lru_cache(maxsize=4096)
 def _shortfall(point: tuple[float, float, float], sensing_q: tuple[float, ...]) -> float:
-    sol = gen3.gen3_closest_pose(np.array(point), q0=np.array(sensing_q))
-    return 0.0 if sol.reached else max(sol.position_error_m, 0.001)
+    return gen3.gen3_reach_shortfall(np.array(point), q0=np.array(sensing_q))
 
 
 def reach_points(scene: Scene) -> list[tuple[str, str, np.ndarray]]:
@@ -585,6 +584,7 @@ def _check_reach(scene: Scene) -> None:
     for key, what, point in reach_points(scene):
         short = _shortfall(tuple(round(float(v), 6) for v in point), q)
         if short > 0.0:
+            short = max(short, 0.001)
             raise OutOfReachError(scene.source or scene.name, key, what, point, short)
 
 

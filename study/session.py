@@ -256,13 +256,17 @@ def attempt_seed(code: str, step_key: str, attempt_number: int) -> int:
 def build_policy(protocol: Any, treatment: str, scene: Any) -> Any:
     """The assistance policy for ``treatment`` in ``scene``, from the protocol (vosa.assistance.make_policy).
 
-    SAG gets the scene's oracle object list; SAG and VOSA get the placement intents; VOSA gets the protocol's
-    object counter and a perception config cropped to the scene's workspace.
+    SAG gets the scene's oracle object list; SAG and VOSA get the placement intents (and the scene's
+    ``placement_lift_m`` rule); VOSA gets the protocol's object counter and a perception config cropped to
+    the scene's workspace.
     """
     from vosa.assistance import make_policy
 
     kind = protocol.treatment(treatment).kind
     config = protocol.assistance_config(treatment)
+    lift = getattr(scene, "placement_lift_m", None)
+    if lift is not None:  # the scene's placement-height rule: at a grasp, placement goals' z = grasp z + lift
+        config = dataclasses.replace(config, grasp_placement_lift_m=float(lift))
     perception = counter = None
     if kind == "vosa":
         from vosa.counting import make_counter

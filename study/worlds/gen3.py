@@ -222,7 +222,7 @@ GEN3_SENSING_Q = wrap_joint_angles(AUTHORS_RESET_DEG)
 LEVEL_TOOL_ROTATION = gen3_forward_kinematics(GEN3_SENSING_Q)[:3, :3]
 # The elbow (joint 4) must stay bent by at least this much to the side it is bent at the sensing pose: a
 # straight elbow is singular, and an arm stretched through it folds the other way and drops what it holds.
-GEN3_ELBOW_MIN_BEND_RAD = 0.15
+GEN3_ELBOW_MIN_BEND_RAD = 0.35
 
 
 def gen3_working_limits(sensing_q: np.ndarray = GEN3_SENSING_Q) -> tuple[np.ndarray, np.ndarray]:
@@ -260,11 +260,9 @@ def gen3_closest_pose(
     tolerance: float = 1e-5,
 ) -> IKSolution:
     """Damped least squares from ``q0`` toward the tool at ``position`` (3,) m with ``rotation`` (3x3), base
-    frame, within ``gen3_working_limits(q0)`` (clamped each step); the residual of an unreachable pose is its
-    distance from the reach.
-
-    The orientation error is weighted 10x over the position error (rad against m): where both cannot be
-    met, the orientation gives way least and the position residual (m) measures how far the pose is out.
+    frame, within ``gen3_working_limits(q0)`` (clamped each step). For an unreachable pose the residuals say
+    only that it was not reached (the iteration may wander); ``gen3_reach_shortfall`` measures how far out
+    it is. The orientation error is weighted 10x over the position error (rad against m).
     """
     tool = tcp_from_flange() if tool is None else tool
     lower, upper = gen3_working_limits(np.asarray(q0, dtype=float))
@@ -292,20 +290,40 @@ def gen3_closest_pose(
     )
 
 
-def gen3_inverse_kinematics(
+def gen3_reach_shortfall(
     position: np.ndarray,
     rotation: np.ndarray = LEVEL_TOOL_ROTATION,
     q0: np.ndarray = GEN3_SENSING_Q,
     tool: np.ndarray | None = None,
-    iterations: int = 300,
-    tolerance: float = 1e-5,
-) -> np.ndarray:
+    steps: int = 10,
+) -> float:
+    """How far (m) ``position`` (3,) lies beyond the reach with ``rotation`` held: 0 when reachable, else the
+    distance from it to the farthest reachable point on the straight line from the tool's position at ``q0``
+    (bisection, ``steps`` halvings, each solve warm-started from the last reachable one)."""
+    target = np.asarray(position, dtype=float)
+    first = gen3_closest_pose(target, rotation, q0, tool)
+    if first.reached:
+        return 0.0
+    tool_m = tcp_from_flange() if tool is None else tool
+    start = gen3_forward_kinematics(np.asarray(q0, dtype=float), tool_m)[:3, 3]
+    lo, hi, q = 0.0, 1.0, np.asarray(q0, dtype=float)
+    for _ in range(steps):
+        mid = (lo + hi) / 2.0
+        sol = gen3_closest_pose(start + mid * (target - start), rotation, q, tool)
+        if sol.reached:
+            lo, q = mid, sol.q
+        else:
+            hi = mid
+    return float((1.0 - lo) * np.linalg.norm(target - start))
+
+
+def gen3_inverse_kinematics(position: np.ndarray, **closest_pose_options: object) -> np.ndarray:
     """Joint angles (7,) radians putting the tool at ``position`` (3,) m with ``rotation`` (3x3), base frame.
 
-    ``gen3_closest_pose`` from ``q0``. Raises ValueError when the pose is not reached within 1 mm / 0.01 rad
-    (out of reach with this orientation).
+    ``gen3_closest_pose`` (its keyword options: rotation, q0, tool, ...). Raises ValueError when the pose is not
+    reached within 1 mm / 0.01 rad (out of reach with this orientation).
     """
-    sol = gen3_closest_pose(position, rotation, q0, tool, iterations, tolerance)
+    sol = gen3_closest_pose(position, **closest_pose_options)  # type: ignore[arg-type]
     if not sol.reached:
         raise ValueError(
             f"pose {np.round(np.asarray(position, dtype=float), 3).tolist()} not reachable with this orientation "

@@ -80,9 +80,10 @@ class PyBulletWorld(World):
     attempt's limit when ``reset`` is not given one (the protocol owns it; else the scene's).
     renderer: "auto" (EGL plugin, else TinyRenderer), "egl" or "tiny". depth_noise: D435i-like noise.
     home_speed_m_s: the speed of the back-off that starts the return to the sensing pose (3 s of it).
-    solver_iterations: the physics solver's iterations per step. With 10 the joint velocity motors of the arm
-    stretched out toward the shelf's drink (0.86 m from the base) could not lift a held 0.45 kg bottle at
-    5 cm/s; 30 lift it at the commanded speed and cost little (``benchmarks/bench_sim.py``).
+    solver_iterations: the physics solver's iterations per step. The arm's joint velocity motors are
+    constraints of that solver: with 10 the arm reaching for the shelving drink (0.86 m from the base) could
+    not lift the 0.45 kg bottle, with 30 it sagged at the top of its reach; 50 hold it within 1 cm, for
+    about a third more time per step than 10 (``benchmarks/bench_sim.py`` prints the figures).
     """
 
     def __init__(
@@ -99,7 +100,7 @@ class PyBulletWorld(World):
         depth_noise: bool = True,
         home_speed_m_s: float = 0.05,
         video_fps: float = 5.0,
-        solver_iterations: int = 30,
+        solver_iterations: int = 50,
         realtime: bool = False,
     ) -> None:
         if control_rate_hz <= 0 or control_rate_hz > PHYSICS_HZ:
@@ -330,15 +331,28 @@ class PyBulletWorld(World):
         left, right = (s[0] for s in p.getJointStates(self.robot, self._fingers, physicsClientId=self.client))
         return float(left), -float(right)
 
-    def _half_width(self, body: _Body, orn: tuple[float, ...], axis: np.ndarray) -> float:
-        """Half the extent (m) of ``body``'s solid, at orientation ``orn``, along the unit ``axis`` (base frame)."""
+    def _half_width(
+        self, body: _Body, orn: tuple[float, ...], axis: np.ndarray, band: np.ndarray | None = None
+    ) -> float:
+        """Half the extent (m) of ``body``'s solid, at orientation ``orn``, along the unit ``axis`` (base frame).
+
+        band: the unit axis across the finger pads; then only the slab of the solid the pads span (half a
+        finger's width either side of the TCP along ``band``) counts, so that a tall can's 1-degree tilt of
+        the held orientation does not widen it by its whole height.
+        """
         r = quat_matrix(orn)
-        size = body.spec.size
+        half_sizes = body.spec.size / 2.0
         if body.spec.kind == "box":
-            return float(np.abs(r.T @ axis) @ (size / 2.0))
-        # A cylinder: its radius across its axis, half its height along it.
-        cos = abs(float(r[:, 2] @ axis))
-        return float(size[0] / 2.0 * math.sqrt(max(0.0, 1.0 - cos * cos)) + size[2] / 2.0 * cos)
+            axes, halves = [r[:, 0], r[:, 1], r[:, 2]], [half_sizes[0], half_sizes[1], half_sizes[2]]
+            radial = 0.0
+        else:  # a cylinder: its axis, and its radius across it
+            axes, halves = [r[:, 2]], [half_sizes[2]]
+            cos = abs(float(r[:, 2] @ axis))
+            radial = float(half_sizes[0] * math.sqrt(max(0.0, 1.0 - cos * cos)))
+        if band is not None:
+            k = int(np.argmax([abs(float(a @ band)) for a in axes]))
+            halves[k] = min(halves[k], gen3.GRIPPER_FINGER_WIDTH / 2.0)
+        return radial + float(sum(h * abs(float(a @ axis)) for a, h in zip(axes, halves, strict=True)))
 
     def _object_between_fingers(self) -> str | None:
         """The object standing between the finger pads (None: closing would hold nothing).
@@ -365,7 +379,7 @@ class PyBulletWorld(World):
             pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client)
             d = np.asarray(pos) - x
             along, side, depth = float(d @ closing), float(d @ across), float(d @ back)
-            half_along = self._half_width(body, orn, closing)
+            half_along = self._half_width(body, orn, closing, band=across)
             half_across = self._half_width(body, orn, across)
             half_back = self._half_width(body, orn, back)
             between = along - half_along >= right - GRASP_TOLERANCE_M and along + half_along <= left + GRASP_TOLERANCE_M
@@ -405,7 +419,8 @@ class PyBulletWorld(World):
             for link in self._gripper_links:
                 p.setCollisionFilterPair(self.robot, body.uid, link, -1, 0, physicsClientId=self.client)
             _, quat = self._tcp_pose()
-            half_along = self._half_width(body, obj_orn, quat_matrix(quat)[:, 0])
+            r = quat_matrix(quat)
+            half_along = self._half_width(body, obj_orn, r[:, 0], band=r[:, 1])
             self._finger_target = min(gen3.GRIPPER_MAX_HALF_OPENING, half_along + 0.001)
             self._held = name
             self.events.append((self.time, f"grasped {name}"))

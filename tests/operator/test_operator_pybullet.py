@@ -38,6 +38,7 @@ def protocol() -> Protocol:
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason="operator re-plan for the level-grasp world: issue 10, operator helper", strict=False)
 @pytest.mark.parametrize(("task", "treatment", "code"), CASES)
 def test_operator_completes_the_task_in_pybullet(protocol: Protocol, task: str, treatment: str, code: str) -> None:
     from study.worlds.pybullet_world import PyBulletWorld

@@ -1,8 +1,9 @@
 """End to end: the real ``vosa-study run`` through a pipe, the PyBullet world, the real policies and storage.
 
 The test protocol (tests/study_run/data/run-short.toml) has one practice and one grasp task under Teleop, SAG
-and VOSA; the scripts in data/scripts/ really complete it (the can at (0.60, 0.20), the sensing pose at
-(0.45, 0.20, 0.40)). Every stored value is checked against what was typed and played.
+and VOSA; the scripts in data/scripts/ really complete it (the can at (0.55, 0.40), the sensing pose the
+authors' reset pose, TCP at about (0.281, 0.397, 0.087), the gripper level). Every stored value is checked
+against what was typed and played.
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def test_whole_participant_through_the_real_command_and_the_lock(tmp_path):
             assert len(rows) == pytest.approx(a.completion_time_s * 10, abs=1.5)
             first, last = rows[0], rows[-1]
             assert first["t"] == 0.0 and [first["ee_x"], first["ee_y"], first["ee_z"]] == pytest.approx(
-                [0.45, 0.20, 0.40], abs=0.01
+                [0.281, 0.397, 0.087], abs=0.01
             )  # the sensing pose
             assert last["ee_z"] > 0.05 and last["gripper_closed"] == 1 and {r["mode"] for r in rows} == {"xy", "z"}
             assert all(r["phase"] for r in rows) and all(r["alpha"] is not None for r in rows)
@@ -86,8 +87,8 @@ def test_whole_participant_through_the_real_command_and_the_lock(tmp_path):
         sag_rows = store.trajectory(by_treatment["sag"].id)
         # SAG knows the can from the oracle: one goal, predicted, with the robot taking over (alpha 1)
         assert json.loads(sag_rows[20]["confidences"])[0] > 0.4 and sag_rows[20]["alpha"] == pytest.approx(1.0)
-        assert [sag_rows[20]["pred_x"], sag_rows[20]["pred_y"]] == pytest.approx([0.60, 0.20])
-        # the scripts' stick time: teleop 3.0 + 7.0 + lift; sag 0.4 + lift; input magnitude in 0.1 s units
+        assert [sag_rows[20]["pred_x"], sag_rows[20]["pred_y"]] == pytest.approx([0.55, 0.40])
+        # the scripts' stick time: teleop 5.2 + lift; sag 0.4 + lift; input magnitude in 0.1 s units
         assert by_treatment["sag"].input_magnitude < by_treatment["teleop"].input_magnitude
         notes = [e.payload["text"] for e in store.events("P01") if e.kind == "note"]
         assert notes == ["chair moved closer"]

@@ -123,14 +123,54 @@ def test_world_jacobian_matches_finite_differences():
 
 
 def test_world_ik_round_trip_and_unreachable():
-    target = np.array([0.45, 0.2, 0.1])
-    q = gen3.gen3_inverse_kinematics(target, q0=CONFIGS[4])
+    target = np.array([0.55, 0.3, 0.1])
+    q = gen3.gen3_inverse_kinematics(target)  # from the sensing pose, the gripper held level
     t = gen3.gen3_forward_kinematics(q, gen3.tcp_from_flange())
     assert np.linalg.norm(t[:3, 3] - target) < 1e-3
-    assert np.abs(t[:3, :3] - gen3.TOOL_DOWN_ROTATION).max() < 1e-2
-    assert np.all(q >= gen3.GEN3_LOWER) and np.all(q <= gen3.GEN3_UPPER)
+    assert np.abs(t[:3, :3] - gen3.LEVEL_TOOL_ROTATION).max() < 1e-2
+    lower, upper = gen3.gen3_working_limits()
+    assert np.all(q >= lower) and np.all(q <= upper)
     with pytest.raises(ValueError, match="not reachable"):
-        gen3.gen3_inverse_kinematics(np.array([1.2, 0.0, 0.1]), q0=CONFIGS[4])
+        gen3.gen3_inverse_kinematics(np.array([1.2, 0.0, 0.1]))
+    # How far out of reach a point is, along the line from the sensing pose: the reach at the table is about
+    # 0.9 m from the base axis with the gripper level, so 1.0 m and 1.2 m are about 0.1 and 0.3 m out.
+    far = gen3.gen3_reach_shortfall(np.array([1.2, 0.3, 0.05]))
+    near = gen3.gen3_reach_shortfall(np.array([1.0, 0.3, 0.05]))
+    assert 0.2 < far < 0.4 and 0.03 < near < 0.2 and far - near == pytest.approx(0.2, abs=0.03)
+    assert gen3.gen3_reach_shortfall(np.array([0.627, 0.314, 0.05])) == 0.0
+
+
+def test_world_reset_pose_is_the_authors_and_level():
+    # The authors' reset angles (Kinova's 0..360 readings) wrap into our joint ranges.
+    q = gen3.wrap_joint_angles(gen3.AUTHORS_RESET_DEG)
+    assert np.degrees(q) == pytest.approx([-72.13, 79.29, 152.622, -106.201, -78.948, 116.668, 90.08], abs=1e-6)
+    np.testing.assert_array_equal(q, gen3.GEN3_SENSING_Q)
+    assert np.all(q > gen3.GEN3_LOWER) and np.all(q < gen3.GEN3_UPPER)
+    flange = gen3.gen3_forward_kinematics(q)
+    assert flange[:3, 3] == pytest.approx([0.151, 0.399, 0.088], abs=2e-3)
+    # The tool axis (flange z) along base +x, level within 1.5 degrees; the fingers close along base y.
+    assert math.degrees(math.acos(flange[0, 2])) < 1.5
+    assert abs(math.degrees(math.asin(flange[2, 2]))) < 1.5
+    assert flange[:3, 0] @ np.array([0.0, 1.0, 0.0]) > 0.999
+    np.testing.assert_allclose(flange[:3, :3], gen3.LEVEL_TOOL_ROTATION)
+    tcp = gen3.gen3_forward_kinematics(q, gen3.tcp_from_flange())
+    assert tcp[:3, 3] == pytest.approx([0.28, 0.40, 0.09], abs=0.01)
+
+
+def test_world_joint_limits_are_kinovas_user_guide():
+    # Kinova's published limits for joints 2, 4 and 6 (+-128.9, +-147.8, +-120.3 degrees); the rest continuous.
+    limits = {j.name: (j.lower, j.upper) for j in gen3.GEN3_JOINTS}
+    assert limits["joint_2"] == (-2.24, 2.24)
+    assert limits["joint_4"] == (-2.57, 2.57)
+    assert limits["joint_6"] == (-2.09, 2.09)
+    assert all(limits[f"joint_{i}"] == (None, None) for i in (1, 3, 5, 7))
+    # The task keeps the elbow bent to the side it is bent at the sensing pose (away from the singularity).
+    lower, upper = gen3.gen3_working_limits()
+    assert gen3.GEN3_SENSING_Q[3] < 0 and upper[3] == -gen3.GEN3_ELBOW_MIN_BEND_RAD and lower[3] == -2.57
+    # The URDF the simulation loads carries the same limits.
+    root = ET.fromstring(gen3.gen3_urdf())
+    urdf = {j.get("name"): j.find("limit") for j in root.iter("joint")}
+    assert [float(urdf[f"joint_{i}"].get("upper")) for i in (2, 4, 6)] == [2.24, 2.57, 2.09]
 
 
 def test_world_urdf_limits_gripper_and_camera():

@@ -1,4 +1,5 @@
-"""Scene files: all seven load, are reachable with the tool pointing down, and bad files say where."""
+"""Scene files: all seven load, lie on the authors' coordinates, are reachable with the gripper held level
+from the authors' sensing pose (an unreachable one is refused in one line), and bad files say where."""
 
 from __future__ import annotations
 
@@ -20,7 +21,6 @@ SEVEN = {
     "practice_sag_wrong_oracle",
     "practice_guide_past_wrong",
 }
-SEED_Q = np.array([0.0, 0.5, np.pi, -2.0, 0.0, -0.6, np.pi / 2])
 
 
 def test_world_all_seven_scenes_load():
@@ -51,28 +51,92 @@ def test_world_scene_contents_follow_the_spec():
     assert sh.oracle.kind == "inaccurate" and sh.success.rule == "all_on_slots"
     actions = [e.action for e in sh.roommate]
     assert "appear" in actions and "move" in actions
-    # Real sizes: soup can ~6.6 x 10 cm, 20 oz sports drink ~7 x 22 cm.
     can = pp.object("soup_can")
     assert can.size[0] == pytest.approx(0.066) and can.size[2] == pytest.approx(0.10)
-    assert pp.object("sports_drink").size[2] == pytest.approx(0.22)
+
+
+def _xy(scene, names):
+    return [scene.object(n).position.tolist() for n in names]
+
+
+def test_world_scenes_lie_on_the_authors_coordinates():
+    # The authors' task files (reference "Goals per task"), base frame, metres.
+    pp = load_scene(scene_path("pick_and_place"))
+    assert _xy(pp, ["soup_can", "sports_drink"]) == [[0.627, 0.314], [0.606, 0.488]]
+    assert [f.position.tolist() for f in pp.fixtures] == [[0.57, 0.072], [0.816, -0.312]]
+    assert pp.placement_intents.tolist() == [[0.57, 0.072, 0.107], [0.816, -0.312, 0.09]]
+    assert pp.oracle_goals.tolist() == [[0.627, 0.314, 0.05], [0.606, 0.488, 0.05]]
+    assert pp.placement_lift_m == 0.08
+    dg = load_scene(scene_path("deceptive_grasping"))
+    assert dg.oracle_goals.tolist() == [[0.613, 0.258, 0.116], [0.613, 0.482, 0.071]]
+    sh = load_scene(scene_path("shelving"))
+    assert sh.placement_intents.tolist() == [[0.912, -0.189, 0.26], [0.898, -0.029, 0.26]]
+    assert sh.object("drink_a").position.tolist() == [0.814, 0.417]
+    assert sh.oracle_goals.tolist() == [[0.814, 0.417, 0.07]] and sh.placement_lift_m == 0.257
+    fam = load_scene(scene_path("practice_teleop_grasp"))
+    assert fam.object("soup_can").position.tolist() == [0.644, 0.351]
+    assert fam.oracle_goals.tolist() == [[0.644, 0.351, 0.075]]
+    for name in SEVEN:
+        s = load_scene(scene_path(name))
+        # Every scene starts at the authors' reset angles; SAG's goals sit at the objects' mid-heights.
+        np.testing.assert_array_equal(s.sensing_joints, gen3.GEN3_SENSING_Q)
+        assert s.sensing_pose == pytest.approx([0.281, 0.397, 0.087], abs=2e-3)
+        for o in s.objects:
+            assert o.grasp_height == pytest.approx(o.height / 2.0)
+        if s.oracle.kind == "complete":
+            mids = np.array(sorted(o.grasp_point(s.table.height).tolist() for o in s.objects))
+            np.testing.assert_allclose(np.array(sorted(s.oracle_goals.tolist())), mids, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", sorted(SEVEN))
-def test_world_scene_reachable_with_tool_down(name):
+def test_world_scene_reachable_with_the_gripper_level(name):
     s = load_scene(scene_path(name))
     th = s.table.height
-    points = [s.sensing_pose]
+    points = [s.sensing_pose, *s.oracle_goals]
     for o in s.objects:
-        xy = [o.position] + [e.position for e in s.roommate if e.object == o.name]
-        for p in xy:
+        for p in [o.position] + [e.position for e in s.roommate if e.object == o.name]:
             g = o.grasp_point(th, p)
-            points += [g, g + np.array([0, 0, 0.08])]
-            # x-y moves happen at the sensing height: every object must be reachable right above it there.
-            points.append(np.array([p[0], p[1], s.sensing_pose[2]]))
+            # The grasp point, lifted 8 cm, and the front approach 10 cm short of it in x.
+            points += [g, g + np.array([0, 0, 0.08]), g - np.array([0.10, 0, 0])]
     for pl in s.placements:
         points += [pl.position, pl.position + np.array([0, 0, 0.05])]
+        if s.placement_lift_m is not None:
+            for t in s.targets:
+                if t.placement == pl.name:
+                    lifted = th + s.object(t.object).grasp_height + s.placement_lift_m
+                    points.append(np.array([pl.position[0], pl.position[1], lifted]))
+    lower, upper = gen3.gen3_working_limits(s.sensing_joints)
     for pt in points:
-        gen3.gen3_inverse_kinematics(np.asarray(pt, float), q0=SEED_Q)
+        q = gen3.gen3_inverse_kinematics(np.asarray(pt, float), q0=s.sensing_joints)
+        assert np.all(q >= lower) and np.all(q <= upper)
+
+
+def test_world_unreachable_scene_is_refused_in_one_line(tmp_path):
+    # The can moved 0.30 m beyond the level gripper's reach (about 0.9 m from the base axis at the table).
+    text = _base_text().replace("position = [0.644, 0.351]", "position = [1.05, 0.45]", 1)
+    text = text.replace("positions = [[0.644, 0.351, 0.075]]", "positions = [[0.5, 0.35, 0.075]]", 1)
+    text = text.replace("max = [1.05, 0.80, 0.80]", "max = [1.30, 0.80, 0.80]", 1)
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_scene(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert info.value.key == "objects[0].position"
+    assert message.startswith(f"{path}: objects[0].position: the grasp point of soup_can at (1.050, 0.450, 0.075) m")
+    out = float(message.split(" m is ")[1].split(" m ")[0])
+    assert 0.15 < out < 0.35
+    # A placement goal out of reach is named the same way.
+    text = scene_path("pick_and_place").read_text().replace(
+        "position = [0.816, -0.312, 0.09]", "position = [0.816, -0.62, 0.09]", 1)
+    with pytest.raises(ConfigError, match=r"placements\[1\]\.position: placement pedestal_right at .* out of reach"):
+        load_scene(_write(tmp_path, text))
+
+
+def test_world_sensing_pose_outside_the_joint_limits_is_refused(tmp_path):
+    text = _base_text().replace("116.668, 90.08]", "160.0, 90.08]", 1)  # joint 6 beyond its 120.3 degrees
+    with pytest.raises(ConfigError) as info:
+        load_scene(_write(tmp_path, text))
+    assert info.value.key == "sensing_pose.joints_deg" and "joint limits" in str(info.value)
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -89,17 +153,19 @@ def _base_text() -> str:
     ("old", "new", "key"),
     [
         ('kind = "can"', 'kind = "banana"', "objects[0].kind"),
-        ("mass = 0.35", 'mass = "heavy"', "objects[0].mass"),
-        ("mass = 0.35", "mass = -1.0", "objects[0].mass"),
-        ("position = [0.44, 0.26]", "position = [0.44]", "objects[0].position"),
-        ("position = [0.44, 0.26]", "position = [3.0, 0.26]", "objects[0].position"),
+        ("mass = 0.45", 'mass = "heavy"', "objects[0].mass"),
+        ("mass = 0.45", "mass = -1.0", "objects[0].mass"),
+        ("position = [0.644, 0.351]", "position = [0.44]", "objects[0].position"),
+        ("position = [0.644, 0.351]", "position = [3.0, 0.26]", "objects[0].position"),
         ('rule = "grasp_and_lift"', 'rule = "teleport"', "success.rule"),
         ('object = "soup_can"\n\n[success]', 'object = "ghost"\n\n[success]', "targets[0].object"),
         ('kind = "complete"', 'kind = "perfect"', "oracle.kind"),
         ("time_limit_s = 120.0", "time_limit_s = 0", "time_limit_s"),
         ("[sensing_pose]", "colour_scheme = 3\n[sensing_pose]", "colour_scheme"),
-        ("size = [0.066, 0.066, 0.10]", "size = [0.066, 0.05, 0.10]", "objects[0].size"),
-        ("size = [0.066, 0.066, 0.10]", "size = [0.2, 0.2, 0.10]", "objects[0].size"),
+        ("size = [0.066, 0.066, 0.15]", "size = [0.066, 0.05, 0.15]", "objects[0].size"),
+        ("size = [0.066, 0.066, 0.15]", "size = [0.2, 0.2, 0.15]", "objects[0].size"),
+        ("time_limit_s = 120.0", "time_limit_s = 120.0\nplacement_lift_m = -0.1", "placement_lift_m"),
+        ("joints_deg = [287.87, ", "joints_deg = [", "sensing_pose.joints_deg"),
     ],
 )
 def test_world_bad_scene_names_file_and_key(tmp_path, old, new, key):
@@ -121,9 +187,9 @@ def test_world_bad_scene_syntax_missing_and_roommate(tmp_path):
     text = _base_text().replace("[sensing_pose]", "", 1)
     with pytest.raises(ConfigError) as info:
         load_scene(_write(tmp_path, text))
-    assert info.value.key in ("sensing_pose", "position")
+    assert info.value.key in ("sensing_pose", "joints_deg")
     # An object that is not on the table at the start needs exactly one appear event.
-    text = _base_text().replace("grasp_height = 0.06", "grasp_height = 0.06\npresent = false", 1)
+    text = _base_text().replace("grasp_height = 0.075", "grasp_height = 0.075\npresent = false", 1)
     with pytest.raises(ConfigError) as info:
         load_scene(_write(tmp_path, text))
     assert info.value.key == "roommate"

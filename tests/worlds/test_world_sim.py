@@ -1,4 +1,7 @@
-"""The PyBullet world through the World interface: control, gripper, failures, camera, determinism."""
+"""The PyBullet world through the World interface: control, gripper, failures, camera, determinism.
+
+The gripper is held level and pointing forward (the authors' orientation) from the authors' sensing pose.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ from study.worlds import gen3
 from study.worlds.base import GripperCommand, Observation, TaskState, World, WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_render import DEPTH_MIN_M
+from study.worlds.sim_scene import ROOM_FRONT_X_M
 from study.worlds.sim_scripted import ScriptedOperator
 
 
@@ -42,13 +46,25 @@ def test_world_is_a_world(world):
     assert world.dt == pytest.approx(0.1)
 
 
-def test_world_reset_puts_tool_down_at_sensing_pose(world):
+def _rotation(obs: Observation) -> np.ndarray:
+    return np.array(p.getMatrixFromQuaternion(obs.ee_orientation.tolist())).reshape(3, 3)
+
+
+def _assert_level(obs: Observation) -> None:
+    """The tool held at the sensing pose's orientation: tool axis along +x, fingers closing along y."""
+    r = _rotation(obs)
+    assert np.abs(r - gen3.LEVEL_TOOL_ROTATION).max() < 0.01
+    assert r[:, 2] @ np.array([1.0, 0, 0]) > 0.999 and r[:, 0] @ np.array([0, 1.0, 0]) > 0.999
+
+
+def test_world_reset_puts_the_arm_at_the_authors_reset_pose_gripper_level(world):
     s = _scene("pick_and_place")
     obs = world.reset(s, seed=0)
     assert obs.time == 0.0 and not obs.gripper_closed and not obs.homing
+    assert np.abs(obs.joint_positions - gen3.GEN3_SENSING_Q).max() < 5e-3
     assert np.linalg.norm(obs.ee_position - s.sensing_pose) < 2e-3
-    r = np.array(p.getMatrixFromQuaternion(obs.ee_orientation.tolist())).reshape(3, 3)
-    assert r[:, 2] @ np.array([0, 0, -1.0]) > 0.999  # tool z points down
+    assert obs.ee_position == pytest.approx([0.28, 0.40, 0.09], abs=0.01)
+    _assert_level(obs)
     assert obs.joint_positions.shape == (7,)
     fk = gen3.gen3_forward_kinematics(obs.joint_positions, gen3.tcp_from_flange())
     assert np.linalg.norm(fk[:3, 3] - obs.ee_position) < 1e-3
@@ -58,7 +74,7 @@ def test_world_reset_puts_tool_down_at_sensing_pose(world):
 def test_world_cartesian_velocity_tracked_within_10_percent(world, direction):
     s = _scene("pick_and_place")
     obs = world.reset(s, seed=0)
-    obs = _drive_to(world, obs, [0.42, 0.1, 0.3], speed=0.1)
+    obs = _drive_to(world, obs, [0.45, 0.30, 0.20], speed=0.1)
     v_cmd = 0.05 * np.asarray(direction, float) / np.linalg.norm(direction)
     for _ in range(5):  # settle into the motion
         obs = world.step(WorldCommand(velocity=v_cmd))
@@ -67,8 +83,7 @@ def test_world_cartesian_velocity_tracked_within_10_percent(world, direction):
         obs = world.step(WorldCommand(velocity=v_cmd))
     v = (obs.ee_position - start) / (obs.time - t0)
     assert np.linalg.norm(v - v_cmd) < 0.1 * np.linalg.norm(v_cmd)
-    r = np.array(p.getMatrixFromQuaternion(obs.ee_orientation.tolist())).reshape(3, 3)
-    assert r[:, 2] @ np.array([0, 0, -1.0]) > 0.999
+    _assert_level(obs)
 
 
 def test_world_speed_cap_and_stop(world):
@@ -89,43 +104,49 @@ def test_world_speed_cap_and_stop(world):
     assert np.linalg.norm(obs.ee_position - prev) < 5e-4
 
 
-def test_world_closing_on_nothing_holds_nothing_and_grasp_holds(world):
+def test_world_closing_on_nothing_holds_nothing_and_a_level_grasp_from_the_front_holds(world):
     s = _scene("practice_teleop_grasp")
     obs = world.reset(s, seed=0)
     obs = world.step(WorldCommand(gripper=GripperCommand.CLOSE))
     assert obs.gripper_closed and world.ground_truth().held is None
     obs = world.step(WorldCommand(gripper=GripperCommand.OPEN))
     can = s.object("soup_can")
-    grasp = can.grasp_point(s.table.height)
-    obs = _drive_to(world, obs, [grasp[0], grasp[1], 0.25], speed=0.1)
-    obs = _drive_to(world, obs, grasp, speed=0.1)
+    grasp = can.grasp_point(s.table.height)  # its centre, at mid-height
+    # In front of it at its mid-height, then forward: the can enters between the open fingers.
+    obs = _drive_to(world, obs, grasp - np.array([0.10, 0.0, 0.0]), speed=0.1)
+    obs = _drive_to(world, obs, grasp, speed=0.05)
+    gt = world.ground_truth().objects["soup_can"]
+    assert np.linalg.norm(gt.position[:2] - can.position) < 0.005 and gt.tilt_deg < 2  # not pushed
     obs = world.step(WorldCommand(gripper=GripperCommand.CLOSE))
     assert world.ground_truth().held == "soup_can"
-    obs = _drive_to(world, obs, grasp + np.array([0.05, -0.05, 0.12]), speed=0.1)
+    obs = _drive_to(world, obs, grasp + np.array([-0.05, -0.05, 0.07]), speed=0.1)
     gt = world.ground_truth().objects["soup_can"]
-    assert gt.held and gt.position[2] > 0.05 + 0.1
+    assert gt.held and gt.position[2] > can.height / 2 + 0.06
     assert world.status().state is TaskState.SUCCESS  # grasped and lifted 5 cm
+    _assert_level(obs)
     obs = world.step(WorldCommand(gripper=GripperCommand.OPEN))
     for _ in range(15):
         obs = world.step(WorldCommand())
     gt = world.ground_truth().objects["soup_can"]
-    assert not gt.held and gt.position[2] < 0.06  # fell back to the table where released
-    assert np.linalg.norm(gt.position[:2] - (grasp[:2] + np.array([0.05, -0.05]))) < 0.03
+    assert not gt.held and gt.position[2] < can.height / 2 + 0.01  # fell back to the table where released
+    assert np.linalg.norm(gt.position[:2] - (grasp[:2] + np.array([-0.05, -0.05]))) < 0.03
 
 
 def test_world_pushing_a_bottle_over_is_a_failure(world):
-    s = _scene("practice_sag_grasp")
+    s = _scene("deceptive_grasping")
     obs = world.reset(s, seed=0)
-    bottle = s.object("sports_drink").position
-    obs = _drive_to(world, obs, [bottle[0], bottle[1] - 0.11, 0.3], speed=0.1)
-    obs = _drive_to(world, obs, [bottle[0], bottle[1] - 0.11, 0.16], speed=0.1)
-    for _ in range(80):
-        obs = world.step(WorldCommand(velocity=np.array([0.0, 0.05, 0.0])))
+    bottle = s.object("decoy_bottle")  # 0.232 m tall, at (0.613, 0.258)
+    # Between the decoys, above the bottle's middle, then sideways into it.
+    gap = np.array([bottle.position[0], 0.37, 0.17])
+    obs = _drive_to(world, obs, gap - np.array([0.12, 0.0, 0.0]), speed=0.1)
+    obs = _drive_to(world, obs, gap, speed=0.1)
+    for _ in range(120):
+        obs = world.step(WorldCommand(velocity=np.array([0.0, -0.05, 0.0])))
         if world.status().state is not TaskState.RUNNING:
             break
     st = world.status()
     assert st.state is TaskState.FAILURE
-    assert st.reason.startswith("tipped: sports_drink")
+    assert st.reason.startswith("tipped: decoy_bottle")
 
 
 def test_world_out_of_workspace_and_time_limit(world):
@@ -156,13 +177,15 @@ def test_world_wrist_frame_and_camera_pose(world):
     assert f.intrinsics.fx == pytest.approx(307.5)
     fk = gen3.gen3_forward_kinematics(obs.joint_positions, gen3.GEN3_CAMERA_MOUNT)
     assert np.abs(f.base_T_camera - fk).max() < 1e-3
-    assert f.base_T_camera[:3, 2] @ np.array([0, 0, -1.0]) > 0.999  # looking down
+    assert f.base_T_camera[:3, 2] @ np.array([1.0, 0, 0]) > 0.999  # looking forward
+    assert f.base_T_camera[:3, 1] @ np.array([0, 0, -1.0]) > 0.999  # image down = down: upright
     valid = f.depth[f.depth > 0]
     assert valid.min() >= DEPTH_MIN_M - 0.01
-    # Table straight below: camera height above the table, within the noise.
-    cam_z = f.base_T_camera[2, 3]
-    centre = f.depth[110:130, 150:170]
-    assert np.median(centre[centre > 0]) == pytest.approx(cam_z, abs=0.12)
+    # A room, not sky: nearly every pixel has a valid depth, the far ones the front wall's.
+    assert (f.depth > 0).mean() > 0.9
+    cam_x = f.base_T_camera[0, 3]
+    centre = f.depth[100:110, 150:170]  # above the objects: straight ahead to the wall
+    assert np.median(centre[centre > 0]) == pytest.approx(ROOM_FRONT_X_M - cam_x, abs=0.1)
     ids = {world._bodies[n].uid for n in ("soup_can", "sports_drink")}
     assert ids <= set(np.unique(f.segmentation).tolist())
     # Noise: two frames of the same still scene differ, and noise grows with distance.
@@ -177,11 +200,16 @@ def test_world_wrist_frame_and_camera_pose(world):
 def test_world_minimum_range_blanks_close_surfaces(world):
     s = _scene("practice_teleop_grasp")
     obs = world.reset(s, seed=0)
-    obs = _drive_to(world, obs, [0.42, 0.26, 0.16], speed=0.1)
-    f = world.step(WorldCommand(), want_frame=True).frame
-    # Camera about 0.26 m above the table: everything is inside the 0.28 m minimum range.
-    assert f.base_T_camera[2, 3] < DEPTH_MIN_M
-    assert (f.depth > 0).mean() < 0.05
+    uid = world._bodies["soup_can"].uid
+    far = world.step(WorldCommand(), want_frame=True).frame
+    assert np.median(far.depth[far.segmentation == uid]) > DEPTH_MIN_M  # 0.4 m away at the sensing pose
+    can = s.object("soup_can").grasp_point(s.table.height)
+    obs = _drive_to(world, obs, can - np.array([0.16, 0.0, 0.0]), speed=0.1)
+    near = world.step(WorldCommand(), want_frame=True).frame
+    # The camera's eye about 0.2 m from the can's front: inside the 0.28 m minimum range, it reads 0.
+    assert np.linalg.norm(near.base_T_camera[:3, 3] - can) < DEPTH_MIN_M
+    can_px = near.segmentation == uid
+    assert can_px.sum() > 100 and np.all(near.depth[can_px] == 0)
 
 
 def test_world_same_seed_same_trajectory(world):
@@ -250,7 +278,7 @@ def test_world_roommate_schedule(world):
         world.step(WorldCommand())
     gt = world.ground_truth()
     assert gt.objects["drink_b"].present and gt.objects["crackers"].present
-    assert gt.objects["drink_a"].position[:2] == pytest.approx([0.36, 0.38], abs=0.01)  # moved at 3 s
+    assert gt.objects["drink_a"].position[:2] == pytest.approx([0.74, 0.43], abs=0.01)  # moved at 3 s
     assert world.true_object_count() == 3
     assert [e for _, e in world.events if e.startswith("roommate")] == [
         "roommate moved drink_a",
@@ -259,7 +287,7 @@ def test_world_roommate_schedule(world):
     ]
 
 
-def test_world_perception_finds_objects_from_sensing_pose(world):
+def test_world_perception_finds_objects_from_sensing_pose_against_the_room(world):
     pytest.importorskip("vosa.perception")
     from vosa.counting import GeometricCounter
     from vosa.perception import perceive
@@ -272,9 +300,11 @@ def test_world_perception_finds_objects_from_sensing_pose(world):
         assert not intents.frozen, (name, intents.reason)
         present = [st for st in world.ground_truth().objects.values() if st.present]
         assert intents.count == len(present), name
+        # From the front the camera sees the objects' front faces: a centroid lies up to about half an
+        # object's depth (3.5 cm) short of its centre in x (the authors added +0.025 m to compensate).
         for st in present:
             d = np.linalg.norm(intents.positions[:, :2] - st.position[:2], axis=1)
-            assert d.min() < 0.02, (name, st.name, d.min())
+            assert d.min() < 0.045, (name, st.name, d.min())
 
 
 @pytest.mark.slow
@@ -283,8 +313,14 @@ def test_world_scripted_controller_completes_task(world, name):
     s = _scene(name)
     obs = world.reset(s, seed=0)
     op = ScriptedOperator(s)
+    tilt: dict[str, float | None] = dict.fromkeys(o.name for o in s.objects)
     while world.status().state is TaskState.RUNNING and not op.done:
         obs = world.step(op.command(obs))
+        for n, st in world.ground_truth().objects.items():
+            if st.present:
+                tilt[n] = max(tilt[n] or 0.0, st.tilt_deg)
+        if not obs.homing:
+            _assert_level(obs)
     for _ in range(5):
         if world.status().state is not TaskState.RUNNING:
             break
@@ -292,24 +328,36 @@ def test_world_scripted_controller_completes_task(world, name):
     assert world.status().state is TaskState.SUCCESS, world.status().reason
     # Doable at 5 cm/s well within the time limit.
     assert world.time < 0.6 * s.time_limit_s
-    gt = world.ground_truth()
-    assert all(st.tilt_deg < 20 for st in gt.objects.values() if st.present)
+    # Grasped level from the front and placed: nothing tipped at any time (decoys, pedestal objects, drinks).
+    assert all(t is None or t < 10 for t in tilt.values()), tilt
 
 
-def test_world_go_home_returns_to_sensing_pose(world):
+def test_world_go_home_backs_off_then_moves_the_joints_to_the_reset_angles(world):
     s = _scene("practice_teleop_grasp")
     obs = world.reset(s, seed=0)
-    obs = _drive_to(world, obs, [0.45, 0.15, 0.2], speed=0.1)
+    obs = _drive_to(world, obs, [0.55, 0.25, 0.10], speed=0.1)
+    start = obs.ee_position
     obs = world.step(WorldCommand(go_home=True))
     assert obs.homing
+    path = [obs.ee_position]
     ticks = 0
     while obs.homing and ticks < 200:
         # While homing the commanded velocity is ignored.
         obs = world.step(WorldCommand(velocity=np.array([0.0, -0.05, 0.0])))
+        path.append(obs.ee_position)
+        if len(path) <= 29:
+            _assert_level(obs)  # the back-off holds the orientation
         ticks += 1
     assert not obs.homing
+    # The authors' back-off: 3 s toward -x and +z (at 5 cm/s: about 10 cm each way), y unchanged.
+    backed = path[29] - start
+    assert backed[0] < -0.08 and backed[2] > 0.08 and abs(backed[1]) < 0.01
+    # Then the joint move: every joint back on the reset angles, the TCP on the sensing pose, level.
+    assert np.abs(obs.joint_positions - gen3.GEN3_SENSING_Q).max() < 0.01
     assert np.linalg.norm(obs.ee_position - s.sensing_pose) < 5e-3
-    assert ("homing finished" in [e for _, e in world.events])
+    _assert_level(obs)
+    assert ticks * world.dt < 12.0
+    assert "homing finished" in [e for _, e in world.events]
 
 
 def test_world_video_is_written(tmp_path):
