@@ -1,14 +1,17 @@
-"""Simulation speed (SPEC 5): simulated seconds per wall second for whole attempts, and where the time goes.
+"""Simulation speed: simulated seconds per wall second for whole attempts, and where the time goes.
 
     .venv/bin/python benchmarks/bench_sim.py [--scene pick_and_place] [--frames 20]
 
-Runs the scripted operator through one attempt of the scene, side by side:
+Runs the scripted operator (level grasps from the front, the authors' back-off-then-joint-move return)
+through one attempt of the scene, side by side:
 - 10 Hz control without the camera (a Teleop or SAG attempt; target >= 10x real time);
+- the same with the physics solver at the held-object iterations (50) throughout, to show what the world
+  saves by using them only while an object is held (10 are too few then; see ``PyBulletWorld``);
 - 10 Hz control with the wrist camera at 2 Hz on 320x240 frames and VOSA perception on each (target >= 5x);
 - 30 Hz control without the camera.
-For each: the real-time factor and per-part cost (physics stepping, resolved-rate control with the Jacobian,
-rendering, perception, the rest), in ms per control tick and ms per simulated second. Then the per-frame
-cost of the EGL renderer plugin against TinyRenderer at 320x240 and 640x480.
+For each: the real-time factor and per-part cost (physics stepping, the arm controller: resolved rate with
+the Jacobian and homing, rendering, perception, the rest), in ms per control tick and ms per simulated
+second. Then the per-frame cost of the EGL renderer plugin against TinyRenderer at 320x240 and 640x480.
 """
 
 from __future__ import annotations
@@ -61,10 +64,11 @@ class _TimedPybullet(SimpleNamespace):
         return getattr(pybullet, name)
 
 
-def run_attempt(scene_name: str, rate_hz: float, frame_hz: float | None) -> dict:
+def run_attempt(scene_name: str, rate_hz: float, frame_hz: float | None, solver_iterations: int | None = None) -> dict:
     scene = load_scene(scene_path(scene_name))
     timers = _Timers()
-    world = PyBulletWorld(control_rate_hz=rate_hz)
+    options = {} if solver_iterations is None else {"solver_iterations": solver_iterations}
+    world = PyBulletWorld(control_rate_hz=rate_hz, **options)
     perceive = counter = config = None
     if frame_hz:
         from vosa.counting import GeometricCounter
@@ -73,11 +77,11 @@ def run_attempt(scene_name: str, rate_hz: float, frame_hz: float | None) -> dict
         counter, config = GeometricCounter(), scene_perception_config(scene)
     original_p = pybullet_world.p
     pybullet_world.p = _TimedPybullet(timers)
-    world._resolved_rate = timers.wrap("control", world._resolved_rate)
     world.render_wrist = timers.wrap("render", world.render_wrist)
     timed_perceive = timers.wrap("perception", perceive) if perceive else None
     try:
         obs = world.reset(scene, seed=0)
+        world.arm.step = timers.wrap("control", world.arm.step)  # the arm controller is made at reset
         op = ScriptedOperator(scene)
         every = max(1, round(rate_hz / frame_hz)) if frame_hz else 0
         ticks, intents = 0, None
@@ -102,6 +106,8 @@ def run_attempt(scene_name: str, rate_hz: float, frame_hz: float | None) -> dict
     parts["other"] = wall - sum(parts.values())
     return {
         "rate_hz": rate_hz,
+        "solver_iterations": world.solver_iterations,
+        "held_solver_iterations": world.held_solver_iterations,
         "frame_hz": frame_hz,
         "renderer": renderer,
         "sim_s": world.time,
@@ -141,10 +147,12 @@ def main() -> None:
 
     runs = [
         ("10 Hz, no camera", run_attempt(args.scene, 10.0, None), 10.0),
+        ("10 Hz, no camera, 50 solver iterations", run_attempt(args.scene, 10.0, None, solver_iterations=50), 10.0),
         ("10 Hz, camera 2 Hz 320x240 + perception", run_attempt(args.scene, 10.0, 2.0), 5.0),
         ("30 Hz, no camera", run_attempt(args.scene, 30.0, None), 10.0),
     ]
-    print(f"scene {args.scene}, scripted operator at 5 cm/s, physics 240 Hz")
+    print(f"scene {args.scene}, scripted operator at 5 cm/s, physics 240 Hz, solver iterations "
+          f"{runs[0][1]['solver_iterations']} ({runs[0][1]['held_solver_iterations']} while holding)")
     print(f"{'attempt':42s} {'sim s':>7s} {'wall s':>7s} {'x real':>7s} {'target':>7s} {'status':>8s}")
     for label, r, target in runs:
         rtf = r["sim_s"] / r["wall_s"]

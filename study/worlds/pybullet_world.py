@@ -80,10 +80,11 @@ class PyBulletWorld(World):
     attempt's limit when ``reset`` is not given one (the protocol owns it; else the scene's).
     renderer: "auto" (EGL plugin, else TinyRenderer), "egl" or "tiny". depth_noise: D435i-like noise.
     home_speed_m_s: the speed of the back-off that starts the return to the sensing pose (3 s of it).
-    solver_iterations: the physics solver's iterations per step. The arm's joint velocity motors are
-    constraints of that solver: with 10 the arm reaching for the shelving drink (0.86 m from the base) could
-    not lift the 0.45 kg bottle, with 30 it sagged at the top of its reach; 50 hold it within 1 cm, for
-    about a third more time per step than 10 (``benchmarks/bench_sim.py`` prints the figures).
+    solver_iterations: the physics solver's iterations per step, and held_solver_iterations: while an object is
+    held. The arm's joint velocity motors are constraints of that solver: with 10 the arm reaching for the
+    shelving drink (0.86 m from the base) could not lift the 0.45 kg bottle, and with 30 it sagged at the top
+    of its reach; 50 hold it within 1 cm. Free motion does with 10, so the 50 cost only while holding
+    (``benchmarks/bench_sim.py`` prints the figures).
     """
 
     def __init__(
@@ -100,7 +101,8 @@ class PyBulletWorld(World):
         depth_noise: bool = True,
         home_speed_m_s: float = 0.05,
         video_fps: float = 5.0,
-        solver_iterations: int = 50,
+        solver_iterations: int = 10,
+        held_solver_iterations: int = 50,
         realtime: bool = False,
     ) -> None:
         if control_rate_hz <= 0 or control_rate_hz > PHYSICS_HZ:
@@ -117,6 +119,7 @@ class PyBulletWorld(World):
         self.depth_noise = depth_noise
         self.default_time_limit_s = time_limit_s
         self.solver_iterations = solver_iterations
+        self.held_solver_iterations = held_solver_iterations
         # A person at the joystick needs the arm to move in real time; scripted and simulated operators don't.
         self.realtime = realtime
         self._wall_origin: float | None = None
@@ -423,8 +426,12 @@ class PyBulletWorld(World):
             half_along = self._half_width(body, obj_orn, r[:, 0], band=r[:, 1])
             self._finger_target = min(gen3.GRIPPER_MAX_HALF_OPENING, half_along + 0.001)
             self._held = name
+            self._set_solver_iterations(self.held_solver_iterations)
             self.events.append((self.time, f"grasped {name}"))
         self._apply_fingers()
+
+    def _set_solver_iterations(self, iterations: int) -> None:
+        p.setPhysicsEngineParameter(numSolverIterations=iterations, physicsClientId=self.client)
 
     def _open_gripper(self) -> None:
         self._gripper_closed = False
@@ -434,6 +441,7 @@ class PyBulletWorld(World):
             self._reenable = self._held
             self.events.append((self.time, f"released {self._held}"))
             self._held = None
+            self._set_solver_iterations(self.solver_iterations)
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
         self._apply_fingers()
 

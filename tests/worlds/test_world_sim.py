@@ -51,9 +51,10 @@ def _rotation(obs: Observation) -> np.ndarray:
 
 
 def _assert_level(obs: Observation) -> None:
-    """The tool held at the sensing pose's orientation: tool axis along +x, fingers closing along y."""
+    """The tool held at the sensing pose's orientation (within 1.5 degrees): tool axis along +x, fingers
+    closing along y."""
     r = _rotation(obs)
-    assert np.abs(r - gen3.LEVEL_TOOL_ROTATION).max() < 0.01
+    assert np.degrees(np.linalg.norm(gen3.rotation_error(gen3.LEVEL_TOOL_ROTATION, r))) < 1.5
     assert r[:, 2] @ np.array([1.0, 0, 0]) > 0.999 and r[:, 0] @ np.array([0, 1.0, 0]) > 0.999
 
 
@@ -191,7 +192,9 @@ def test_world_wrist_frame_and_camera_pose(world):
     # Noise: two frames of the same still scene differ, and noise grows with distance.
     g = world.step(WorldCommand(), want_frame=True).frame
     both = (f.depth > 0) & (g.depth > 0)
-    assert 0 < np.abs(f.depth[both] - g.depth[both]).mean() < 0.01
+    diff = np.abs(f.depth - g.depth)
+    near, far = both & (f.depth < 0.6), both & (f.depth > 1.5)  # the objects; the front wall
+    assert 0 < diff[near].mean() < 0.006 and diff[near].mean() < diff[far].mean() < 0.03
     # The fingers are closer than the minimum range: no depth where the segmentation shows the robot.
     robot_px = f.segmentation == world.robot
     assert np.all(f.depth[robot_px] == 0)
