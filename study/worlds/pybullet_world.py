@@ -639,10 +639,13 @@ class PyBulletWorld(World):
         return frame
 
     def overview_camera(self, width: int = 320, height: int = 240) -> tuple[np.ndarray, CameraIntrinsics]:
-        """The fixed overview camera: base_T_camera (OpenCV axes) and intrinsics (about 60 degrees wide)."""
+        """The fixed overview camera: base_T_camera (OpenCV axes) and intrinsics (about 60 degrees wide).
+
+        High behind the robot's left shoulder, looking forward over the table the way the gripper points: the
+        objects are seen with the arm's approach from their front, the pedestals and the shelf to the right."""
         intr = CameraIntrinsics(width, height, 0.87 * width, 0.87 * width, width / 2.0, height / 2.0)
-        target = np.array([0.45, 0.05, 0.08])
-        eye = np.array([1.45, 0.85, 0.95])
+        target = np.array([0.70, 0.05, 0.0])
+        eye = np.array([-0.30, 1.10, 1.30])
         return look_at(eye, target), intr
 
     def render_overview(self, width: int = 320, height: int = 240) -> tuple[np.ndarray, np.ndarray, CameraIntrinsics]:
