@@ -209,3 +209,29 @@ def test_world_scene_names_must_refer_to_the_scene(tmp_path, old, new, key):
     with pytest.raises(ConfigError, match=r"the name of a (fixture|placement) in this scene, got 'ghost'") as info:
         load_scene(_write(tmp_path, text.replace(old, new, 1)))
     assert info.value.key == key
+
+
+def test_world_protocol_with_an_unreachable_scene_is_refused_by_init(tmp_path, monkeypatch, capsys):
+    import shutil
+    import sys
+
+    from study import cli
+
+    (tmp_path / "scenes").mkdir()
+    for name in ("pick_and_place.toml", "practice_teleop_grasp.toml"):
+        shutil.copy(scene_path(name.removesuffix(".toml")), tmp_path / "scenes" / name)
+    protocol = tmp_path / "short.toml"
+    shutil.copy(scene_path("pick_and_place").parents[1] / "pilot-short.toml", protocol)
+    scene = tmp_path / "scenes" / "pick_and_place.toml"
+    # The sports drink moved 0.5 m further from the robot: out of the level gripper's reach.
+    scene.write_text(scene.read_text().replace("position = [0.606, 0.488]", "position = [1.0, 0.75]", 1))
+    db = tmp_path / "study.db"
+    monkeypatch.setattr(sys, "argv", ["vosa-study", "init", str(protocol), "--db", str(db)])
+    with pytest.raises(SystemExit) as info:
+        cli.main()
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "objects[1].position: the grasp point of sports_drink at (1.000, 0.750, 0.050) m is" in err
+    assert "m out of reach" in err and str(scene) in err
+    assert not db.exists()
