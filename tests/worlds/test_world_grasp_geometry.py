@@ -1,4 +1,9 @@
-"""The grasp check is geometric: an object holds only when its footprint lies between the finger pads."""
+"""The grasp check is geometric: an object holds only when it stands between the finger pads.
+
+The gripper is level, pointing along +x, its fingers closing along y: an object enters between them from the
+front. It must lie wholly between the pads along y (a finger landing on it holds nothing), the TCP's height
+must be within the object's, and the pads must reach into it along x.
+"""
 
 from __future__ import annotations
 
@@ -63,13 +68,30 @@ def test_world_grasp_boundary_for_a_box_uses_its_half_width_along_the_fingers(wo
     assert _close_with_object_at(world, "deceptive_grasping", "decoy_box", _limit(diagonal) - 0.001, yaw=np.pi / 4)
 
 
+def _place(world: PyBulletWorld, name: str, centre: np.ndarray) -> None:
+    uid = world._bodies[name].uid
+    p.resetBasePositionAndOrientation(uid, centre.tolist(), [0, 0, 0, 1], physicsClientId=world.client)
+
+
 def test_world_grasp_needs_the_pads_on_the_objects_side(world):
     scene = load_scene(scene_path("practice_teleop_grasp"))
     obs = world.reset(scene, seed=0)
     can = scene.object("soup_can")
-    uid = world._bodies["soup_can"].uid
-    # Its top 1 cm below the fingertips (2 cm below the TCP): the pads would close above it.
-    below = obs.ee_position - np.array([0.0, 0.0, 0.02 + 0.01 + can.height / 2.0])
-    p.resetBasePositionAndOrientation(uid, below.tolist(), [0, 0, 0, 1], physicsClientId=world.client)
+    # Its top 1 cm below the pads' lower edge (the fingers are 2.2 cm tall): the pads would close above it.
+    below = obs.ee_position - np.array([0.0, 0.0, gen3.GRIPPER_FINGER_WIDTH / 2 + 0.01 + can.height / 2.0])
+    _place(world, "soup_can", below)
     world.step(WorldCommand(gripper=GripperCommand.CLOSE))
     assert world.ground_truth().held is None
+
+
+def test_world_grasp_needs_the_object_entered_between_the_fingers_from_the_front(world):
+    scene = load_scene(scene_path("practice_teleop_grasp"))
+    radius = scene.object("soup_can").size[0] / 2.0
+    tip = gen3.GRIPPER_BODY_SIZE[2] + gen3.GRIPPER_FINGER_LENGTH - gen3.GEN3_TCP_OFFSET  # 2 cm beyond the TCP
+    for ahead, held in ((tip + radius + 0.005, False), (tip + radius - 0.01, True), (0.0, True)):
+        obs = world.reset(scene, seed=0)
+        r = np.array(p.getMatrixFromQuaternion(obs.ee_orientation.tolist())).reshape(3, 3)
+        # Along the tool axis (base +x): in front of the fingertips, just reached by the pads, centred.
+        _place(world, "soup_can", obs.ee_position + ahead * r[:, 2])
+        world.step(WorldCommand(gripper=GripperCommand.CLOSE))
+        assert (world.ground_truth().held == "soup_can") is held, ahead
