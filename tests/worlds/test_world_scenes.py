@@ -235,3 +235,26 @@ def test_world_protocol_with_an_unreachable_scene_is_refused_by_init(tmp_path, m
     assert "objects[1].position: the grasp point of sports_drink at (1.000, 0.750, 0.050) m is" in err
     assert "m out of reach" in err and str(scene) in err
     assert not db.exists()
+
+
+@pytest.mark.parametrize("name", sorted(SEVEN))
+def test_world_perception_crop_holds_the_objects_and_keeps_fixtures_and_room_out(name):
+    from study.worlds import sim_scene
+
+    s = load_scene(scene_path(name))
+    lo, hi = s.perception_crop_min, s.perception_crop_max
+    th = s.table.height
+    for o in s.objects:  # every object, wherever it stands, is inside: VOSA must see it
+        for xy in [o.position] + [e.position for e in s.roommate if e.object == o.name]:
+            half = max(o.size[0], o.size[1]) / 2.0
+            assert np.all(np.array([xy[0] - half, xy[1] - half]) >= lo[:2]), (o.name, xy)
+            assert np.all(np.array([xy[0] + half, xy[1] + half]) <= hi[:2]), (o.name, xy)
+            assert th + o.height <= hi[2]
+    for f in s.fixtures:  # pedestals and the shelf are placement intents from the scene, never perceived
+        f_lo = np.array([f.position[0] - f.size[0] / 2, f.position[1] - f.size[1] / 2, th])
+        f_hi = np.array([f.position[0] + f.size[0] / 2, f.position[1] + f.size[1] / 2, th + f.size[2]])
+        assert np.any(f_hi < lo) or np.any(f_lo > hi), f.name
+    # The room's walls and floor lie outside every crop.
+    assert hi[0] < sim_scene.ROOM_FRONT_X_M and lo[0] > sim_scene.ROOM_BACK_X_M
+    assert hi[1] < sim_scene.ROOM_LEFT_Y_M and lo[1] > sim_scene.ROOM_RIGHT_Y_M
+    assert lo[2] > th - sim_scene.ROOM_FLOOR_BELOW_TABLE_M
