@@ -11,15 +11,18 @@ import numpy as np
 class Intent:
     """One candidate goal in the base frame.
 
-    position: (3,) metres, the goal the robot drives the end effector to (a cluster centroid, an oracle
-    object position or a placement intent). point_count: points in the cluster (0 when not perceived).
-    extent: (3,) metres, axis-aligned size of the cluster. top_height: metres, highest point of the cluster.
+    position: (3,) metres, the goal the robot drives the end effector to (a perceived cluster's centroid plus
+    the configured intent offset, an oracle object position or a placement intent). point_count: points in the
+    cluster (0 when not perceived). extent: (3,) metres, axis-aligned size of the cluster. top_height: metres,
+    highest point of the cluster. lower: (3,) metres, the cluster's lowest corner (the minimum x, y and z of its
+    points; the box ``lower`` to ``lower + extent`` holds every point), None when not perceived.
     """
 
     position: np.ndarray
     point_count: int = 0
     extent: np.ndarray = field(default_factory=lambda: np.zeros(3))
     top_height: float = 0.0
+    lower: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)

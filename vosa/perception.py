@@ -1,14 +1,19 @@
-"""Perception: one RGB-D frame -> the candidate intents G (SPEC 1.1; paper section IV-B).
+"""Perception: one RGB-D frame -> the candidate intents G (paper section IV-B).
 
 ``perceive(frame, config, counter, previous)`` runs, in order:
 
 1. back-projection of the depth image (metres, 0 invalid) with the pinhole intrinsics, and the transform to the
    base frame with ``frame.base_T_camera``;
-2. dropping invalid depths and those outside the camera's valid range (``min_depth_m``-``max_depth_m``, the
-   D435i's 0.28-3 m by default);
+2. dropping invalid depths, those outside the camera's valid range (``min_depth_m``-``max_depth_m``, the
+   D435i's 0.28-3 m by default), and the farther pixel of every neighbouring pair whose points lie more than
+   ``max_depth_step_m`` (default: the voxel size) apart horizontally along the line of sight: depth edges and
+   surfaces seen at grazing incidence (from a level camera, a box's side face seen edge-on or a top face seen
+   from just above it), whose samples lie centimetres apart and would form separate thin columns or rows on
+   the counter's footprint grid, each counted as an object (on random front views of 1-6 objects, 32 of 192
+   frames counted too many without it; none with it);
 3. cropping to the workspace box and removing the table and background: points at most ``height_threshold_m``
    above the table (the known height, or a plane fitted to the points near it) go, and with them everything
-   below the table top (floor) and outside the box (walls);
+   below the table top (floor) and outside the box (walls, a shelf behind the objects);
 4. voxel downsampling: one point per occupied ``voxel_size_m`` cube (the mean of its points), on a grid
    anchored at the workspace's minimum corner so that it does not move between frames;
 5. counting the objects with the pluggable counter: k;
@@ -20,34 +25,52 @@
    lies nearer a short neighbour's centroid than its own, and plain 3-D k-means hands it over (on random
    scenes of 2-6 objects 3 cm apart, 5 in 40 had a centroid off by 2-7 cm that way; none in x-y);
 7. one intent per cluster: the centroid of the cluster's points (all the back-projected points of its voxels,
-   not the mean of its voxel means), its point count, axis-aligned extent and top height. Intents are sorted by
-   x, then y. The centroid is the points' mean because voxel occupancy is fragile: a flat top face that lies
-   within a millimetre of a voxel layer boundary fills one layer or two depending on the noise, which moves
-   a voxel-weighted centroid by up to a centimetre from frame to frame; the mean of the points averages the
-   noise out (k-means on the voxels still decides which points form which object).
+   not the mean of its voxel means) plus ``intent_offset_m``, its point count, axis-aligned box (``lower``,
+   ``extent``) and top height. Intents are sorted by x, then y. The centroid is the points' mean because voxel
+   occupancy is fragile: a flat top face that lies within a millimetre of a voxel layer boundary fills one
+   layer or two depending on the noise, which moves a voxel-weighted centroid by up to a centimetre from frame
+   to frame; the mean of the points averages the noise out (k-means on the voxels still decides which points
+   form which object).
+
+The intent offset: a camera sees only the faces turned to it, so a centroid lies on them, not at the object's
+centre. From the authors' sensing pose (the tool level, the camera looking along base +x from 0.145 m above
+the table) the visible faces are the fronts: centroids fall about half an object's depth short in x (2.6 cm
+for a 6.6 cm can). The authors added a fixed (+0.025, -0.01, 0) m to every centroid; ``intent_offset_m``
+(default zero) does the same, so that the goals VOSA drives to lie at the objects' centres, where SAG's lie.
 
 Freezing (``IntentSet.frozen`` True, the ``previous`` intents carried over, ``reason`` saying why): the paper
-updates G only while the camera views the scene from within the manufacturer's viewing distance. A frame is
-"too close to see" when either
+updates G only while the camera views the scene from within the manufacturer's viewing distance. A stereo
+camera reads 0 both nearer than its minimum range and where it sees nothing it can range (the sky beyond the
+maximum range, a black or shiny surface), so a 0 alone does not say "too close". The pixels that must read a
+depth are those facing the table: whose ray meets the table plane inside the crop's footprint within the
+maximum range (there the camera sees the table or an object in front of it). A frame is not trusted when
 
 - the optical axis meets the table plane nearer than ``min_depth_m`` (the camera is closer to the table than
   the sensor's minimum range), or
-- fewer than ``min_valid_fraction`` of the pixels read a depth of at least ``min_depth_m`` (an object or the
-  table fills the view below the minimum range, where a stereo camera reads 0; dropouts read 0 too, so a
-  frame that has lost half its depth is not trusted either). Depths beyond ``max_depth_m`` count as seen: they
-  say the scene is far, not close, or
-- one connected blind region (pixels reading 0 or under ``min_depth_m``) that does not touch the image's
-  border covers more than ``max_blind_blob_fraction`` of the image: an object has come inside the minimum
-  range (the top of a can the gripper descends onto reads 0 while the table around it still reads fine).
-  Dropouts are scattered pixels and never form such a region; regions on the border are left out because an
-  oblique view of the near table edge is blind there while the rest of the view is fine. A large enclosed
-  hole also means the sensor cannot see that object (a shiny or black surface): as good a reason to wait; or
-- a previous intent's top lies in the view nearer to the camera than ``min_depth_m``: the camera is too close
-  to the object it was tracking (it descends onto it) to see it.
+- a previous intent's box (its cluster's points' box, up to its top) lies in the view nearer to the camera than
+  ``min_depth_m``: the camera is too close to the object it was tracking to see it (from above it descends
+  onto the top; from the front it drives up to the front face, which fills the view), or
+- fewer than ``min_view_fraction`` of the pixels face the table: the camera looks away from the workspace, or
+- one connected blind region (table-facing pixels reading 0 or under ``min_depth_m``) that does not touch the
+  image's border covers more than ``max_blind_blob_fraction`` of the image: an object has come inside the
+  minimum range (the top of a can the gripper descends onto reads 0 while the table around it still reads
+  fine). Dropouts are scattered pixels and never form such a region; regions on the border are left out
+  because an oblique view of the near table edge is blind there while the rest of the view is fine. A large
+  enclosed hole also means the sensor cannot see that object (a shiny or black surface): as good a reason to
+  wait. A 0 region above the table (a dark monitor on the wall) is not table-facing and freezes nothing; or
+- fewer than ``min_valid_fraction`` of the table-facing pixels read a depth of at least ``min_depth_m``: an
+  object fills the view below the minimum range (a level camera driven up to an object), or the frame has
+  lost half its depth. Pixels that do not face the table (the room or the sky above it) never count: their
+  0 says "nothing in range", not "too close"; depths beyond ``max_depth_m`` count as seen.
 
 A frame is also frozen when it has fewer voxels than k (as the authors skip clustering). When k == 0 the set
 is empty and not frozen: the camera sees the table clearly and nothing on it (e.g. after the last object was
 picked up), which the predictor must know.
+
+Limits from a front view: an object hidden behind another cannot be counted, and one split in two by a
+narrower object standing in front of it (both sides of it visible, its middle hidden) counts twice; what
+stands behind the objects (a shelf, a wall, a pedestal) is kept out by the crop (``workspace_max``'s x short of
+it, ``workspace_min``'s y past it), not by the counter.
 """
 
 from __future__ import annotations
@@ -75,15 +98,21 @@ class PerceptionConfig:
     fitted to the points within ``plane_band_m`` of the known height, ``fit_table_plane``; for a table whose
     height or tilt is not known to the centimetre).
     min_depth_m / max_depth_m: the camera's valid depth range (D435i: 0.28-3.0 m). min_valid_fraction: below this
-    share of pixels reading at least ``min_depth_m``, the frame is frozen (see the module docstring).
-    max_blind_blob_fraction: an enclosed blind region larger than this share of the image freezes the frame.
+    share of the table-facing pixels reading at least ``min_depth_m``, the frame is frozen (see the module
+    docstring). max_blind_blob_fraction: an enclosed blind region of table-facing pixels larger than this share
+    of the image freezes the frame. min_view_fraction: below this share of the image facing the table inside the
+    crop, the camera looks away and the frame is frozen. max_depth_step_m: neighbouring pixels whose points lie
+    farther apart than this horizontally along the line of sight are a depth edge or a grazing surface, and the
+    farther one is dropped (None: ``voxel_size_m``, the largest step the footprint grid bridges; inf: off).
     voxel_size_m: the downsampling cube edge (the authors used 0.05). min_cluster_points: the smallest object
     counted and clustered, in voxels (about square centimetres of visible surface at 1 cm voxels).
     seed: seeds k-means++ when the counter gives no components to start from. stride: use every stride-th
     pixel in each direction (1: all; 2 quarters the work, still about 2 mm between samples at 0.6 m on a 640x480
     D435i image, so five per 1 cm voxel). kmeans_height_weight: the scale of z in k-means' distance (0: cluster
     the footprint; 1: plain 3-D k-means as the authors did). kmeans_max_iter / kmeans_tol: as scikit-learn's
-    ``max_iter`` / ``tol``.
+    ``max_iter`` / ``tol``. intent_offset_m: (x, y, z) metres, base frame, added to every cluster centroid to
+    make the intent (default none; the authors' (0.025, -0.01, 0) makes up for front-face centroids, which lie
+    about half an object's depth short of its centre in x when the camera looks along +x).
     """
 
     workspace_min: Vec3 = (0.0, -0.6, -0.05)
@@ -96,6 +125,8 @@ class PerceptionConfig:
     max_depth_m: float = 3.0
     min_valid_fraction: float = 0.5
     max_blind_blob_fraction: float = 0.02
+    min_view_fraction: float = 0.05
+    max_depth_step_m: float | None = None
     voxel_size_m: float = 0.01
     min_cluster_points: int = 10
     seed: int = 0
@@ -103,6 +134,7 @@ class PerceptionConfig:
     kmeans_height_weight: float = 0.0
     kmeans_max_iter: int = 300
     kmeans_tol: float = 1e-4
+    intent_offset_m: Vec3 = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         lo, hi = np.asarray(self.workspace_min, float), np.asarray(self.workspace_max, float)
@@ -125,8 +157,15 @@ class PerceptionConfig:
             raise ValueError(
                 f"PerceptionConfig: max_blind_blob_fraction must be in (0, 1], got {self.max_blind_blob_fraction}"
             )
-        if not 0 <= self.min_valid_fraction <= 1:
-            raise ValueError(f"PerceptionConfig: min_valid_fraction must be in [0, 1], got {self.min_valid_fraction}")
+        for name in ("min_valid_fraction", "min_view_fraction"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"PerceptionConfig: {name} must be in [0, 1], got {getattr(self, name)}")
+        if self.max_depth_step_m is not None and not self.max_depth_step_m > 0:
+            raise ValueError(f"PerceptionConfig: max_depth_step_m must be > 0 (inf: off), got {self.max_depth_step_m}")
+        offset = np.asarray(self.intent_offset_m, dtype=float)
+        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+            raise ValueError(f"PerceptionConfig: intent_offset_m must be three finite numbers (x, y, z) in metres, "
+                             f"got {self.intent_offset_m}")
         if self.kmeans_height_weight < 0:
             raise ValueError(f"PerceptionConfig: kmeans_height_weight must be >= 0, got {self.kmeans_height_weight}")
         if self.min_cluster_points < 1 or self.stride < 1 or self.kmeans_max_iter < 1:
@@ -166,11 +205,15 @@ class Cloud:
 
     points: (N, 3) the cropped, table-free points. voxel_points: (V, 3) one per occupied voxel (its mean).
     voxel_of_point: (N,) the voxel index of each point. voxel_counts: (V,) points per voxel.
-    valid_fraction: share of (subsampled) pixels reading at least the minimum range. axis_table_distance_m: where
-    the optical axis meets the table plane, metres from the camera (inf when it points away from the table).
-    blind_blob_fraction: share of the image covered by its largest connected region reading under the minimum
-    range that does not touch the border (0 unless the blind pixels together exceed ``max_blind_blob_fraction``:
-    a cheap gate).
+    view_fraction: share of the (subsampled) pixels whose ray meets the table top inside the crop's footprint
+    within the maximum range: the pixels that must read a depth when the sensor can see (the table, or an
+    object standing in front of it). valid_fraction: share of those pixels that read at least the minimum range
+    (1 when there are none). axis_table_distance_m: where the optical axis meets the table plane, metres from
+    the camera (inf when it points level or up). blind_blob_fraction: share of the image covered by its largest
+    connected region of such table-facing pixels reading under the minimum range that does not touch the
+    image's border (0 unless those blind pixels together exceed ``max_blind_blob_fraction``: a cheap gate).
+    edge_fraction: share of the depth-reading pixels dropped as lying behind a depth step
+    (``max_depth_step_m``).
     """
 
     points: np.ndarray
@@ -180,10 +223,12 @@ class Cloud:
     valid_fraction: float
     axis_table_distance_m: float
     blind_blob_fraction: float = 0.0
+    view_fraction: float = 1.0
+    edge_fraction: float = 0.0
 
 
 def above_table_cloud(frame: RGBDFrame, config: PerceptionConfig) -> Cloud:
-    """Steps 1-4 of SPEC 1.1 on ``frame``: back-project, transform, filter, crop, remove the table, voxelise."""
+    """Steps 1-4 of perception on ``frame``: back-project, transform, filter, crop, remove the table, voxelise."""
     k = frame.intrinsics
     _check_depth(frame.depth, k)
     pose = np.asarray(frame.base_T_camera, dtype=float)
@@ -195,19 +240,29 @@ def above_table_cloud(frame: RGBDFrame, config: PerceptionConfig) -> Cloud:
     h, w = depth.shape
     xn = ((np.arange(w) * s - k.cx) / k.fx).astype(np.float32)
     yn = ((np.arange(h) * s - k.cy) / k.fy).astype(np.float32)
+    lo, hi = np.asarray(config.workspace_min, float), np.asarray(config.workspace_max, float)
 
+    # A point's base-frame coordinates are linear in its depth along its pixel's ray, p = depth * ray(v, u) + t,
+    # so the table cut and the z crop run on the whole image in a few float32 operations before anything else
+    # is back-projected; only the (few) above-table pixels get their x and y. (Python floats keep it float32.)
+    ray_z = r[2][0] * xn[None, :] + r[2][1] * yn[:, None] + r[2][2]
+    facing = _table_facing(ray_z, xn, yn, r, t, lo, hi, config)
     not_near = depth >= config.min_depth_m
-    # Depths beyond the maximum range mean "far", not "too close": they count for seeing, not against it.
-    valid_fraction = int(np.count_nonzero(not_near)) / depth.size
+    n_facing = int(np.count_nonzero(facing))
+    # Only the table-facing pixels must read a depth: elsewhere a 0 is as likely "too far" or "too dark" (a
+    # stereo camera reads 0 beyond its range, at the sky, on black surfaces) as "too close".
+    valid_fraction = int(np.count_nonzero(not_near & facing)) / n_facing if n_facing else 1.0
     valid = not_near & (depth <= config.max_depth_m)
+    step = config.voxel_size_m if config.max_depth_step_m is None else config.max_depth_step_m
+    behind_edge = _behind_depth_steps(depth, step, xn, yn, r) if np.isfinite(step) else None
+    n_behind = 0
+    if behind_edge is not None:
+        n_behind = int(np.count_nonzero(behind_edge & valid))
+        valid &= ~behind_edge
     axis_dist = (config.table_height_m - t[2]) / r[2][2] if r[2][2] < -1e-9 else np.inf
     axis_dist = float(axis_dist) if axis_dist > 0 else np.inf
 
-    # A point's base-frame height is linear in its depth along its pixel's ray, z_b = depth * a(v, u) + t_z,
-    # so the table cut and the z crop run on the whole image in a few float32 operations before anything else
-    # is back-projected; only the (few) above-table pixels get their x and y. (Python floats keep it float32.)
-    z_base = (r[2][0] * xn[None, :] + r[2][1] * yn[:, None] + r[2][2]) * depth + t[2]
-    lo, hi = np.asarray(config.workspace_min, float), np.asarray(config.workspace_max, float)
+    z_base = ray_z * depth + t[2]
     if config.table_removal == "threshold":
         z_cut = max(config.table_height_m + config.height_threshold_m, float(lo[2]))
     else:
@@ -225,8 +280,60 @@ def above_table_cloud(frame: RGBDFrame, config: PerceptionConfig) -> Cloud:
     if config.table_removal == "plane":
         pts = pts[_height_above_plane(pts, config) > config.height_threshold_m]
     voxel_points, voxel_of_point, counts = voxelise(pts, config.voxel_size_m, lo)
-    blind_blob = _largest_blind_region(~not_near, config.max_blind_blob_fraction)
-    return Cloud(pts, voxel_points, voxel_of_point, counts, valid_fraction, axis_dist, blind_blob)
+    blind_blob = _largest_blind_region(facing & ~not_near, config.max_blind_blob_fraction)
+    n_depth = int(np.count_nonzero(depth > 0))
+    return Cloud(pts, voxel_points, voxel_of_point, counts, valid_fraction, axis_dist, blind_blob,
+                 n_facing / depth.size, n_behind / n_depth if n_depth else 0.0)
+
+
+def _table_facing(
+    ray_z: np.ndarray, xn: np.ndarray, yn: np.ndarray, r: list[list[float]], t: list[float], lo: np.ndarray,
+    hi: np.ndarray, config: PerceptionConfig,
+) -> np.ndarray:
+    """(H, W) bool: the pixels whose ray meets the table plane inside the crop's x-y footprint, no farther along
+    the optical axis than the maximum range. ``ray_z``: the base-frame z of each pixel's ray per metre of depth."""
+    height = config.table_height_m - t[2]
+    if height >= 0:
+        return np.zeros(ray_z.shape, dtype=bool)  # the camera is at or below the table top
+    # Rays that miss the table, or meet it beyond the range, get an infinite depth; inf x 0 is nan, and nan
+    # compares False, so they drop out of the footprint test.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(ray_z < 0, np.float32(height) / ray_z, np.float32(np.inf))
+        d[d > config.max_depth_m] = np.inf
+        x = (r[0][0] * xn[None, :] + r[0][1] * yn[:, None] + r[0][2]) * d + t[0]
+        y = (r[1][0] * xn[None, :] + r[1][1] * yn[:, None] + r[1][2]) * d + t[1]
+        return (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
+
+
+def _behind_depth_steps(
+    depth: np.ndarray, max_step: float, xn: np.ndarray, yn: np.ndarray, r: list[list[float]]
+) -> np.ndarray:
+    """(H, W) bool: the farther pixel of every pair of neighbours (left-right, up-down) that both read a depth
+    and whose points lie more than ``max_step`` metres apart horizontally along the line of sight.
+
+    Such a step is a depth edge (an object's silhouette against what lies behind it; on a real sensor the
+    flying pixels in it) or a surface seen at grazing incidence along a near-level line of sight (a box's side
+    face seen edge-on, a top face from just above it), whose samples lie more than ``max_step`` apart: on the
+    footprint grid they form separate thin columns or rows that would count as objects, and on a real sensor
+    their depth is the least reliable. Only the horizontal part of the step counts: from above, a side face's
+    samples stack in the same footprint cells and harm nothing. The nearer pixel of each pair stays, so an
+    object keeps its silhouette and a grazing face its first sample. ``xn``, ``yn``: the normalised image
+    coordinates of the columns and rows; ``r``: the camera's rotation in the base frame.
+    """
+    hx = r[0][0] * xn[None, :] + r[0][1] * yn[:, None] + r[0][2]
+    hy = r[1][0] * xn[None, :] + r[1][1] * yn[:, None] + r[1][2]
+    # The depth change that moves a point max_step horizontally along its ray.
+    limit = np.float32(max_step) / np.maximum(np.sqrt(hx * hx + hy * hy), np.float32(1e-3))
+    out = np.zeros(depth.shape, dtype=bool)
+    for a, b, lim, a_out, b_out in (
+        (depth[:, :-1], depth[:, 1:], limit[:, 1:], out[:, :-1], out[:, 1:]),
+        (depth[:-1], depth[1:], limit[1:], out[:-1], out[1:]),
+    ):
+        jump = b - a
+        both = (a > 0) & (b > 0)
+        b_out |= both & (jump > lim)
+        a_out |= both & (jump < -lim)
+    return out
 
 
 def _largest_blind_region(blind: np.ndarray, gate: float) -> float:
@@ -243,17 +350,33 @@ def _largest_blind_region(blind: np.ndarray, gate: float) -> float:
 
 
 def _intent_inside_minimum_range(frame: RGBDFrame, intents: tuple[Intent, ...], min_depth_m: float) -> float | None:
-    """The camera-frame depth (m) of the nearest previous intent's top seen nearer than ``min_depth_m``, or None."""
+    """The camera-frame depth (m) of the nearest part of a previous intent seen nearer than ``min_depth_m``, or
+    None.
+
+    An intent's body is the box of its cluster's points (``Intent.lower`` to ``lower + extent``, up to its
+    ``top_height``); without ``lower``, its position raised to its top. The box is sampled on a 3 x 3 x 3 grid
+    (corners, edge and face centres, centre): from above, the nearest samples are its top face; from the front,
+    its front face.
+    """
     if not intents:
         return None
-    tops = np.array([[i.position[0], i.position[1], max(i.top_height, i.position[2])] for i in intents])
+    grid = np.array([(a, b, c) for a in (0.0, 0.5, 1.0) for b in (0.0, 0.5, 1.0) for c in (0.0, 0.5, 1.0)])
+    samples = []
+    for i in intents:
+        if i.lower is None:
+            samples.append(np.array([[i.position[0], i.position[1], max(i.top_height, i.position[2])]]))
+            continue
+        low = np.asarray(i.lower, dtype=float)
+        high = low + np.asarray(i.extent, dtype=float)
+        high[2] = max(high[2], i.top_height)
+        samples.append(low + grid * (high - low))
+    pts = np.concatenate(samples)
     camera_T_base = np.linalg.inv(np.asarray(frame.base_T_camera, dtype=float))
-    p = tops @ camera_T_base[:3, :3].T + camera_T_base[:3, 3]
+    p = pts @ camera_T_base[:3, :3].T + camera_T_base[:3, 3]
     k = frame.intrinsics
-    ahead = p[:, 2] > 1e-6
-    if not ahead.any():
+    p = p[p[:, 2] > 1e-6]
+    if not len(p):
         return None
-    p = p[ahead]
     u = k.fx * p[:, 0] / p[:, 2] + k.cx
     v = k.fy * p[:, 1] / p[:, 2] + k.cy
     near = (p[:, 2] < min_depth_m) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
@@ -399,7 +522,7 @@ def perceive(
     counter: ObjectCounter,
     previous: IntentSet | None = None,
 ) -> IntentSet:
-    """The intents seen in ``frame`` (SPEC 1.1), or ``previous`` carried over, frozen, when it cannot see.
+    """The intents seen in ``frame``, or ``previous`` carried over, frozen, when it cannot see.
 
     frame: an RGB-D frame (depth metres, 0 invalid; ``base_T_camera`` 4x4). config: see ``PerceptionConfig``.
     counter: gives k (``GeometricCounter`` by default in VOSA). previous: the last set, returned (frozen) when
@@ -417,14 +540,17 @@ def perceive(
                       f"under the {config.min_depth_m:.2f} m minimum range")
     near_intent = _intent_inside_minimum_range(frame, carried, config.min_depth_m)
     if near_intent is not None:
-        return frozen(f"camera too close: a known object's top is {near_intent:.3f} m away, under the "
+        return frozen(f"camera too close: a known object is {near_intent:.3f} m away, under the "
                       f"{config.min_depth_m:.2f} m minimum range")
+    if cloud.view_fraction < config.min_view_fraction:
+        return frozen(f"camera looks away: only {cloud.view_fraction:.0%} of the image faces the table inside the "
+                      f"workspace (need {config.min_view_fraction:.0%})")
     if cloud.blind_blob_fraction > config.max_blind_blob_fraction:
         return frozen(f"camera too close: a region of {cloud.blind_blob_fraction:.0%} of the image reads under the "
                       f"{config.min_depth_m:.2f} m minimum range (an object inside it)")
     if cloud.valid_fraction < config.min_valid_fraction:
-        return frozen(f"camera too close or blind: only {cloud.valid_fraction:.0%} of pixels have depth of at "
-                      f"least {config.min_depth_m:.2f} m (need {config.min_valid_fraction:.0%})")
+        return frozen(f"camera too close or blind: only {cloud.valid_fraction:.0%} of the pixels facing the table "
+                      f"have depth of at least {config.min_depth_m:.2f} m (need {config.min_valid_fraction:.0%})")
 
     voxels = cloud.voxel_points
     components: Components | None = None
@@ -457,16 +583,19 @@ def perceive(
     voxel_label = np.full(len(voxels), -1, dtype=np.intp)
     voxel_label[voxel_ids] = labels
     point_label = voxel_label[cloud.voxel_of_point]
+    offset = np.asarray(config.intent_offset_m, dtype=float)
     intents = []
     for c in range(k):
         members = cloud.points[point_label == c]
         if len(members) == 0:
             continue
+        lower = members.min(axis=0)
         intents.append(Intent(
-            position=members.mean(axis=0),
+            position=members.mean(axis=0) + offset,
             point_count=len(members),
-            extent=members.max(axis=0) - members.min(axis=0),
+            extent=members.max(axis=0) - lower,
             top_height=float(members[:, 2].max()),
+            lower=lower,
         ))
     intents.sort(key=lambda i: (float(i.position[0]), float(i.position[1])))
     return IntentSet(intents=tuple(intents), frozen=False, reason="", count=k, time=frame.time)

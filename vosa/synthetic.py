@@ -2,8 +2,10 @@
 
 The scene, in the robot's base frame (metres, z up): a table top, the plane z = ``table_height``, bounded by a
 rectangle in x-y; a floor ``floor_height`` below it and a wall at x = ``wall_x`` behind it, so a camera that
-looks past the table sees background that perception has to remove. Objects stand upright on the table:
-boxes (any yaw about z) and cylinders.
+looks past the table sees background that perception has to remove (``wall_x`` None: nothing there, the sky,
+whose pixels read 0). Objects stand upright on the table: boxes (any yaw about z) and cylinders. Cameras look
+from anywhere: ``look_at`` aims one at a point (from above, as a top-down wrist camera), ``level_pose`` points
+one forward (the authors' wrist camera at their sensing pose, seeing the objects from the front).
 
 Every pixel's ray is intersected analytically with every surface (planes, slabs for boxes, a quadratic for the
 cylinder side) in vectorised numpy, on the pixels inside each object's projected bounding rectangle only. The
@@ -158,6 +160,22 @@ def look_at(
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return make_transform(np.column_stack([x, y, z]), eye_v)
+
+
+def level_pose(
+    eye: np.ndarray | tuple[float, float, float], yaw: float = 0.0, pitch_down: float = 0.0
+) -> np.ndarray:
+    """``base_T_camera`` (4x4) of a camera at ``eye`` (base frame, metres) looking forward: its line of sight
+    points along ``yaw`` (radians about the base z axis from +x, positive toward +y), tilted ``pitch_down``
+    radians below the horizontal; image up is the side of base +z, image right the side of -y at yaw 0.
+
+    The wrist camera's view from the authors' sensing pose: the tool level and pointing along base +x, the
+    camera on it looking along the tool axis, so it sees the objects on the table from the front and side.
+    """
+    if not -np.pi / 2 < pitch_down < np.pi / 2:
+        raise ValueError(f"level_pose: pitch_down must be within (-pi/2, pi/2) rad, got {pitch_down}")
+    direction = np.array([np.cos(yaw) * np.cos(pitch_down), np.sin(yaw) * np.cos(pitch_down), -np.sin(pitch_down)])
+    return look_at(eye, np.asarray(eye, dtype=float) + direction)
 
 
 def random_scene(

@@ -141,7 +141,7 @@ def test_object_filling_the_view_below_minimum_range_freezes_the_set() -> None:
     cloud = above_table_cloud(frame, CONFIG)
     assert cloud.axis_table_distance_m > CONFIG.min_depth_m
     result = perceive(frame, CONFIG, GeometricCounter())
-    assert result.frozen and "pixels have depth of at least 0.28 m" in result.reason
+    assert result.frozen and "pixels facing the table have depth of at least 0.28 m" in result.reason
 
 
 def test_far_background_does_not_freeze() -> None:
@@ -174,7 +174,7 @@ def test_object_top_inside_the_minimum_range_freezes_with_the_table_still_in_vie
     assert blind.frozen and "region" in blind.reason and blind.intents == ()
     # Known before: the known object's top inside the range freezes the set, and the intent is carried over.
     kept = perceive(close, CONFIG, GeometricCounter(), previous=seen)
-    assert kept.frozen and "known object's top is 0.250 m away" in kept.reason
+    assert kept.frozen and "known object is 0.250 m away" in kept.reason
     assert np.array_equal(kept.positions, seen.positions)
 
 
