@@ -16,6 +16,7 @@ Layout (``protocols/paper.toml`` is the full example; task, treatment and practi
     [assistance]  w1, w2, alpha_function, alpha_low, alpha_high (piecewise / linear) or alpha_midpoint,
                   alpha_steepness (sigmoid), alpha_max, idle_takeover, normalise_input
     [counter]     kind = "geometric" | "yolo" (+ weights = "path/to/yolov5s.onnx"); "oracle" is refused
+    [perception]  intent_offset_m = [x, y, z]        # metres, added to every perceived centroid (VOSA's goals)
     [treatments.<name>]  kind = "teleop" | "sag" | "vosa", auto_return = bool (default: assisted true,
                          teleop false: the arm returns to the sensing pose on Y)
     [tasks.<name>]       scene = "scenes/<name>.toml" (relative to this file), time_limit_s, max_attempts,
@@ -107,6 +108,19 @@ class AssistanceParams:
     normalise_input: bool = True
     confidence_max: float = 1.0
     sensing_radius_m: float | None = None
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    """VOSA's perception settings that belong to the study rather than to a scene (a scene sets its crop).
+
+    intent_offset_m: (x, y, z) metres, base frame, added to every perceived cluster centroid to make VOSA's
+    goals. A camera sees only the faces turned to it: from the authors' sensing pose (the tool level, looking
+    along +x) a centroid lies on the objects' front faces, about half an object's depth short of its centre
+    in x. The authors added (0.025, -0.01, 0); the default adds nothing.
+    """
+
+    intent_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -208,6 +222,7 @@ class Protocol:
     perception_rate_hz: float
     camera: Camera
     assistance: AssistanceParams
+    perception: PerceptionParams
     counter: CounterConfig
     treatments: tuple[Treatment, ...]
     tasks: tuple[Task, ...]
@@ -312,6 +327,13 @@ class Protocol:
         }
         names = {f.name for f in dataclasses.fields(config_cls)}
         return config_cls(**{k: v for k, v in candidates.items() if k in names})
+
+
+    def perception_config(self) -> Any:
+        """``vosa.perception.PerceptionConfig`` with this protocol's perception settings (the intent offset); a
+        scene's crop and table height go on top of it (``study.scenes.scene_perception_config(scene, base)``)."""
+        module = importlib.import_module("vosa.perception")
+        return module.PerceptionConfig(intent_offset_m=self.perception.intent_offset_m)
 
 
 def _scenes_available() -> bool:
@@ -424,6 +446,18 @@ class _Table:
             raise self.error(name, expected, value)
         return value
 
+    def numbers(self, name: str, length: int, default: tuple[float, ...]) -> tuple[float, ...]:
+        """An optional list of ``length`` finite numbers (``default`` when the key is absent)."""
+        expected = f"a list of {length} numbers"
+        value = self.raw(name, False, expected)
+        if value is None:
+            return default
+        if (not isinstance(value, list) or len(value) != length
+                or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                           for v in value)):
+            raise self.error(name, expected, value)
+        return tuple(float(v) for v in value)
+
     def boolean(self, name: str, default: bool | None = None) -> bool:
         value = self.raw(name, default is None, "true or false")
         if value is None:
@@ -531,6 +565,14 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
                           if asst.raw("sensing_radius_m", False, None) is not None else None),
     )
     asst.done()
+
+    per = top.table("perception", required=False) or _Table(file, {}, "perception.")
+    offset = per.numbers("intent_offset_m", 3, (0.0, 0.0, 0.0))
+    if max(abs(v) for v in offset) > 0.2:
+        # A centimetre-sized correction: more than 0.2 m is a unit mistake (mm) or a wrong frame.
+        raise per.error("intent_offset_m", "a list of 3 numbers in metres, each within 0.2 of 0", list(offset))
+    fields["perception"] = PerceptionParams(intent_offset_m=offset)  # type: ignore[arg-type]
+    per.done()
 
     extra_files: list[tuple[str, str]] = []
     ctr = top.table("counter", required=False)

@@ -267,7 +267,7 @@ def build_policy(protocol: Any, treatment: str, scene: Any) -> Any:
     if kind == "vosa":
         from vosa.counting import make_counter
 
-        perception = scene_perception_config(scene)
+        perception = scene_perception_config(scene, protocol.perception_config())
         if protocol.counter.kind == "yolo":
             from vosa.yolo import WeightsError, YoloUnavailableError
 
@@ -297,18 +297,18 @@ def _goals(value: Any) -> np.ndarray:
     return np.asarray(rows, dtype=float).reshape(-1, 3)
 
 
-def scene_perception_config(scene: Any) -> Any:
-    """``vosa.perception.PerceptionConfig`` for ``scene``: its VOSA crop box and table height (metres, base frame)."""
-    make = getattr(scene, "perception_config", None)
-    if callable(make):
-        return make()
+def scene_perception_config(scene: Any, base: Any = None) -> Any:
+    """``vosa.perception.PerceptionConfig`` for ``scene``: its VOSA crop box and table height (metres, base frame)
+    on top of ``base`` (the protocol's settings, ``Protocol.perception_config()``; None: the defaults)."""
     from vosa.perception import PerceptionConfig
 
+    config = PerceptionConfig() if base is None else base
     crop_min, crop_max = getattr(scene, "perception_crop_min", None), getattr(scene, "perception_crop_max", None)
     if crop_min is None or crop_max is None:
-        return PerceptionConfig()
+        return config
     table = getattr(scene, "table", None)
-    return PerceptionConfig(
+    return dataclasses.replace(
+        config,
         workspace_min=tuple(float(v) for v in crop_min),
         workspace_max=tuple(float(v) for v in crop_max),
         table_height_m=float(getattr(table, "height", 0.0)),
