@@ -1,4 +1,4 @@
-"""The assistance policies (SPEC 1.5): Teleop, SAG and VOSA, one tick at a time.
+"""The assistance policies: Teleop, SAG and VOSA, one tick at a time.
 
 Each tick the policy runs the phase machine (``vosa.phases``), picks that phase's goals (objects while
 sensing and grasping, free placement intents while placing, none otherwise), predicts the human's goal
@@ -10,7 +10,9 @@ sensing and grasping, free placement intents while placing, none otherwise), pre
   stale: whatever the protocol says).
 - ``vosa``: perception only. Whenever the trial loop passes a camera frame while the goals are objects,
   ``vosa.perception.perceive`` runs on it with the configured counter; a frozen result (camera too close)
-  keeps the last unfrozen set.
+  keeps the last unfrozen set. The goals are the perceived intents' positions, which include the
+  perception config's ``intent_offset_m`` (the protocol's ``[perception]`` value; the authors' offset makes up
+  for centroids on the objects' front faces).
 
 Placement intents come from the protocol for sag and vosa alike.
 

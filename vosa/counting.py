@@ -1,10 +1,15 @@
-"""How many objects are on the table: the k of perception's k-means (SPEC 1.2).
+"""How many objects are on the table: the k of perception's k-means.
 
 Counters are pluggable: anything with ``count(points_base, frame, config) -> int`` is an ``ObjectCounter``.
 
 - ``GeometricCounter`` (the embedded default): connected components of the above-table points on an x-y
   occupancy grid (a height map's footprint), with a minimum size. Needs no model. Objects whose footprints are
   3 cm or more apart never touch on the 1 cm grid (at least two empty cells between them), so they count apart.
+  Seen from above, an object's footprint is its top face; from the front (the authors' level sensing pose) it
+  is the arc or line of its visible front and side faces, still one connected piece: perception first drops
+  the samples of faces seen edge-on, which lie centimetres apart along the line of sight and would form
+  separate columns (``vosa.perception``, ``max_depth_step_m``). An object split in two by a narrower one in
+  front of it counts twice; one hidden behind another is not counted.
 - ``YoloCounter`` (``vosa.yolo``): the paper's choice, the number of YOLOv5 detections in the colour image.
 - ``OracleCounter``: the simulator's true count (a fixed number or a callable on the frame); tests and
   diagnostics only, never the default for VOSA.
