@@ -1,15 +1,16 @@
-"""VOSA's intents against the objects' centres, with and without the protocol's intent offset, per scene.
+"""VOSA's intents against the objects' centres, with and without an intent offset, per scene.
 
 Run: ``.venv/bin/python benchmarks/bench_intent_offset.py [--protocol protocols/paper.toml] [--source both]
 [--seeds 3]``
 
 For every scene the protocol names (tasks and practice), the arm at the scene's sensing pose: one wrist-camera
 frame goes through ``vosa.perception.perceive`` with the scene's crop and the geometric counter, once with no
-offset and once with the protocol's ``[perception] intent_offset_m``. Each object present is matched one to one
-to an intent (Hungarian, on distance); the error is intent minus the object's centre (its body's centre: the
-footprint's centre at mid-height, where SAG's goals lie), base frame. Printed per scene: objects, how many were
-counted, and for each of x, y, z the mean (signed) and the largest absolute error, in centimetres, without and
-with the offset; over ``--seeds`` depth-noise seeds. Shelving is also measured after the roommate's last
+offset, then scored with no offset, with the authors' (0.025, -0.01, 0) and with the protocol's
+``[perception] intent_offset_m`` when it differs (an offset only translates the intents). Each object present
+is matched one to one to an intent (Hungarian, on distance); the error is intent minus the object's centre (its
+body's centre: the footprint's centre at mid-height, where SAG's goals lie), base frame. Printed per scene:
+objects, how many were counted, and per variant and axis the mean (signed) and the largest absolute error, in
+centimetres; over ``--seeds`` depth-noise seeds. Shelving is also measured after the roommate's last
 delivery (the world run hands-off to 25 s).
 
 Sources: ``sim`` renders in PyBullet (``study.worlds``; the EGL renderer when it loads); ``synthetic`` ray-casts
@@ -46,39 +47,40 @@ def matched_errors(found: np.ndarray, centres: np.ndarray) -> np.ndarray:
     return found[cols] - centres[rows]
 
 
+AUTHORS_OFFSET = (0.025, -0.01, 0.0)
+
+
 @dataclasses.dataclass
 class Row:
-    """One scene's figures: objects present, counts, and the matched errors without / with the offset (m)."""
+    """One scene's figures: objects present, frames, counts, and per offset variant the matched errors (m)."""
 
     name: str
+    offsets: dict[str, tuple[float, float, float]]
     objects: int = 0
     frames: int = 0
     counted_right: int = 0
     frozen: int = 0
-    plain: list[np.ndarray] = dataclasses.field(default_factory=list)
-    offset: list[np.ndarray] = dataclasses.field(default_factory=list)
+    errors: dict[str, list[np.ndarray]] = dataclasses.field(default_factory=dict)
 
-    def add(
-        self, frame: object, centres: np.ndarray, plain_cfg: PerceptionConfig, offset_cfg: PerceptionConfig
-    ) -> None:
-        counter = GeometricCounter()
+    def add(self, frame: object, centres: np.ndarray, config: PerceptionConfig) -> None:
+        """Perceive ``frame`` with no offset (``config``'s is ignored); score every offset variant on it (an
+        offset only translates the intents)."""
+        result = perceive(frame, dataclasses.replace(config, intent_offset_m=(0.0, 0.0, 0.0)), GeometricCounter())
         self.objects = len(centres)
         self.frames += 1
-        plain = perceive(frame, plain_cfg, counter)
-        offset = perceive(frame, offset_cfg, counter)
-        self.frozen += int(plain.frozen)
-        self.counted_right += int(plain.count == len(centres))
-        self.plain.append(matched_errors(plain.positions, centres))
-        self.offset.append(matched_errors(offset.positions, centres))
+        self.frozen += int(result.frozen)
+        self.counted_right += int(result.count == len(centres))
+        for label, offset in self.offsets.items():
+            found = result.positions + np.asarray(offset) if len(result.positions) else result.positions
+            self.errors.setdefault(label, []).append(matched_errors(found, centres))
 
 
-def sim_rows(protocol: object, seeds: int) -> list[Row]:
+def sim_rows(protocol: object, seeds: int, offsets: dict[str, tuple[float, float, float]]) -> list[Row]:
     """Figures from PyBullet frames (the world at each scene's sensing pose)."""
     from study.worlds.base import WorldCommand
     from study.worlds.pybullet_world import PyBulletWorld
 
     base = protocol.perception_config()
-    plain_base = dataclasses.replace(base, intent_offset_m=(0.0, 0.0, 0.0))
     rows = []
     with PyBulletWorld(renderer="auto") as world:
         for name, scene in protocol.load_scenes().items():
@@ -86,7 +88,7 @@ def sim_rows(protocol: object, seeds: int) -> list[Row]:
             if getattr(scene, "roommate", ()):
                 cases.append((f"{Path(name).stem} (after the roommate)", ROOMMATE_DONE_S))
             for label, until in cases:
-                row = Row(label)
+                row = Row(label, offsets)
                 for seed in range(seeds):
                     world.reset(scene, seed=seed)
                     # Hands off: the arm stays at the sensing pose while the roommate delivers.
@@ -95,19 +97,17 @@ def sim_rows(protocol: object, seeds: int) -> list[Row]:
                     frame = world.render_wrist()
                     centres = np.array([st.position for st in world.ground_truth().objects.values()
                                         if st.present and not st.held])
-                    row.add(frame, centres, scene_perception_config(scene, plain_base),
-                            scene_perception_config(scene, base))
+                    row.add(frame, centres, scene_perception_config(scene, base))
                 rows.append(row)
     return rows
 
 
-def synthetic_rows(protocol: object, seeds: int) -> list[Row]:
+def synthetic_rows(protocol: object, seeds: int, offsets: dict[str, tuple[float, float, float]]) -> list[Row]:
     """Figures from ray-cast frames of the same objects, seen from the same camera pose (no simulator)."""
     from study.worlds.pybullet_world import PyBulletWorld
     from vosa.synthetic import Box, Cylinder, DepthModel, TableScene, render
 
     base = protocol.perception_config()
-    plain_base = dataclasses.replace(base, intent_offset_m=(0.0, 0.0, 0.0))
     rows = []
     with PyBulletWorld(renderer="tiny") as world:
         intrinsics = world.intrinsics
@@ -127,38 +127,41 @@ def synthetic_rows(protocol: object, seeds: int) -> list[Row]:
                     shapes.append(Cylinder(xy, float(size[0]) / 2, float(size[2])))
                 centres.append((xy[0], xy[1], table_h + float(size[2]) / 2))
             synthetic = TableScene(objects=tuple(shapes), table_height=table_h)
-            row = Row(Path(name).stem)
+            row = Row(Path(name).stem, offsets)
             for seed in range(seeds):
                 frame = render(synthetic, intrinsics, pose, depth_model=DepthModel(), rng=np.random.default_rng(seed))
-                row.add(frame, np.array(centres), scene_perception_config(scene, plain_base),
-                        scene_perception_config(scene, base))
+                row.add(frame, np.array(centres), scene_perception_config(scene, base))
             rows.append(row)
     return rows
 
 
-def print_table(title: str, rows: list[Row], offset: tuple[float, float, float]) -> None:
+def print_table(title: str, rows: list[Row]) -> None:
     print(title)
-    print(f"  offset (protocol): {tuple(round(v, 4) for v in offset)} m; errors intent - centre in cm, "
-          "mean (signed) / max |error|")
-    header = f"  {'scene':<34} {'obj':>3} {'k ok':>5}   {'without offset: x':>18} {'y':>11} {'z':>11}" \
-             f"   {'with offset: x':>15} {'y':>11} {'z':>11}"
-    print(header)
+    labels = list(rows[0].offsets) if rows else []
+    for label in labels:
+        print(f"  {label:<9} offset {tuple(round(v, 4) for v in rows[0].offsets[label])} m")
+    print("  errors: intent - centre, cm, mean (signed) / max |error|, per axis")
+    head = "".join(f"   {label + ': x':>13} {'y':>10} {'z':>10}" for label in labels)
+    print(f"  {'scene':<30} {'obj':>3} {'k ok':>5}{head}")
     for r in rows:
         cells = []
-        for errs in (r.plain, r.offset):
-            e = np.concatenate(errs) * 100 if errs and any(len(x) for x in errs) else np.zeros((0, 3))
+        for label in labels:
+            errs = [e for e in r.errors.get(label, []) if len(e)]
+            e = np.concatenate(errs) * 100 if errs else np.zeros((0, 3))
             for a in range(3):
                 cells.append(f"{e[:, a].mean():+5.1f}/{np.abs(e[:, a]).max():4.1f}" if len(e) else "    -/-   ")
         counted = f"{r.counted_right}/{r.frames}" + ("F" if r.frozen else "")
-        print(f"  {r.name:<34} {r.objects:>3} {counted:>5}   {cells[0]:>18} {cells[1]:>11} {cells[2]:>11}"
-              f"   {cells[3]:>15} {cells[4]:>11} {cells[5]:>11}")
-    plain = [e for r in rows for e in r.plain if len(e)]
-    off = [e for r in rows for e in r.offset if len(e)]
-    if plain and off:
-        p, o = np.concatenate(plain), np.concatenate(off)
-        print(f"  all objects: mean distance to the centre {np.linalg.norm(p, axis=1).mean() * 100:.1f} cm without, "
-              f"{np.linalg.norm(o, axis=1).mean() * 100:.1f} cm with the offset; max "
-              f"{np.linalg.norm(p, axis=1).max() * 100:.1f} / {np.linalg.norm(o, axis=1).max() * 100:.1f} cm")
+        body = "".join(f"   {cells[3 * i]:>13} {cells[3 * i + 1]:>10} {cells[3 * i + 2]:>10}"
+                       for i in range(len(labels)))
+        print(f"  {r.name:<30} {r.objects:>3} {counted:>5}{body}")
+    for label in labels:
+        errs = [e for r in rows for e in r.errors.get(label, []) if len(e)]
+        if errs:
+            e = np.concatenate(errs) * 100
+            dist = np.linalg.norm(e, axis=1)
+            mean = ", ".join(f"{a} {m:+.2f}" for a, m in zip("xyz", e.mean(axis=0), strict=True))
+            print(f"  all objects, {label}: mean error {mean} cm; distance to the centre mean {dist.mean():.1f} cm, "
+                  f"max {dist.max():.1f} cm")
 
 
 def main() -> None:
@@ -168,12 +171,14 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     args = parser.parse_args()
     protocol = load_protocol(args.protocol)
-    offset = protocol.perception.intent_offset_m
+    offsets = {"none": (0.0, 0.0, 0.0), "authors'": AUTHORS_OFFSET}
+    if tuple(protocol.perception.intent_offset_m) not in offsets.values():
+        offsets["protocol"] = tuple(protocol.perception.intent_offset_m)
     if args.source in ("synthetic", "both"):
         print_table("synthetic front views (vosa.synthetic, the scenes' objects, no fixtures):",
-                    synthetic_rows(protocol, args.seeds), offset)
+                    synthetic_rows(protocol, args.seeds, offsets))
     if args.source in ("sim", "both"):
-        print_table("PyBullet (study.worlds, the scenes as built):", sim_rows(protocol, args.seeds), offset)
+        print_table("PyBullet (study.worlds, the scenes as built):", sim_rows(protocol, args.seeds, offsets))
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from vosa.synthetic import Cylinder, DepthModel, TableScene, level_pose, render
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 AUTHORS_OFFSET = (0.025, -0.01, 0.0)
+SHIPPED_LINE = "intent_offset_m = [0.025, 0.0, 0.0]"
 
 
 def variant(tmp_path: Path, old: str, new: str, name: str = "paper.toml") -> Path:
@@ -37,20 +38,21 @@ def variant(tmp_path: Path, old: str, new: str, name: str = "paper.toml") -> Pat
     return path
 
 
-def test_the_shipped_protocols_use_the_authors_offset() -> None:
+def test_the_shipped_protocols_use_the_x_of_the_authors_offset() -> None:
+    # The authors' (0.025, -0.01, 0): its x makes up for front-face centroids; its y is left out (see paper.toml).
     for name in ("paper.toml", "pilot-short.toml"):
         protocol = load_protocol(PROTOCOLS / name)
-        assert protocol.perception.intent_offset_m == AUTHORS_OFFSET
-        assert protocol.perception_config().intent_offset_m == AUTHORS_OFFSET
+        assert protocol.perception.intent_offset_m == (AUTHORS_OFFSET[0], 0.0, 0.0)
+        assert protocol.perception_config().intent_offset_m == (AUTHORS_OFFSET[0], 0.0, 0.0)
 
 
 def test_without_the_key_there_is_no_offset(tmp_path: Path) -> None:
-    path = variant(tmp_path, "intent_offset_m = [0.025, -0.01, 0.0]", "")
+    path = variant(tmp_path, SHIPPED_LINE, "")
     assert load_protocol(path).perception_config().intent_offset_m == (0.0, 0.0, 0.0)
 
 
 def test_the_offset_reaches_vosas_goals_from_the_protocol_file(tmp_path: Path) -> None:
-    path = variant(tmp_path, "intent_offset_m = [0.025, -0.01, 0.0]", "intent_offset_m = [0.03, -0.02, 0.01]")
+    path = variant(tmp_path, SHIPPED_LINE, "intent_offset_m = [0.03, -0.02, 0.01]")
     protocol = load_protocol(path)
     scene = protocol.task("pick_and_place").load_scene()
     policy = build_policy(protocol, "vosa", scene)
@@ -87,7 +89,7 @@ def test_the_offset_reaches_vosas_goals_from_the_protocol_file(tmp_path: Path) -
     ],
 )
 def test_a_bad_offset_names_file_key_and_expectation(tmp_path: Path, new: str, expected: str) -> None:
-    path = variant(tmp_path, "intent_offset_m = [0.025, -0.01, 0.0]", new)
+    path = variant(tmp_path, SHIPPED_LINE, new)
     with pytest.raises(ConfigError) as info:
         load_protocol(path)
     message = str(info.value)
