@@ -254,3 +254,16 @@ def test_a_bad_offset_is_refused() -> None:
         PerceptionConfig(intent_offset_m=(0.025, -0.01))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="intent_offset_m"):
         PerceptionConfig(intent_offset_m=(0.0, float("nan"), 0.0))
+
+
+def test_an_intents_box_holds_its_visible_faces() -> None:
+    # From the front the box of a box's points spans its front face in y and z, and only a sliver in x (the
+    # side face seen edge-on is dropped); the freeze rule measures the camera's distance to this box.
+    box = Box((0.70, 0.40), (0.06, 0.10, 0.12))
+    frame = render(TableScene(objects=(box,)), INTRINSICS, level_pose((0.20, 0.40, 0.145)),
+                   depth_model=DepthModel.ideal())
+    (intent,) = perceive(frame, FORWARD, GeometricCounter()).intents
+    upper = intent.lower + intent.extent
+    assert intent.lower[0] == pytest.approx(0.67, abs=0.002) and upper[0] < 0.68
+    assert intent.lower[1] == pytest.approx(0.35, abs=0.005) and upper[1] == pytest.approx(0.45, abs=0.005)
+    assert intent.lower[2] < 0.02 and upper[2] == pytest.approx(0.12, abs=0.003) == intent.top_height
