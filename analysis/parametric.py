@@ -108,17 +108,21 @@ def _rm_anova_without_mauchly(wide: pd.DataFrame) -> dict[str, float]:
     y = wide.to_numpy(float)
     n, k = y.shape
     grand = y.mean()
-    ss_effect = n * float(((y.mean(axis=0) - grand) ** 2).sum())
-    ss_subjects = k * float(((y.mean(axis=1) - grand) ** 2).sum())
-    ss_error = float(((y - grand) ** 2).sum()) - ss_effect - ss_subjects
+    # numpy scalars, not floats: constant data (every attempt failed alike) give 0 / 0, which must be NaN
+    # ("cannot be computed" in the report), not a ZeroDivisionError.
+    ss_effect = n * np.float64(((y.mean(axis=0) - grand) ** 2).sum())
+    ss_subjects = k * np.float64(((y.mean(axis=1) - grand) ** 2).sum())
+    ss_error = np.float64(((y - grand) ** 2).sum()) - ss_effect - ss_subjects
     df1, df2 = k - 1, (k - 1) * (n - 1)
     with np.errstate(all="ignore"):
         f_value = (ss_effect / df1) / (ss_error / df2)
         eps = float(pg.epsilon(wide, correction="gg"))
+        np2 = float(ss_effect / (ss_effect + ss_error))
+        ng2 = float(ss_effect / (ss_effect + ss_subjects + ss_error))
     return {
         "n": int(n), "F": float(f_value), "df1": float(df1), "df2": float(df2),
         "p": float(stats.f.sf(f_value, df1, df2)),
-        "np2": ss_effect / (ss_effect + ss_error), "ng2": ss_effect / (ss_effect + ss_subjects + ss_error),
+        "np2": np2, "ng2": ng2,
         "mauchly_W": float("nan"), "mauchly_p": float("nan"), "eps_gg": eps,
         "p_gg": float(stats.f.sf(f_value, eps * df1, eps * df2)),
     }

@@ -259,3 +259,16 @@ def test_wilcoxon_method_is_exact_only_without_ties_or_zeros() -> None:
     row = pairwise_wilcoxon(long, "rating", "treatment", "subject").iloc[0]
     expected = scipy.stats.wilcoxon(x, y, method="approx", correction=True).pvalue
     assert row["p"] == pytest.approx(expected, rel=1e-12)
+
+
+def test_rm_anova_of_constant_data_is_nan_not_an_exception() -> None:
+    """Every attempt ending alike (a pilot whose operator fails every attempt at the time limit) gives
+    identical values: the ANOVA is undefined (0 / 0), reported as NaN, never a ZeroDivisionError."""
+    from analysis.parametric import rm_anova
+
+    long = pd.DataFrame(
+        {"subject": [1, 1, 1, 2, 2, 2], "treatment": ["a", "b", "c"] * 2, "time_s": [240.0] * 6}
+    )
+    result = rm_anova(long, "time_s", "treatment", "subject")
+    assert math.isnan(result["F"]) and math.isnan(result["p"]) and math.isnan(result["np2"])
+    assert result["df1"] == 2 and result["df2"] == 2
