@@ -62,11 +62,11 @@ def test_a_cell_folder_holds_a_protocol_the_loader_reads_with_its_own_scenes(tmp
     task = protocol.task("pick_and_place")
     assert task.scene_path == (tmp_path / "cell" / "scenes" / "pick_and_place.toml").resolve()
     scene = task.load_scene()
-    assert scene.object("soup_can").position.tolist() == pytest.approx([0.47, 0.24])
+    assert scene.object("soup_can").position.tolist() == pytest.approx([0.58, 0.38])
     # SAG's oracle entry at the can moved with it (its knowledge stays accurate).
-    assert scene.oracle_goals[0, :2].tolist() == pytest.approx([0.47, 0.24])
+    assert scene.oracle_goals[0, :2].tolist() == pytest.approx([0.58, 0.38])
     base = load_protocol(TINY).task("pick_and_place").load_scene()
-    assert base.object("soup_can").position.tolist() == pytest.approx([0.44, 0.26])
+    assert base.object("soup_can").position.tolist() == pytest.approx([0.55, 0.40])
     # Written again unchanged: kept; edited by hand: refused.
     materialise(cell, tmp_path / "cell", spec)
     (tmp_path / "cell" / "protocol.toml").write_text(cell.protocol_text + "\n# edited\n")
