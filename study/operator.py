@@ -250,7 +250,6 @@ class _Snapshot:
     homing: bool
     objects: dict[str, np.ndarray]
     command: np.ndarray  # (3,) base-frame direction it was pushing at that tick (zero: hands off)
-    closing_axis: np.ndarray = field(default_factory=lambda: np.zeros(2))  # (2,) x-y unit; zero: unseen
 
 
 @dataclass(frozen=True)
@@ -347,7 +346,6 @@ PLACED_FRACTION = 0.8  # of a placement's radius: a released object this close i
 PLACED_Z_M = 0.025  # m: and at the placement's height within this (lower: it fell off)
 SATISFICE_S = 30.0  # s into a sub-goal at which its tolerances have doubled
 SATISFICE_MAX = 2.5  # the loosest it gets, times its own tolerances
-HOVER_M = 0.015  # m above an object's top where it re-aligns when the fingers came down beside it
 ALIGN_M = 0.015  # m: lined up closer than this, its fingers (or the held object) may go below the target's top
 RISE_DISTANCE_M = 0.04  # this far (horizontally) from the target and not above it: go up before moving over
 FIGHT_MEMORY_S = 3.0  # s after a fight it keeps its hands on the stick (no let-go trials, no pause on B), at belief 1
@@ -356,35 +354,25 @@ PULL_BELIEF_DROP = 0.15  # fraction of its belief lost at the onset of each pull
 COUNTER_GAIN_MIN = 0.5  # counter-steer gain against the felt pull at skill 0 ...
 COUNTER_GAIN_MAX = 1.5  # ... and at skill 1
 BACKOFF_S = 2.0  # s of being dragged after which it pushes away twice as hard (backing off to regain control)
-BURST_MIN = 1.5  # while fighting, horizontal drift (times its x-y tolerance) that ends a z burst, at skill 1 ...
-BURST_MAX = 2.5  # ... and at skill 0 (the x-y stage is entered again to correct it)
+DRIFT_LIMIT = 2.5  # horizontal drift (times its x-y tolerance) in the z mode that sends it back to the x-y mode
 ATTRACTOR_COS = math.cos(math.radians(30.0))  # a pull this close to an object's direction: it pulls to that object
 AVOID_MIN = 0.1  # how far (cosine) its stick keeps from pointing at an object the robot was drawn to, skill 0 ...
 AVOID_MAX = 0.5  # ... and skill 1
 AHEAD_RADIUS_M = 0.06  # m: an object behind its path (moving away from it) is cleared only when this close
-ACROSS_FRACTION = 0.75  # of an object's half width: the offset across the closing axis it accepts for a grasp
-MIN_ROOM_M = 0.003  # m: the least room beside an object it judges it can bring its fingers down in
-FIGHT_GRIP_DEPTH_M = 0.015  # m its fingertips must be below an object's top for it to close while fighting
-DRIFT_MEMORY_S = 1.0  # s: time constant of its running estimate of the sideways drift per metre of descent
-LEAD_MAX_M = 0.05  # m: the most it offsets its x-y aim to let the drift of the descent carry it onto the target
+MIN_ROOM_M = 0.003  # m: the least room beside an object between the pads it judges it can work with
+STANDOFF_M = 0.03  # m its fingertips stay in front of the nearest front face in its lane while it lines up
+ENTRY_M = 0.003  # m: fingertips this close to (or past) the object's front face are entering it
+LOOK_AHEAD_M = 0.01  # m before the face at which it squares up sideways if it is still off to one side
+GRASP_DEPTH_TOL_M = 0.012  # m: the tool point this close to the object's centre along x is deep enough to close
+LATERAL_GAIN = 2.0  # how much harder it corrects a sideways error than it pushes forward (it centres first)
+LANE_MARGIN_M = 0.02  # m beyond the open gripper's outer faces within which a neighbour stands beside its lane
+LANE_SLACK_M = 0.02  # m: this far off its lane beside a neighbour, it goes back to the line-up point to correct
+FINGER_THICKNESS_M = 0.012  # m: each finger's thickness outside the pads (what it sees of the gripper's width)
+NEIGHBOUR_HALF_WIDTH_M = 0.04  # m: the half width it allows for another object (it sees it, not its size)
 RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return before pressing Y
 STALL_S = 0.5  # s pushing down with the object not going lower: it rests on something
 VELOCITY_WINDOW_S = 0.2  # s over which it judges the arm's velocity
 GOAL_MATCH_M = 0.06  # the robot's predicted goal this close to its true target counts as "the right one"
-
-
-def _closing_axis(quaternion: object) -> np.ndarray:
-    """(2,) the horizontal unit direction the fingers close along (the tool's x axis, which the person sees),
-    from the tool orientation quaternion (x, y, z, w); zeros when unknown or pointing steeply."""
-    if quaternion is None:
-        return np.zeros(2)
-    q = np.asarray(quaternion, dtype=float).reshape(-1)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        return np.zeros(2)
-    x, y, z, w = q.tolist()
-    axis = np.array([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w)])
-    n = float(np.linalg.norm(axis))
-    return axis / n if n > 0.5 else np.zeros(2)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -398,8 +386,9 @@ class SimulatedOperator(InputDevice):
     params: the participant (``draw_params``). seed: the participant's noise stream base (any int; combine
     it with the attempt's key in ``begin_attempt``). layout: the controller layout whose stick frame it
     inverts (SDL axes, signs). speed_m_s: the arm's nominal end-effector speed it has learned to expect (the
-    protocol's, 5 cm/s by default). finger_depth_m: how far the gripper's finger tips reach below the tool
-    point (m): what it keeps clear of the objects' tops. finger_gap_m: the open gripper's gap between the
+    protocol's, 5 cm/s by default). finger_reach_m: how far the fingertips reach beyond the tool point along the
+    tool axis (base +x, the held orientation; m): what it keeps in front of an object's face while it lines up.
+    finger_gap_m: the open gripper's gap between the
     pads (m; 0.085 for the 2F-85-like gripper): with an object's half width, the room either side of it.
 
     Per attempt: ``begin_attempt(plan, key)``, then each tick ``observe(...)`` and ``read(now)``; at the end
@@ -414,11 +403,11 @@ class SimulatedOperator(InputDevice):
         seed: int,
         layout: JoystickLayout = XBOX360_LAYOUT,
         speed_m_s: float = 0.05,
-        finger_depth_m: float = 0.02,
+        finger_reach_m: float = 0.02,
         finger_gap_m: float = 0.085,
     ) -> None:
         self.params = params
-        self.finger_depth_m = float(finger_depth_m)
+        self.finger_reach_m = float(finger_reach_m)
         self.finger_gap_m = float(finger_gap_m)
         self.seed = int(seed)
         self.layout = layout
@@ -463,8 +452,6 @@ class SimulatedOperator(InputDevice):
         # Objects it has seen the robot pull toward (this attempt), in the order it noticed them (a set would
         # iterate in a per-process hash order, and the turning below depends on the order).
         self._attractors: dict[str, None] = {}
-        self._drift_per_m = np.zeros(2)  # m of sideways (x, y) motion per m of descent it has felt in z bursts
-        self._drift_time = -math.inf
         self._rising = False
         self._last_command = np.zeros(3)
         self._last_axes = (0.0, 0.0)  # the stick deflection of the last read (held through button presses)
@@ -480,6 +467,8 @@ class SimulatedOperator(InputDevice):
         self._stall_z = math.inf
         self._stall_since = 0.0
         self._xy_stage = True
+        self._lined_up = False  # in front of its object, level with it and in its lane: going forward
+        self._backing = False  # a finger was against the object: backing out
         self._counts: dict[str, int] = dict.fromkeys(_COUNTERS, 0)
         self._counts["subgoals_total"] = len(self._plan)
         self._input_integral_s = 0.0
@@ -518,7 +507,6 @@ class SimulatedOperator(InputDevice):
                 homing=bool(observation.homing),
                 objects=objects,
                 command=self._last_command.copy(),
-                closing_axis=_closing_axis(getattr(observation, "ee_orientation", None)),
             )
         )
         # Keep what the delay and the velocity estimate need, and no more.
@@ -715,6 +703,8 @@ class SimulatedOperator(InputDevice):
         self._probe_open = False
         self._fighting = False
         self._xy_stage = True
+        self._lined_up = False
+        self._backing = False
         self._stall_z = math.inf
         self._new_approach()
 
@@ -736,6 +726,9 @@ class SimulatedOperator(InputDevice):
             self._new_approach()
 
     def _grasp(self, goal: SubGoal, snap: _Snapshot) -> JoystickState:
+        """The level grasp from the front: line up in front of the object (and of anything beside its lane) in
+        the x-y mode, bring the fingers to its grasp height in the z mode, then forward in the x-y mode until
+        it stands between the pads, and close. A finger against its side (not between the pads): back off."""
         pos = snap.objects.get(goal.object_name)
         if pos is None:
             return self._neutral()  # not on the table (yet): wait for the roommate
@@ -748,99 +741,69 @@ class SimulatedOperator(InputDevice):
         target = pos + goal.grasp_offset + self._judgement
         ee = self._perceived_ee(snap)
         err = target - ee
-        ez = float(err[2])
+        ex, ey, ez = float(err[0]), float(err[1]), float(err[2])
         tol_xy, tol_z = self._tolerances()
-        exy_plain = float(np.linalg.norm(err[:2]))
-        exy = self._alignment(err[:2], goal, snap, tol_xy)
-        # Fighting the robot, it settles for fingers well down the object's side instead of the full depth.
-        tip_below_top = 2.0 * float(pos[2]) - self._table_h - (float(ee[2]) - self.finger_depth_m)
-        deep_enough = self._wary() and tip_below_top >= FIGHT_GRIP_DEPTH_M and ez < tol_z
-        if exy < tol_xy and (abs(ez) < tol_z or deep_enough):
-            self._stage = _Stage.CLOSING
-            self._stage_since = self._now
-            self._grasp_ee_z = float(snap.ee[2])
-            self._grasp_object_z = float(pos[2])
-            return self._press(lt=True)
-        # Lead: it lines up where the descent's felt drift will carry it onto the target, not above the target.
-        # Near or below the rim the lead is bounded by the room between the fingers and the object.
-        # Above the rim all the expected drift is led; below it only what fits beside the object.
-        rim_z = 2.0 * float(pos[2]) - self._table_h + self.finger_depth_m
-        above_rim = max(0.0, float(ee[2]) - max(rim_z, float(target[2])))
-        below_rim = max(0.0, min(float(ee[2]), rim_z) - float(target[2]))
-        lead = self._lead(snap, above_rim, LEAD_MAX_M) + self._lead(snap, below_rim, 0.5 * ALIGN_M)
-        miss = err[:2] - lead
-        mxy = self._alignment(miss, goal, snap, tol_xy)
-        # Hysteresis: once lined up above it, small horizontal drift is corrected only when it grows.
-        self._update_xy_stage(mxy, tol_xy, abs(ez) < tol_z)
-        # Its fingers must not come down on the object's rim nor sweep into anything on the way.
-        depth = self.finger_depth_m
-        top = 2.0 * float(pos[2]) - self._table_h
-        clear = self._clear_height(snap, ee, target, exclude=goal.object_name, below_tool=depth)
-        tip_above_top = float(ee[2]) - depth - top
-        # A finger lands on the object only when it is off along the closing axis (across, the pads slide by).
-        axis = snap.closing_axis
-        off_along = abs(float(err[:2] @ axis)) if goal.half_width_m > 0.0 and np.any(axis) else exy
-        # Where a finger lands is a matter of geometry: its own precision, not its growing impatience, judges it.
-        room = self.finger_gap_m / 2.0 - goal.half_width_m if goal.half_width_m > 0.0 else ALIGN_M
-        misaligned = off_along > max(MIN_ROOM_M, min(room, max(ALIGN_M, self.params.tolerance_xy_m)))
-        trigger, up_to = -math.inf, top + depth + CLEARANCE_M
-        if exy_plain > RISE_DISTANCE_M:
-            # Coming in from the side (or over something): up above it first.
-            trigger, up_to = max(top + depth + 0.01, clear - 0.02), max(up_to, clear)
-            if self._wary() and clear < top + depth:
-                # Dragged beside it by the robot, nothing in the way: only the rim matters, and every rise
-                # is a push the robot can pull on, so it rises only as far as its fingers need.
-                trigger, up_to = top + depth, top + depth + HOVER_M
-        elif misaligned and tip_above_top < -0.005:
-            # The fingers are down beside it, not around it: back up to just above its top.
-            trigger, up_to = math.inf, top + depth + HOVER_M
-        elif misaligned and tip_above_top < 0.01:
-            self._xy_stage = True  # at its rim and not lined up: line up here before going lower
-        above = np.array([target[0], target[1], max(float(ee[2]), up_to)])
-        if self._needs_rise(float(ee[2]), trigger, up_to):
+        half = goal.half_width_m
+        room = max(MIN_ROOM_M, self.finger_gap_m / 2.0 - half)  # m either side of the object between the pads
+        tol_y = max(MIN_ROOM_M, min(tol_xy, room))
+        face_x = float(pos[0]) - half
+        tips_x = float(ee[0]) + self.finger_reach_m
+        inside = tips_x > face_x - ENTRY_M and float(ee[0]) < float(pos[0]) + half
+        if inside and (self._backing or abs(ey) > room + MIN_ROOM_M):
+            # A finger is against the object, not beside it: back out until the fingertips are clear of its face.
+            self._backing = tips_x > face_x - STANDOFF_M / 2.0
             if self._released:
-                self._take_over()  # the robot is bringing the fingers into something: stop it
-            return self._move(np.array([0.0, 0.0, 1.0]), ControlMode.Z, up_to - ee[2], above, snap)
-        if self._xy_stage:
-            aim = np.array([target[0] - lead[0], target[1] - lead[1], above[2]])
-            return self._move(np.array([miss[0], miss[1], 0.0]), ControlMode.XY, mxy, aim, snap)
-        return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), target, snap)
+                self._take_over()  # the robot is pushing a finger into it: stop it
+            self._lined_up = False
+            out = np.array([face_x - STANDOFF_M - self.finger_reach_m, ee[1], ee[2]])
+            return self._move(np.array([-1.0, 0.0, 0.0]), ControlMode.XY, float(ee[0]) - out[0], out, snap)
+        self._backing = False
+        if inside:
+            if abs(ex) < min(tol_xy, GRASP_DEPTH_TOL_M) and abs(ey) < room and abs(ez) < tol_z:
+                self._stage = _Stage.CLOSING
+                self._stage_since = self._now
+                self._grasp_ee_z = float(snap.ee[2])
+                self._grasp_object_z = float(pos[2])
+                return self._press(lt=True)
+            if abs(ez) >= tol_z and (self._mode is ControlMode.Z or abs(ex) < min(tol_xy, GRASP_DEPTH_TOL_M)):
+                return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), target, snap)
+            return self._move(np.array([ex, LATERAL_GAIN * ey, 0.0]), ControlMode.XY, abs(ex), target, snap)
+        # In front of it. Lined up (y and height) it goes forward, correcting y as it goes.
+        if self._lined_up and (abs(ey) > max(tol_y, room) or abs(ez) > 2.0 * tol_z):
+            self._lined_up = False
+        if not self._lined_up and abs(ey) < tol_y and abs(ez) < tol_z:
+            self._lined_up = True
+        if self._lined_up:
+            if tips_x > face_x - ENTRY_M - LOOK_AHEAD_M and abs(ey) > tol_y:
+                # About to enter and off to one side: square up first (sideways only, fingertips still in front).
+                return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
+            return self._move(np.array([ex, LATERAL_GAIN * ey, 0.0]), ControlMode.XY, abs(ex), target, snap)
+        line_x = self._line_up_x(snap, goal, pos)
+        if abs(ey) >= tol_y:
+            if float(ee[0]) <= line_x + tol_xy:
+                aim = np.array([line_x, target[1], ee[2]])
+                d = aim - ee
+                return self._move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), aim, snap)
+            if abs(ey) > LANE_SLACK_M and line_x < face_x - STANDOFF_M - self.finger_reach_m - 1e-9:
+                # Far off its lane and level with what stands beside it: back to the line-up point.
+                aim = np.array([line_x, target[1], ee[2]])
+                d = aim - ee
+                return self._move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), aim, snap)
+            # Past the line-up point, fingertips still in front of the face: sideways in place.
+            return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
+        return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), np.array([ee[0], ee[1], target[2]]), snap)
 
-    def _lead(self, snap: _Snapshot, descent_m: float, cap_m: float = LEAD_MAX_M) -> np.ndarray:
-        """(2,) m: the sideways drift it expects over the remaining ``descent_m`` of a descent, from what it
-        felt in its z bursts so far (a running estimate of drift per metre of descent, updated whenever the
-        delayed view shows the arm going down under its own downward push), scaled by its skill (how fully
-        it compensates) and at most ``cap_m``."""
-        earlier = self._snapshot_before(snap.time - 2.0 * VELOCITY_WINDOW_S)
-        # Judged only over a stretch where it pushed down throughout (else the x-y motion before lingers).
-        pushing_down = earlier is not None and snap.command[2] < 0.0 and earlier.command[2] < 0.0
-        if self._mode is ControlMode.Z and pushing_down and snap.time > self._drift_time + 1e-9:
-            v = self._velocity(snap)
-            if v[2] < -0.5 * MOVING_FRACTION * self.speed_m_s:
-                ratio = v[:2] / -v[2]
-                n = float(np.linalg.norm(ratio))
-                if n > 3.0:
-                    ratio = ratio * (3.0 / n)
-                dt = snap.time - self._drift_time if math.isfinite(self._drift_time) else 0.1
-                rho = math.exp(-max(dt, 1e-3) / DRIFT_MEMORY_S)
-                self._drift_per_m = rho * self._drift_per_m + (1.0 - rho) * ratio
-                self._drift_time = snap.time
-        lead = self._drift_per_m * descent_m * self.params.skill
-        n = float(np.linalg.norm(lead))
-        return lead * (cap_m / n) if n > cap_m else lead
-
-    def _alignment(self, err_xy: np.ndarray, goal: SubGoal, snap: _Snapshot, tol_xy: float) -> float:
-        """m: the horizontal error as it judges the fingers' fit, the ``err_xy`` (2,) distance with its part
-        across the closing axis scaled down by tol_xy / tol_across: along the closing axis the object must sit
-        between the pads (its own tolerance), across it the pads only need to cross the object, so it accepts
-        up to ACROSS_FRACTION of the object's half width there. Plain distance when the axis or size is unknown."""
-        c = snap.closing_axis
-        if goal.half_width_m <= 0.0 or not np.any(c):
-            return float(np.linalg.norm(err_xy))
-        along = float(err_xy @ c)
-        across = float(err_xy[1] * c[0] - err_xy[0] * c[1])
-        tol_across = max(tol_xy, ACROSS_FRACTION * goal.half_width_m)
-        return math.hypot(along, across * tol_xy / tol_across)
+    def _line_up_x(self, snap: _Snapshot, goal: SubGoal, pos: np.ndarray) -> float:
+        """m, base x: where it lines its fingertips up, STANDOFF_M in front of the nearest front face of the object
+        and of anything standing beside the lane the open gripper sweeps to it (within LANE_MARGIN_M of it)."""
+        lane = self.finger_gap_m / 2.0 + FINGER_THICKNESS_M + LANE_MARGIN_M
+        front = float(pos[0]) - goal.half_width_m
+        for name, other in snap.objects.items():
+            if name == goal.object_name or not np.all(np.isfinite(other)):
+                continue
+            if abs(float(other[1] - pos[1])) < lane + NEIGHBOUR_HALF_WIDTH_M and float(other[0]) < float(pos[0]):
+                front = min(front, float(other[0]) - NEIGHBOUR_HALF_WIDTH_M)
+        return front - STANDOFF_M - self.finger_reach_m
 
     def _closing(self, goal: SubGoal, snap: _Snapshot) -> JoystickState:
         if snap.gripper_closed and snap.time >= self._stage_since - 1e-9:
@@ -946,15 +909,8 @@ class SimulatedOperator(InputDevice):
             if arrived and self._rng.random() < self.params.overshoot_probability:
                 self._overshoot_dir = self._last_command.copy()
                 self._overshoot_until = self._now + float(self._rng.uniform(0.1, 0.3))
-        elif exy > self._burst_limit() * tol_xy or (z_done and exy >= tol_xy):
+        elif exy > DRIFT_LIMIT * tol_xy or (z_done and exy >= tol_xy):
             self._xy_stage = True
-
-    def _burst_limit(self) -> float:
-        """Horizontal drift, in units of its x-y tolerance, at which a z burst ends and it corrects in x-y.
-        While the robot drags it sideways it descends in shorter bursts, the more so the more skilled it is."""
-        if self._wary() and float(np.linalg.norm(self._pull[:2])) > PULL_FELT:
-            return BURST_MAX - (BURST_MAX - BURST_MIN) * self.params.skill
-        return BURST_MAX
 
     def _needs_rise(self, z: float, trigger_z: float, up_to_z: float) -> bool:
         """Whether it must first go up before moving sideways (z: the tool's height, m): once below
