@@ -175,8 +175,10 @@ class SubGoal:
     grasp-and-lift step: the task's own lift criterion plus a margin).
     place_radius_m: m, how far from ``place_at`` (horizontally) the object may stand and still be on its
     placement (what a person sees of the pedestal or slot).
-    half_width_m: m, half the object's narrower horizontal extent (what a person sees of its size): across
-    the fingers' closing axis the pads only have to cross it; 0 when unknown (one tolerance for both axes).
+    half_width_m: m, half the object's narrower horizontal extent (what a person sees of its size): with the
+    open gripper's pad gap, the room either side of it between the pads; 0 when unknown.
+    half_height_m: m, half the object's height: how far the pads' centre line may be from its middle and still
+    cross it (it settles for part of that while fighting the robot); 0 when unknown (its own tolerance only).
     """
 
     object_name: str
@@ -185,6 +187,7 @@ class SubGoal:
     lift_m: float = 0.08
     place_radius_m: float = 0.03
     half_width_m: float = 0.0
+    half_height_m: float = 0.0
 
 
 def object_positions(ground_truth: object) -> dict[str, np.ndarray]:
@@ -236,7 +239,7 @@ def plan_from_scene(scene: Any, lift_margin_m: float = 0.03) -> list[SubGoal]:
         else:
             lift = rule_lift + lift_margin_m
         half_width = float(min(obj.size[0], obj.size[1])) / 2.0
-        plan.append(SubGoal(obj.name, place_at, offset, lift, radius, half_width))
+        plan.append(SubGoal(obj.name, place_at, offset, lift, radius, half_width, obj.height / 2.0))
     return plan
 
 
@@ -368,7 +371,9 @@ LATERAL_GAIN = 2.0  # how much harder it corrects a sideways error than it pushe
 LANE_MARGIN_M = 0.02  # m beyond the open gripper's outer faces within which a neighbour stands beside its lane
 LANE_SLACK_M = 0.02  # m: this far off its lane beside a neighbour, it goes back to the line-up point to correct
 FINGER_THICKNESS_M = 0.012  # m: each finger's thickness outside the pads (what it sees of the gripper's width)
-NEIGHBOUR_HALF_WIDTH_M = 0.04  # m: the half width it allows for another object (it sees it, not its size)
+FIGHT_HEIGHT_FRACTION = 0.5  # of an object's half height: the height error it accepts for a grasp while fighting
+NEIGHBOUR_HALF_WIDTH_M = 0.04
+KEEP_OFF_M = 0.008  # m: the gripper's outer face this close to something beside it: it moves away from it  # m: the half width it allows for another object (it sees it, not its size)
 RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return before pressing Y
 STALL_S = 0.5  # s pushing down with the object not going lower: it rests on something
 VELOCITY_WINDOW_S = 0.2  # s over which it judges the arm's velocity
@@ -469,6 +474,7 @@ class SimulatedOperator(InputDevice):
         self._xy_stage = True
         self._lined_up = False  # in front of its object, level with it and in its lane: going forward
         self._backing = False  # a finger was against the object: backing out
+        self._evading = False  # this tick it moves away from something beside the gripper
         self._counts: dict[str, int] = dict.fromkeys(_COUNTERS, 0)
         self._counts["subgoals_total"] = len(self._plan)
         self._input_integral_s = 0.0
@@ -669,6 +675,7 @@ class SimulatedOperator(InputDevice):
         return state
 
     def _decide(self) -> JoystickState:
+        self._evading = False
         if self._pending_release:
             self._pending_release = False
             if self._wary() and np.any(self._last_command):
@@ -743,12 +750,24 @@ class SimulatedOperator(InputDevice):
         err = target - ee
         ex, ey, ez = float(err[0]), float(err[1]), float(err[2])
         tol_xy, tol_z = self._tolerances()
+        if self._wary():
+            # Fighting the robot, it settles for the pads anywhere across the middle part of the object.
+            tol_z = max(tol_z, FIGHT_HEIGHT_FRACTION * goal.half_height_m)
         half = goal.half_width_m
         room = max(MIN_ROOM_M, self.finger_gap_m / 2.0 - half)  # m either side of the object between the pads
         tol_y = max(MIN_ROOM_M, min(tol_xy, room))
         face_x = float(pos[0]) - half
         tips_x = float(ee[0]) + self.finger_reach_m
         inside = tips_x > face_x - ENTRY_M and float(ee[0]) < float(pos[0]) + half
+        away = self._keep_off(snap, ee, goal.object_name)
+        if away is not None:
+            # The gripper is about to brush against something beside it: away from it first, whatever else.
+            if self._released:
+                self._take_over()
+            self._lined_up = False
+            self._evading = True  # away from what it is about to hit, even toward an object the robot pulls to
+            return self._move(np.array([0.0, away, 0.0]), ControlMode.XY, KEEP_OFF_M, ee + [0.0, away * KEEP_OFF_M, 0.0],
+                              snap)
         if inside and (self._backing or abs(ey) > room + MIN_ROOM_M):
             # A finger is against the object, not beside it: back out until the fingertips are clear of its face.
             self._backing = tips_x > face_x - STANDOFF_M / 2.0
@@ -779,7 +798,11 @@ class SimulatedOperator(InputDevice):
                 return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
             return self._move(np.array([ex, LATERAL_GAIN * ey, 0.0]), ControlMode.XY, abs(ex), target, snap)
         line_x = self._line_up_x(snap, goal, pos)
-        if abs(ey) >= tol_y:
+        # A correction it starts beyond its tolerance it carries on to half of it (it aims at the middle); both
+        # off, it finishes what the current mode does (a switch costs), unless the other drifted far.
+        y_off = abs(ey) >= (0.5 * tol_y if self._mode is ControlMode.XY else tol_y)
+        z_off = abs(ez) >= (0.5 * tol_z if self._mode is ControlMode.Z else tol_z)
+        if y_off and (not z_off or self._mode is ControlMode.XY or abs(ey) > DRIFT_LIMIT * tol_y):
             if float(ee[0]) <= line_x + tol_xy:
                 aim = np.array([line_x, target[1], ee[2]])
                 d = aim - ee
@@ -792,6 +815,24 @@ class SimulatedOperator(InputDevice):
             # Past the line-up point, fingertips still in front of the face: sideways in place.
             return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
         return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), np.array([ee[0], ee[1], target[2]]), snap)
+
+    def _keep_off(self, snap: _Snapshot, ee: np.ndarray, exclude: str) -> float | None:
+        """The sign (+1: toward +y) of the sideways move that takes the open gripper's outer faces away from an
+        object (other than ``exclude``) they are within KEEP_OFF_M of, beside it along x; None when clear.
+        It sees the objects' positions and allows NEIGHBOUR_HALF_WIDTH_M for their size."""
+        outer = self.finger_gap_m / 2.0 + FINGER_THICKNESS_M
+        tips_x = float(ee[0]) + self.finger_reach_m
+        worst, sign = KEEP_OFF_M, None
+        for name, other in snap.objects.items():
+            if name == exclude or not np.all(np.isfinite(other)):
+                continue
+            beside = tips_x > float(other[0]) - NEIGHBOUR_HALF_WIDTH_M and float(ee[0]) < float(other[0]) + NEIGHBOUR_HALF_WIDTH_M
+            below_top = float(ee[2]) < 2.0 * float(other[2]) - self._table_h
+            dy = float(ee[1] - other[1])
+            gap = abs(dy) - outer - NEIGHBOUR_HALF_WIDTH_M
+            if beside and below_top and abs(dy) > outer and gap < worst:
+                worst, sign = gap, (1.0 if dy >= 0.0 else -1.0)
+        return sign
 
     def _line_up_x(self, snap: _Snapshot, goal: SubGoal, pos: np.ndarray) -> float:
         """m, base x: where it lines its fingertips up, STANDOFF_M in front of the nearest front face of the object
@@ -1089,7 +1130,7 @@ class SimulatedOperator(InputDevice):
         to (pushing toward one raises the robot's confidence in it, eq. 2): the component along each such
         object's direction (within the mode's axes) is kept at or below -avoid, avoid growing with skill.
         Two passes over the (few) objects; when the objects surround it, the last direction stands."""
-        if not self._attractors or not self._history:
+        if not self._attractors or not self._history or self._evading:
             return stick
         snap = self._history[-1]
         mask = np.array([1.0, 1.0, 0.0]) if mode is ControlMode.XY else np.array([0.0, 0.0, 1.0])
@@ -1163,6 +1204,11 @@ class SimulatedOperator(InputDevice):
         if wary and float(np.linalg.norm(pull)) > PULL_FELT and float(pull @ to_target) < 0.0:
             # The arm goes where it pushes, but only because it keeps leaning against the pull it still feels.
             return self._stick_for(self._counter_steer(want, pull, mode), mode)
+        mask = np.array([1.0, 1.0, 0.0]) if mode is ControlMode.XY else np.array([0.0, 0.0, 1.0])
+        sideways = (pull - float(pull @ want) * want) * mask
+        if float(np.linalg.norm(sideways)) > PULL_FELT:
+            # Dragged sideways off its line (the robot's pull, not a reversal): it leans against the drag.
+            return self._stick_for(self._counter_steer(want, sideways, mode), mode)
         dt = max(1e-3, self._history[-1].time - self._history[-2].time) if len(self._history) >= 2 else 0.1
         settled = self._now - self._stage_since > self.params.reaction_time_s and not wary
         if settled and self._rng.random() < 1.0 - math.exp(-PROBE_RATE_HZ * self._belief * dt):
