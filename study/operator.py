@@ -89,6 +89,8 @@ class OperatorParams:
     robot: the starting belief and how tolerant it is of the arm's heading. skill: [0, 1], precision: grasp /
     placement tolerances, judgement error, anticipation of the arm's motion, overshoot rate.
     switch_pause_s: s, the pause after pressing B before it moves in the new mode (at least its reaction time).
+    let_go_propensity: [0, 1], the chance that it starts an attempt with its hands off the stick to watch what
+    the robot does (what the familiarisation task "let go when it is on its way" teaches); drawn last.
     """
 
     reaction_time_s: float
@@ -96,6 +98,7 @@ class OperatorParams:
     trust: float
     skill: float
     switch_pause_s: float
+    let_go_propensity: float = 0.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -136,7 +139,11 @@ PARAMETER_DISTRIBUTIONS: dict[str, str] = {
     "trust": "beta(4, 2) (mean 0.67)",
     "skill": "beta(5, 3) (mean 0.63)",
     "switch_pause_s": "reaction_time_s + lognormal extra, median 0.25 s, log-sd 0.40, clipped to [0.05, 1.5] s",
+    "let_go_propensity": "beta with mean LET_GO_MEAN (0.3) and concentration LET_GO_CONCENTRATION (4): beta(1.2, 2.8)",
 }
+# The let-go propensity's beta (mean, concentration = a + b); docs/simulated-participants.md says why these.
+LET_GO_MEAN = 0.3
+LET_GO_CONCENTRATION = 4.0
 
 
 def draw_params(pilot_seed: int, participant_code: str) -> OperatorParams:
@@ -148,12 +155,15 @@ def draw_params(pilot_seed: int, participant_code: str) -> OperatorParams:
     trust = float(rng.beta(4.0, 2.0))
     skill = float(rng.beta(5.0, 3.0))
     extra = float(np.clip(0.25 * math.exp(0.40 * rng.standard_normal()), 0.05, 1.5))
+    # Drawn after every other parameter, so adding it left everyone's other parameters as they were.
+    let_go = float(rng.beta(LET_GO_MEAN * LET_GO_CONCENTRATION, (1.0 - LET_GO_MEAN) * LET_GO_CONCENTRATION))
     return OperatorParams(
         reaction_time_s=reaction,
         direction_noise_rad=math.radians(noise_deg),
         trust=trust,
         skill=skill,
         switch_pause_s=reaction + extra,
+        let_go_propensity=let_go,
     )
 
 
@@ -267,6 +277,7 @@ class AttemptExperience:
     took part (alpha > 0.05 in the diagnostics). goal_match_ticks: of those, ticks the robot's predicted goal
     lay within GOAL_MATCH_M (6 cm; horizontally for placements) of its true current target. regrasps: grasps
     that failed and were retried. replans: approaches re-planned because the target object moved.
+    watch_starts: 1 when it started the attempt with its hands off to watch the robot (let-go propensity).
     mode_switches / gripper_presses / home_presses:
     B, trigger and Y presses. subgoals_done / subgoals_total: sub-goals completed of the plan.
     belief_end: [0, 1], its belief that the robot helps at the end of the attempt (it starts at its trust).
@@ -286,6 +297,7 @@ class AttemptExperience:
     goal_match_ticks: int = 0
     regrasps: int = 0
     replans: int = 0
+    watch_starts: int = 0
     mode_switches: int = 0
     gripper_presses: int = 0
     home_presses: int = 0
@@ -364,16 +376,17 @@ AVOID_MAX = 0.5  # ... and skill 1
 AHEAD_RADIUS_M = 0.06  # m: an object behind its path (moving away from it) is cleared only when this close
 MIN_ROOM_M = 0.003  # m: the least room beside an object between the pads it judges it can work with
 STANDOFF_M = 0.03  # m its fingertips stay in front of the nearest front face in its lane while it lines up
+FINGER_ON_FACE_M = 0.006  # m a pad overlaps an object's face before it sees a finger pushing on it, not past it
 ENTRY_M = 0.003  # m: fingertips this close to (or past) the object's front face are entering it
-LOOK_AHEAD_M = 0.01  # m before the face at which it squares up sideways if it is still off to one side
 GRASP_DEPTH_TOL_M = 0.012  # m: the tool point this close to the object's centre along x is deep enough to close
-LATERAL_GAIN = 2.0  # how much harder it corrects a sideways error than it pushes forward (it centres first)
 LANE_MARGIN_M = 0.02  # m beyond the open gripper's outer faces within which a neighbour stands beside its lane
 LANE_SLACK_M = 0.02  # m: this far off its lane beside a neighbour, it goes back to the line-up point to correct
 FINGER_THICKNESS_M = 0.012  # m: each finger's thickness outside the pads (what it sees of the gripper's width)
 FIGHT_HEIGHT_FRACTION = 0.5  # of an object's half height: the height error it accepts for a grasp while fighting
 NEIGHBOUR_HALF_WIDTH_M = 0.04
 KEEP_OFF_M = 0.008  # m: the gripper's outer face this close to something beside it: it moves away from it  # m: the half width it allows for another object (it sees it, not its size)
+DRAG_S = 0.5  # s a sideways pull must last before it leans against it (shorter: the arm lagging a turn)
+WATCH_START_S = 3.0  # s it waits, hands off from the start of an attempt, for the robot to start moving
 RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return before pressing Y
 STALL_S = 0.5  # s pushing down with the object not going lower: it rests on something
 VELOCITY_WINDOW_S = 0.2  # s over which it judges the arm's velocity
@@ -446,7 +459,10 @@ class SimulatedOperator(InputDevice):
         self._noise_angle = 0.0
         self._belief = self.params.trust
         self._released = False  # hands off the stick by choice (handing over / probing)
-        self._release_time = 0.0
+        self._release_time = -math.inf  # set at the first observation when it starts hands off
+        # Whether it starts this attempt hands off to watch (its own stream: the noise stays as it was).
+        watch = np.random.default_rng(stable_seed("operator-let-go", self.seed, key)).random()
+        self._watching = bool(self._plan) and watch < self.params.let_go_propensity
         self._probe_open = False
         self._probe_good_since: float | None = None
         self._fighting = False
@@ -475,6 +491,8 @@ class SimulatedOperator(InputDevice):
         self._lined_up = False  # in front of its object, level with it and in its lane: going forward
         self._backing = False  # a finger was against the object: backing out
         self._evading = False  # this tick it moves away from something beside the gripper
+        self._squaring = False  # going forward, it is correcting a sideways error
+        self._drag_since = math.inf  # since when it has felt a sideways drag (inf: not now)
         self._counts: dict[str, int] = dict.fromkeys(_COUNTERS, 0)
         self._counts["subgoals_total"] = len(self._plan)
         self._input_integral_s = 0.0
@@ -504,6 +522,10 @@ class SimulatedOperator(InputDevice):
         self._now = t
         if self._t_first is None:
             self._t_first = t
+            if self._watching:
+                self._counts["watch_starts"] += 1
+                self._released, self._probe_open = True, True
+                self._release_time, self._probe_good_since = t, None
         objects = object_positions(ground_truth)
         self._history.append(
             _Snapshot(
@@ -707,6 +729,7 @@ class SimulatedOperator(InputDevice):
         self._stage = stage
         self._stage_since = self._now
         self._released = False
+        self._watching = False
         self._probe_open = False
         self._fighting = False
         self._xy_stage = True
@@ -768,7 +791,8 @@ class SimulatedOperator(InputDevice):
             self._evading = True  # away from what it is about to hit, even toward an object the robot pulls to
             return self._move(np.array([0.0, away, 0.0]), ControlMode.XY, KEEP_OFF_M, ee + [0.0, away * KEEP_OFF_M, 0.0],
                               snap)
-        if inside and (self._backing or abs(ey) > room + MIN_ROOM_M):
+        seen_ey = float(target[1] - snap.ee[1])  # what it sees now, not where it expects the tool to be
+        if inside and (self._backing or abs(seen_ey) > room + FINGER_ON_FACE_M):
             # A finger is against the object, not beside it: back out until the fingertips are clear of its face.
             self._backing = tips_x > face_x - STANDOFF_M / 2.0
             if self._released:
@@ -786,17 +810,14 @@ class SimulatedOperator(InputDevice):
                 return self._press(lt=True)
             if abs(ez) >= tol_z and (self._mode is ControlMode.Z or abs(ex) < min(tol_xy, GRASP_DEPTH_TOL_M)):
                 return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), target, snap)
-            return self._move(np.array([ex, LATERAL_GAIN * ey, 0.0]), ControlMode.XY, abs(ex), target, snap)
-        # In front of it. Lined up (y and height) it goes forward, correcting y as it goes.
+            return self._forward(ex, ey, tol_y, target, snap)
+        # In front of it. Lined up (y and height) it goes forward, squaring up sideways as it goes.
         if self._lined_up and (abs(ey) > max(tol_y, room) or abs(ez) > 2.0 * tol_z):
             self._lined_up = False
         if not self._lined_up and abs(ey) < tol_y and abs(ez) < tol_z:
             self._lined_up = True
         if self._lined_up:
-            if tips_x > face_x - ENTRY_M - LOOK_AHEAD_M and abs(ey) > tol_y:
-                # About to enter and off to one side: square up first (sideways only, fingertips still in front).
-                return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
-            return self._move(np.array([ex, LATERAL_GAIN * ey, 0.0]), ControlMode.XY, abs(ex), target, snap)
+            return self._forward(ex, ey, tol_y, target, snap)
         line_x = self._line_up_x(snap, goal, pos)
         # A correction it starts beyond its tolerance it carries on to half of it (it aims at the middle); both
         # off, it finishes what the current mode does (a switch costs), unless the other drifted far.
@@ -815,6 +836,15 @@ class SimulatedOperator(InputDevice):
             # Past the line-up point, fingertips still in front of the face: sideways in place.
             return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
         return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), np.array([ee[0], ee[1], target[2]]), snap)
+
+    def _forward(self, ex: float, ey: float, tol_y: float, target: np.ndarray, snap: _Snapshot) -> JoystickState:
+        """In the x-y mode, one axis at a time as a person nudges a stick: straight on along x, or, once off to
+        one side by its tolerance, sideways until it is within half of it (ex, ey: m, target minus tool)."""
+        if abs(ey) >= (0.5 if self._squaring else 1.0) * tol_y:
+            self._squaring = True
+            return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
+        self._squaring = False
+        return self._move(np.array([ex, 0.0, 0.0]), ControlMode.XY, abs(ex), target, snap)
 
     def _keep_off(self, snap: _Snapshot, ee: np.ndarray, exclude: str) -> float | None:
         """The sign (+1: toward +y) of the sideways move that takes the open gripper's outer faces away from an
@@ -970,6 +1000,7 @@ class SimulatedOperator(InputDevice):
             self._belief -= BELIEF_RATE * self._belief
             self._probe_open = False
         self._released = False
+        self._watching = False
         self._counts["fight_episodes"] += 1
         self._counts["fight_ticks"] += 1
         self._fighting = True
@@ -1206,8 +1237,13 @@ class SimulatedOperator(InputDevice):
             return self._stick_for(self._counter_steer(want, pull, mode), mode)
         mask = np.array([1.0, 1.0, 0.0]) if mode is ControlMode.XY else np.array([0.0, 0.0, 1.0])
         sideways = (pull - float(pull @ want) * want) * mask
-        if float(np.linalg.norm(sideways)) > PULL_FELT:
-            # Dragged sideways off its line (the robot's pull, not a reversal): it leans against the drag.
+        if float(np.linalg.norm(sideways)) <= PULL_FELT:
+            self._drag_since = math.inf
+        elif not math.isfinite(self._drag_since):
+            self._drag_since = self._now
+        elif self._now - self._drag_since >= DRAG_S:
+            # Dragged sideways off its line for a while (the robot's pull, not the arm catching up with a turn
+            # of the stick): it leans against the drag.
             return self._stick_for(self._counter_steer(want, sideways, mode), mode)
         dt = max(1e-3, self._history[-1].time - self._history[-2].time) if len(self._history) >= 2 else 0.1
         settled = self._now - self._stage_since > self.params.reaction_time_s and not wary
@@ -1223,6 +1259,9 @@ class SimulatedOperator(InputDevice):
         # Until the delayed view shows the time since letting go, it cannot judge the robot alone yet.
         if self._now - self._release_time < self.params.reaction_time_s + VELOCITY_WINDOW_S:
             return self._neutral()
+        if self._watching and not moving and self._now - self._release_time < WATCH_START_S:
+            return self._neutral()  # hands off from the start: it gives the robot a moment to get going
+        self._watching = False
         if moving and heading_cos >= self.params.handover_cos:
             self._counts["handover_ticks"] += 1
             if self._probe_open:
