@@ -1218,9 +1218,12 @@ class SimulatedOperator(InputDevice):
         if moving and np.any(snap.command):
             # The arm goes elsewhere than it pushed (then, or just before: the arm lags a change of direction),
             # and not toward its target: the robot pulls.
-            earlier = self._snapshot_before(snap.time - VELOCITY_WINDOW_S)
-            pushed = [snap.command] + ([earlier.command] if earlier is not None and np.any(earlier.command) else [])
-            off = all(float(v @ c) / speed < FIGHT_COS for c in pushed)
+            # What it pushed over the window the velocity is judged on (and the tick before it): a motion that
+            # blends a turn of its own stick is not a pull.
+            recent = [h.command for h in self._history
+                      if snap.time - VELOCITY_WINDOW_S - 0.1 - 1e-9 <= h.time <= snap.time + 1e-9]
+            pushed = [snap.command, *recent, _unit(np.sum(recent, axis=0)) if recent else snap.command]
+            off = all(float(v @ c) / speed < FIGHT_COS for c in pushed if np.any(c))
             pulled = off and heading_cos < self.params.handover_cos
         if pulled:
             self._counts["fight_ticks"] += 1
