@@ -709,6 +709,8 @@ class SimulatedOperator(InputDevice):
         snap = self._delayed()
         if snap is None or self._stage is _Stage.DONE:
             return self._neutral()
+        if self._t_first is not None and self._now - self._t_first < self.params.reaction_time_s:
+            return self._neutral()  # the attempt has just started: it has not taken in the scene yet
         if self._now < self._hold_until:
             return self._neutral()
         if self._now < self._overshoot_until and np.any(self._overshoot_dir):

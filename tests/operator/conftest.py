@@ -9,7 +9,7 @@ import pytest
 
 from study.operator import AttemptExperience, SimulatedOperator, SubGoal, draw_params, stable_seed
 from study.trial import AttemptResult, run_attempt
-from tests.operator.kinematic_world import KinematicScene, KinematicWorld
+from tests.operator.kinematic_world import HALF_WIDTH_M, KinematicScene, KinematicWorld
 from vosa.assistance import make_policy
 from vosa.joystick import JoystickState
 
@@ -53,11 +53,16 @@ def run_double(scene: KinematicScene, treatment: str, code: str = "P01", pilot_s
     return Run(result, operator.experience(), operator.states, world)
 
 
+def goal(name: str, place_at: np.ndarray | None = None, half_height_m: float = 0.05) -> SubGoal:
+    """A sub-goal for one of the double's objects (all HALF_WIDTH_M wide either side of the centre)."""
+    return SubGoal(name, place_at, half_width_m=HALF_WIDTH_M, half_height_m=half_height_m)
+
+
 @pytest.fixture
 def pick_and_place() -> KinematicScene:
     return KinematicScene(
         objects={"can": np.array([0.63, 0.31, 0.05]), "drink": np.array([0.61, 0.49, 0.06])},
-        plan=[SubGoal("can", np.array([0.57, 0.07, 0.10])), SubGoal("drink", np.array([0.82, -0.31, 0.09]))],
+        plan=[goal("can", np.array([0.57, 0.07, 0.10])), goal("drink", np.array([0.82, -0.31, 0.09]), 0.06)],
     )
 
 
@@ -70,5 +75,5 @@ def grasp_behind_decoys() -> KinematicScene:
             "decoy_b": np.array([0.55, 0.47, 0.06]),
             "target": np.array([0.66, 0.36, 0.06]),
         },
-        plan=[SubGoal("target")],
+        plan=[goal("target", half_height_m=0.06)],
     )

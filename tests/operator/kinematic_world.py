@@ -1,10 +1,14 @@
 """A small kinematic double of the simulated world, so the operator model can be tested without PyBullet.
 
 The end effector is a point that integrates the commanded velocity (capped at the speed limit) at the control
-rate; closing the gripper holds the nearest object within 2 cm of the tool horizontally whose top (twice its
-centre height: objects stand on the table at z = 0) is at least 5 mm above the fingertips, 2 cm below the tool
-(the PyBullet world's pads must overlap the object's side likewise); a held object keeps its offset to
-the tool; released over a placement it rests there, elsewhere it drops to the table. A held object cannot be
+rate; the gripper is held level, pointing along +x, its fingers closing along y, as in the PyBullet world.
+Closing holds the object standing between the open pads (0.085 m apart; every object is HALF_WIDTH_M wide
+either side of its centre, its height twice its centre's: objects stand on the table at z = 0): its whole
+width inside the pads (within 2 mm), the tool's height within its height, and the pads (from the fingertips,
+2 cm beyond the tool point, 7.5 cm back) reaching at least 5 mm into it. A finger that comes into an object
+from the front without it being between the pads knocks it (``knocked``, as the PyBullet world would push or
+tip it). A held object keeps its offset to the tool; released over a placement it rests there, elsewhere it
+drops to the table. A held object cannot be
 pushed below a placement surface it is over (contact), and the tool cannot go below the table. Go-home moves
 the tool back to the sensing pose at 10 cm/s (``homing`` while it does). A roommate schedule makes objects
 appear or move at given times. Success: every object of the plan on its placement (within 2 cm horizontally),
@@ -22,8 +26,12 @@ import numpy as np
 from study.operator import SubGoal
 from study.worlds.base import GripperCommand, Observation, TaskState, TaskStatus, World, WorldCommand
 
-HOLD_RADIUS_M = 0.02
-FINGER_DEPTH_M = 0.02
+HALF_WIDTH_M = 0.033
+PAD_GAP_M = 0.085
+FINGER_THICKNESS_M = 0.012
+FINGER_REACH_M = 0.02
+PAD_LENGTH_M = 0.075
+GRASP_TOLERANCE_M = 0.002
 MIN_OVERLAP_M = 0.005
 PLACE_RADIUS_M = 0.03
 HOME_SPEED_M_S = 0.10
@@ -36,7 +44,7 @@ class KinematicScene:
 
     objects: dict[str, np.ndarray]
     plan: list[SubGoal]
-    home: np.ndarray = field(default_factory=lambda: np.array([0.45, 0.25, 0.30]))
+    home: np.ndarray = field(default_factory=lambda: np.array([0.28, 0.40, 0.09]))
     roommate: list[tuple[float, str, np.ndarray]] = field(default_factory=list)
 
     @property
@@ -60,6 +68,7 @@ class KinematicWorld(World):
         self.control_rate_hz = control_rate_hz
         self.speed_limit = speed_limit_m_s
         self.stops = 0
+        self.knocked: set[str] = set()
 
     def reset(self, scene: object, seed: int | None = None) -> Observation:
         assert isinstance(scene, KinematicScene)
@@ -69,6 +78,7 @@ class KinematicWorld(World):
         self.closed = False
         self.homing = False
         self.held: str | None = None
+        self.knocked = set()
         self.offset = np.zeros(3)
         self.objects = {k: np.asarray(v, dtype=float).copy() for k, v in scene.objects.items()}
         self.start = {k: v.copy() for k, v in self.objects.items()}
@@ -96,12 +106,9 @@ class KinematicWorld(World):
                 self.start.setdefault(name, self.objects[name].copy())
         if command.gripper is GripperCommand.CLOSE and not self.closed:
             self.closed = True
-            tips = self.ee[2] - FINGER_DEPTH_M
-            near = [(np.linalg.norm(p[:2] - self.ee[:2]), k) for k, p in self.objects.items()
-                    if 2.0 * p[2] - tips >= MIN_OVERLAP_M and self.ee[2] >= 0.0]
-            near = [nk for nk in near if nk[0] < HOLD_RADIUS_M]
-            if near:
-                self.held = min(near)[1]
+            between = [(abs(p[1] - self.ee[1]), k) for k, p in self.objects.items() if self._between(p)]
+            if between:
+                self.held = min(between)[1]
                 self.offset = self.ee - self.objects[self.held]
         elif command.gripper is GripperCommand.OPEN and self.closed:
             self.closed = False
@@ -137,8 +144,29 @@ class KinematicWorld(World):
             self.ee = new
         if self.held is not None:
             self.objects[self.held] = self.ee - self.offset
+        elif not self.closed:
+            self._knock()
         self.time += dt
         return self._observe()
+
+    def _between(self, pos: np.ndarray) -> bool:
+        tips = self.ee[0] + FINGER_REACH_M
+        inside_pads = abs(pos[1] - self.ee[1]) + HALF_WIDTH_M <= PAD_GAP_M / 2.0 + GRASP_TOLERANCE_M
+        overlap = min(tips, pos[0] + HALF_WIDTH_M) - max(tips - PAD_LENGTH_M, pos[0] - HALF_WIDTH_M)
+        return bool(inside_pads and 0.0 <= self.ee[2] <= 2.0 * pos[2] and overlap >= MIN_OVERLAP_M)
+
+    def _knock(self) -> None:
+        """Objects a finger has come into (from the front or the side) without standing between the pads."""
+        tips = self.ee[0] + FINGER_REACH_M
+        for name, pos in self.objects.items():
+            if name == self.held or name in self.knocked or self.ee[2] > 2.0 * pos[2]:
+                continue
+            along = tips > pos[0] - HALF_WIDTH_M and tips - PAD_LENGTH_M < pos[0] + HALF_WIDTH_M
+            dy = abs(pos[1] - self.ee[1])
+            finger = PAD_GAP_M / 2.0 + GRASP_TOLERANCE_M < dy + HALF_WIDTH_M and dy - HALF_WIDTH_M < (
+                PAD_GAP_M / 2.0 + FINGER_THICKNESS_M)
+            if along and finger:
+                self.knocked.add(name)
 
     def status(self) -> TaskStatus:
         plan = self.scene.plan

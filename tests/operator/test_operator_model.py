@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from study.operator import (
+    LET_GO_CONCENTRATION,
+    LET_GO_MEAN,
     PARAMETER_DISTRIBUTIONS,
     OperatorParams,
     SimulatedOperator,
@@ -17,7 +19,7 @@ from study.operator import (
     stable_seed,
 )
 from study.worlds.base import Observation
-from tests.operator.conftest import run_double
+from tests.operator.conftest import goal, run_double
 from tests.operator.kinematic_world import KinematicScene
 from vosa.joystick import ControlMode, JoystickMapper
 
@@ -44,7 +46,27 @@ def test_params_same_code_same_person_different_codes_different_people() -> None
     assert abs(np.mean(trusts) - 2 / 3) < 0.03
     assert abs(np.median(reactions) - 0.30) < 0.02
     assert set(PARAMETER_DISTRIBUTIONS) == {"reaction_time_s", "direction_noise_rad", "trust", "skill",
-                                            "switch_pause_s"}
+                                            "switch_pause_s", "let_go_propensity"}
+    # The let-go propensity: beta with mean LET_GO_MEAN and a + b = LET_GO_CONCENTRATION, drawn last.
+    let_go = np.array([draw_params(0, f"S{i}").let_go_propensity for i in range(400)])
+    assert np.all((let_go > 0.0) & (let_go < 1.0))
+    assert abs(float(np.mean(let_go)) - LET_GO_MEAN) < 0.03
+    beta_var = LET_GO_MEAN * (1 - LET_GO_MEAN) / (LET_GO_CONCENTRATION + 1)
+    assert abs(float(np.var(let_go)) - beta_var) < 0.3 * beta_var
+
+
+def test_let_go_propensity_is_drawn_after_every_other_parameter() -> None:
+    # The draws before it are those of a generator that stops there: the other parameters did not move.
+    p = draw_params(3, "P05")
+    rng = np.random.default_rng(stable_seed("operator-params", 3, "P05"))
+    reaction = float(np.clip(0.30 * math.exp(0.25 * rng.standard_normal()), 0.15, 0.80))
+    assert p.reaction_time_s == reaction
+    rng.standard_normal()
+    rng.beta(4.0, 2.0)
+    rng.beta(5.0, 3.0)
+    rng.standard_normal()
+    a = LET_GO_MEAN * LET_GO_CONCENTRATION
+    assert p.let_go_propensity == float(rng.beta(a, LET_GO_CONCENTRATION - a))
 
 
 def test_derived_tolerances_shrink_with_skill_and_handover_widens_with_trust() -> None:
@@ -153,7 +175,7 @@ def test_fights_a_robot_pulling_toward_a_wrong_goal(grasp_behind_decoys: Kinemat
 def test_replans_when_the_roommate_moves_its_target() -> None:
     scene = KinematicScene(
         objects={"drink": np.array([0.60, 0.40, 0.06])},
-        plan=[SubGoal("drink", np.array([0.50, 0.05, 0.10]))],
+        plan=[goal("drink", np.array([0.50, 0.05, 0.10]), 0.06)],
         roommate=[(2.0, "drink", np.array([0.66, 0.30, 0.06]))],
     )
     run = run_double(scene, "teleop", code="P03")
@@ -163,7 +185,7 @@ def test_replans_when_the_roommate_moves_its_target() -> None:
 
 
 def test_waits_for_an_object_the_roommate_has_not_brought_yet() -> None:
-    scene = KinematicScene(objects={}, plan=[SubGoal("late")], roommate=[(5.0, "late", np.array([0.5, 0.3, 0.06]))])
+    scene = KinematicScene(objects={}, plan=[goal("late", half_height_m=0.06)], roommate=[(5.0, "late", np.array([0.5, 0.3, 0.06]))])
     run = run_double(scene, "teleop", code="P01")
     assert run.result.success
     assert run.result.completion_time_s > 5.0
