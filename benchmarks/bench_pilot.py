@@ -3,10 +3,16 @@
     .venv/bin/python benchmarks/bench_pilot.py                          # pilot, 18 participants, 2 jobs
     .venv/bin/python benchmarks/bench_pilot.py --participants 2 --jobs 2
     .venv/bin/python benchmarks/bench_pilot.py --matrix --codes P01,P02  # every task x treatment, one attempt
+    .venv/bin/python benchmarks/bench_pilot.py --profile --code P01      # one participant under cProfile
 
-Pilot mode runs ``study.pilot.run_pilot`` on the protocol into a fresh temporary database (the SPEC's target:
-18 participants, the whole protocol, under 15 minutes on 2 cores) and prints the wall time, the attempts'
-outcomes and the mean completion time and input magnitude per task and treatment. Matrix mode runs one attempt
+Pilot mode runs ``study.pilot.run_pilot`` on the protocol into a fresh temporary database (the target: 18
+participants, the whole protocol, under 5 minutes on 2 cores: ``make pilot``) and prints the wall time, the
+CPU time of the workers (user + sys, from the reaped children) per participant and the wall time that
+projects to on 2 idle cores (CPU / 2: on a shared machine the wall time says little), the attempts' outcomes,
+the mean completion time and input magnitude per task and treatment, and the share of Teleop time spent
+switching modes beside Herlant et al.'s 17.4 % (``study.mode_switching``). Profile mode runs one participant's
+whole session in this process under cProfile and prints the functions with the most own time, and the share
+of the CPU time spent in the physics step (``stepSimulation``) and in rendering (``getCameraImage``). Matrix mode runs one attempt
 per (task, treatment, participant) in the PyBullet world with the real policies (no database) and prints, for
 each, the outcome, simulated and wall seconds, input magnitude, fights and hand-overs. Figures only; nothing is
 asserted.
@@ -15,6 +21,10 @@ asserted.
 from __future__ import annotations
 
 import argparse
+import cProfile
+import io
+import pstats
+import resource
 import sqlite3
 import statistics
 import sys
@@ -32,10 +42,20 @@ def bench_pilot(protocol: Path, participants: int, jobs: int, seed: int) -> None
 
     with tempfile.TemporaryDirectory(prefix="bench_pilot_") as tmp:
         db, out = Path(tmp) / "pilot.db", Path(tmp) / "out"
+        from study.mode_switching import HERLANT_2016_SHARE, mode_switch_share
+
+        before_children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        before_self = resource.getrusage(resource.RUSAGE_SELF)
         started = time.perf_counter()
         summary = run_pilot(participants, protocol, db, out, seed=seed, jobs=jobs)
         wall = time.perf_counter() - started
+        after_children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        after_self = resource.getrusage(resource.RUSAGE_SELF)
+        workers_cpu = (after_children.ru_utime - before_children.ru_utime) + (
+            after_children.ru_stime - before_children.ru_stime)
+        main_cpu = (after_self.ru_utime - before_self.ru_utime) + (after_self.ru_stime - before_self.ru_stime)
         problems = check_pilot_database(db)
+        switching = mode_switch_share(db)
         conn = sqlite3.connect(db)
         rows = conn.execute(
             "SELECT block, task, treatment, outcome, completion_time_s, input_magnitude FROM attempts"
@@ -44,6 +64,11 @@ def bench_pilot(protocol: Path, participants: int, jobs: int, seed: int) -> None
     print(f"pilot: {participants} participants, {jobs} jobs, protocol {protocol.name}: {wall:.1f} s wall "
           f"({wall / 60:.2f} min; {wall / participants:.1f} s per participant); "
           f"{len(summary.completed)} completed; integrity problems: {len(problems)}")
+    print(f"cpu: workers {workers_cpu:.1f} s user+sys ({workers_cpu / participants:.1f} s per participant), "
+          f"main process {main_cpu:.1f} s; on 2 idle cores: {(workers_cpu + main_cpu) / 2 / 60:.2f} min projected")
+    print(f"mode switching under Teleop (task attempts): {switching.share:.1%} of {switching.attempt_time_s:.0f} s "
+          f"({switching.switches} switches in {switching.attempts} attempts, {switching.pause_s:.0f} s of pauses); "
+          f"Herlant et al. 2016, able-bodied JACO users: {HERLANT_2016_SHARE:.1%}")
     cells: dict[tuple[str, str, str], list[tuple[str, float, float]]] = defaultdict(list)
     for block, task, treatment, outcome, t, mag in rows:
         cells[(block, task, treatment)].append((outcome, t or 0.0, mag or 0.0))
@@ -94,6 +119,29 @@ def bench_matrix(protocol_path: Path, codes: list[str], seed: int) -> None:
         world.close()
 
 
+def bench_profile(protocol: Path, code: str, seed: int, top: int) -> None:
+    from study.pilot import prepare_pilot, run_participant
+
+    with tempfile.TemporaryDirectory(prefix="bench_pilot_") as tmp:
+        db = Path(tmp) / "pilot.db"
+        prepare_pilot(db, protocol, int(code.lstrip("P") or 1), seed)
+        profiler = cProfile.Profile()
+        started = time.process_time()
+        profiler.enable()
+        result = run_participant(str(db), code, seed)
+        profiler.disable()
+        cpu = time.process_time() - started
+    stats = pstats.Stats(profiler)
+    own = {f"{name[2]}": t for name, (_, _, t, _, _) in stats.stats.items()}  # type: ignore[attr-defined]
+    step = sum(t for n, t in own.items() if "stepSimulation" in n)
+    render = sum(t for n, t in own.items() if "getCameraImage" in n)
+    print(f"participant {code}: {result[1]}, {result[2]}/{result[3]} steps, {cpu:.1f} s CPU in this process; "
+          f"physics step {step:.1f} s ({step / cpu:.0%}), rendering {render:.1f} s ({render / cpu:.0%})")
+    text = io.StringIO()
+    pstats.Stats(profiler, stream=text).sort_stats("tottime").print_stats(top)
+    print(text.getvalue())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--protocol", type=Path, default=REPO / "protocols" / "paper.toml")
@@ -102,8 +150,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--matrix", action="store_true", help="every task x treatment, one attempt each")
     parser.add_argument("--codes", default="P01", help="participants for --matrix, comma-separated")
+    parser.add_argument("--profile", action="store_true", help="one participant's session under cProfile")
+    parser.add_argument("--code", default="P01", help="the participant for --profile")
+    parser.add_argument("--top", type=int, default=25, help="functions --profile lists")
     args = parser.parse_args()
-    if args.matrix:
+    if args.profile:
+        bench_profile(args.protocol, args.code, args.seed, args.top)
+    elif args.matrix:
         bench_matrix(args.protocol, [c.strip() for c in args.codes.split(",") if c.strip()], args.seed)
     else:
         bench_pilot(args.protocol, args.participants, args.jobs, args.seed)

@@ -829,15 +829,17 @@ class SimulatedOperator(InputDevice):
             if float(ee[0]) <= line_x + tol_xy:
                 aim = np.array([line_x, target[1], ee[2]])
                 d = aim - ee
-                return self._move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), aim, snap)
+                return self._move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), target,
+                                  snap)
             if abs(ey) > LANE_SLACK_M and line_x < face_x - STANDOFF_M - self.finger_reach_m - 1e-9:
                 # Far off its lane and level with what stands beside it: back to the line-up point.
                 aim = np.array([line_x, target[1], ee[2]])
                 d = aim - ee
-                return self._move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), aim, snap)
+                return self._move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), target,
+                                  snap)
             # Past the line-up point, fingertips still in front of the face: sideways in place.
             return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
-        return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), np.array([ee[0], ee[1], target[2]]), snap)
+        return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), target, snap)
 
     def _forward(self, ex: float, ey: float, tol_y: float, target: np.ndarray, snap: _Snapshot) -> JoystickState:
         """In the x-y mode, one axis at a time as a person nudges a stick: straight on along x, or, once off to

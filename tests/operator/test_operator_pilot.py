@@ -116,7 +116,6 @@ def _duplicates(db: Path) -> list[tuple]:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="operator re-plan for the level-grasp world: issue 10, operator helper", strict=False)
 def test_pilot_with_two_jobs_gives_a_sound_database_and_a_report(protocol: Path, tmp_path: Path) -> None:
     db, out = tmp_path / "pilot.db", tmp_path / "out"
     seen: list[tuple[int, int]] = []

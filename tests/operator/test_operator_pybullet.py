@@ -1,15 +1,16 @@
 """The operator model in the real PyBulletWorld with the real policies, on the paper protocol's scenes.
 
-Every task (the three study tasks and the four familiarisation tasks) under every treatment of the paper
-protocol, one seeded participant per cell. The participant is named per cell: not every simulated participant
-completes every cell on a first attempt (SAG with stale knowledge in shelving tips the tall drinks for most of
-them; the pilot re-attempts, as the paper's protocol does), so each cell names one who does, and the test fails
-when that participant no longer completes it. ``benchmarks/bench_pilot.py --matrix`` runs the study tasks for
-any set of participants; docs/simulated-participants.md section 7 gives the figures.
+Every study task under every treatment and every familiarisation task under its own treatment, one seeded
+participant per cell (P01 unless named in CODES: not every simulated participant completes every cell on a
+first attempt; the pilot re-attempts, as the paper's protocol does), and the test fails when that participant
+no longer completes it. And a participant who lets go at the start of an attempt under SAG: the robot carries
+on to its target alone and tips nothing. ``benchmarks/bench_pilot.py --matrix`` runs the study tasks for any
+set of participants; docs/simulated-participants.md gives the figures.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -18,40 +19,30 @@ import pytest
 from study.operator import SimulatedOperator, draw_params, plan_from_scene, stable_seed
 from study.protocol import Protocol, load_protocol
 from study.session import build_policy
-from study.trial import run_attempt
+from study.trial import AttemptResult, run_attempt
 
 REPO = Path(__file__).resolve().parents[2]
-TASKS = ("pick_and_place", "deceptive_grasping", "shelving", "teleop_grasp", "sag_grasp", "sag_wrong_oracle",
-         "guide_past_wrong")
-TREATMENTS = ("teleop", "sag", "vosa")
+PROTOCOL = load_protocol(REPO / "protocols" / "paper.toml")
+CELLS = [(t.name, tr) for t in PROTOCOL.tasks for tr in PROTOCOL.treatment_names] + [
+    (p.name, p.treatment) for p in PROTOCOL.practice
+]
 # The participant who completes the cell on a first attempt (P01 unless named here).
-CODES = {
-    ("pick_and_place", "vosa"): "P02",
-    ("shelving", "sag"): "P08",
-}
-CASES = [(task, treatment, CODES.get((task, treatment), "P01")) for task in TASKS for treatment in TREATMENTS]
+CODES: dict[tuple[str, str], str] = {}
+CASES = [(task, treatment, CODES.get((task, treatment), "P01")) for task, treatment in CELLS]
 
 
-@pytest.fixture(scope="module")
-def protocol() -> Protocol:
-    return load_protocol(REPO / "protocols" / "paper.toml")
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(reason="operator re-plan for the level-grasp world: issue 10, operator helper", strict=False)
-@pytest.mark.parametrize(("task", "treatment", "code"), CASES)
-def test_operator_completes_the_task_in_pybullet(protocol: Protocol, task: str, treatment: str, code: str) -> None:
+def _attempt(protocol: Protocol, task: str, treatment: str, operator: SimulatedOperator,
+             rows: list[dict]) -> tuple[AttemptResult, list[str], dict]:
+    """One attempt of ``task`` under ``treatment`` in the PyBullet world: its result, the world's event texts
+    and the objects' final states (name -> GroundTruth entry)."""
     from study.worlds.pybullet_world import PyBulletWorld
 
     practice = {p.name: p for p in protocol.practice}
     source = protocol.task(task) if task in protocol.task_names else practice[task]
     scene = source.load_scene()
-    # The seeds the pilot and the benchmark use for this participant (pilot seed 0).
-    operator = SimulatedOperator(draw_params(0, code), stable_seed("operator", 0, code), speed_m_s=protocol.speed_m_s)
     operator.begin_attempt(plan_from_scene(scene), f"task/{task}/{treatment}/attempt/1",
                            table_height_m=scene.table.height)
     width, height = protocol.camera_resolution
-    rows: list[dict] = []
     with PyBulletWorld(control_rate_hz=protocol.control_rate_hz, speed_limit_m_s=protocol.speed_m_s,
                        camera_width=width, camera_height=height) as world, operator:
         result = run_attempt(world, operator, build_policy(protocol, treatment, scene), scene,
@@ -59,6 +50,24 @@ def test_operator_completes_the_task_in_pybullet(protocol: Protocol, task: str, 
                              time_limit_s=source.time_limit_s, on_sample=rows.append,
                              on_intents=lambda t, s: None, seed=1)
         events = [text for _, text in world.events]
+        objects = dict(world.ground_truth().objects)
+    return result, events, objects
+
+
+@pytest.fixture(scope="module")
+def protocol() -> Protocol:
+    return PROTOCOL
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("task", "treatment", "code"), CASES)
+def test_operator_completes_the_task_in_pybullet(protocol: Protocol, task: str, treatment: str, code: str) -> None:
+    # The seeds the pilot and the benchmark use for this participant (pilot seed 0).
+    operator = SimulatedOperator(draw_params(0, code), stable_seed("operator", 0, code), speed_m_s=protocol.speed_m_s)
+    rows: list[dict] = []
+    result, events, _ = _attempt(protocol, task, treatment, operator, rows)
+    scene = (protocol.task(task) if task in protocol.task_names
+             else {p.name: p for p in protocol.practice}[task]).load_scene()
     assert result.outcome == "success", f"{result.reason}; {events[-4:]}"
     exp = operator.experience()
     assert exp.subgoals_done >= len(scene.targets) - 1  # the world ends the attempt at the last release
@@ -73,3 +82,25 @@ def test_operator_completes_the_task_in_pybullet(protocol: Protocol, task: str, 
         assert exp.assisted_ticks == 0
     else:
         assert exp.assisted_ticks > 0
+
+
+@pytest.mark.slow
+def test_letting_go_at_the_start_under_sag_the_robot_carries_on_and_tips_nothing(protocol: Protocol) -> None:
+    # P01 as a participant who always lets go at the start of an attempt to watch the robot.
+    params = dataclasses.replace(draw_params(0, "P01"), let_go_propensity=1.0)
+    operator = SimulatedOperator(params, stable_seed("operator", 0, "P01"), speed_m_s=protocol.speed_m_s)
+    rows: list[dict] = []
+    result, events, objects = _attempt(protocol, "pick_and_place", "sag", operator, rows)
+    exp = operator.experience()
+    assert exp.watch_starts == 1
+    # Hands off from the start while the robot drove the arm on alone (SAG's idle takeover, toward the goal it
+    # predicts: with no input, the nearer object, the sports drink); it took over once it saw it head elsewhere.
+    first_input = next(i for i, r in enumerate(rows) if np.linalg.norm(r["u_h"]) > 0)
+    start, at_input = np.asarray(rows[0]["ee_position"]), np.asarray(rows[first_input]["ee_position"])
+    assert rows[first_input]["time"] - rows[0]["time"] > 2.0
+    assert np.linalg.norm(at_input - start) > 0.10
+    assert all(np.linalg.norm(r["u"]) > 0 for r in rows[first_input - 10:first_input])
+    assert exp.handover_ticks > 0 and exp.probe_successes > 0
+    assert not any("tipped" in e for e in events), events
+    assert result.outcome == "success", f"{result.reason}; {events[-4:]}"
+    assert max(o.tilt_deg for o in objects.values() if o.present) < 10.0
