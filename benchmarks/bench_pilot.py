@@ -12,9 +12,10 @@ projects to on 2 idle cores (CPU / 2: on a shared machine the wall time says lit
 the mean completion time and input magnitude per task and treatment, and the share of Teleop time spent
 switching modes beside Herlant et al.'s 17.4 % (``study.mode_switching``). Profile mode runs one participant's
 whole session in this process under cProfile and prints the functions with the most own time, and the share
-of the CPU time spent in the physics step (``stepSimulation``) and in rendering (``getCameraImage``). Matrix mode runs one attempt
-per (task, treatment, participant) in the PyBullet world with the real policies (no database) and prints, for
-each, the outcome, simulated and wall seconds, input magnitude, fights and hand-overs. Figures only; nothing is
+of the CPU time spent in the physics step (``stepSimulation``) and in rendering (``getCameraImage``).
+Matrix mode runs one attempt per (task, treatment, participant) in the PyBullet world with the real policies
+(no database) and prints, for each, the outcome, simulated and wall seconds, input magnitude, fights and
+hand-overs. Figures only; nothing is
 asserted.
 """
 

@@ -376,6 +376,7 @@ AVOID_MAX = 0.5  # ... and skill 1
 AHEAD_RADIUS_M = 0.06  # m: an object behind its path (moving away from it) is cleared only when this close
 MIN_ROOM_M = 0.003  # m: the least room beside an object between the pads it judges it can work with
 STANDOFF_M = 0.03  # m its fingertips stay in front of the nearest front face in its lane while it lines up
+LANE_FUNNEL = 0.5  # m of sideways error it lets stand per m its fingertips still are from the object's face
 FINGER_ON_FACE_M = 0.006  # m a pad overlaps an object's face before it sees a finger pushing on it, not past it
 ENTRY_M = 0.003  # m: fingertips this close to (or past) the object's front face are entering it
 GRASP_DEPTH_TOL_M = 0.012  # m: the tool point this close to the object's centre along x is deep enough to close
@@ -383,8 +384,8 @@ LANE_MARGIN_M = 0.02  # m beyond the open gripper's outer faces within which a n
 LANE_SLACK_M = 0.02  # m: this far off its lane beside a neighbour, it goes back to the line-up point to correct
 FINGER_THICKNESS_M = 0.012  # m: each finger's thickness outside the pads (what it sees of the gripper's width)
 FIGHT_HEIGHT_FRACTION = 0.5  # of an object's half height: the height error it accepts for a grasp while fighting
-NEIGHBOUR_HALF_WIDTH_M = 0.04
-KEEP_OFF_M = 0.008  # m: the gripper's outer face this close to something beside it: it moves away from it  # m: the half width it allows for another object (it sees it, not its size)
+NEIGHBOUR_HALF_WIDTH_M = 0.04  # m: the half width it allows for another object (it sees it, not its size)
+KEEP_OFF_M = 0.008  # m: the gripper's outer face this close to something beside it: it moves away from it
 DRAG_S = 0.5  # s a sideways pull must last before it leans against it (shorter: the arm lagging a turn)
 WATCH_START_S = 3.0  # s it waits, hands off from the start of an attempt, for the robot to start moving
 RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return before pressing Y
@@ -791,8 +792,8 @@ class SimulatedOperator(InputDevice):
                 self._take_over()
             self._lined_up = False
             self._evading = True  # away from what it is about to hit, even toward an object the robot pulls to
-            return self._move(np.array([0.0, away, 0.0]), ControlMode.XY, KEEP_OFF_M, ee + [0.0, away * KEEP_OFF_M, 0.0],
-                              snap)
+            aside = np.array([0.0, away, 0.0])
+            return self._move(aside, ControlMode.XY, KEEP_OFF_M, ee + KEEP_OFF_M * aside, snap)
         seen_ey = float(target[1] - snap.ee[1])  # what it sees now, not where it expects the tool to be
         if inside and (self._backing or abs(seen_ey) > room + FINGER_ON_FACE_M):
             # A finger is against the object, not beside it: back out until the fingertips are clear of its face.
@@ -813,13 +814,16 @@ class SimulatedOperator(InputDevice):
             if abs(ez) >= tol_z and (self._mode is ControlMode.Z or abs(ex) < min(tol_xy, GRASP_DEPTH_TOL_M)):
                 return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), target, snap)
             return self._forward(ex, ey, tol_y, target, snap)
-        # In front of it. Lined up (y and height) it goes forward, squaring up sideways as it goes.
-        if self._lined_up and (abs(ey) > max(tol_y, room) or abs(ez) > 2.0 * tol_z):
+        # In front of it. Lined up (y and height) it goes forward, squaring up sideways as it goes; the farther
+        # its fingertips are from the face, the more sideways error it lets stand (a funnel: every sideways push
+        # is one the robot can pull on, and it has the rest of the way to correct it).
+        tol_lane = tol_y + LANE_FUNNEL * max(0.0, face_x - ENTRY_M - tips_x)
+        if self._lined_up and (abs(ey) > max(tol_lane, room) or abs(ez) > 2.0 * tol_z):
             self._lined_up = False
-        if not self._lined_up and abs(ey) < tol_y and abs(ez) < tol_z:
+        if not self._lined_up and abs(ey) < tol_lane and abs(ez) < tol_z:
             self._lined_up = True
         if self._lined_up:
-            return self._forward(ex, ey, tol_y, target, snap)
+            return self._forward(ex, ey, tol_lane, target, snap)
         line_x = self._line_up_x(snap, goal, pos)
         # A correction it starts beyond its tolerance it carries on to half of it (it aims at the middle); both
         # off, it finishes what the current mode does (a switch costs), unless the other drifted far.
@@ -860,7 +864,8 @@ class SimulatedOperator(InputDevice):
         for name, other in snap.objects.items():
             if name == exclude or not np.all(np.isfinite(other)):
                 continue
-            beside = tips_x > float(other[0]) - NEIGHBOUR_HALF_WIDTH_M and float(ee[0]) < float(other[0]) + NEIGHBOUR_HALF_WIDTH_M
+            ox = float(other[0])
+            beside = tips_x > ox - NEIGHBOUR_HALF_WIDTH_M and float(ee[0]) < ox + NEIGHBOUR_HALF_WIDTH_M
             below_top = float(ee[2]) < 2.0 * float(other[2]) - self._table_h
             dy = float(ee[1] - other[1])
             gap = abs(dy) - outer - NEIGHBOUR_HALF_WIDTH_M

@@ -163,8 +163,8 @@ class KinematicWorld(World):
                 continue
             along = tips > pos[0] - HALF_WIDTH_M and tips - PAD_LENGTH_M < pos[0] + HALF_WIDTH_M
             dy = abs(pos[1] - self.ee[1])
-            finger = PAD_GAP_M / 2.0 + GRASP_TOLERANCE_M < dy + HALF_WIDTH_M and dy - HALF_WIDTH_M < (
-                PAD_GAP_M / 2.0 + FINGER_THICKNESS_M)
+            pad, outer = PAD_GAP_M / 2.0 + GRASP_TOLERANCE_M, PAD_GAP_M / 2.0 + FINGER_THICKNESS_M
+            finger = dy + HALF_WIDTH_M > pad and dy - HALF_WIDTH_M < outer
             if along and finger:
                 self.knocked.add(name)
 

@@ -185,7 +185,8 @@ def test_replans_when_the_roommate_moves_its_target() -> None:
 
 
 def test_waits_for_an_object_the_roommate_has_not_brought_yet() -> None:
-    scene = KinematicScene(objects={}, plan=[goal("late", half_height_m=0.06)], roommate=[(5.0, "late", np.array([0.5, 0.3, 0.06]))])
+    scene = KinematicScene(objects={}, plan=[goal("late", half_height_m=0.06)],
+                           roommate=[(5.0, "late", np.array([0.5, 0.3, 0.06]))])
     run = run_double(scene, "teleop", code="P01")
     assert run.result.success
     assert run.result.completion_time_s > 5.0
