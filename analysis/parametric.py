@@ -113,7 +113,9 @@ def _rm_anova_without_mauchly(wide: pd.DataFrame) -> dict[str, float]:
     ss_error = float(((y - grand) ** 2).sum()) - ss_effect - ss_subjects
     df1, df2 = k - 1, (k - 1) * (n - 1)
     with np.errstate(all="ignore"):
-        f_value = (ss_effect / df1) / (ss_error / df2)
+        # numpy floats: an error sum of squares of 0 (every subject answered alike) gives inf or nan, not a
+        # ZeroDivisionError.
+        f_value = np.float64(ss_effect / df1) / np.float64(ss_error / df2)
         eps = float(pg.epsilon(wide, correction="gg"))
     return {
         "n": int(n), "F": float(f_value), "df1": float(df1), "df2": float(df2),
