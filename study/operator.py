@@ -1,4 +1,4 @@
-"""The simulated participant's hands: an operator model that drives the joystick like a person (SPEC 3.7).
+"""The simulated participant's hands: an operator model that drives the joystick like a person.
 
 ``SimulatedOperator`` is an ``InputDevice``: it produces the Xbox 360 controller's raw ``JoystickState``
 (left stick axes, LT / RT triggers, B and Y buttons), so the real ``vosa.joystick`` mapping, its modes, dead
@@ -12,35 +12,49 @@ ground truth stands for the person's eyes), the end effector and the gripper, an
 steer; ``diagnostics`` are only recorded for the questionnaire model (``study.responses``), as the stand-in
 for "the robot went where I wanted", which a person judges from the motion.
 
-Behaviour, per sub-goal of the task's plan (which object, then which placement):
+Behaviour, per sub-goal of the task's plan (which object, then which placement), with the gripper held level and
+pointing forward along base +x (the authors' orientation; its fingers close along y, the fingertips 2 cm beyond
+the tool point):
 
-* reach: in the x-y mode, stick toward the horizontal error (in the stick frame of the layout); then B to the
-  z mode (switching cost: a pause of ``switch_pause_s``), descend; close (LT) when the fingers are around the
-  object (within the skill-dependent tolerances in x-y and z); lift in the z mode and check that the object
-  came along (else open and try again);
-* carry: lift to a carry height, B to the x-y mode, move above the placement, B to the z mode, lower until the
-  object rests at the placement (or stops going down: contact), open (RT);
-* return: wait for the robot's own return to the sensing pose; if it does not start within a moment, press Y
-  (what a participant learns to do under Teleop; it is blind to the treatment, so it only reacts).
+* reach: in the x-y mode (stick up/down -> x, left/right -> y) to a line-up point in front of the object, its
+  fingertips ``STANDOFF_M`` short of the nearest front face in its lane (its own, or a neighbour's standing
+  beside the lane: the two decoys in deceptive grasping), level with the object in y; B to the z mode (stick
+  up/down -> z; switching cost: a pause of ``switch_pause_s``) to the object's grasp height; B back to the x-y
+  mode and forward along x, one axis at a time (straight on, or a sideways nudge once off its lane by its
+  tolerance, a tolerance that narrows as the fingertips near the face), until the object stands between the
+  pads; close (LT); a finger against the object's side instead (it sees it pushing the object): back out along
+  -x and line up again. It keeps the open gripper's outer faces off anything standing beside it (a sideways
+  move away, before anything else);
+* carry: lift in the z mode to a carry height (the held object's bottom clear of the placement and of
+  anything on the way), B to the x-y mode, move over the placement (a pedestal, or a shelf slot entered from
+  the front), B to the z mode, lower until the object rests (or stops going down: contact), open (RT);
+* return: wait for the robot's own return to the sensing pose (the authors' back-off, then the joint move); if
+  it does not start within a moment, press Y (what a participant learns to do under Teleop; it is blind to the
+  treatment, so it only reacts).
 
-A person's limits: it acts on observations ``reaction_time_s`` old and anticipates the arm's motion in
-proportion to ``skill``; its stick direction carries an autocorrelated angular error (``direction_noise_rad``);
-near the target it taps the stick and waits a reaction time to look; it sometimes overshoots; its judgement of
-"around the object" has a per-approach error shrinking with skill.
+A person's limits: it acts on observations ``reaction_time_s`` old (and does nothing in the first reaction time of
+an attempt) and anticipates the arm's motion in proportion to ``skill``; its stick direction carries an
+autocorrelated angular error (``direction_noise_rad``); near the target it taps the stick and waits a reaction
+time to look; it sometimes overshoots; its judgement of where the object is has a per-approach error shrinking
+with skill. A correction it starts in one mode it finishes (to half its tolerance) before switching: a switch
+costs.
 
-Trust: while pushing, it now and then lets go to see what the robot does (a probe, at a rate that grows with
-its current belief in the robot). While it has let go and the arm keeps moving toward its target (cosine of
+Trust: with probability ``let_go_propensity`` it starts an attempt with its hands off to watch what the robot
+does (the familiarisation task "let go when it is on its way" teaches it); it gives the robot ``WATCH_START_S``
+to get going. While pushing, it now and then lets go to see what the robot does (a probe, at a rate that grows
+with its current belief in the robot). While it has let go and the arm keeps moving toward its target (cosine of
 the arm's velocity with the target direction above ``handover_cos``, lower for more trusting people), it keeps
-its hands off: the robot drives alone (idle takeover under SAG / VOSA). When the arm stops or heads elsewhere,
-it takes over again. Probes that worked raise its belief, failed ones lower it. When the arm moves away from
-where it is pushing and away from its target (the robot pulling toward a wrong goal), it fights, with what a
-person learns within seconds against such a robot (docs/simulated-participants.md section 3.1): it feels the
-pull (the arm's motion minus its own push), its trust drops, it keeps the stick deflected (no zero-input tick
-that idle takeover would hand to the robot), it counter-steers within the current mode's axes and pushes away
-harder the longer it is dragged (which lowers the robot's confidence), it keeps its stick from pointing at the
-objects it saw the robot drawn to, it descends in short bursts and corrects the drift in the x-y mode, it lines
-up where the drift of the descent will carry it onto the target, and it settles for a shallower grasp. It
-counts the ticks and episodes of fighting. When the roommate moves its target object, it re-plans the approach.
+its hands off: the robot drives alone (idle takeover under SAG / VOSA). When the arm stops, heads elsewhere or is
+about to push a finger into something, it takes over again. Probes that worked raise its belief, failed ones
+lower it. When the arm moves away from where it is pushing and away from its target (the robot pulling toward a
+wrong goal), it fights, with what a person learns within seconds against such a robot (docs/simulated-
+participants.md section 3.1): it feels the pull (the arm's motion minus its own push), its trust drops, it keeps
+the stick deflected (no zero-input tick that idle takeover would hand to the robot), it counter-steers within the
+current mode's axes and pushes away harder the longer it is dragged (which lowers the robot's confidence), it
+leans against a lasting sideways drag, it keeps its stick from pointing at the objects it saw the robot drawn to
+(unless that is the way away from something it is about to hit), and it settles for the pads anywhere across the
+middle of the object's height. It counts the ticks and episodes of fighting. When the roommate moves its target
+object, it re-plans the approach.
 
 Parameters are drawn per participant (``draw_params``) from documented distributions with
 ``numpy.random.default_rng`` seeded by a stable hash of (pilot seed, participant code): the same code and seed
