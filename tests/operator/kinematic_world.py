@@ -5,12 +5,13 @@ rate; the gripper is held level, pointing along +x, its fingers closing along y,
 Closing holds the object standing between the open pads (0.085 m apart; every object is HALF_WIDTH_M wide
 either side of its centre, its height twice its centre's: objects stand on the table at z = 0): its whole
 width inside the pads (within 2 mm), the tool's height within its height, and the pads (from the fingertips,
-2 cm beyond the tool point, 7.5 cm back) reaching at least 5 mm into it. A finger that comes into an object
-from the front without it being between the pads knocks it (``knocked``, as the PyBullet world would push or
-tip it). A held object keeps its offset to the tool; released over a placement it rests there, elsewhere it
-drops to the table. A held object cannot be
-pushed below a placement surface it is over (contact), and the tool cannot go below the table. Go-home moves
-the tool back to the sensing pose at 10 cm/s (``homing`` while it does). A roommate schedule makes objects
+2 cm beyond the tool point, 7.5 cm back) reaching at least 5 mm into it. A finger that comes more than
+``KNOCK_OVERLAP_M`` into an object's width without it being between the pads knocks it (``knocked``: the PyBullet
+world would push it over or away; a finger brushing its side only slides it, there as here). A held object
+keeps its offset to the tool; released over a placement it rests there, elsewhere it drops to the table. A
+held object cannot be pushed below a placement surface it is over (contact), and the tool cannot go below the
+table. Go-home moves the tool back to the sensing pose at 10 cm/s (``homing`` while it does; the fingers are
+not checked then: the double's return is a straight line, the world's backs off first). A roommate schedule makes objects
 appear or move at given times. Success: every object of the plan on its placement (within 2 cm horizontally),
 or, for a grasp-and-lift plan, the object held 5 cm above where it started.
 
@@ -33,6 +34,7 @@ FINGER_REACH_M = 0.02
 PAD_LENGTH_M = 0.075
 GRASP_TOLERANCE_M = 0.002
 MIN_OVERLAP_M = 0.005
+KNOCK_OVERLAP_M = 0.006
 PLACE_RADIUS_M = 0.03
 HOME_SPEED_M_S = 0.10
 
@@ -144,8 +146,8 @@ class KinematicWorld(World):
             self.ee = new
         if self.held is not None:
             self.objects[self.held] = self.ee - self.offset
-        elif not self.closed:
-            self._knock()
+        elif not self.closed and not self.homing:
+            self._knock()  # the operator's own motion (the double's return is a straight line, not the world's)
         self.time += dt
         return self._observe()
 
@@ -164,7 +166,7 @@ class KinematicWorld(World):
             along = tips > pos[0] - HALF_WIDTH_M and tips - PAD_LENGTH_M < pos[0] + HALF_WIDTH_M
             dy = abs(pos[1] - self.ee[1])
             pad, outer = PAD_GAP_M / 2.0 + GRASP_TOLERANCE_M, PAD_GAP_M / 2.0 + FINGER_THICKNESS_M
-            finger = dy + HALF_WIDTH_M > pad and dy - HALF_WIDTH_M < outer
+            finger = dy + HALF_WIDTH_M > pad + KNOCK_OVERLAP_M and dy - HALF_WIDTH_M < outer - KNOCK_OVERLAP_M
             if along and finger:
                 self.knocked.add(name)
 

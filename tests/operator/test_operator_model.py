@@ -129,6 +129,10 @@ def test_it_acts_on_observations_a_reaction_time_old() -> None:
 def test_completes_pick_and_place_in_the_double(pick_and_place: KinematicScene, treatment: str, code: str) -> None:
     run = run_double(pick_and_place, treatment, code=code)
     assert run.result.outcome == "success", run.result.reason
+    if treatment == "teleop":
+        # Driving alone it entered every object between the pads (under SAG the robot's own diagonal approach
+        # may bring a finger against the can before the operator takes over; the PyBullet tests judge tipping).
+        assert run.world is not None and run.world.knocked == set()
     e = run.experience
     assert e.subgoals_done >= 1 and e.subgoals_total == 2
     # Each sub-goal: x-y then z mode (and back), a close and an open through the real trigger mapping.
@@ -168,6 +172,8 @@ def test_fights_a_robot_pulling_toward_a_wrong_goal(grasp_behind_decoys: Kinemat
     teleop = run_double(grasp_behind_decoys, "teleop", code="P02")
     assert teleop.result.success
     assert teleop.experience.fight_ticks == 0
+    # Lined up in front of the decoys, it passed between them without a finger touching either.
+    assert teleop.world is not None and teleop.world.knocked == set()
     assert sag.experience.fight_episodes > 0 and sag.experience.fight_ticks > 0
     assert sag.experience.goal_match_ticks == 0  # SAG never aimed at the target it was not told about
 
