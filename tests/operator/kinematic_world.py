@@ -11,9 +11,9 @@ world would push it over or away; a finger brushing its side only slides it, the
 keeps its offset to the tool; released over a placement it rests there, elsewhere it drops to the table. A
 held object cannot be pushed below a placement surface it is over (contact), and the tool cannot go below the
 table. Go-home moves the tool back to the sensing pose at 10 cm/s (``homing`` while it does; the fingers are
-not checked then: the double's return is a straight line, the world's backs off first). A roommate schedule makes objects
-appear or move at given times. Success: every object of the plan on its placement (within 2 cm horizontally),
-or, for a grasp-and-lift plan, the object held 5 cm above where it started.
+not checked then: the double's return is a straight line, the world's backs off first). A roommate schedule
+makes objects appear or move at given times. Success: every object of the plan on its placement (within 2 cm
+horizontally), or, for a grasp-and-lift plan, the object held 5 cm above where it started.
 
 Units: metres, seconds; base frame.
 """
