@@ -1,4 +1,4 @@
-"""The simulated participant's hands: an operator model that drives the joystick like a person (SPEC 3.7).
+"""The simulated participant's hands: an operator model that drives the joystick like a person.
 
 ``SimulatedOperator`` is an ``InputDevice``: it produces the Xbox 360 controller's raw ``JoystickState``
 (left stick axes, LT / RT triggers, B and Y buttons), so the real ``vosa.joystick`` mapping, its modes, dead
@@ -12,35 +12,49 @@ ground truth stands for the person's eyes), the end effector and the gripper, an
 steer; ``diagnostics`` are only recorded for the questionnaire model (``study.responses``), as the stand-in
 for "the robot went where I wanted", which a person judges from the motion.
 
-Behaviour, per sub-goal of the task's plan (which object, then which placement):
+Behaviour, per sub-goal of the task's plan (which object, then which placement), with the gripper held level and
+pointing forward along base +x (the authors' orientation; its fingers close along y, the fingertips 2 cm beyond
+the tool point):
 
-* reach: in the x-y mode, stick toward the horizontal error (in the stick frame of the layout); then B to the
-  z mode (switching cost: a pause of ``switch_pause_s``), descend; close (LT) when the fingers are around the
-  object (within the skill-dependent tolerances in x-y and z); lift in the z mode and check that the object
-  came along (else open and try again);
-* carry: lift to a carry height, B to the x-y mode, move above the placement, B to the z mode, lower until the
-  object rests at the placement (or stops going down: contact), open (RT);
-* return: wait for the robot's own return to the sensing pose; if it does not start within a moment, press Y
-  (what a participant learns to do under Teleop; it is blind to the treatment, so it only reacts).
+* reach: in the x-y mode (stick up/down -> x, left/right -> y) to a line-up point in front of the object, its
+  fingertips ``STANDOFF_M`` short of the nearest front face in its lane (its own, or a neighbour's standing
+  beside the lane: the two decoys in deceptive grasping), level with the object in y; B to the z mode (stick
+  up/down -> z; switching cost: a pause of ``switch_pause_s``) to the object's grasp height; B back to the x-y
+  mode and forward along x, one axis at a time (straight on, or a sideways nudge once off its lane by its
+  tolerance, a tolerance that narrows as the fingertips near the face), until the object stands between the
+  pads; close (LT); a finger against the object's side instead (it sees it pushing the object): back out along
+  -x and line up again. It keeps the open gripper's outer faces off anything standing beside it (a sideways
+  move away, before anything else);
+* carry: lift in the z mode to a carry height (the held object's bottom clear of the placement and of
+  anything on the way), B to the x-y mode, move over the placement (a pedestal, or a shelf slot entered from
+  the front), B to the z mode, lower until the object rests (or stops going down: contact), open (RT);
+* return: wait for the robot's own return to the sensing pose (the authors' back-off, then the joint move); if
+  it does not start within a moment, press Y (what a participant learns to do under Teleop; it is blind to the
+  treatment, so it only reacts).
 
-A person's limits: it acts on observations ``reaction_time_s`` old and anticipates the arm's motion in
-proportion to ``skill``; its stick direction carries an autocorrelated angular error (``direction_noise_rad``);
-near the target it taps the stick and waits a reaction time to look; it sometimes overshoots; its judgement of
-"around the object" has a per-approach error shrinking with skill.
+A person's limits: it acts on observations ``reaction_time_s`` old (and does nothing in the first reaction time of
+an attempt) and anticipates the arm's motion in proportion to ``skill``; its stick direction carries an
+autocorrelated angular error (``direction_noise_rad``); near the target it taps the stick and waits a reaction
+time to look; it sometimes overshoots; its judgement of where the object is has a per-approach error shrinking
+with skill. A correction it starts in one mode it finishes (to half its tolerance) before switching: a switch
+costs.
 
-Trust: while pushing, it now and then lets go to see what the robot does (a probe, at a rate that grows with
-its current belief in the robot). While it has let go and the arm keeps moving toward its target (cosine of
+Trust: with probability ``let_go_propensity`` it starts an attempt with its hands off to watch what the robot
+does (the familiarisation task "let go when it is on its way" teaches it); it gives the robot ``WATCH_START_S``
+to get going. While pushing, it now and then lets go to see what the robot does (a probe, at a rate that grows
+with its current belief in the robot). While it has let go and the arm keeps moving toward its target (cosine of
 the arm's velocity with the target direction above ``handover_cos``, lower for more trusting people), it keeps
-its hands off: the robot drives alone (idle takeover under SAG / VOSA). When the arm stops or heads elsewhere,
-it takes over again. Probes that worked raise its belief, failed ones lower it. When the arm moves away from
-where it is pushing and away from its target (the robot pulling toward a wrong goal), it fights, with what a
-person learns within seconds against such a robot (docs/simulated-participants.md section 3.1): it feels the
-pull (the arm's motion minus its own push), its trust drops, it keeps the stick deflected (no zero-input tick
-that idle takeover would hand to the robot), it counter-steers within the current mode's axes and pushes away
-harder the longer it is dragged (which lowers the robot's confidence), it keeps its stick from pointing at the
-objects it saw the robot drawn to, it descends in short bursts and corrects the drift in the x-y mode, it lines
-up where the drift of the descent will carry it onto the target, and it settles for a shallower grasp. It
-counts the ticks and episodes of fighting. When the roommate moves its target object, it re-plans the approach.
+its hands off: the robot drives alone (idle takeover under SAG / VOSA). When the arm stops, heads elsewhere or is
+about to push a finger into something, it takes over again. Probes that worked raise its belief, failed ones
+lower it. When the arm moves away from where it is pushing and away from its target (the robot pulling toward a
+wrong goal), it fights, with what a person learns within seconds against such a robot (docs/simulated-
+participants.md section 3.1): it feels the pull (the arm's motion minus its own push), its trust drops, it keeps
+the stick deflected (no zero-input tick that idle takeover would hand to the robot), it counter-steers within the
+current mode's axes and pushes away harder the longer it is dragged (which lowers the robot's confidence), it
+leans against a lasting sideways drag, it keeps its stick from pointing at the objects it saw the robot drawn to
+(unless that is the way away from something it is about to hit), and it settles for the pads anywhere across the
+middle of the object's height. It counts the ticks and episodes of fighting. When the roommate moves its target
+object, it re-plans the approach.
 
 Parameters are drawn per participant (``draw_params``) from documented distributions with
 ``numpy.random.default_rng`` seeded by a stable hash of (pilot seed, participant code): the same code and seed
@@ -89,6 +103,8 @@ class OperatorParams:
     robot: the starting belief and how tolerant it is of the arm's heading. skill: [0, 1], precision: grasp /
     placement tolerances, judgement error, anticipation of the arm's motion, overshoot rate.
     switch_pause_s: s, the pause after pressing B before it moves in the new mode (at least its reaction time).
+    let_go_propensity: [0, 1], the chance that it starts an attempt with its hands off the stick to watch what
+    the robot does (what the familiarisation task "let go when it is on its way" teaches); drawn last.
     """
 
     reaction_time_s: float
@@ -96,6 +112,7 @@ class OperatorParams:
     trust: float
     skill: float
     switch_pause_s: float
+    let_go_propensity: float = 0.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -130,6 +147,11 @@ class OperatorParams:
         return math.cos(math.radians(20.0 + 50.0 * self.trust))
 
 
+# The let-go propensity's beta (mean, concentration = a + b); docs/simulated-participants.md says why these.
+LET_GO_MEAN = 0.3
+LET_GO_CONCENTRATION = 4.0
+
+
 @dataclass(frozen=True)
 class Population:
     """The distributions ``draw_params`` draws each participant's ``OperatorParams`` from.
@@ -137,7 +159,8 @@ class Population:
     Lognormals are given by their median and the standard deviation of the log (reaction_*: s; noise_*: deg;
     switch_extra_*: s, the pause after B beyond the reaction time); the betas by their mean in (0, 1) and
     concentration a + b > 0 (a = mean x concentration, b = (1 - mean) x concentration). The defaults are the
-    population of docs/simulated-participants.md. A field's name is the factor name a sweep file varies
+    population of docs/simulated-participants.md; ``let_go_*`` is the beta of the let-go propensity (the chance
+    of starting an attempt hands off, to watch the robot). A field's name is the factor name a sweep file varies
     (``population.<field>``), so a new field is a new factor.
     """
 
@@ -151,6 +174,8 @@ class Population:
     skill_concentration: float = 8.0
     switch_extra_median_s: float = 0.25
     switch_extra_log_sd: float = 0.40
+    let_go_mean: float = LET_GO_MEAN
+    let_go_concentration: float = LET_GO_CONCENTRATION
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
@@ -191,6 +216,7 @@ PARAMETER_DISTRIBUTIONS: dict[str, str] = {
     "trust": "beta(4, 2) (mean 0.67)",
     "skill": "beta(5, 3) (mean 0.63)",
     "switch_pause_s": "reaction_time_s + lognormal extra, median 0.25 s, log-sd 0.40, clipped to [0.05, 1.5] s",
+    "let_go_propensity": "beta with mean LET_GO_MEAN (0.3) and concentration LET_GO_CONCENTRATION (4): beta(1.2, 2.8)",
 }
 
 
@@ -210,12 +236,15 @@ def draw_params(
     skill = _beta(rng, pop.skill_mean, pop.skill_concentration)
     extra = float(np.clip(pop.switch_extra_median_s * math.exp(pop.switch_extra_log_sd * rng.standard_normal()),
                           0.05, 1.5))
+    # Drawn after every other parameter, so adding it left everyone's other parameters as they were.
+    let_go = _beta(rng, pop.let_go_mean, pop.let_go_concentration)
     return OperatorParams(
         reaction_time_s=reaction,
         direction_noise_rad=math.radians(noise_deg),
         trust=trust,
         skill=skill,
         switch_pause_s=reaction + extra,
+        let_go_propensity=let_go,
     )
 
 
@@ -237,8 +266,10 @@ class SubGoal:
     grasp-and-lift step: the task's own lift criterion plus a margin).
     place_radius_m: m, how far from ``place_at`` (horizontally) the object may stand and still be on its
     placement (what a person sees of the pedestal or slot).
-    half_width_m: m, half the object's narrower horizontal extent (what a person sees of its size): across
-    the fingers' closing axis the pads only have to cross it; 0 when unknown (one tolerance for both axes).
+    half_width_m: m, half the object's narrower horizontal extent (what a person sees of its size): with the
+    open gripper's pad gap, the room either side of it between the pads; 0 when unknown.
+    half_height_m: m, half the object's height: how far the pads' centre line may be from its middle and still
+    cross it (it settles for part of that while fighting the robot); 0 when unknown (its own tolerance only).
     """
 
     object_name: str
@@ -247,6 +278,7 @@ class SubGoal:
     lift_m: float = 0.08
     place_radius_m: float = 0.03
     half_width_m: float = 0.0
+    half_height_m: float = 0.0
 
 
 def object_positions(ground_truth: object) -> dict[str, np.ndarray]:
@@ -298,7 +330,7 @@ def plan_from_scene(scene: Any, lift_margin_m: float = 0.03) -> list[SubGoal]:
         else:
             lift = rule_lift + lift_margin_m
         half_width = float(min(obj.size[0], obj.size[1])) / 2.0
-        plan.append(SubGoal(obj.name, place_at, offset, lift, radius, half_width))
+        plan.append(SubGoal(obj.name, place_at, offset, lift, radius, half_width, obj.height / 2.0))
     return plan
 
 
@@ -312,7 +344,6 @@ class _Snapshot:
     homing: bool
     objects: dict[str, np.ndarray]
     command: np.ndarray  # (3,) base-frame direction it was pushing at that tick (zero: hands off)
-    closing_axis: np.ndarray = field(default_factory=lambda: np.zeros(2))  # (2,) x-y unit; zero: unseen
 
 
 @dataclass(frozen=True)
@@ -327,6 +358,7 @@ class AttemptExperience:
     took part (alpha > 0.05 in the diagnostics). goal_match_ticks: of those, ticks the robot's predicted goal
     lay within GOAL_MATCH_M (6 cm; horizontally for placements) of its true current target. regrasps: grasps
     that failed and were retried. replans: approaches re-planned because the target object moved.
+    watch_starts: 1 when it started the attempt with its hands off to watch the robot (let-go propensity).
     mode_switches / gripper_presses / home_presses:
     B, trigger and Y presses. subgoals_done / subgoals_total: sub-goals completed of the plan.
     belief_end: [0, 1], its belief that the robot helps at the end of the attempt (it starts at its trust).
@@ -346,6 +378,7 @@ class AttemptExperience:
     goal_match_ticks: int = 0
     regrasps: int = 0
     replans: int = 0
+    watch_starts: int = 0
     mode_switches: int = 0
     gripper_presses: int = 0
     home_presses: int = 0
@@ -409,7 +442,6 @@ PLACED_FRACTION = 0.8  # of a placement's radius: a released object this close i
 PLACED_Z_M = 0.025  # m: and at the placement's height within this (lower: it fell off)
 SATISFICE_S = 30.0  # s into a sub-goal at which its tolerances have doubled
 SATISFICE_MAX = 2.5  # the loosest it gets, times its own tolerances
-HOVER_M = 0.015  # m above an object's top where it re-aligns when the fingers came down beside it
 ALIGN_M = 0.015  # m: lined up closer than this, its fingers (or the held object) may go below the target's top
 RISE_DISTANCE_M = 0.04  # this far (horizontally) from the target and not above it: go up before moving over
 FIGHT_MEMORY_S = 3.0  # s after a fight it keeps its hands on the stick (no let-go trials, no pause on B), at belief 1
@@ -418,35 +450,29 @@ PULL_BELIEF_DROP = 0.15  # fraction of its belief lost at the onset of each pull
 COUNTER_GAIN_MIN = 0.5  # counter-steer gain against the felt pull at skill 0 ...
 COUNTER_GAIN_MAX = 1.5  # ... and at skill 1
 BACKOFF_S = 2.0  # s of being dragged after which it pushes away twice as hard (backing off to regain control)
-BURST_MIN = 1.5  # while fighting, horizontal drift (times its x-y tolerance) that ends a z burst, at skill 1 ...
-BURST_MAX = 2.5  # ... and at skill 0 (the x-y stage is entered again to correct it)
+DRIFT_LIMIT = 2.5  # horizontal drift (times its x-y tolerance) in the z mode that sends it back to the x-y mode
 ATTRACTOR_COS = math.cos(math.radians(30.0))  # a pull this close to an object's direction: it pulls to that object
 AVOID_MIN = 0.1  # how far (cosine) its stick keeps from pointing at an object the robot was drawn to, skill 0 ...
 AVOID_MAX = 0.5  # ... and skill 1
 AHEAD_RADIUS_M = 0.06  # m: an object behind its path (moving away from it) is cleared only when this close
-ACROSS_FRACTION = 0.75  # of an object's half width: the offset across the closing axis it accepts for a grasp
-MIN_ROOM_M = 0.003  # m: the least room beside an object it judges it can bring its fingers down in
-FIGHT_GRIP_DEPTH_M = 0.015  # m its fingertips must be below an object's top for it to close while fighting
-DRIFT_MEMORY_S = 1.0  # s: time constant of its running estimate of the sideways drift per metre of descent
-LEAD_MAX_M = 0.05  # m: the most it offsets its x-y aim to let the drift of the descent carry it onto the target
+MIN_ROOM_M = 0.003  # m: the least room beside an object between the pads it judges it can work with
+STANDOFF_M = 0.03  # m its fingertips stay in front of the nearest front face in its lane while it lines up
+LANE_FUNNEL = 0.5  # m of sideways error it lets stand per m its fingertips still are from the object's face
+FINGER_ON_FACE_M = 0.006  # m a pad overlaps an object's face before it sees a finger pushing on it, not past it
+ENTRY_M = 0.003  # m: fingertips this close to (or past) the object's front face are entering it
+GRASP_DEPTH_TOL_M = 0.012  # m: the tool point this close to the object's centre along x is deep enough to close
+LANE_MARGIN_M = 0.02  # m beyond the open gripper's outer faces within which a neighbour stands beside its lane
+LANE_SLACK_M = 0.02  # m: this far off its lane beside a neighbour, it goes back to the line-up point to correct
+FINGER_THICKNESS_M = 0.012  # m: each finger's thickness outside the pads (what it sees of the gripper's width)
+FIGHT_HEIGHT_FRACTION = 0.5  # of an object's half height: the height error it accepts for a grasp while fighting
+NEIGHBOUR_HALF_WIDTH_M = 0.04  # m: the half width it allows for another object (it sees it, not its size)
+KEEP_OFF_M = 0.008  # m: the gripper's outer face this close to something beside it: it moves away from it
+DRAG_S = 0.5  # s a sideways pull must last before it leans against it (shorter: the arm lagging a turn)
+WATCH_START_S = 3.0  # s it waits, hands off from the start of an attempt, for the robot to start moving
 RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return before pressing Y
 STALL_S = 0.5  # s pushing down with the object not going lower: it rests on something
 VELOCITY_WINDOW_S = 0.2  # s over which it judges the arm's velocity
 GOAL_MATCH_M = 0.06  # the robot's predicted goal this close to its true target counts as "the right one"
-
-
-def _closing_axis(quaternion: object) -> np.ndarray:
-    """(2,) the horizontal unit direction the fingers close along (the tool's x axis, which the person sees),
-    from the tool orientation quaternion (x, y, z, w); zeros when unknown or pointing steeply."""
-    if quaternion is None:
-        return np.zeros(2)
-    q = np.asarray(quaternion, dtype=float).reshape(-1)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        return np.zeros(2)
-    x, y, z, w = q.tolist()
-    axis = np.array([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w)])
-    n = float(np.linalg.norm(axis))
-    return axis / n if n > 0.5 else np.zeros(2)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -460,8 +486,9 @@ class SimulatedOperator(InputDevice):
     params: the participant (``draw_params``). seed: the participant's noise stream base (any int; combine
     it with the attempt's key in ``begin_attempt``). layout: the controller layout whose stick frame it
     inverts (SDL axes, signs). speed_m_s: the arm's nominal end-effector speed it has learned to expect (the
-    protocol's, 5 cm/s by default). finger_depth_m: how far the gripper's finger tips reach below the tool
-    point (m): what it keeps clear of the objects' tops. finger_gap_m: the open gripper's gap between the
+    protocol's, 5 cm/s by default). finger_reach_m: how far the fingertips reach beyond the tool point along the
+    tool axis (base +x, the held orientation; m): what it keeps in front of an object's face while it lines up.
+    finger_gap_m: the open gripper's gap between the
     pads (m; 0.085 for the 2F-85-like gripper): with an object's half width, the room either side of it.
 
     Per attempt: ``begin_attempt(plan, key)``, then each tick ``observe(...)`` and ``read(now)``; at the end
@@ -476,11 +503,11 @@ class SimulatedOperator(InputDevice):
         seed: int,
         layout: JoystickLayout = XBOX360_LAYOUT,
         speed_m_s: float = 0.05,
-        finger_depth_m: float = 0.02,
+        finger_reach_m: float = 0.02,
         finger_gap_m: float = 0.085,
     ) -> None:
         self.params = params
-        self.finger_depth_m = float(finger_depth_m)
+        self.finger_reach_m = float(finger_reach_m)
         self.finger_gap_m = float(finger_gap_m)
         self.seed = int(seed)
         self.layout = layout
@@ -514,7 +541,10 @@ class SimulatedOperator(InputDevice):
         self._noise_angle = 0.0
         self._belief = self.params.trust
         self._released = False  # hands off the stick by choice (handing over / probing)
-        self._release_time = 0.0
+        self._release_time = -math.inf  # set at the first observation when it starts hands off
+        # Whether it starts this attempt hands off to watch (its own stream: the noise stays as it was).
+        watch = np.random.default_rng(stable_seed("operator-let-go", self.seed, key)).random()
+        self._watching = bool(self._plan) and watch < self.params.let_go_propensity
         self._probe_open = False
         self._probe_good_since: float | None = None
         self._fighting = False
@@ -525,8 +555,6 @@ class SimulatedOperator(InputDevice):
         # Objects it has seen the robot pull toward (this attempt), in the order it noticed them (a set would
         # iterate in a per-process hash order, and the turning below depends on the order).
         self._attractors: dict[str, None] = {}
-        self._drift_per_m = np.zeros(2)  # m of sideways (x, y) motion per m of descent it has felt in z bursts
-        self._drift_time = -math.inf
         self._rising = False
         self._last_command = np.zeros(3)
         self._last_axes = (0.0, 0.0)  # the stick deflection of the last read (held through button presses)
@@ -542,6 +570,11 @@ class SimulatedOperator(InputDevice):
         self._stall_z = math.inf
         self._stall_since = 0.0
         self._xy_stage = True
+        self._lined_up = False  # in front of its object, level with it and in its lane: going forward
+        self._backing = False  # a finger was against the object: backing out
+        self._evading = False  # this tick it moves away from something beside the gripper
+        self._squaring = False  # going forward, it is correcting a sideways error
+        self._drag_since = math.inf  # since when it has felt a sideways drag (inf: not now)
         self._counts: dict[str, int] = dict.fromkeys(_COUNTERS, 0)
         self._counts["subgoals_total"] = len(self._plan)
         self._input_integral_s = 0.0
@@ -571,6 +604,10 @@ class SimulatedOperator(InputDevice):
         self._now = t
         if self._t_first is None:
             self._t_first = t
+            if self._watching:
+                self._counts["watch_starts"] += 1
+                self._released, self._probe_open = True, True
+                self._release_time, self._probe_good_since = t, None
         objects = object_positions(ground_truth)
         self._history.append(
             _Snapshot(
@@ -580,7 +617,6 @@ class SimulatedOperator(InputDevice):
                 homing=bool(observation.homing),
                 objects=objects,
                 command=self._last_command.copy(),
-                closing_axis=_closing_axis(getattr(observation, "ee_orientation", None)),
             )
         )
         # Keep what the delay and the velocity estimate need, and no more.
@@ -743,6 +779,7 @@ class SimulatedOperator(InputDevice):
         return state
 
     def _decide(self) -> JoystickState:
+        self._evading = False
         if self._pending_release:
             self._pending_release = False
             if self._wary() and np.any(self._last_command):
@@ -754,6 +791,8 @@ class SimulatedOperator(InputDevice):
         snap = self._delayed()
         if snap is None or self._stage is _Stage.DONE:
             return self._neutral()
+        if self._t_first is not None and self._now - self._t_first < self.params.reaction_time_s:
+            return self._neutral()  # the attempt has just started: it has not taken in the scene yet
         if self._now < self._hold_until:
             return self._neutral()
         if self._now < self._overshoot_until and np.any(self._overshoot_dir):
@@ -774,9 +813,12 @@ class SimulatedOperator(InputDevice):
         self._stage = stage
         self._stage_since = self._now
         self._released = False
+        self._watching = False
         self._probe_open = False
         self._fighting = False
         self._xy_stage = True
+        self._lined_up = False
+        self._backing = False
         self._stall_z = math.inf
         self._new_approach()
 
@@ -798,6 +840,9 @@ class SimulatedOperator(InputDevice):
             self._new_approach()
 
     def _grasp(self, goal: SubGoal, snap: _Snapshot) -> JoystickState:
+        """The level grasp from the front: line up in front of the object (and of anything beside its lane) in
+        the x-y mode, bring the fingers to its grasp height in the z mode, then forward in the x-y mode until
+        it stands between the pads, and close. A finger against its side (not between the pads): back off."""
         pos = snap.objects.get(goal.object_name)
         if pos is None:
             return self._neutral()  # not on the table (yet): wait for the roommate
@@ -810,99 +855,116 @@ class SimulatedOperator(InputDevice):
         target = pos + goal.grasp_offset + self._judgement
         ee = self._perceived_ee(snap)
         err = target - ee
-        ez = float(err[2])
+        ex, ey, ez = float(err[0]), float(err[1]), float(err[2])
         tol_xy, tol_z = self._tolerances()
-        exy_plain = float(np.linalg.norm(err[:2]))
-        exy = self._alignment(err[:2], goal, snap, tol_xy)
-        # Fighting the robot, it settles for fingers well down the object's side instead of the full depth.
-        tip_below_top = 2.0 * float(pos[2]) - self._table_h - (float(ee[2]) - self.finger_depth_m)
-        deep_enough = self._wary() and tip_below_top >= FIGHT_GRIP_DEPTH_M and ez < tol_z
-        if exy < tol_xy and (abs(ez) < tol_z or deep_enough):
-            self._stage = _Stage.CLOSING
-            self._stage_since = self._now
-            self._grasp_ee_z = float(snap.ee[2])
-            self._grasp_object_z = float(pos[2])
-            return self._press(lt=True)
-        # Lead: it lines up where the descent's felt drift will carry it onto the target, not above the target.
-        # Near or below the rim the lead is bounded by the room between the fingers and the object.
-        # Above the rim all the expected drift is led; below it only what fits beside the object.
-        rim_z = 2.0 * float(pos[2]) - self._table_h + self.finger_depth_m
-        above_rim = max(0.0, float(ee[2]) - max(rim_z, float(target[2])))
-        below_rim = max(0.0, min(float(ee[2]), rim_z) - float(target[2]))
-        lead = self._lead(snap, above_rim, LEAD_MAX_M) + self._lead(snap, below_rim, 0.5 * ALIGN_M)
-        miss = err[:2] - lead
-        mxy = self._alignment(miss, goal, snap, tol_xy)
-        # Hysteresis: once lined up above it, small horizontal drift is corrected only when it grows.
-        self._update_xy_stage(mxy, tol_xy, abs(ez) < tol_z)
-        # Its fingers must not come down on the object's rim nor sweep into anything on the way.
-        depth = self.finger_depth_m
-        top = 2.0 * float(pos[2]) - self._table_h
-        clear = self._clear_height(snap, ee, target, exclude=goal.object_name, below_tool=depth)
-        tip_above_top = float(ee[2]) - depth - top
-        # A finger lands on the object only when it is off along the closing axis (across, the pads slide by).
-        axis = snap.closing_axis
-        off_along = abs(float(err[:2] @ axis)) if goal.half_width_m > 0.0 and np.any(axis) else exy
-        # Where a finger lands is a matter of geometry: its own precision, not its growing impatience, judges it.
-        room = self.finger_gap_m / 2.0 - goal.half_width_m if goal.half_width_m > 0.0 else ALIGN_M
-        misaligned = off_along > max(MIN_ROOM_M, min(room, max(ALIGN_M, self.params.tolerance_xy_m)))
-        trigger, up_to = -math.inf, top + depth + CLEARANCE_M
-        if exy_plain > RISE_DISTANCE_M:
-            # Coming in from the side (or over something): up above it first.
-            trigger, up_to = max(top + depth + 0.01, clear - 0.02), max(up_to, clear)
-            if self._wary() and clear < top + depth:
-                # Dragged beside it by the robot, nothing in the way: only the rim matters, and every rise
-                # is a push the robot can pull on, so it rises only as far as its fingers need.
-                trigger, up_to = top + depth, top + depth + HOVER_M
-        elif misaligned and tip_above_top < -0.005:
-            # The fingers are down beside it, not around it: back up to just above its top.
-            trigger, up_to = math.inf, top + depth + HOVER_M
-        elif misaligned and tip_above_top < 0.01:
-            self._xy_stage = True  # at its rim and not lined up: line up here before going lower
-        above = np.array([target[0], target[1], max(float(ee[2]), up_to)])
-        if self._needs_rise(float(ee[2]), trigger, up_to):
+        if self._wary():
+            # Fighting the robot, it settles for the pads anywhere across the middle part of the object.
+            tol_z = max(tol_z, FIGHT_HEIGHT_FRACTION * goal.half_height_m)
+        half = goal.half_width_m
+        room = max(MIN_ROOM_M, self.finger_gap_m / 2.0 - half)  # m either side of the object between the pads
+        tol_y = max(MIN_ROOM_M, min(tol_xy, room))
+        face_x = float(pos[0]) - half
+        tips_x = float(ee[0]) + self.finger_reach_m
+        inside = tips_x > face_x - ENTRY_M and float(ee[0]) < float(pos[0]) + half
+        away = self._keep_off(snap, ee, goal.object_name)
+        if away is not None:
+            # The gripper is about to brush against something beside it: away from it first, whatever else.
             if self._released:
-                self._take_over()  # the robot is bringing the fingers into something: stop it
-            return self._move(np.array([0.0, 0.0, 1.0]), ControlMode.Z, up_to - ee[2], above, snap)
-        if self._xy_stage:
-            aim = np.array([target[0] - lead[0], target[1] - lead[1], above[2]])
-            return self._move(np.array([miss[0], miss[1], 0.0]), ControlMode.XY, mxy, aim, snap)
+                self._take_over()
+            self._lined_up = False
+            self._evading = True  # away from what it is about to hit, even toward an object the robot pulls to
+            aside = np.array([0.0, away, 0.0])
+            return self._move(aside, ControlMode.XY, KEEP_OFF_M, ee + KEEP_OFF_M * aside, snap)
+        seen_ey = float(target[1] - snap.ee[1])  # what it sees now, not where it expects the tool to be
+        if inside and (self._backing or abs(seen_ey) > room + FINGER_ON_FACE_M):
+            # A finger is against the object, not beside it: back out until the fingertips are clear of its face.
+            self._backing = tips_x > face_x - STANDOFF_M / 2.0
+            if self._released:
+                self._take_over()  # the robot is pushing a finger into it: stop it
+            self._lined_up = False
+            out = np.array([face_x - STANDOFF_M - self.finger_reach_m, ee[1], ee[2]])
+            return self._move(np.array([-1.0, 0.0, 0.0]), ControlMode.XY, float(ee[0]) - out[0], out, snap)
+        self._backing = False
+        if inside:
+            if abs(ex) < min(tol_xy, GRASP_DEPTH_TOL_M) and abs(ey) < room and abs(ez) < tol_z:
+                self._stage = _Stage.CLOSING
+                self._stage_since = self._now
+                self._grasp_ee_z = float(snap.ee[2])
+                self._grasp_object_z = float(pos[2])
+                return self._press(lt=True)
+            if abs(ez) >= tol_z and (self._mode is ControlMode.Z or abs(ex) < min(tol_xy, GRASP_DEPTH_TOL_M)):
+                return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), target, snap)
+            return self._forward(ex, ey, tol_y, target, snap)
+        # In front of it. Lined up (y and height) it goes forward, squaring up sideways as it goes; the farther
+        # its fingertips are from the face, the more sideways error it lets stand (a funnel: every sideways push
+        # is one the robot can pull on, and it has the rest of the way to correct it).
+        tol_lane = tol_y + LANE_FUNNEL * max(0.0, face_x - ENTRY_M - tips_x)
+        if self._lined_up and (abs(ey) > max(tol_lane, room) or abs(ez) > 2.0 * tol_z):
+            self._lined_up = False
+        if not self._lined_up and abs(ey) < tol_lane and abs(ez) < tol_z:
+            self._lined_up = True
+        if self._lined_up:
+            return self._forward(ex, ey, tol_lane, target, snap)
+        line_x = self._line_up_x(snap, goal, pos)
+        # A correction it starts beyond its tolerance it carries on to half of it (it aims at the middle); both
+        # off, it finishes what the current mode does (a switch costs), unless the other drifted far.
+        y_off = abs(ey) >= (0.5 * tol_y if self._mode is ControlMode.XY else tol_y)
+        z_off = abs(ez) >= (0.5 * tol_z if self._mode is ControlMode.Z else tol_z)
+        if y_off and (not z_off or self._mode is ControlMode.XY or abs(ey) > DRIFT_LIMIT * tol_y):
+            if float(ee[0]) <= line_x + tol_xy:
+                aim = np.array([line_x, target[1], ee[2]])
+                d = aim - ee
+                return self._move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), target,
+                                  snap)
+            if abs(ey) > LANE_SLACK_M and line_x < face_x - STANDOFF_M - self.finger_reach_m - 1e-9:
+                # Far off its lane and level with what stands beside it: back to the line-up point.
+                aim = np.array([line_x, target[1], ee[2]])
+                d = aim - ee
+                return self._move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), target,
+                                  snap)
+            # Past the line-up point, fingertips still in front of the face: sideways in place.
+            return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
         return self._move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), target, snap)
 
-    def _lead(self, snap: _Snapshot, descent_m: float, cap_m: float = LEAD_MAX_M) -> np.ndarray:
-        """(2,) m: the sideways drift it expects over the remaining ``descent_m`` of a descent, from what it
-        felt in its z bursts so far (a running estimate of drift per metre of descent, updated whenever the
-        delayed view shows the arm going down under its own downward push), scaled by its skill (how fully
-        it compensates) and at most ``cap_m``."""
-        earlier = self._snapshot_before(snap.time - 2.0 * VELOCITY_WINDOW_S)
-        # Judged only over a stretch where it pushed down throughout (else the x-y motion before lingers).
-        pushing_down = earlier is not None and snap.command[2] < 0.0 and earlier.command[2] < 0.0
-        if self._mode is ControlMode.Z and pushing_down and snap.time > self._drift_time + 1e-9:
-            v = self._velocity(snap)
-            if v[2] < -0.5 * MOVING_FRACTION * self.speed_m_s:
-                ratio = v[:2] / -v[2]
-                n = float(np.linalg.norm(ratio))
-                if n > 3.0:
-                    ratio = ratio * (3.0 / n)
-                dt = snap.time - self._drift_time if math.isfinite(self._drift_time) else 0.1
-                rho = math.exp(-max(dt, 1e-3) / DRIFT_MEMORY_S)
-                self._drift_per_m = rho * self._drift_per_m + (1.0 - rho) * ratio
-                self._drift_time = snap.time
-        lead = self._drift_per_m * descent_m * self.params.skill
-        n = float(np.linalg.norm(lead))
-        return lead * (cap_m / n) if n > cap_m else lead
+    def _forward(self, ex: float, ey: float, tol_y: float, target: np.ndarray, snap: _Snapshot) -> JoystickState:
+        """In the x-y mode, one axis at a time as a person nudges a stick: straight on along x, or, once off to
+        one side by its tolerance, sideways until it is within half of it (ex, ey: m, target minus tool)."""
+        if abs(ey) >= (0.5 if self._squaring else 1.0) * tol_y:
+            self._squaring = True
+            return self._move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
+        self._squaring = False
+        return self._move(np.array([ex, 0.0, 0.0]), ControlMode.XY, abs(ex), target, snap)
 
-    def _alignment(self, err_xy: np.ndarray, goal: SubGoal, snap: _Snapshot, tol_xy: float) -> float:
-        """m: the horizontal error as it judges the fingers' fit, the ``err_xy`` (2,) distance with its part
-        across the closing axis scaled down by tol_xy / tol_across: along the closing axis the object must sit
-        between the pads (its own tolerance), across it the pads only need to cross the object, so it accepts
-        up to ACROSS_FRACTION of the object's half width there. Plain distance when the axis or size is unknown."""
-        c = snap.closing_axis
-        if goal.half_width_m <= 0.0 or not np.any(c):
-            return float(np.linalg.norm(err_xy))
-        along = float(err_xy @ c)
-        across = float(err_xy[1] * c[0] - err_xy[0] * c[1])
-        tol_across = max(tol_xy, ACROSS_FRACTION * goal.half_width_m)
-        return math.hypot(along, across * tol_xy / tol_across)
+    def _keep_off(self, snap: _Snapshot, ee: np.ndarray, exclude: str) -> float | None:
+        """The sign (+1: toward +y) of the sideways move that takes the open gripper's outer faces away from an
+        object (other than ``exclude``) they are within KEEP_OFF_M of, beside it along x; None when clear.
+        It sees the objects' positions and allows NEIGHBOUR_HALF_WIDTH_M for their size."""
+        outer = self.finger_gap_m / 2.0 + FINGER_THICKNESS_M
+        tips_x = float(ee[0]) + self.finger_reach_m
+        worst, sign = KEEP_OFF_M, None
+        for name, other in snap.objects.items():
+            if name == exclude or not np.all(np.isfinite(other)):
+                continue
+            ox = float(other[0])
+            beside = tips_x > ox - NEIGHBOUR_HALF_WIDTH_M and float(ee[0]) < ox + NEIGHBOUR_HALF_WIDTH_M
+            below_top = float(ee[2]) < 2.0 * float(other[2]) - self._table_h
+            dy = float(ee[1] - other[1])
+            gap = abs(dy) - outer - NEIGHBOUR_HALF_WIDTH_M
+            if beside and below_top and abs(dy) > outer and gap < worst:
+                worst, sign = gap, (1.0 if dy >= 0.0 else -1.0)
+        return sign
+
+    def _line_up_x(self, snap: _Snapshot, goal: SubGoal, pos: np.ndarray) -> float:
+        """m, base x: where it lines its fingertips up, STANDOFF_M in front of the nearest front face of the object
+        and of anything standing beside the lane the open gripper sweeps to it (within LANE_MARGIN_M of it)."""
+        lane = self.finger_gap_m / 2.0 + FINGER_THICKNESS_M + LANE_MARGIN_M
+        front = float(pos[0]) - goal.half_width_m
+        for name, other in snap.objects.items():
+            if name == goal.object_name or not np.all(np.isfinite(other)):
+                continue
+            if abs(float(other[1] - pos[1])) < lane + NEIGHBOUR_HALF_WIDTH_M and float(other[0]) < float(pos[0]):
+                front = min(front, float(other[0]) - NEIGHBOUR_HALF_WIDTH_M)
+        return front - STANDOFF_M - self.finger_reach_m
 
     def _closing(self, goal: SubGoal, snap: _Snapshot) -> JoystickState:
         if snap.gripper_closed and snap.time >= self._stage_since - 1e-9:
@@ -1008,15 +1070,8 @@ class SimulatedOperator(InputDevice):
             if arrived and self._rng.random() < self.params.overshoot_probability:
                 self._overshoot_dir = self._last_command.copy()
                 self._overshoot_until = self._now + float(self._rng.uniform(0.1, 0.3))
-        elif exy > self._burst_limit() * tol_xy or (z_done and exy >= tol_xy):
+        elif exy > DRIFT_LIMIT * tol_xy or (z_done and exy >= tol_xy):
             self._xy_stage = True
-
-    def _burst_limit(self) -> float:
-        """Horizontal drift, in units of its x-y tolerance, at which a z burst ends and it corrects in x-y.
-        While the robot drags it sideways it descends in shorter bursts, the more so the more skilled it is."""
-        if self._wary() and float(np.linalg.norm(self._pull[:2])) > PULL_FELT:
-            return BURST_MAX - (BURST_MAX - BURST_MIN) * self.params.skill
-        return BURST_MAX
 
     def _needs_rise(self, z: float, trigger_z: float, up_to_z: float) -> bool:
         """Whether it must first go up before moving sideways (z: the tool's height, m): once below
@@ -1035,6 +1090,7 @@ class SimulatedOperator(InputDevice):
             self._belief -= BELIEF_RATE * self._belief
             self._probe_open = False
         self._released = False
+        self._watching = False
         self._counts["fight_episodes"] += 1
         self._counts["fight_ticks"] += 1
         self._fighting = True
@@ -1195,7 +1251,7 @@ class SimulatedOperator(InputDevice):
         to (pushing toward one raises the robot's confidence in it, eq. 2): the component along each such
         object's direction (within the mode's axes) is kept at or below -avoid, avoid growing with skill.
         Two passes over the (few) objects; when the objects surround it, the last direction stands."""
-        if not self._attractors or not self._history:
+        if not self._attractors or not self._history or self._evading:
             return stick
         snap = self._history[-1]
         mask = np.array([1.0, 1.0, 0.0]) if mode is ControlMode.XY else np.array([0.0, 0.0, 1.0])
@@ -1252,9 +1308,12 @@ class SimulatedOperator(InputDevice):
         if moving and np.any(snap.command):
             # The arm goes elsewhere than it pushed (then, or just before: the arm lags a change of direction),
             # and not toward its target: the robot pulls.
-            earlier = self._snapshot_before(snap.time - VELOCITY_WINDOW_S)
-            pushed = [snap.command] + ([earlier.command] if earlier is not None and np.any(earlier.command) else [])
-            off = all(float(v @ c) / speed < FIGHT_COS for c in pushed)
+            # What it pushed over the window the velocity is judged on (and the tick before it): a motion that
+            # blends a turn of its own stick is not a pull.
+            recent = [h.command for h in self._history
+                      if snap.time - VELOCITY_WINDOW_S - 0.1 - 1e-9 <= h.time <= snap.time + 1e-9]
+            pushed = [snap.command, *recent, _unit(np.sum(recent, axis=0)) if recent else snap.command]
+            off = all(float(v @ c) / speed < FIGHT_COS for c in pushed if np.any(c))
             pulled = off and heading_cos < self.params.handover_cos
         if pulled:
             self._counts["fight_ticks"] += 1
@@ -1269,6 +1328,16 @@ class SimulatedOperator(InputDevice):
         if wary and float(np.linalg.norm(pull)) > PULL_FELT and float(pull @ to_target) < 0.0:
             # The arm goes where it pushes, but only because it keeps leaning against the pull it still feels.
             return self._stick_for(self._counter_steer(want, pull, mode), mode)
+        mask = np.array([1.0, 1.0, 0.0]) if mode is ControlMode.XY else np.array([0.0, 0.0, 1.0])
+        sideways = (pull - float(pull @ want) * want) * mask
+        if float(np.linalg.norm(sideways)) <= PULL_FELT:
+            self._drag_since = math.inf
+        elif not math.isfinite(self._drag_since):
+            self._drag_since = self._now
+        elif self._now - self._drag_since >= DRAG_S:
+            # Dragged sideways off its line for a while (the robot's pull, not the arm catching up with a turn
+            # of the stick): it leans against the drag.
+            return self._stick_for(self._counter_steer(want, sideways, mode), mode)
         dt = max(1e-3, self._history[-1].time - self._history[-2].time) if len(self._history) >= 2 else 0.1
         settled = self._now - self._stage_since > self.params.reaction_time_s and not wary
         if settled and self._rng.random() < 1.0 - math.exp(-PROBE_RATE_HZ * self._belief * dt):
@@ -1283,6 +1352,9 @@ class SimulatedOperator(InputDevice):
         # Until the delayed view shows the time since letting go, it cannot judge the robot alone yet.
         if self._now - self._release_time < self.params.reaction_time_s + VELOCITY_WINDOW_S:
             return self._neutral()
+        if self._watching and not moving and self._now - self._release_time < WATCH_START_S:
+            return self._neutral()  # hands off from the start: it gives the robot a moment to get going
+        self._watching = False
         if moving and heading_cos >= self.params.handover_cos:
             self._counts["handover_ticks"] += 1
             if self._probe_open:
