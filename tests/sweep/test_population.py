@@ -27,8 +27,9 @@ BEFORE = {
 
 @pytest.mark.parametrize("key", sorted(BEFORE))
 def test_the_default_population_draws_the_same_people_as_before(key: tuple[int, str]) -> None:
-    assert astuple(draw_params(*key)) == BEFORE[key]
-    assert astuple(draw_params(*key, Population())) == BEFORE[key]
+    # The let-go propensity came later and is drawn last: the five parameters before it are unchanged.
+    assert astuple(draw_params(*key))[:5] == BEFORE[key]
+    assert astuple(draw_params(*key, Population())) == astuple(draw_params(*key))
 
 
 def test_a_population_moves_the_draws_it_names_and_keeps_the_others() -> None:
