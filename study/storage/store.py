@@ -74,6 +74,27 @@ def resolve_db_path(db: Path | str | None, data_dir: Path = DATA_DIR) -> Path:
     raise UserError(f"several study databases under {data_dir}/ ({names}): pass --db PATH to choose one")
 
 
+BACKUP_TMP_SUFFIX = ".backup-tmp"
+
+
+def _remove_stale_backups(dest: Path) -> None:
+    """Delete what a killed ``backup`` to ``dest`` left beside it (``.NAME.PID.backup-tmp`` and its -journal,
+    -wal, -shm), only where process PID is gone: a copy still being written by a live backup is kept."""
+    from study.signals import process_alive
+
+    prefix = f".{dest.name}."
+    with contextlib.suppress(OSError):
+        for entry in dest.parent.iterdir():
+            name = entry.name
+            if not name.startswith(prefix):
+                continue
+            rest = name[len(prefix):]
+            pid, _, tail = rest.partition(".")
+            if pid.isdigit() and ("." + tail).startswith(BACKUP_TMP_SUFFIX) and not process_alive(int(pid)):
+                with contextlib.suppress(OSError):
+                    entry.unlink()
+
+
 class StudyStore:
     """One study's SQLite database. Create with ``create``, open with ``open``; close with ``close`` or ``with``.
 
@@ -282,7 +303,8 @@ class StudyStore:
             raise UserError(f"{shown} already exists: a backup never replaces a file; choose a new name")
         if not dest.parent.is_dir():
             raise UserError(f"{display_path(dest.parent)} is not an existing folder: create it first")
-        tmp = dest.with_name(f".{dest.name}.{os.getpid()}.backup-tmp")
+        _remove_stale_backups(dest)
+        tmp = dest.with_name(f".{dest.name}.{os.getpid()}{BACKUP_TMP_SUFFIX}")
         try:
             copy = sqlite3.connect(str(tmp), isolation_level=None)
             try:

@@ -68,3 +68,26 @@ def test_backup_into_a_folder_names_the_copy_and_never_replaces_a_file(study_db,
     (tmp_path / "taken.db").write_text("mine")
     code, _, err = run_cli("backup", "taken.db", "--db", str(study_db))
     assert code == 2 and "already exists" in err and (tmp_path / "taken.db").read_text() == "mine"
+
+
+def test_a_backup_removes_what_a_killed_backup_left_and_keeps_a_live_ones(study_db, tmp_path, run_cli):
+    """A backup killed mid-copy leaves its temporary copy beside the destination; the next backup to that name
+    deletes it (its process is gone) but never a temporary copy of a backup still running (a live pid)."""
+    import os
+    import subprocess
+    import sys
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead_pid = int(dead.stdout)
+    stale = [tmp_path / f".bk.db.{dead_pid}.backup-tmp", tmp_path / f".bk.db.{dead_pid}.backup-tmp-journal"]
+    for path in stale:
+        path.write_bytes(b"half a copy")
+    live = tmp_path / f".bk.db.{os.getppid()}.backup-tmp"  # a process that is certainly alive
+    live.write_bytes(b"being written")
+    mine = tmp_path / ".bk.db.notes"
+    mine.write_text("the user's")
+    code, _, err = run_cli("backup", "bk.db", "--db", str(study_db))
+    assert code == 0, err
+    assert not any(p.exists() for p in stale)
+    assert live.read_bytes() == b"being written" and mine.read_text() == "the user's"
+    assert _rows(tmp_path / "bk.db", "PRAGMA integrity_check") == [("ok",)]
