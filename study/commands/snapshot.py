@@ -74,9 +74,12 @@ def _mark(image: np.ndarray, pixels: np.ndarray, colour: tuple[int, int, int], s
                     cv2.LINE_AA)
 
 
-def render_snapshot(world: object, scene: object, seed: int = 0) -> tuple[np.ndarray, str]:
+def render_snapshot(
+    world: object, scene: object, seed: int = 0, perception: object | None = None
+) -> tuple[np.ndarray, str]:
     """The snapshot image (H, W, 3) RGB uint8 for ``scene`` laid out in ``world`` (a ``PyBulletWorld``), and a
-    one-line summary of what was perceived."""
+    one-line summary of what was perceived. ``perception``: the protocol's ``PerceptionConfig`` (its intent
+    offset; ``Protocol.perception_config()``), with the scene's crop on top; None: the defaults."""
     import cv2
 
     from study.scenes import scene_perception_config
@@ -94,7 +97,7 @@ def render_snapshot(world: object, scene: object, seed: int = 0) -> tuple[np.nda
     overview, over_pose, over_intr = world.render_overview(640, 480)
     intents = None
     if perceive is not None:
-        intents = perceive(frame, scene_perception_config(scene), GeometricCounter())
+        intents = perceive(frame, scene_perception_config(scene, perception), GeometricCounter())
     wrist = cv2.resize(frame.rgb, (2 * frame.intrinsics.width, 2 * frame.intrinsics.height),
                        interpolation=cv2.INTER_NEAREST)
     fi = frame.intrinsics
@@ -194,7 +197,13 @@ def snapshot(
         if participant_view:
             image, summary = _participant_view(world, the_scene, task, protocol, seed)
         else:
-            image, summary = render_snapshot(world, the_scene, seed=seed)
+            # VOSA's intents as a session would perceive them: the protocol's settings (its intent offset).
+            base = None
+            if protocol is not None:
+                from study.protocol import load_protocol
+
+                base = load_protocol(protocol).perception_config()
+            image, summary = render_snapshot(world, the_scene, seed=seed, perception=base)
         write_png(image, out)
         typer.echo(f"{out}: {summary}")
         if gui and sys.stdin.isatty():

@@ -72,3 +72,25 @@ def test_world_snapshot_projection_lands_on_the_object(world):
     top = np.array([[*scene.object("soup_can").position, 0.099]])
     u, v = project_points(frame.base_T_camera, frame.intrinsics, top)[0]
     assert frame.segmentation[round(float(v)), round(float(u))] == world._bodies["soup_can"].uid
+
+
+def test_world_snapshot_with_a_protocol_perceives_with_its_intent_offset(monkeypatch, tmp_path):
+    """With --protocol, VOSA's marks are where a session would perceive them: the protocol's intent offset is
+    applied (without it the markers sat 2.5 cm short, on the front faces)."""
+    from pathlib import Path
+
+    import study.commands.snapshot as snapshot
+
+    seen = {}
+    real = snapshot.render_snapshot
+
+    def spy(world, scene, seed=0, perception=None):
+        seen["offset"] = None if perception is None else tuple(perception.intent_offset_m)
+        return real(world, scene, seed=seed, perception=perception)
+
+    monkeypatch.setattr(snapshot, "render_snapshot", spy)
+    paper = Path(__file__).resolve().parents[2] / "protocols" / "paper.toml"
+    out = tmp_path / "pick.png"
+    assert _run_cli(monkeypatch, "--task", "pick_and_place", "--protocol", str(paper), "--out", str(out)) == 0
+    assert seen["offset"] == pytest.approx((0.025, 0.0, 0.0))
+    assert out.stat().st_size > 10_000
