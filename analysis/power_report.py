@@ -1,7 +1,8 @@
 """The files of ``vosa-study power``: power.csv, power.png / power.pdf, power.md and power.json.
 
-Everything is rendered in memory from a ``PowerStudy`` (``analysis.power``), then written as one folder
-(``analysis.io.replace_folder``): the folder holds the whole new set or what it held before, never a mix.
+Everything is rendered in memory from a ``PowerStudy`` (``analysis.power``), then written as one folder by
+the command (``study.outputs.publish``, as export and analyze): the folder holds the whole new set or what it
+held before, never a mix.
 """
 
 from __future__ import annotations

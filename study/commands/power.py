@@ -34,7 +34,6 @@ def power(
 ) -> None:
     """Power of H1-H5 against N: resampling the source with the report's verdicts, and analytic (pingouin)."""
     from analysis.data import load_source
-    from analysis.io import check_output_folder, replace_folder
     from analysis.options import AnalysisOptions
     from analysis.power import (
         ANALYTIC_BOUND,
@@ -45,15 +44,23 @@ def power(
         compute_power,
         parse_n_spec,
     )
-    from analysis.power_report import POWER_FILES, power_files
+    from analysis.power_report import power_files
+    from study.outputs import claim, publish
 
-    # Refuse a folder of someone else's files before a minute of resampling, not after.
-    check_output_folder(out, POWER_FILES)
+    # The rule of export and analyze (a manifest of our own files; nothing else is ever deleted), checked
+    # before a minute of resampling, not after.
+    folder = claim(out, "power", "--out")
     options = AnalysisOptions(alpha=alpha, margin_pct=margin, correction=correction.lower(), attempt=attempt.lower())
     settings = PowerSettings(n_values=parse_n_spec(n), reps=reps, seed=seed, options=options)
     data = load_source(source, attempt=options.attempt)
     study = compute_power(data, settings, protocol)
-    replace_folder(out, power_files(study, source), POWER_FILES)
+    files = power_files(study, source)
+
+    def build(tmp: Path) -> None:
+        for name, content in files.items():
+            (tmp / name).write_bytes(content.encode("utf-8") if isinstance(content, str) else content)
+
+    publish(folder, build)
     typer.echo(f"power of H1-H5 from {len(data.participants)} participants of {data.source}: {reps} resamples at "
                f"N = {', '.join(map(str, study.n_grid))}")
     if study.rounded:
@@ -70,4 +77,4 @@ def power(
         typer.echo(f"  {code}: {first} (resampling); analytic bound: {floor}")
     if data.simulated in ("all", "some"):
         typer.echo("  simulated participants: these powers say nothing about people (see power.md)")
-    typer.echo(f"wrote {len(POWER_FILES)} files to {out} (start with {out / 'power.md'})")
+    typer.echo(f"wrote {len(files)} files to {out} (start with {out / 'power.md'})")

@@ -13,6 +13,7 @@ import pytest
 
 from analysis.power import COLUMNS
 from analysis.power_report import POWER_FILES
+from study.outputs import MANIFEST
 from analysis.synthetic import generate_study
 
 pytestmark = pytest.mark.slow  # each call starts the CLI (pandas, pingouin): seconds on a shared machine
@@ -44,7 +45,7 @@ def written(study_csv: Path, tmp_path_factory: pytest.TempPathFactory) -> Writte
 
 def test_every_file_is_written_with_the_documented_shape(written: Written) -> None:
     out, proc = written
-    assert sorted(p.name for p in out.iterdir()) == sorted(POWER_FILES)  # nothing else, no temporary file
+    assert sorted(p.name for p in out.iterdir()) == sorted([*POWER_FILES, MANIFEST])  # nothing else, no temporary file
     table = pd.read_csv(out / "power.csv")
     assert tuple(table.columns) == COLUMNS
     assert set(table["hypothesis"]) == {"H1", "H2", "H3", "H4", "H5"}
@@ -73,7 +74,7 @@ def test_a_rerun_replaces_its_own_outputs(written: Written, study_csv: Path) -> 
                  REPO / "protocols" / "paper.toml", "--out", out)
     assert proc.returncode == 0, proc.stderr
     assert (out / "power.csv").read_text() == before  # the same seed: the same powers
-    assert sorted(p.name for p in out.iterdir()) == sorted(POWER_FILES)
+    assert sorted(p.name for p in out.iterdir()) == sorted([*POWER_FILES, MANIFEST])
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temporary folder left
 
 
@@ -157,7 +158,7 @@ def test_a_folder_with_someone_elses_files_is_refused_and_left_alone(study_csv: 
     out = tmp_path / "results"
     out.mkdir()
     (out / "notes.txt").write_text("mine")
-    _refused(power(study_csv, "--out", out, "--reps", "100"), "holds files this command did not write (notes.txt)")
+    _refused(power(study_csv, "--out", out, "--reps", "100"), "not empty and holds no earlier vosa-study power")
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
 
 
