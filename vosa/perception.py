@@ -17,9 +17,9 @@
 4. voxel downsampling: one point per occupied ``voxel_size_m`` cube (the mean of its points), on a grid
    anchored at the workspace's minimum corner so that it does not move between frames;
 5. counting the objects with the pluggable counter: k;
-6. k-means with that k: our Lloyd iteration (``kmeans_lloyd``), step for step scikit-learn's ``KMeans``
-   (algorithm "lloyd"), seeded from the geometric counter's component centroids when it gives k of them and
-   from scikit-learn's seeded k-means++ otherwise; the tests check it against ``KMeans`` itself. The voxels are
+6. k-means with that k: scikit-learn's ``KMeans`` (``kmeans_labels``: Lloyd's algorithm, one start, one
+   thread), seeded from the geometric counter's component centroids when it gives k of them and from
+   scikit-learn's seeded k-means++ otherwise (``kmeans_start``). The voxels are
    clustered on their footprint: z is scaled by ``kmeans_height_weight`` (default 0) first. The objects stand
    on the table, so x-y is what separates them, while with height in the distance a tall object's lower half
    lies nearer a short neighbour's centroid than its own, and plain 3-D k-means hands it over (on random
@@ -75,15 +75,21 @@ it, ``workspace_min``'s y past it), not by the counter.
 
 from __future__ import annotations
 
+import functools
+import warnings
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from scipy import ndimage
 
+from vosa.arrays import FloatArray, IndexArray
 from vosa.camera import CameraIntrinsics, RGBDFrame
 from vosa.counting import Components, LabellingCounter, ObjectCounter
 from vosa.intents import Intent, IntentSet
+
+if TYPE_CHECKING:
+    from threadpoolctl import ThreadpoolController
 
 Vec3 = tuple[float, float, float]
 
@@ -448,72 +454,54 @@ def voxelise(points: np.ndarray, voxel_size: float, origin: np.ndarray) -> tuple
     return sums / counts[:, None], inverse, counts
 
 
-def kmeans_lloyd(
-    points: np.ndarray, init: np.ndarray, max_iter: int = 300, tol: float = 1e-4
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """k-means by Lloyd's iteration from the centres ``init`` (k, D); scikit-learn's ``KMeans`` step for step.
+def kmeans_start(
+    voxels: FloatArray, k: int, components: Components | None, config: PerceptionConfig
+) -> tuple[FloatArray, FloatArray]:
+    """What k-means clusters and where it starts: (x (V, 3), init (k, 3)), metres, z scaled.
 
-    Same as ``KMeans(k, init=init, n_init=1, max_iter, tol, algorithm="lloyd").fit(points)``: the data and init
-    are centred on the data mean; each iteration assigns every point to its nearest centre (first on ties) and
-    moves the centres to their points' means, an emptied cluster taking the point farthest from its centre;
-    it stops when no label changes or the squared centre shift falls to ``tol`` times the mean per-feature
-    variance, and then relabels once against the final centres. Returns (centres (k, D), labels (N,), iterations).
+    voxels: (V, 3) the voxels to cluster (V >= k), base frame. x is them with z scaled by
+    ``config.kmeans_height_weight`` (0: the footprint). init: the counter's component centroids (scaled alike)
+    when it gives k of them, else scikit-learn's k-means++ seeded with ``config.seed``.
     """
-    x = np.asarray(points, dtype=float)
-    centres = np.array(init, dtype=float)
-    k = len(centres)
-    if len(x) < k:
-        raise ValueError(f"kmeans_lloyd: {len(x)} points for {k} clusters")
-    tol_abs = float(np.mean(np.var(x, axis=0)) * tol)
-    mean = x.mean(axis=0)
-    x = x - mean
-    centres -= mean
-    x_sq = np.einsum("ij,ij->i", x, x)
-    labels = np.full(len(x), -1, dtype=np.intp)
-    strict = False
-    iterations = 0
-    for iterations in range(1, max_iter + 1):  # noqa: B007 - the count is returned
-        new_labels, dist = _assign(x, x_sq, centres)
-        new_centres = _update(x, new_labels, centres, dist)
-        shift = float(np.sum((new_centres - centres) ** 2))
-        centres = new_centres
-        if np.array_equal(new_labels, labels):
-            strict = True
-            labels = new_labels
-            break
-        labels = new_labels
-        if shift <= tol_abs:
-            break
-    if not strict:
-        labels, _ = _assign(x, x_sq, centres)
-    return centres + mean, labels, iterations
+    scale = np.array([1.0, 1.0, config.kmeans_height_weight])
+    x = voxels * scale
+    if components is not None and len(components.centroids) == k:
+        return x, components.centroids * scale
+    from sklearn.cluster import kmeans_plusplus  # scikit-learn takes a second or two to import: only when used
+
+    init, _ = kmeans_plusplus(x, k, random_state=config.seed)
+    return x, np.asarray(init, dtype=np.float64)
 
 
-def _assign(x: np.ndarray, x_sq: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest centre of each point and the squared distance to it."""
-    d2 = x_sq[:, None] - 2.0 * (x @ centres.T) + np.einsum("ij,ij->i", centres, centres)[None, :]
-    labels = np.argmin(d2, axis=1)
-    return labels, np.maximum(d2[np.arange(len(x)), labels], 0.0)
+def kmeans_labels(x: FloatArray, init: FloatArray, max_iter: int = 300, tol: float = 1e-4) -> IndexArray:
+    """(N,) the cluster (0..k-1) of each point of ``x`` (N, D): scikit-learn's ``KMeans`` from the centres ``init``.
+
+    ``KMeans(k, init=init, n_init=1, max_iter, tol, algorithm="lloyd")`` on one thread: its OpenMP threads add
+    their chunks' sums in the order they finish, which can change a centre's last bits from run to run; one
+    thread keeps perception's result the same for the same frame. A cluster left empty (fewer distinct points
+    than k) is fine: perception skips it, so scikit-learn's warning about it is silenced.
+    ``benchmarks/bench_perception_libs.py`` times it against a hand-written Lloyd iteration.
+    """
+    if len(x) < len(init):
+        raise ValueError(f"kmeans_labels: {len(x)} points for {len(init)} clusters")
+    from sklearn.cluster import KMeans
+    from sklearn.exceptions import ConvergenceWarning
+
+    model = KMeans(n_clusters=len(init), init=init, n_init=1, max_iter=max_iter, tol=tol, algorithm="lloyd")
+    # scikit-learn reads the OpenMP limit when it fits.
+    with warnings.catch_warnings(), _threadpools().limit(limits=1, user_api="openmp"):
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit(x)
+    return np.asarray(model.labels_, dtype=np.intp)
 
 
-def _update(x: np.ndarray, labels: np.ndarray, old: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Cluster means; an empty cluster takes the point farthest from its centre, as scikit-learn relocates."""
-    k, d = old.shape
-    weight = np.bincount(labels, minlength=k).astype(float)
-    sums = np.stack([np.bincount(labels, weights=x[:, a], minlength=k) for a in range(d)], axis=1)
-    empty = np.flatnonzero(weight == 0)
-    if len(empty):
-        far = np.argpartition(dist, -len(empty))[: -len(empty) - 1 : -1]
-        for new_id, idx in zip(empty, far, strict=True):
-            old_id = labels[idx]
-            sums[old_id] -= x[idx]
-            sums[new_id] = x[idx]
-            weight[new_id] = 1.0
-            weight[old_id] -= 1.0
-    centres = old.copy()
-    filled = weight > 0
-    centres[filled] = sums[filled] / weight[filled, None]
-    return centres
+@functools.cache
+def _threadpools() -> ThreadpoolController:
+    """The thread pools of the loaded native libraries (scanning them takes milliseconds: once)."""
+    import sklearn.cluster  # noqa: F401 - loads the OpenMP runtime the controller must see
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
 
 
 def perceive(
@@ -570,15 +558,8 @@ def perceive(
         voxel_ids = voxel_ids[components.labels >= 0]
     if len(voxel_ids) < k:
         return frozen(f"{len(voxel_ids)} voxels for {k} objects", count=k)
-    scale = np.array([1.0, 1.0, config.kmeans_height_weight])
-    x = voxels[voxel_ids] * scale
-    if components is not None and len(components.centroids) == k:
-        init = components.centroids * scale
-    else:
-        from sklearn.cluster import kmeans_plusplus
-
-        init, _ = kmeans_plusplus(x, k, random_state=config.seed)
-    _, labels, _ = kmeans_lloyd(x, init, max_iter=config.kmeans_max_iter, tol=config.kmeans_tol)
+    x, init = kmeans_start(voxels[voxel_ids], k, components, config)
+    labels = kmeans_labels(x, init, max_iter=config.kmeans_max_iter, tol=config.kmeans_tol)
 
     voxel_label = np.full(len(voxels), -1, dtype=np.intp)
     voxel_label[voxel_ids] = labels

@@ -12,7 +12,7 @@ The model is a local file the user gives; nothing is ever downloaded:
   TorchScript or ONNX to avoid both.
 
 The model's output is YOLOv5's raw prediction, (1, N, 5 + C): box centre x, centre y, width, height (pixels
-of the letterboxed input), objectness, then C class scores (all after the sigmoid). Decoding and NMS are ours,
+of the letterboxed input), objectness, then C class scores (all after the sigmoid). Decoding is ours, NMS OpenCV's,
 as YOLOv5's ``non_max_suppression`` does them with its defaults: candidates with objectness above the
 confidence threshold, score = objectness x best class score, kept when score >= ``confidence`` (0.25, no class
 filter), greedy per-class NMS at IoU ``nms_iou`` (0.45), at most 300 boxes. The authors then merged
@@ -32,7 +32,9 @@ from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
+from vosa.arrays import FloatArray, IndexArray
 from vosa.camera import RGBDFrame
 
 if TYPE_CHECKING:
@@ -83,37 +85,30 @@ def letterbox(rgb: np.ndarray, size: int = 640, color: int = 114) -> tuple[np.nd
     return img, scale, (float(left), float(top))
 
 
-def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(len(a), len(b)) intersection over union of x1, y1, x2, y2 boxes (degenerate boxes give 0)."""
-    a = np.asarray(a, dtype=float).reshape(-1, 4)
-    b = np.asarray(b, dtype=float).reshape(-1, 4)
-    iw = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
-    ih = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
-    inter = iw * ih
-    area_a = np.clip(a[:, 2] - a[:, 0], 0, None) * np.clip(a[:, 3] - a[:, 1], 0, None)
-    area_b = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
-    union = area_a[:, None] + area_b[None, :] - inter
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(union > 0, inter / union, 0.0)
+def nms(
+    boxes: FloatArray, scores: npt.NDArray[np.floating[Any]], iou_threshold: float,
+    classes: IndexArray | None = None,
+) -> IndexArray:
+    """Greedy non-maximum suppression by OpenCV: indices of the kept boxes, best score first.
 
-
-def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
-    """Greedy non-maximum suppression: indices of the kept boxes, best score first.
-
-    A box is dropped when its IoU with a better-scoring kept box is above ``iou_threshold``, so no two kept
-    boxes overlap by more than it (as torchvision.ops.nms, which YOLOv5 uses).
+    boxes: (N, 4) x1, y1, x2, y2 pixels. A box is dropped when its IoU with a better-scoring kept box is above
+    ``iou_threshold`` (as torchvision.ops.nms, which YOLOv5 uses); ties in score keep the earlier box first.
+    classes: (N,) class ids: suppression only within a class; None: across all. OpenCV (``cv2.dnn.NMSBoxes``)
+    compares the IoU in float32, and a box whose score is 0 never counts.
+    ``benchmarks/bench_perception_libs.py`` times it against a hand-written loop.
     """
-    boxes = np.asarray(boxes, dtype=float).reshape(-1, 4)
-    order = np.argsort(-np.asarray(scores, dtype=float), kind="stable")
-    keep: list[int] = []
-    while len(order):
-        best = int(order[0])
-        keep.append(best)
-        if len(order) == 1:
-            break
-        rest = order[1:]
-        order = rest[box_iou(boxes[best], boxes[rest])[0] <= iou_threshold]
-    return np.asarray(keep, dtype=np.intp)
+    xyxy = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    if not len(xyxy):
+        return np.zeros(0, dtype=np.intp)
+    xywh = np.concatenate([xyxy[:, :2], xyxy[:, 2:] - xyxy[:, :2]], axis=1)
+    if classes is not None:
+        # Per class in one call: each class moved past every other's boxes (torchvision's batched_nms). Not
+        # cv2.dnn.NMSBoxesBatched: its shift is the largest coordinate, too short when a box starts left of or
+        # above the image (negative x1 or y1), so it suppresses boxes of different classes.
+        span = float(xyxy.max() - xyxy.min()) + 1.0
+        xywh[:, :2] += (np.asarray(classes, dtype=np.float64) * span)[:, None]
+    kept = cv2.dnn.NMSBoxes(xywh, np.asarray(scores, dtype=np.float32), 0.0, iou_threshold)
+    return np.asarray(kept, dtype=np.intp).reshape(-1)
 
 
 def decode(
@@ -140,10 +135,7 @@ def decode(
     cand, classes, scores = cand[good], classes[good], scores[good]
     xy, wh = cand[:, 0:2].astype(float), cand[:, 2:4].astype(float)
     boxes = np.concatenate([xy - wh / 2.0, xy + wh / 2.0], axis=1)
-    # Per-class NMS in one pass: shifting each class's boxes by a large class-dependent offset (YOLOv5's trick)
-    # makes boxes of different classes never overlap.
-    offset = classes[:, None].astype(float) * 7680.0
-    kept = nms(boxes + offset, scores, nms_iou)[:max_detections]
+    kept = nms(boxes, scores, nms_iou, classes)[:max_detections]
     boxes, scores, classes = boxes[kept], scores[kept], classes[kept]
     if len(kept) > 1:
         merged = nms(boxes, scores, merge_iou)

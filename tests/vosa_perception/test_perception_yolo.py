@@ -1,4 +1,4 @@
-"""YOLOv5 counting (SPEC 1.2): our decoding and NMS, the letterbox, loading .onnx and TorchScript models that
+"""YOLOv5 counting: our decoding, NMS through OpenCV, the letterbox, loading .onnx and TorchScript models that
 the tests build and export themselves, and the errors for missing, corrupt or unusable weights."""
 
 from __future__ import annotations
@@ -15,9 +15,25 @@ from hypothesis import strategies as st
 from vosa.camera import CameraIntrinsics, RGBDFrame
 from vosa.counting import make_counter
 from vosa.perception import PerceptionConfig
-from vosa.yolo import WeightsError, YoloCounter, YoloUnavailableError, box_iou, decode, letterbox, nms
+from vosa.yolo import WeightsError, YoloCounter, YoloUnavailableError, decode, letterbox, nms
 
 CONFIG = PerceptionConfig()
+# OpenCV compares the IoU in float32.
+IOU_TOLERANCE = 1e-6
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) intersection over union of x1, y1, x2, y2 boxes (degenerate boxes give 0)."""
+    a = np.asarray(a, dtype=float).reshape(-1, 4)
+    b = np.asarray(b, dtype=float).reshape(-1, 4)
+    iw = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
+    ih = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
+    inter = iw * ih
+    area_a = np.clip(a[:, 2] - a[:, 0], 0, None) * np.clip(a[:, 3] - a[:, 1], 0, None)
+    area_b = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
+    union = area_a[:, None] + area_b[None, :] - inter
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(union > 0, inter / union, 0.0)
 
 
 def row(cx: float, cy: float, w: float, h: float, obj: float, cls: list[float]) -> list[float]:
@@ -87,14 +103,27 @@ def test_nms_properties(raw: list[tuple[float, ...]], threshold: float) -> None:
     iou = box_iou(kept, kept)
     np.fill_diagonal(iou, 0.0)
     # No two kept boxes overlap by more than the threshold...
-    assert np.all(iou <= threshold + 1e-12)
+    assert np.all(iou <= threshold + IOU_TOLERANCE)
     # ...every dropped box overlaps a kept box that scores at least as high, by more than the threshold...
     dropped = np.setdiff1d(np.arange(len(boxes)), keep)
     for d in dropped:
         ious = box_iou(boxes[d], kept)[0]
-        assert np.any((ious > threshold) & (scores[keep] >= scores[d]))
+        assert np.any((ious > threshold - IOU_TOLERANCE) & (scores[keep] >= scores[d]))
     # ...and the kept ones come best first.
     assert np.all(np.diff(scores[keep]) <= 0)
+
+
+def test_nms_per_class_never_suppresses_across_classes() -> None:
+    # Identical boxes, two classes: both stay per class, one across classes. The first pair starts left of and
+    # above the image, where OpenCV's own batched NMS (its class shift is the largest coordinate) drops one.
+    boxes = np.array([[-100, -100, 50, 50], [-100, -100, 50, 50], [10, 10, 30, 30], [10, 10, 30, 30]], dtype=float)
+    scores = np.array([0.9, 0.8, 0.7, 0.6])
+    classes = np.array([0, 1, 1, 0])
+    assert nms(boxes, scores, 0.2, classes).tolist() == [0, 1, 2, 3]
+    assert nms(boxes, scores, 0.2).tolist() == [0, 2]
+    # Within a class it suppresses as usual.
+    assert nms(boxes, scores, 0.2, np.array([0, 0, 1, 1])).tolist() == [0, 2]
+    assert nms(np.zeros((0, 4)), np.zeros(0), 0.5).shape == (0,)
 
 
 @settings(max_examples=50, deadline=None)
