@@ -6,8 +6,14 @@ import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
-"""Coordinates, distances, confidences: float64."""
+"""Coordinates, distances, confidences, transforms."""
+Float32Array = npt.NDArray[np.float32]
+"""Per-pixel work on an image (float32 halves the memory traffic; its 1e-7 relative error is far below noise)."""
 IndexArray = npt.NDArray[np.intp]
 """Indices and labels (-1 where a function says "none")."""
 BoolArray = npt.NDArray[np.bool_]
 """Masks."""
+RGBImage = npt.NDArray[np.uint8]
+"""(H, W, 3) colour image."""
+IdImage = npt.NDArray[np.int32]
+"""(H, W) integer ids per pixel (segmentation)."""

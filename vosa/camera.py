@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vosa.arrays import Float32Array, FloatArray, IdImage, RGBImage
+
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
@@ -39,7 +41,7 @@ class CameraIntrinsics:
         return CameraIntrinsics(width, height, self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy)
 
     @property
-    def matrix(self) -> np.ndarray:
+    def matrix(self) -> FloatArray:
         """The 3x3 camera matrix K."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
@@ -58,15 +60,15 @@ class RGBDFrame:
     segmentation: (H, W) int object ids, simulation only, for tests and diagnostics; never used by VOSA.
     """
 
-    rgb: np.ndarray
-    depth: np.ndarray
+    rgb: RGBImage
+    depth: Float32Array
     intrinsics: CameraIntrinsics
-    base_T_camera: np.ndarray
+    base_T_camera: FloatArray
     time: float = 0.0
-    segmentation: np.ndarray | None = field(default=None, repr=False)
+    segmentation: IdImage | None = field(default=None, repr=False)
 
 
-def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+def make_transform(rotation: FloatArray, translation: FloatArray) -> FloatArray:
     """The 4x4 homogeneous transform with 3x3 ``rotation`` and ``translation`` (metres)."""
     t = np.eye(4)
     t[:3, :3] = rotation
@@ -74,7 +76,7 @@ def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     return t
 
 
-def invert_transform(t: np.ndarray) -> np.ndarray:
+def invert_transform(t: FloatArray) -> FloatArray:
     """Inverse of a rigid 4x4 transform (R^T, -R^T p), exact for rotations."""
     inv = np.eye(4)
     r = t[:3, :3]
@@ -83,6 +85,6 @@ def invert_transform(t: np.ndarray) -> np.ndarray:
     return inv
 
 
-def transform_points(t: np.ndarray, points: np.ndarray) -> np.ndarray:
+def transform_points(t: FloatArray, points: FloatArray) -> FloatArray:
     """Apply a 4x4 transform to (N, 3) points."""
     return points @ t[:3, :3].T + t[:3, 3]

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 from scipy import ndimage
 
+from vosa.arrays import FloatArray, IndexArray
 from vosa.camera import RGBDFrame
 
 if TYPE_CHECKING:
@@ -41,7 +42,7 @@ class ObjectCounter(Protocol):
     at ``frame.rgb``). config: the perception configuration in use. Returns k >= 0.
     """
 
-    def count(self, points_base: np.ndarray, frame: RGBDFrame, config: PerceptionConfig) -> int: ...
+    def count(self, points_base: FloatArray, frame: RGBDFrame, config: PerceptionConfig) -> int: ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,15 +55,15 @@ class Components:
     """
 
     count: int
-    labels: np.ndarray
-    centroids: np.ndarray
+    labels: IndexArray
+    centroids: FloatArray
 
 
 @runtime_checkable
 class LabellingCounter(ObjectCounter, Protocol):
     """A counter that also says which point belongs to which object (perception uses it to seed k-means)."""
 
-    def components(self, points_base: np.ndarray, config: PerceptionConfig) -> Components: ...
+    def components(self, points_base: FloatArray, config: PerceptionConfig) -> Components: ...
 
 
 @dataclass(frozen=True)
@@ -94,11 +95,11 @@ class GeometricCounter:
         if self.connectivity not in (1, 2):
             raise ValueError(f"GeometricCounter: connectivity must be 1 or 2, got {self.connectivity}")
 
-    def count(self, points_base: np.ndarray, frame: RGBDFrame | None, config: PerceptionConfig) -> int:
+    def count(self, points_base: FloatArray, frame: RGBDFrame | None, config: PerceptionConfig) -> int:
         """The number of components of at least the minimum size (``frame`` is not used)."""
         return self.components(points_base, config).count
 
-    def components(self, points_base: np.ndarray, config: PerceptionConfig) -> Components:
+    def components(self, points_base: FloatArray, config: PerceptionConfig) -> Components:
         """Label ``points_base`` (N, 3) by connected footprint component; see ``Components``."""
         pts = np.asarray(points_base, dtype=float)
         n = len(pts)
@@ -143,7 +144,7 @@ class OracleCounter:
         ):
             raise ValueError(f"OracleCounter: expected a count >= 0 or a callable, got {self.count_or_fn!r}")
 
-    def count(self, points_base: np.ndarray, frame: RGBDFrame, config: PerceptionConfig) -> int:
+    def count(self, points_base: FloatArray, frame: RGBDFrame, config: PerceptionConfig) -> int:
         """The fixed count, or the callable's answer for ``frame``."""
         k = self.count_or_fn(frame) if callable(self.count_or_fn) else self.count_or_fn
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 0:

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vosa.arrays import FloatArray
+
 
 @dataclass(frozen=True, eq=False)
 class Intent:
@@ -18,11 +20,11 @@ class Intent:
     points; the box ``lower`` to ``lower + extent`` holds every point), None when not perceived.
     """
 
-    position: np.ndarray
+    position: FloatArray
     point_count: int = 0
-    extent: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    extent: FloatArray = field(default_factory=lambda: np.zeros(3))
     top_height: float = 0.0
-    lower: np.ndarray | None = None
+    lower: FloatArray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,7 +43,7 @@ class IntentSet:
     time: float = 0.0
 
     @property
-    def positions(self) -> np.ndarray:
+    def positions(self) -> FloatArray:
         """(K, 3) goal positions, metres, base frame."""
         if not self.intents:
             return np.zeros((0, 3))

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vosa.arrays import FloatArray
+
 
 @dataclass(frozen=True)
 class JoystickState:
@@ -52,7 +54,7 @@ class HumanCommand:
     (honoured only with the gripper open).
     """
 
-    direction: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    direction: FloatArray = field(default_factory=lambda: np.zeros(3))
     mode: ControlMode = ControlMode.XY
     mode_switched: bool = False
     gripper: GripperAction = GripperAction.NONE
@@ -165,7 +167,7 @@ def _check_state(state: JoystickState, layout: JoystickLayout) -> None:
 
 def stick_direction(
     state: JoystickState, mode: ControlMode, layout: JoystickLayout = XBOX360_LAYOUT, gripper_closed: bool = False
-) -> np.ndarray:
+) -> FloatArray:
     """The left stick as a (3,) base-frame direction in ``mode``: dead zone, z gain, then normalisation.
 
     x-y mode: stick up/down -> x, left/right -> y; z mode: up/down -> z (left/right ignored). Unit length or

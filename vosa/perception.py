@@ -83,7 +83,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from scipy import ndimage
 
-from vosa.arrays import FloatArray, IndexArray
+from vosa.arrays import BoolArray, Float32Array, FloatArray, IndexArray
 from vosa.camera import CameraIntrinsics, RGBDFrame
 from vosa.counting import Components, LabellingCounter, ObjectCounter
 from vosa.intents import Intent, IntentSet
@@ -178,7 +178,7 @@ class PerceptionConfig:
             raise ValueError("PerceptionConfig: min_cluster_points, stride and kmeans_max_iter must be >= 1")
 
 
-def back_project(depth: np.ndarray, intrinsics: CameraIntrinsics, stride: int = 1) -> np.ndarray:
+def back_project(depth: Float32Array, intrinsics: CameraIntrinsics, stride: int = 1) -> FloatArray:
     """(N, 3) camera-frame points (metres, OpenCV axes) of the pixels with depth > 0, in row-major order.
 
     depth: (H, W) metres along the optical axis, 0 invalid, matching ``intrinsics``. stride: every stride-th
@@ -192,14 +192,14 @@ def back_project(depth: np.ndarray, intrinsics: CameraIntrinsics, stride: int = 
                             (v * stride - intrinsics.cy) / intrinsics.fy * z, z])
 
 
-def project(points_camera: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+def project(points_camera: FloatArray, intrinsics: CameraIntrinsics) -> FloatArray:
     """(N, 2) pixel coordinates (u, v) of (N, 3) camera-frame points with z > 0 (the inverse of ``back_project``)."""
     p = np.asarray(points_camera, dtype=float)
     return np.column_stack([intrinsics.fx * p[:, 0] / p[:, 2] + intrinsics.cx,
                             intrinsics.fy * p[:, 1] / p[:, 2] + intrinsics.cy])
 
 
-def _check_depth(depth: np.ndarray, intrinsics: CameraIntrinsics) -> None:
+def _check_depth(depth: Float32Array, intrinsics: CameraIntrinsics) -> None:
     shape = np.shape(depth)
     if shape != (intrinsics.height, intrinsics.width):
         raise ValueError(f"depth image is {shape}, the intrinsics say ({intrinsics.height}, {intrinsics.width})")
@@ -222,10 +222,10 @@ class Cloud:
     (``max_depth_step_m``).
     """
 
-    points: np.ndarray
-    voxel_points: np.ndarray
-    voxel_of_point: np.ndarray
-    voxel_counts: np.ndarray
+    points: FloatArray
+    voxel_points: FloatArray
+    voxel_of_point: IndexArray
+    voxel_counts: IndexArray
     valid_fraction: float
     axis_table_distance_m: float
     blind_blob_fraction: float = 0.0
@@ -251,7 +251,8 @@ def above_table_cloud(frame: RGBDFrame, config: PerceptionConfig) -> Cloud:
     # A point's base-frame coordinates are linear in its depth along its pixel's ray, p = depth * ray(v, u) + t,
     # so the table cut and the z crop run on the whole image in a few float32 operations before anything else
     # is back-projected; only the (few) above-table pixels get their x and y. (Python floats keep it float32.)
-    ray_z = r[2][0] * xn[None, :] + r[2][1] * yn[:, None] + r[2][2]
+    # numpy's stubs type a Python float times a float32 array as float64; numpy keeps it float32 (a weak scalar).
+    ray_z: Float32Array = r[2][0] * xn[None, :] + r[2][1] * yn[:, None] + r[2][2]  # type: ignore[assignment]
     facing = _table_facing(ray_z, xn, yn, r, t, lo, hi, config)
     not_near = depth >= config.min_depth_m
     n_facing = int(np.count_nonzero(facing))
@@ -293,9 +294,9 @@ def above_table_cloud(frame: RGBDFrame, config: PerceptionConfig) -> Cloud:
 
 
 def _table_facing(
-    ray_z: np.ndarray, xn: np.ndarray, yn: np.ndarray, r: list[list[float]], t: list[float], lo: np.ndarray,
-    hi: np.ndarray, config: PerceptionConfig,
-) -> np.ndarray:
+    ray_z: Float32Array, xn: Float32Array, yn: Float32Array, r: list[list[float]], t: list[float], lo: FloatArray,
+    hi: FloatArray, config: PerceptionConfig,
+) -> BoolArray:
     """(H, W) bool: the pixels whose ray meets the table plane inside the crop's x-y footprint, no farther along
     the optical axis than the maximum range. ``ray_z``: the base-frame z of each pixel's ray per metre of depth."""
     height = config.table_height_m - t[2]
@@ -308,12 +309,13 @@ def _table_facing(
         d[d > config.max_depth_m] = np.inf
         x = (r[0][0] * xn[None, :] + r[0][1] * yn[:, None] + r[0][2]) * d + t[0]
         y = (r[1][0] * xn[None, :] + r[1][1] * yn[:, None] + r[1][2]) * d + t[1]
-        return (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
+        inside: BoolArray = (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
+        return inside
 
 
 def _behind_depth_steps(
-    depth: np.ndarray, max_step: float, xn: np.ndarray, yn: np.ndarray, r: list[list[float]]
-) -> np.ndarray:
+    depth: Float32Array, max_step: float, xn: Float32Array, yn: Float32Array, r: list[list[float]]
+) -> BoolArray:
     """(H, W) bool: the farther pixel of every pair of neighbours (left-right, up-down) that both read a depth
     and whose points lie more than ``max_step`` metres apart horizontally along the line of sight.
 
@@ -342,7 +344,7 @@ def _behind_depth_steps(
     return out
 
 
-def _largest_blind_region(blind: np.ndarray, gate: float) -> float:
+def _largest_blind_region(blind: BoolArray, gate: float) -> float:
     """Share of the image covered by the largest 8-connected region of ``blind`` pixels that does not touch the
     border (0 when all blind pixels together cover at most ``gate``)."""
     if np.count_nonzero(blind) <= gate * blind.size:
@@ -389,7 +391,7 @@ def _intent_inside_minimum_range(frame: RGBDFrame, intents: tuple[Intent, ...], 
     return float(p[near, 2].min()) if near.any() else None
 
 
-def fit_table_plane(points: np.ndarray, table_height: float, band: float, iterations: int = 10) -> np.ndarray:
+def fit_table_plane(points: FloatArray, table_height: float, band: float, iterations: int = 10) -> FloatArray:
     """Coefficients (a, b, c) of the table plane z = a x + b y + c (base frame, metres) under ``points`` (N, 3).
 
     Least squares on the points within ``band`` of ``table_height``, refitted up to ``iterations`` times (until the
@@ -416,13 +418,14 @@ def fit_table_plane(points: np.ndarray, table_height: float, band: float, iterat
     return coef
 
 
-def _height_above_plane(points: np.ndarray, config: PerceptionConfig) -> np.ndarray:
+def _height_above_plane(points: FloatArray, config: PerceptionConfig) -> FloatArray:
     """Signed height (m) of ``points`` above the table plane fitted to them (``fit_table_plane``)."""
     a, b, c = fit_table_plane(points, config.table_height_m, config.plane_band_m)
-    return points[:, 2] - (a * points[:, 0] + b * points[:, 1] + c)
+    height: FloatArray = points[:, 2] - (a * points[:, 0] + b * points[:, 1] + c)
+    return height
 
 
-def voxelise(points: np.ndarray, voxel_size: float, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def voxelise(points: FloatArray, voxel_size: float, origin: FloatArray) -> tuple[FloatArray, IndexArray, IndexArray]:
     """Mean point per occupied ``voxel_size`` cube of a grid anchored at ``origin`` (base frame, metres).
 
     Returns (voxel_points (V, 3), voxel_of_point (N,), counts (V,)); voxels in increasing linear-index order

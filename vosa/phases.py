@@ -33,6 +33,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from vosa.arrays import FloatArray
+
 Vec3 = tuple[float, float, float]
 
 
@@ -123,7 +125,7 @@ def _dist(a: Vec3, b: Vec3, horizontal: bool = False) -> float:
     return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + dz * dz)
 
 
-def placement_goals(state: PhaseState, config: PhaseConfig) -> tuple[np.ndarray, tuple[int, ...]]:
+def placement_goals(state: PhaseState, config: PhaseConfig) -> tuple[FloatArray, tuple[int, ...]]:
     """The placement intents still free, as goals: ((P', 3) metres with the grasp-height rule applied,
     their indices into ``config.placement_intents``)."""
     indices = tuple(i for i, used in enumerate(state.placement_used) if not used)
@@ -211,15 +213,16 @@ def _transition(state: PhaseState, obs: PhaseObservation, config: PhaseConfig) -
     first = state.gripper_closed is None
     closed_edge = not first and obs.gripper_closed and not state.gripper_closed
     opened_edge = not first and not obs.gripper_closed and bool(state.gripper_closed)
+    sensing_position = obs.ee_position if first else state.sensing_position
+    assert sensing_position is not None  # set on the first tick, never cleared
     s = replace(
         state,
         changed=False,
         request_home=False,
         gripper_closed=obs.gripper_closed,
         gripper_changed=closed_edge or opened_edge,
-        sensing_position=obs.ee_position if first else state.sensing_position,
+        sensing_position=sensing_position,
     )
-    assert s.sensing_position is not None
     home_asked = obs.home_pressed and not obs.gripper_closed
 
     if s.phase is Phase.PLACING:
@@ -233,18 +236,17 @@ def _transition(state: PhaseState, obs: PhaseObservation, config: PhaseConfig) -
     elif s.phase is Phase.ACTIVE_SENSING and (s.home_requested or obs.homing):
         if obs.homing:
             s = replace(s, home_requested=True, homing_seen=True)
-        elif s.homing_seen or _dist(obs.ee_position, s.sensing_position) <= config.home_tolerance_m:
+        elif s.homing_seen or _dist(obs.ee_position, sensing_position) <= config.home_tolerance_m:
             # Where a homing motion ends is the sensing pose, whatever the world calls home.
-            sensing = obs.ee_position if s.homing_seen else s.sensing_position
             s = replace(s, phase=Phase.OBJECT_SENSING, home_requested=False, homing_seen=False,
-                        sensing_position=sensing)
+                        sensing_position=obs.ee_position if s.homing_seen else sensing_position)
     elif home_asked:
         s = _go_home(s)
     elif obs.homing:
         # A homing motion we did not ask for (the experimenter, the world): follow it.
         s = replace(s, phase=Phase.ACTIVE_SENSING, home_requested=True, homing_seen=True)
     elif s.phase is Phase.OBJECT_SENSING:
-        if _dist(obs.ee_position, s.sensing_position) > config.sensing_exit_m:
+        if _dist(obs.ee_position, sensing_position) > config.sensing_exit_m:
             s = replace(s, phase=Phase.GRASPING)
     elif s.phase is Phase.ACTIVE_SENSING and obs.human_active:
         # No return asked for (Teleop without Y): the user goes for the next object from where they are.

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vosa.arrays import FloatArray
+
 W1 = 0.3
 W2 = 0.7
 STOP_RADIUS_M = 0.02
@@ -42,17 +44,17 @@ class Prediction:
     """
 
     index: int | None
-    goal: np.ndarray | None
+    goal: FloatArray | None
     confidence: float
-    confidences: np.ndarray
-    directions: np.ndarray
-    distances: np.ndarray
-    u_r: np.ndarray
+    confidences: FloatArray
+    directions: FloatArray
+    distances: FloatArray
+    u_r: FloatArray
 
 
 def robot_directions(
-    goals: np.ndarray, ee_position: np.ndarray, stop_radius_m: float = STOP_RADIUS_M
-) -> tuple[np.ndarray, np.ndarray]:
+    goals: FloatArray, ee_position: FloatArray, stop_radius_m: float = STOP_RADIUS_M
+) -> tuple[FloatArray, FloatArray]:
     """Paper eq. 1: u_r,g = (g - x) / ||g - x|| for every goal, and the distances d(g) = ||g - x||.
 
     goals: (K, 3) metres, base frame. ee_position: x, (3,) metres, base frame. stop_radius_m: within this
@@ -67,13 +69,13 @@ def robot_directions(
 
 
 def confidences(
-    u_h: np.ndarray,
-    directions: np.ndarray,
-    distances: np.ndarray,
+    u_h: FloatArray,
+    directions: FloatArray,
+    distances: FloatArray,
     w1: float = W1,
     w2: float = W2,
     clip: tuple[float, float] = CONFIDENCE_CLIP,
-) -> np.ndarray:
+) -> FloatArray:
     """Paper eq. 2: c(g) = w1 (u_h . u_r,g) + w2 exp(-d(g)), clipped to ``clip``.
 
     u_h: (3,) the last non-zero human direction (unit with the default joystick normalisation; zero before
@@ -87,9 +89,9 @@ def confidences(
 
 
 def predict(
-    goals: np.ndarray,
-    ee_position: np.ndarray,
-    u_h: np.ndarray,
+    goals: FloatArray,
+    ee_position: FloatArray,
+    u_h: FloatArray,
     w1: float = W1,
     w2: float = W2,
     clip: tuple[float, float] = CONFIDENCE_CLIP,
@@ -128,11 +130,11 @@ def predict(
             a, b, e = a / d, b / d, e / d
         else:
             a = b = e = 0.0
-        c = w1 * (a * h0 + b * h1 + e * h2) + w2 * exp(-d)
-        c = lo if c < lo else (hi if c > hi else c)
-        if c > best_c:
-            best, best_c = i, c
-        cs.append(c)
+        conf = w1 * (a * h0 + b * h1 + e * h2) + w2 * exp(-d)
+        conf = lo if conf < lo else (hi if conf > hi else conf)
+        if conf > best_c:
+            best, best_c = i, conf
+        cs.append(conf)
         dirs.append((a, b, e))
         ds.append(d)
     directions = np.array(dirs)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vosa.arrays import Float32Array, FloatArray, IdImage
 from vosa.camera import CameraIntrinsics, RGBDFrame, invert_transform, make_transform, transform_points
 
 TABLE_ID = 0
@@ -137,10 +138,10 @@ class DepthModel:
 
 
 def look_at(
-    eye: np.ndarray | tuple[float, float, float],
-    target: np.ndarray | tuple[float, float, float],
-    up: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 1.0),
-) -> np.ndarray:
+    eye: FloatArray | tuple[float, float, float],
+    target: FloatArray | tuple[float, float, float],
+    up: FloatArray | tuple[float, float, float] = (0.0, 0.0, 1.0),
+) -> FloatArray:
     """``base_T_camera`` (4x4) of a camera at ``eye`` looking at ``target`` (base frame, metres).
 
     OpenCV axes: z along the line of sight, x to the image's right, y down the image; ``up`` (base frame) points
@@ -163,8 +164,8 @@ def look_at(
 
 
 def level_pose(
-    eye: np.ndarray | tuple[float, float, float], yaw: float = 0.0, pitch_down: float = 0.0
-) -> np.ndarray:
+    eye: FloatArray | tuple[float, float, float], yaw: float = 0.0, pitch_down: float = 0.0
+) -> FloatArray:
     """``base_T_camera`` (4x4) of a camera at ``eye`` (base frame, metres) looking forward: its line of sight
     points along ``yaw`` (radians about the base z axis from +x, positive toward +y), tilted ``pitch_down``
     radians below the horizontal; image up is the side of base +z, image right the side of -y at yaw 0.
@@ -246,11 +247,11 @@ def _moved(obj: SceneObject, center_xy: tuple[float, float]) -> SceneObject:
 class _Buffers:
     """Per-pixel nearest hit so far: ray parameter (= camera depth), surface id and shading factor."""
 
-    t: np.ndarray
-    ids: np.ndarray
-    shade: np.ndarray
+    t: FloatArray
+    ids: IdImage
+    shade: Float32Array
 
-    def write(self, sl: tuple[slice, slice], t_hit: np.ndarray, surface_id: int, shade: np.ndarray) -> None:
+    def write(self, sl: tuple[slice, slice], t_hit: FloatArray, surface_id: int, shade: FloatArray) -> None:
         closer = t_hit < self.t[sl]
         self.t[sl][closer] = t_hit[closer]
         self.ids[sl][closer] = surface_id
@@ -260,7 +261,7 @@ class _Buffers:
 def render(
     scene: TableScene,
     intrinsics: CameraIntrinsics,
-    base_T_camera: np.ndarray,
+    base_T_camera: FloatArray,
     *,
     depth_model: DepthModel | None = None,
     rng: np.random.Generator | None = None,
@@ -351,7 +352,7 @@ def render(
 
 
 def _pixel_window(
-    obj: SceneObject, table_height: float, intrinsics: CameraIntrinsics, base_T_camera: np.ndarray
+    obj: SceneObject, table_height: float, intrinsics: CameraIntrinsics, base_T_camera: FloatArray
 ) -> tuple[slice, slice] | None:
     """The image rectangle that can see ``obj`` (its bounding box projected), or None when it is out of view."""
     r = obj.footprint_radius
@@ -376,8 +377,8 @@ def _pixel_window(
 
 
 def _hit_box(
-    box: Box, table_height: float, origin: np.ndarray, d: tuple[np.ndarray, np.ndarray, np.ndarray]
-) -> tuple[np.ndarray, np.ndarray]:
+    box: Box, table_height: float, origin: FloatArray, d: tuple[FloatArray, FloatArray, FloatArray]
+) -> tuple[FloatArray, FloatArray]:
     """Slab test of rays origin + t d against the upright box: t of the entry point (inf: miss), unit normals."""
     c, s = np.cos(box.yaw), np.sin(box.yaw)
     ox, oy = origin[0] - box.center_xy[0], origin[1] - box.center_xy[1]
@@ -413,8 +414,8 @@ def _hit_box(
 
 
 def _hit_cylinder(
-    cyl: Cylinder, table_height: float, origin: np.ndarray, d: tuple[np.ndarray, np.ndarray, np.ndarray]
-) -> tuple[np.ndarray, np.ndarray]:
+    cyl: Cylinder, table_height: float, origin: FloatArray, d: tuple[FloatArray, FloatArray, FloatArray]
+) -> tuple[FloatArray, FloatArray]:
     """Rays against the upright cylinder's side (a quadratic in t) and top cap: t of the first hit, normals."""
     ox, oy = origin[0] - cyl.center_xy[0], origin[1] - cyl.center_xy[1]
     top = table_height + cyl.height
@@ -440,7 +441,7 @@ def _hit_cylinder(
     return np.minimum(t_side, t_cap), normal
 
 
-def object_points(frame: RGBDFrame, object_id: int) -> np.ndarray:
+def object_points(frame: RGBDFrame, object_id: int) -> FloatArray:
     """(N, 3) base-frame points (metres) of the pixels whose segmentation is ``object_id`` and depth is valid."""
     if frame.segmentation is None:
         raise ValueError("object_points: the frame has no segmentation")
@@ -451,7 +452,7 @@ def object_points(frame: RGBDFrame, object_id: int) -> np.ndarray:
     return transform_points(frame.base_T_camera, cam)
 
 
-def visible_surface_centroid(frame: RGBDFrame, object_id: int, min_height: float) -> np.ndarray | None:
+def visible_surface_centroid(frame: RGBDFrame, object_id: int, min_height: float) -> FloatArray | None:
     """Centroid (3,) of object ``object_id``'s visible surface as the camera samples it, base frame, metres.
 
     The mean of the base-frame points of the pixels that the segmentation gives to the object and that have a

@@ -28,16 +28,18 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
-from vosa.arrays import FloatArray, IndexArray
+from vosa.arrays import Float32Array, FloatArray, IndexArray, RGBImage
 from vosa.camera import RGBDFrame
 
 if TYPE_CHECKING:
+    import torch
+
     from vosa.perception import PerceptionConfig
 
 TORCH_SUFFIXES = (".pt", ".pth", ".torchscript")
@@ -61,20 +63,20 @@ class Detections:
     boxes: (M, 4) x1, y1, x2, y2. scores: (M,) objectness x class score. classes: (M,) class index.
     """
 
-    boxes: np.ndarray
-    scores: np.ndarray
-    classes: np.ndarray
+    boxes: FloatArray
+    scores: FloatArray
+    classes: IndexArray
 
     def __len__(self) -> int:
         return len(self.scores)
 
 
-def letterbox(rgb: np.ndarray, size: int = 640, color: int = 114) -> tuple[np.ndarray, float, tuple[float, float]]:
+def letterbox(rgb: RGBImage, size: int = 640, color: int = 114) -> tuple[RGBImage, float, tuple[float, float]]:
     """YOLOv5's letterbox to a ``size`` x ``size`` square: (image, scale, (pad_x, pad_y)) in pixels.
 
     A pixel (u, v) of ``rgb`` lands at (u * scale + pad_x, v * scale + pad_y) in the returned image.
     """
-    h, w = rgb.shape[:2]
+    h, w = int(rgb.shape[0]), int(rgb.shape[1])
     scale = min(size / h, size / w)
     new_w, new_h = round(w * scale), round(h * scale)
     pad_x, pad_y = (size - new_w) / 2.0, (size - new_h) / 2.0
@@ -82,11 +84,11 @@ def letterbox(rgb: np.ndarray, size: int = 640, color: int = 114) -> tuple[np.nd
     top, bottom = round(pad_y - 0.1), round(pad_y + 0.1)
     left, right = round(pad_x - 0.1), round(pad_x + 0.1)
     img = cv2.copyMakeBorder(img, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(color, color, color))
-    return img, scale, (float(left), float(top))
+    return np.asarray(img, dtype=np.uint8), scale, (float(left), float(top))
 
 
 def nms(
-    boxes: FloatArray, scores: npt.NDArray[np.floating[Any]], iou_threshold: float,
+    boxes: FloatArray, scores: npt.ArrayLike, iou_threshold: float,
     classes: IndexArray | None = None,
 ) -> IndexArray:
     """Greedy non-maximum suppression by OpenCV: indices of the kept boxes, best score first.
@@ -107,12 +109,14 @@ def nms(
         # above the image (negative x1 or y1), so it suppresses boxes of different classes.
         span = float(xyxy.max() - xyxy.min()) + 1.0
         xywh[:, :2] += (np.asarray(classes, dtype=np.float64) * span)[:, None]
-    kept = cv2.dnn.NMSBoxes(xywh, np.asarray(scores, dtype=np.float32), 0.0, iou_threshold)
+    conf = np.asarray(scores, dtype=np.float32).reshape(-1)
+    # OpenCV's stubs say sequences; its binding takes the (N, 4) and (N,) arrays as they are, without a copy.
+    kept = cv2.dnn.NMSBoxes(xywh, conf, 0.0, iou_threshold)  # type: ignore[arg-type]
     return np.asarray(kept, dtype=np.intp).reshape(-1)
 
 
 def decode(
-    prediction: np.ndarray,
+    prediction: npt.ArrayLike,
     confidence: float = 0.25,
     nms_iou: float = 0.45,
     merge_iou: float = 0.9,
@@ -173,12 +177,14 @@ class YoloCounter:
             raise WeightsError(f"YOLO weights {str(path)!r} not found (give a local .onnx or .pt file; "
                                "nothing is downloaded)")
         suffix = path.suffix.lower()
+        self._net: cv2.dnn.Net | None = None
+        self._module: torch.nn.Module | None = None
         if suffix in ONNX_SUFFIXES:
             self.backend = "onnx"
-            self._model: Any = _load_onnx(path)
+            self._net = _load_onnx(path)
         elif suffix in TORCH_SUFFIXES:
             self.backend = "torch"
-            self._model = _load_torch(path)
+            self._module = _load_torch(path)
         else:
             raise WeightsError(f"YOLO weights {str(path)!r}: unknown file type {suffix!r}, expected one of "
                                f"{', '.join(ONNX_SUFFIXES + TORCH_SUFFIXES)}")
@@ -186,26 +192,26 @@ class YoloCounter:
     def __repr__(self) -> str:
         return f"YoloCounter({str(self.weights_path)!r}, confidence={self.confidence}, backend={self.backend!r})"
 
-    def raw_prediction(self, rgb: np.ndarray) -> np.ndarray:
+    def raw_prediction(self, rgb: RGBImage) -> Float32Array:
         """The model's raw output (N, 5 + C) for an (H, W, 3) uint8 RGB image, in letterboxed-input pixels."""
         img, _, _ = letterbox(np.ascontiguousarray(rgb), self.input_size)
         blob = np.ascontiguousarray(img.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
-        if self.backend == "onnx":
-            self._model.setInput(blob)
+        if self._net is not None:
+            self._net.setInput(blob)
             try:
-                out = self._model.forward()
+                out = np.asarray(self._net.forward(), dtype=np.float32)
             except cv2.error as exc:
                 raise WeightsError(f"YOLO weights {str(self.weights_path)!r}: OpenCV could not run the model on a "
                                    f"{blob.shape} input: {_first_line(exc)}") from exc
         else:
             import torch
 
+            assert self._module is not None  # the constructor loads one of the two
             with torch.inference_mode():
-                out = self._model(torch.from_numpy(blob))
-            if isinstance(out, list | tuple):
-                out = out[0]
-            out = out.detach().cpu().numpy()
-        out = np.asarray(out)
+                result = self._module(torch.from_numpy(blob))
+            if isinstance(result, list | tuple):
+                result = result[0]
+            out = np.asarray(result.detach().cpu().numpy(), dtype=np.float32)
         if out.ndim == 3 and out.shape[0] == 1:
             out = out[0]
         if out.ndim != 2 or out.shape[1] < 6:
@@ -213,16 +219,16 @@ class YoloCounter:
                                "not a YOLOv5 prediction (1, N, 5 + classes)")
         return out
 
-    def detect(self, rgb: np.ndarray) -> Detections:
+    def detect(self, rgb: RGBImage) -> Detections:
         """Detections in an (H, W, 3) uint8 RGB image, boxes in its pixels."""
-        h, w = rgb.shape[:2]
+        h, w = int(rgb.shape[0]), int(rgb.shape[1])
         _, scale, (pad_x, pad_y) = letterbox(np.zeros((h, w, 3), np.uint8), self.input_size)
         det = decode(self.raw_prediction(rgb), self.confidence, self.nms_iou, self.merge_iou)
         boxes = (det.boxes - np.array([pad_x, pad_y, pad_x, pad_y])) / scale
         boxes = np.clip(boxes, 0, [w, h, w, h])
         return Detections(boxes=boxes, scores=det.scores, classes=det.classes)
 
-    def count(self, points_base: np.ndarray, frame: RGBDFrame, config: PerceptionConfig) -> int:
+    def count(self, points_base: FloatArray, frame: RGBDFrame, config: PerceptionConfig) -> int:
         """The number of detections in ``frame.rgb`` (``points_base`` and ``config`` are not used)."""
         det = decode(self.raw_prediction(frame.rgb), self.confidence, self.nms_iou, self.merge_iou)
         return len(det)
@@ -233,14 +239,14 @@ def _first_line(exc: BaseException) -> str:
     return text.splitlines()[-1].strip() if text else type(exc).__name__
 
 
-def _load_onnx(path: Path) -> Any:
+def _load_onnx(path: Path) -> cv2.dnn.Net:
     try:
         return cv2.dnn.readNetFromONNX(str(path))
     except cv2.error as exc:
         raise WeightsError(f"YOLO weights {str(path)!r}: OpenCV cannot read it as ONNX: {_first_line(exc)}") from exc
 
 
-def _load_torch(path: Path) -> Any:
+def _load_torch(path: Path) -> torch.nn.Module:
     try:
         import torch
     except ImportError as exc:
@@ -251,7 +257,7 @@ def _load_torch(path: Path) -> Any:
         with warnings.catch_warnings():
             # torch 2.9+ flags TorchScript as deprecated, but it is what YOLOv5's export writes; say nothing.
             warnings.simplefilter("ignore", DeprecationWarning)
-            model = torch.jit.load(str(path), map_location="cpu")
+            model = torch.jit.load(str(path), map_location="cpu")  # type: ignore[no-untyped-call]  # unannotated in torch
     except Exception as jit_exc:
         try:
             model = torch.load(str(path), map_location="cpu", weights_only=False)
@@ -260,10 +266,6 @@ def _load_torch(path: Path) -> Any:
                                f"({_first_line(jit_exc)}) nor as a pickled module ({_first_line(exc)})") from exc
     if isinstance(model, dict) and "model" in model:
         model = model["model"]
-    if not callable(model):
+    if not isinstance(model, torch.nn.Module):
         raise WeightsError(f"YOLO weights {str(path)!r}: holds a {type(model).__name__}, not a model")
-    if hasattr(model, "float"):
-        model = model.float()
-    if hasattr(model, "eval"):
-        model.eval()
-    return model
+    return model.float().eval()
