@@ -161,6 +161,8 @@ def make_counter(name: str, **options: object) -> ObjectCounter:
     Raises ValueError naming the allowed names for an unknown name, and for unknown options.
     """
     key = name.strip().lower() if isinstance(name, str) else name
+    # The options come from a protocol file, untyped; each constructor checks its values, and a wrong name or
+    # type raises the TypeError turned into one ValueError line below.
     try:
         if key == "geometric":
             return GeometricCounter(**options)  # type: ignore[arg-type]

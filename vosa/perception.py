@@ -483,7 +483,10 @@ def kmeans_labels(x: FloatArray, init: FloatArray, max_iter: int = 300, tol: flo
     their chunks' sums in the order they finish, which can change a centre's last bits from run to run; one
     thread keeps perception's result the same for the same frame. A cluster left empty (fewer distinct points
     than k) is fine: perception skips it, so scikit-learn's warning about it is silenced.
-    ``benchmarks/bench_perception_libs.py`` times it against a hand-written Lloyd iteration.
+    ``benchmarks/bench_perception_libs.py`` times it against the hand-written Lloyd iteration it replaced, on
+    perception's own problems (150-900 voxels, k up to 4): the same labels, about 0.6 ms a call against 0.16 ms
+    (a loaded machine): a few per cent of a frame, which takes 4-8 ms against the 15 ms target of
+    ``benchmarks/bench_perception.py``.
     """
     if len(x) < len(init):
         raise ValueError(f"kmeans_labels: {len(x)} points for {len(init)} clusters")

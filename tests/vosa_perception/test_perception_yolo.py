@@ -296,3 +296,19 @@ def test_model_with_the_wrong_output_shape(tmp_path: Path) -> None:
     counter = YoloCounter(path)
     with pytest.raises(WeightsError, match=r"outputs shape \(3,\)|outputs shape \(1, 3\)"):
         counter.count(np.zeros((0, 3)), frame_of(np.zeros((480, 640, 3), np.uint8)), CONFIG)
+
+
+@pytest.mark.yolo
+@pytest.mark.slow
+def test_torch_file_without_a_module(tmp_path: Path) -> None:
+    # A checkpoint of weights alone (a state dict), or one whose "model" is not an nn.Module, cannot count.
+    _tiny()
+    import torch
+
+    weights_only, no_module = tmp_path / "state.pt", tmp_path / "odd.pt"
+    torch.save({"layer.weight": torch.zeros(3)}, str(weights_only))
+    torch.save({"model": [1, 2, 3]}, str(no_module))
+    with pytest.raises(WeightsError, match=r"state\.pt'.*holds a dict, not a model"):
+        YoloCounter(weights_only)
+    with pytest.raises(WeightsError, match=r"odd\.pt'.*holds a list, not a model"):
+        YoloCounter(no_module)
