@@ -12,7 +12,7 @@ The model is a local file the user gives; nothing is ever downloaded:
   TorchScript or ONNX to avoid both.
 
 The model's output is YOLOv5's raw prediction, (1, N, 5 + C): box centre x, centre y, width, height (pixels
-of the letterboxed input), objectness, then C class scores (all after the sigmoid). Decoding and NMS are ours,
+of the letterboxed input), objectness, then C class scores (all after the sigmoid). Decoding is ours, NMS OpenCV's,
 as YOLOv5's ``non_max_suppression`` does them with its defaults: candidates with objectness above the
 confidence threshold, score = objectness x best class score, kept when score >= ``confidence`` (0.25, no class
 filter), greedy per-class NMS at IoU ``nms_iou`` (0.45), at most 300 boxes. The authors then merged
@@ -28,14 +28,18 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
+from vosa.arrays import Float32Array, FloatArray, IndexArray, RGBImage
 from vosa.camera import RGBDFrame
 
 if TYPE_CHECKING:
+    import torch
+
     from vosa.perception import PerceptionConfig
 
 TORCH_SUFFIXES = (".pt", ".pth", ".torchscript")
@@ -59,20 +63,20 @@ class Detections:
     boxes: (M, 4) x1, y1, x2, y2. scores: (M,) objectness x class score. classes: (M,) class index.
     """
 
-    boxes: np.ndarray
-    scores: np.ndarray
-    classes: np.ndarray
+    boxes: FloatArray
+    scores: FloatArray
+    classes: IndexArray
 
     def __len__(self) -> int:
         return len(self.scores)
 
 
-def letterbox(rgb: np.ndarray, size: int = 640, color: int = 114) -> tuple[np.ndarray, float, tuple[float, float]]:
+def letterbox(rgb: RGBImage, size: int = 640, color: int = 114) -> tuple[RGBImage, float, tuple[float, float]]:
     """YOLOv5's letterbox to a ``size`` x ``size`` square: (image, scale, (pad_x, pad_y)) in pixels.
 
     A pixel (u, v) of ``rgb`` lands at (u * scale + pad_x, v * scale + pad_y) in the returned image.
     """
-    h, w = rgb.shape[:2]
+    h, w = int(rgb.shape[0]), int(rgb.shape[1])
     scale = min(size / h, size / w)
     new_w, new_h = round(w * scale), round(h * scale)
     pad_x, pad_y = (size - new_w) / 2.0, (size - new_h) / 2.0
@@ -80,44 +84,40 @@ def letterbox(rgb: np.ndarray, size: int = 640, color: int = 114) -> tuple[np.nd
     top, bottom = round(pad_y - 0.1), round(pad_y + 0.1)
     left, right = round(pad_x - 0.1), round(pad_x + 0.1)
     img = cv2.copyMakeBorder(img, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(color, color, color))
-    return img, scale, (float(left), float(top))
+    return np.asarray(img, dtype=np.uint8), scale, (float(left), float(top))
 
 
-def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(len(a), len(b)) intersection over union of x1, y1, x2, y2 boxes (degenerate boxes give 0)."""
-    a = np.asarray(a, dtype=float).reshape(-1, 4)
-    b = np.asarray(b, dtype=float).reshape(-1, 4)
-    iw = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
-    ih = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
-    inter = iw * ih
-    area_a = np.clip(a[:, 2] - a[:, 0], 0, None) * np.clip(a[:, 3] - a[:, 1], 0, None)
-    area_b = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
-    union = area_a[:, None] + area_b[None, :] - inter
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(union > 0, inter / union, 0.0)
+def nms(
+    boxes: FloatArray, scores: npt.ArrayLike, iou_threshold: float,
+    classes: IndexArray | None = None,
+) -> IndexArray:
+    """Greedy non-maximum suppression by OpenCV: indices of the kept boxes, best score first.
 
-
-def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
-    """Greedy non-maximum suppression: indices of the kept boxes, best score first.
-
-    A box is dropped when its IoU with a better-scoring kept box is above ``iou_threshold``, so no two kept
-    boxes overlap by more than it (as torchvision.ops.nms, which YOLOv5 uses).
+    boxes: (N, 4) x1, y1, x2, y2 pixels. A box is dropped when its IoU with a better-scoring kept box is above
+    ``iou_threshold`` (as torchvision.ops.nms, which YOLOv5 uses); ties in score keep the earlier box first.
+    classes: (N,) class ids: suppression only within a class; None: across all. OpenCV (``cv2.dnn.NMSBoxes``)
+    compares the IoU in float32, and a box whose score is 0 never counts.
+    ``benchmarks/bench_perception_libs.py`` times it against the hand-written loop it replaced: the same boxes
+    kept, 0.13 ms against 0.31 ms for a few hundred candidates (a loaded machine).
     """
-    boxes = np.asarray(boxes, dtype=float).reshape(-1, 4)
-    order = np.argsort(-np.asarray(scores, dtype=float), kind="stable")
-    keep: list[int] = []
-    while len(order):
-        best = int(order[0])
-        keep.append(best)
-        if len(order) == 1:
-            break
-        rest = order[1:]
-        order = rest[box_iou(boxes[best], boxes[rest])[0] <= iou_threshold]
-    return np.asarray(keep, dtype=np.intp)
+    xyxy = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    if not len(xyxy):
+        return np.zeros(0, dtype=np.intp)
+    xywh = np.concatenate([xyxy[:, :2], xyxy[:, 2:] - xyxy[:, :2]], axis=1)
+    if classes is not None:
+        # Per class in one call: each class moved past every other's boxes (torchvision's batched_nms). Not
+        # cv2.dnn.NMSBoxesBatched: its shift is the largest coordinate, too short when a box starts left of or
+        # above the image (negative x1 or y1), so it suppresses boxes of different classes.
+        span = float(xyxy.max() - xyxy.min()) + 1.0
+        xywh[:, :2] += (np.asarray(classes, dtype=np.float64) * span)[:, None]
+    conf = np.asarray(scores, dtype=np.float32).reshape(-1)
+    # OpenCV's stubs say sequences; its binding takes the (N, 4) and (N,) arrays as they are, without a copy.
+    kept = cv2.dnn.NMSBoxes(xywh, conf, 0.0, iou_threshold)  # type: ignore[arg-type]
+    return np.asarray(kept, dtype=np.intp).reshape(-1)
 
 
 def decode(
-    prediction: np.ndarray,
+    prediction: npt.ArrayLike,
     confidence: float = 0.25,
     nms_iou: float = 0.45,
     merge_iou: float = 0.9,
@@ -140,10 +140,7 @@ def decode(
     cand, classes, scores = cand[good], classes[good], scores[good]
     xy, wh = cand[:, 0:2].astype(float), cand[:, 2:4].astype(float)
     boxes = np.concatenate([xy - wh / 2.0, xy + wh / 2.0], axis=1)
-    # Per-class NMS in one pass: shifting each class's boxes by a large class-dependent offset (YOLOv5's trick)
-    # makes boxes of different classes never overlap.
-    offset = classes[:, None].astype(float) * 7680.0
-    kept = nms(boxes + offset, scores, nms_iou)[:max_detections]
+    kept = nms(boxes, scores, nms_iou, classes)[:max_detections]
     boxes, scores, classes = boxes[kept], scores[kept], classes[kept]
     if len(kept) > 1:
         merged = nms(boxes, scores, merge_iou)
@@ -181,12 +178,14 @@ class YoloCounter:
             raise WeightsError(f"YOLO weights {str(path)!r} not found (give a local .onnx or .pt file; "
                                "nothing is downloaded)")
         suffix = path.suffix.lower()
+        self._net: cv2.dnn.Net | None = None
+        self._module: torch.nn.Module | None = None
         if suffix in ONNX_SUFFIXES:
             self.backend = "onnx"
-            self._model: Any = _load_onnx(path)
+            self._net = _load_onnx(path)
         elif suffix in TORCH_SUFFIXES:
             self.backend = "torch"
-            self._model = _load_torch(path)
+            self._module = _load_torch(path)
         else:
             raise WeightsError(f"YOLO weights {str(path)!r}: unknown file type {suffix!r}, expected one of "
                                f"{', '.join(ONNX_SUFFIXES + TORCH_SUFFIXES)}")
@@ -194,26 +193,26 @@ class YoloCounter:
     def __repr__(self) -> str:
         return f"YoloCounter({str(self.weights_path)!r}, confidence={self.confidence}, backend={self.backend!r})"
 
-    def raw_prediction(self, rgb: np.ndarray) -> np.ndarray:
+    def raw_prediction(self, rgb: RGBImage) -> Float32Array:
         """The model's raw output (N, 5 + C) for an (H, W, 3) uint8 RGB image, in letterboxed-input pixels."""
         img, _, _ = letterbox(np.ascontiguousarray(rgb), self.input_size)
         blob = np.ascontiguousarray(img.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
-        if self.backend == "onnx":
-            self._model.setInput(blob)
+        if self._net is not None:
+            self._net.setInput(blob)
             try:
-                out = self._model.forward()
+                out = np.asarray(self._net.forward(), dtype=np.float32)
             except cv2.error as exc:
                 raise WeightsError(f"YOLO weights {str(self.weights_path)!r}: OpenCV could not run the model on a "
                                    f"{blob.shape} input: {_first_line(exc)}") from exc
         else:
             import torch
 
+            assert self._module is not None  # the constructor loads one of the two
             with torch.inference_mode():
-                out = self._model(torch.from_numpy(blob))
-            if isinstance(out, list | tuple):
-                out = out[0]
-            out = out.detach().cpu().numpy()
-        out = np.asarray(out)
+                result = self._module(torch.from_numpy(blob))
+            if isinstance(result, list | tuple):
+                result = result[0]
+            out = np.asarray(result.detach().cpu().numpy(), dtype=np.float32)
         if out.ndim == 3 and out.shape[0] == 1:
             out = out[0]
         if out.ndim != 2 or out.shape[1] < 6:
@@ -221,16 +220,16 @@ class YoloCounter:
                                "not a YOLOv5 prediction (1, N, 5 + classes)")
         return out
 
-    def detect(self, rgb: np.ndarray) -> Detections:
+    def detect(self, rgb: RGBImage) -> Detections:
         """Detections in an (H, W, 3) uint8 RGB image, boxes in its pixels."""
-        h, w = rgb.shape[:2]
+        h, w = int(rgb.shape[0]), int(rgb.shape[1])
         _, scale, (pad_x, pad_y) = letterbox(np.zeros((h, w, 3), np.uint8), self.input_size)
         det = decode(self.raw_prediction(rgb), self.confidence, self.nms_iou, self.merge_iou)
         boxes = (det.boxes - np.array([pad_x, pad_y, pad_x, pad_y])) / scale
         boxes = np.clip(boxes, 0, [w, h, w, h])
         return Detections(boxes=boxes, scores=det.scores, classes=det.classes)
 
-    def count(self, points_base: np.ndarray, frame: RGBDFrame, config: PerceptionConfig) -> int:
+    def count(self, points_base: FloatArray, frame: RGBDFrame, config: PerceptionConfig) -> int:
         """The number of detections in ``frame.rgb`` (``points_base`` and ``config`` are not used)."""
         det = decode(self.raw_prediction(frame.rgb), self.confidence, self.nms_iou, self.merge_iou)
         return len(det)
@@ -241,14 +240,14 @@ def _first_line(exc: BaseException) -> str:
     return text.splitlines()[-1].strip() if text else type(exc).__name__
 
 
-def _load_onnx(path: Path) -> Any:
+def _load_onnx(path: Path) -> cv2.dnn.Net:
     try:
         return cv2.dnn.readNetFromONNX(str(path))
     except cv2.error as exc:
         raise WeightsError(f"YOLO weights {str(path)!r}: OpenCV cannot read it as ONNX: {_first_line(exc)}") from exc
 
 
-def _load_torch(path: Path) -> Any:
+def _load_torch(path: Path) -> torch.nn.Module:
     try:
         import torch
     except ImportError as exc:
@@ -259,7 +258,7 @@ def _load_torch(path: Path) -> Any:
         with warnings.catch_warnings():
             # torch 2.9+ flags TorchScript as deprecated, but it is what YOLOv5's export writes; say nothing.
             warnings.simplefilter("ignore", DeprecationWarning)
-            model = torch.jit.load(str(path), map_location="cpu")
+            model = torch.jit.load(str(path), map_location="cpu")  # type: ignore[no-untyped-call]  # unannotated in torch
     except Exception as jit_exc:
         try:
             model = torch.load(str(path), map_location="cpu", weights_only=False)
@@ -268,10 +267,6 @@ def _load_torch(path: Path) -> Any:
                                f"({_first_line(jit_exc)}) nor as a pickled module ({_first_line(exc)})") from exc
     if isinstance(model, dict) and "model" in model:
         model = model["model"]
-    if not callable(model):
+    if not isinstance(model, torch.nn.Module):
         raise WeightsError(f"YOLO weights {str(path)!r}: holds a {type(model).__name__}, not a model")
-    if hasattr(model, "float"):
-        model = model.float()
-    if hasattr(model, "eval"):
-        model.eval()
-    return model
+    return model.float().eval()
