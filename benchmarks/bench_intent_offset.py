@@ -31,7 +31,7 @@ from scipy.optimize import linear_sum_assignment
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from study.protocol import load_protocol
-from study.session import scene_perception_config
+from study.scenes import scene_perception_config
 from vosa.counting import GeometricCounter
 from vosa.perception import PerceptionConfig, perceive
 
@@ -85,7 +85,7 @@ def sim_rows(protocol: object, seeds: int, offsets: dict[str, tuple[float, float
     with PyBulletWorld(renderer="auto") as world:
         for name, scene in protocol.load_scenes().items():
             cases = [(Path(name).stem, 0.0)]
-            if getattr(scene, "roommate", ()):
+            if scene.roommate:
                 cases.append((f"{Path(name).stem} (after the roommate)", ROOMMATE_DONE_S))
             for label, until in cases:
                 row = Row(label, offsets)

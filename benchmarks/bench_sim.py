@@ -32,7 +32,7 @@ from study.worlds import pybullet_world
 from study.worlds.base import TaskState, WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_render import render
-from study.worlds.sim_scripted import ScriptedOperator
+from tests.support.scripted_operator import ScriptedOperator
 from vosa.camera import CameraIntrinsics
 
 

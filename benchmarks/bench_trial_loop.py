@@ -42,7 +42,7 @@ SCRIPT = """
 
 def run_case(protocol, scene, rate_hz: float, perception_hz: float, seconds: float, store) -> dict[str, float]:
     from study.inputs.scripted import ScriptedDevice, parse_script
-    from study.session import scene_perception_config
+    from study.scenes import scene_perception_config
     from study.trial import run_attempt
     from study.worlds.pybullet_world import PyBulletWorld
     from vosa.assistance import make_policy

@@ -30,20 +30,27 @@ from __future__ import annotations
 import dataclasses
 import enum
 import time
+import typing
 import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from study.design import blinded_label, roman
 from study.errors import UserError
 from study.inputs.base import InputDevice
+from study.scenes import scene_perception_config
 from study.survey import PreferenceAnswer, TerminalIO, ask_preference, ask_questionnaire
 from study.trial import DISCONNECTED, AttemptResult, StatusDisplay, run_attempt
 from study.worlds.base import World
+from vosa.assistance import AssistancePolicy
 from vosa.joystick import XBOX360_LAYOUT, JoystickMapper
+
+if TYPE_CHECKING:
+    from study.protocol import LikertItem, Protocol, Task
+    from study.scenes import Scene
+    from study.storage import StudyStore, TrajectoryWriter
+    from vosa.counting import ObjectCounter
 
 ABORTED_STEP = "session/aborted"
 
@@ -78,7 +85,7 @@ class Step:
     task_count: int = 0
 
 
-def session_steps(protocol: Any, allocation: Mapping[str, Sequence[str]]) -> list[Step]:
+def session_steps(protocol: Protocol, allocation: Mapping[str, Sequence[str]]) -> list[Step]:
     """Every step of a participant's session in order; keys match ``Protocol.step_keys(allocation)``."""
     steps: list[Step] = []
     n_practice = len(protocol.practice)
@@ -118,7 +125,7 @@ class AttemptContext:
     code: str
     step: Step
     attempt_number: int
-    scene: Any
+    scene: Scene
     world: World
     seed: int
     try_number: int
@@ -132,7 +139,7 @@ class Decision(enum.Enum):
     ABORT = "abort"
 
 
-class Experimenter(Protocol):
+class Experimenter(typing.Protocol):
     """The experimenter's decisions; ``TerminalExperimenter`` asks at the terminal, the pilot decides itself."""
 
     def before_attempt(self, step: Step, attempt_number: int, interrupted: int = 0) -> Decision:
@@ -146,10 +153,10 @@ class Experimenter(Protocol):
         ...
 
 
-class Participant(Protocol):
+class Participant(typing.Protocol):
     """The participant's answers; ``TerminalParticipant`` asks at the terminal."""
 
-    def questionnaire(self, items: Sequence[Any], label: str, step: Step) -> dict[str, int]: ...
+    def questionnaire(self, items: Sequence[LikertItem], label: str, step: Step) -> dict[str, int]: ...
 
     def preference(self, question: str, labels: Sequence[str], step: Step) -> PreferenceAnswer: ...
 
@@ -228,7 +235,7 @@ class TerminalParticipant:
         self.io = io
         self.comment_prompt = comment_prompt
 
-    def questionnaire(self, items: Sequence[Any], label: str, step: Step) -> dict[str, int]:
+    def questionnaire(self, items: Sequence[LikertItem], label: str, step: Step) -> dict[str, int]:
         return ask_questionnaire(self.io, items, label)
 
     def preference(self, question: str, labels: Sequence[str], step: Step) -> PreferenceAnswer:
@@ -264,7 +271,7 @@ def attempt_seed(code: str, step_key: str, attempt_number: int) -> int:
     return zlib.crc32(f"{code}|{step_key}|{attempt_number}".encode())
 
 
-def build_policy(protocol: Any, treatment: str, scene: Any) -> Any:
+def build_policy(protocol: Protocol, treatment: str, scene: Scene) -> AssistancePolicy:
     """The assistance policy for ``treatment`` in ``scene``, from the protocol (vosa.assistance.make_policy).
 
     SAG gets the scene's oracle object list; SAG and VOSA get the placement intents (and the scene's
@@ -275,10 +282,11 @@ def build_policy(protocol: Any, treatment: str, scene: Any) -> Any:
 
     kind = protocol.treatment(treatment).kind
     config = protocol.assistance_config(treatment)
-    lift = getattr(scene, "placement_lift_m", None)
-    if lift is not None:  # the scene's placement-height rule: at a grasp, placement goals' z = grasp z + lift
-        config = dataclasses.replace(config, grasp_placement_lift_m=float(lift))
-    perception = counter = None
+    if scene.placement_lift_m is not None:
+        # The scene's placement-height rule: at a grasp, placement goals' z = grasp z + lift.
+        config = dataclasses.replace(config, grasp_placement_lift_m=float(scene.placement_lift_m))
+    perception = None
+    counter: ObjectCounter | None = None
     if kind == "vosa":
         from vosa.counting import make_counter
 
@@ -295,54 +303,29 @@ def build_policy(protocol: Any, treatment: str, scene: Any) -> Any:
     return make_policy(
         kind,
         config,
-        oracle_goals=_goals(getattr(scene, "oracle_goals", None)),
-        placement_intents=_goals(getattr(scene, "placement_intents", None)),
-        has_placing=bool(getattr(scene, "has_placing", True)),
+        oracle_goals=scene.oracle_goals,
+        placement_intents=scene.placement_intents,
+        has_placing=scene.has_placing,
         perception=perception,
         counter=counter,
     )
 
 
-def _goals(value: Any) -> np.ndarray:
-    if value is None:
-        return np.zeros((0, 3))
-    if callable(value):
-        value = value()
-    rows = [getattr(v, "position", v) for v in value]
-    return np.asarray(rows, dtype=float).reshape(-1, 3)
-
-
-def scene_perception_config(scene: Any, base: Any = None) -> Any:
-    """``vosa.perception.PerceptionConfig`` for ``scene``: its VOSA crop box and table height (metres, base frame)
-    on top of ``base`` (the protocol's settings, ``Protocol.perception_config()``; None: the defaults)."""
-    from vosa.perception import PerceptionConfig
-
-    config = PerceptionConfig() if base is None else base
-    crop_min, crop_max = getattr(scene, "perception_crop_min", None), getattr(scene, "perception_crop_max", None)
-    if crop_min is None or crop_max is None:
-        return config
-    table = getattr(scene, "table", None)
-    return dataclasses.replace(
-        config,
-        workspace_min=tuple(float(v) for v in crop_min),
-        workspace_max=tuple(float(v) for v in crop_max),
-        table_height_m=float(getattr(table, "height", 0.0)),
-    )
-
-
-def protocol_mapper(protocol: Any) -> JoystickMapper:
+def protocol_mapper(protocol: Protocol) -> JoystickMapper:
     """The Xbox 360 mapping with the protocol's ``normalise_input`` (unit-length stick vector or raw deflection)."""
     layout = dataclasses.replace(XBOX360_LAYOUT, normalise=bool(protocol.assistance.normalise_input))
     return JoystickMapper(layout)
 
 
 DeviceFactory = Callable[[AttemptContext], InputDevice]
-WorldFactory = Callable[[Any], World]
+WorldFactory = Callable[["Protocol"], World]
 DisplayFactory = Callable[[], StatusDisplay | None]
+PolicyFactory = Callable[["Protocol", str, "Scene"], AssistancePolicy]
+SceneLoader = Callable[["Task"], "Scene"]
 
 
 def run_session(
-    store: Any,
+    store: StudyStore,
     code: str,
     world_factory: WorldFactory,
     device_factory: DeviceFactory,
@@ -351,8 +334,8 @@ def run_session(
     experimenter: Experimenter | None = None,
     participant: Participant | None = None,
     display_factory: DisplayFactory | None = None,
-    policy_factory: Callable[[Any, str, Any], Any] | None = None,
-    scene_loader: Callable[[Any], Any] | None = None,
+    policy_factory: PolicyFactory | None = None,
+    scene_loader: SceneLoader | None = None,
 ) -> SessionOutcome:
     """Run (or resume) participant ``code``'s session to its end, a stop, or an abort.
 
@@ -390,7 +373,7 @@ def run_session(
         resumed = len(done) > 0
         # Every scene is parsed once, before the session starts; practice and study tasks are separate
         # namespaces (a practice may share a task's name).
-        scenes: dict[tuple[str, str], Any] = {}
+        scenes: dict[tuple[str, str], Scene] = {}
         for step in remaining:
             if step.kind is StepKind.ATTEMPT and (step.phase, step.task) not in scenes:
                 source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
@@ -459,22 +442,22 @@ def _describe(step: Step) -> str:
     return f"task {step.task_index + 1} of {step.task_count}, {step.label}, {what}"
 
 
-def _task_of(protocol: Any, step: Step) -> Any:
+def _task_of(protocol: Protocol, step: Step) -> Task:
     """The protocol's task (or practice task) that ``step`` belongs to."""
     return protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
 
 
-def _note(store: Any, code: str, text: str, step: Step) -> None:
+def _note(store: StudyStore, code: str, text: str, step: Step) -> None:
     store.log_event(code, "note", {"text": text, "step": step.key})
 
 
-def _abort(store: Any, code: str, step: Step) -> None:
+def _abort(store: StudyStore, code: str, step: Step) -> None:
     store.log_event(code, "abort", {"step": step.key})
     store.record_step_done(code, ABORTED_STEP, {"step": step.key})
     raise _Stop(SessionEnd.ABORTED)
 
 
-def _prior_attempts(store: Any, code: str, step: Step) -> tuple[int, int]:
+def _prior_attempts(store: StudyStore, code: str, step: Step) -> tuple[int, int]:
     """(finished, begun) attempts of this step; interrupted ones do not count against the attempts allowed."""
     finished = begun = 0
     for a in store.attempts(code):
@@ -485,17 +468,17 @@ def _prior_attempts(store: Any, code: str, step: Step) -> tuple[int, int]:
 
 
 def _run_attempt_step(
-    store: Any,
+    store: StudyStore,
     code: str,
     step: Step,
-    protocol: Any,
+    protocol: Protocol,
     world: World,
-    scene: Any,
+    scene: Scene,
     device_factory: DeviceFactory,
     io: TerminalIO,
     experimenter: Experimenter,
     display_factory: DisplayFactory | None,
-    policy_factory: Callable[[Any, str, Any], Any],
+    policy_factory: PolicyFactory,
     outcome: SessionOutcome,
 ) -> None:
     finished, begun = _prior_attempts(store, code, step)
@@ -546,19 +529,20 @@ def _run_attempt_step(
 
 
 def _attempt(
-    store: Any,
+    store: StudyStore,
     attempt_id: int,
     world: World,
-    policy: Any,
-    scene: Any,
-    protocol: Any,
+    policy: AssistancePolicy,
+    scene: Scene,
+    protocol: Protocol,
     step: Step,
     device_factory: DeviceFactory,
     context: AttemptContext,
     display_factory: DisplayFactory | None,
     seed: int,
 ) -> AttemptResult:
-    writer = display = None
+    writer: TrajectoryWriter | None = None
+    display: StatusDisplay | None = None
     try:
         # Inside the try: a Ctrl-C or SIGTERM landing here still finishes the attempt as interrupted.
         writer = store.trajectory_writer(attempt_id)
@@ -585,17 +569,13 @@ def _attempt(
         # The arm is already stopped (run_attempt stops it first); keep the attempt, then let the error out.
         if writer is not None:
             writer.close()
-        _close_display(display)
+        if display is not None:
+            display.close()
         store.finish_attempt(attempt_id, "interrupted", f"error: {type(exc).__name__}: {exc}"[:500],
                              {"ended_at": time.time()})  # fmt: skip
         raise
     writer.close()
-    _close_display(display)
+    if display is not None:
+        display.close()
     store.finish_attempt(attempt_id, result.outcome, result.reason, result.measures())
     return result
-
-
-def _close_display(display: Any) -> None:
-    close = getattr(display, "close", None)
-    if callable(close):
-        close()

@@ -22,20 +22,25 @@ runs as fast as it can; a real-time world's ``step`` waits for the next tick of 
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from study.inputs.base import InputDevice
 from study.worlds.base import Observation, TaskState, World, WorldCommand
-from vosa.assistance import AssistanceInput
+from vosa.assistance import AssistanceInput, AssistanceOutput, AssistancePolicy, Diagnostics
 from vosa.intents import IntentSet
 from vosa.joystick import GripperAction, HumanCommand, JoystickMapper
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.text import Text
+
+    from study.scenes import Scene
 
 DISCONNECTED = "input device disconnected"
 INTERRUPTED = "interrupted (Ctrl-C)"
@@ -44,18 +49,6 @@ AUTHORS_RATE_HZ = 10.0
 
 # should_stop: None to go on, or (outcome, reason) to end the attempt now (outcome "failure" or "aborted").
 StopCheck = Callable[[], "tuple[str, str] | None"]
-
-
-class Policy(Protocol):
-    """What the loop needs of an assistance policy (vosa.assistance; docs/architecture.md)."""
-
-    needs_frames: bool
-
-    def reset(self) -> None: ...
-
-    def step(self, inputs: Any) -> Any: ...
-
-    # Optional: ``wants_frame(time_s) -> bool``, whether a frame at that time would be used.
 
 
 # The assistance's phases in the experimenter's words (the names are the phase machine's, vosa.phases).
@@ -146,22 +139,14 @@ class AttemptResult:
         }
 
 
-def _vec(value: Any) -> tuple[float, float, float] | None:
+def _vec(value: np.ndarray | None) -> tuple[float, float, float] | None:
     if value is None:
         return None
-    if isinstance(value, np.ndarray) and value.shape == (3,):
-        return tuple(value.tolist())  # type: ignore[return-value]
     v = np.asarray(value, dtype=float).ravel()
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def _list(value: Any) -> list:
-    if value is None:
-        return []
-    return value.tolist() if isinstance(value, np.ndarray) else list(value)
-
-
-def sample_row(obs: Observation, human: HumanCommand, out: Any) -> dict[str, Any]:
+def sample_row(obs: Observation, human: HumanCommand, out: AssistanceOutput) -> dict[str, Any]:
     """The trajectory row of one tick (SPEC 3.4), in ``StudyStore.trajectory_writer``'s keys.
 
     time: seconds, world clock. ee_position: (x, y, z) metres, base frame. u_h, u_r, u: unitless directions
@@ -169,47 +154,33 @@ def sample_row(obs: Observation, human: HumanCommand, out: Any) -> dict[str, Any
     predicted_index / predicted_goal: the predicted goal's row in ``goals`` and its position (metres), None
     when there are no goals. confidences: c(g) for every goal, in the order of ``goals`` ((K, 3) metres).
     phase: the assistance phase's name. mode: the joystick mode ("xy" / "z"). gripper_closed, homing: flags.
-    Values are copied into plain tuples and floats here, so the writer thread never sees arrays the policy
-    might reuse.
+    Values are copied into plain tuples, lists and floats here, so the writer thread never sees arrays the
+    policy might reuse.
     """
     d = out.diagnostics
-    confidences = getattr(d, "confidences", None)
-    goals = getattr(d, "goals", None)
     return {
         "time": float(obs.time),
         "ee_position": _vec(obs.ee_position),
-        "u_h": _vec(getattr(d, "u_h", None)),
-        "u_r": _vec(getattr(d, "u_r", None)),
-        "u": _vec(getattr(d, "u", None)),
-        "alpha": float(getattr(d, "alpha", 0.0)),
-        "predicted_index": getattr(d, "predicted_index", None),
-        "predicted_goal": _vec(getattr(d, "predicted_goal", None)),
-        "confidences": _list(confidences),
-        "phase": str(getattr(d, "phase", "")),
-        "goals": _list(goals),
+        "u_h": _vec(d.u_h),
+        "u_r": _vec(d.u_r),
+        "u": _vec(d.u),
+        "alpha": float(d.alpha),
+        "predicted_index": d.predicted_index,
+        "predicted_goal": _vec(d.predicted_goal),
+        "confidences": np.asarray(d.confidences, dtype=float).tolist(),
+        "phase": d.phase,
+        "goals": np.asarray(d.goals, dtype=float).tolist(),
         "mode": human.mode.value,
         "gripper_closed": bool(obs.gripper_closed),
         "homing": bool(obs.homing),
     }
 
 
-def _reset(world: World, scene: object, seed: int | None, time_limit_s: float) -> Observation:
-    # The protocol owns the time limit: a world that also enforces one (the simulation) is given it, so a
-    # scene file's own default can never end an attempt early.
-    try:
-        accepts_limit = "time_limit_s" in inspect.signature(world.reset).parameters
-    except (TypeError, ValueError):
-        accepts_limit = False
-    if accepts_limit:
-        return world.reset(scene, seed=seed, time_limit_s=time_limit_s)  # type: ignore[call-arg]
-    return world.reset(scene, seed=seed)
-
-
 def run_attempt(
     world: World,
     device: InputDevice,
-    policy: Policy,
-    scene: object,
+    policy: AssistancePolicy,
+    scene: Scene,
     *,
     control_rate_hz: float,
     perception_rate_hz: float,
@@ -225,20 +196,19 @@ def run_attempt(
 ) -> AttemptResult:
     """Run one attempt of ``scene`` to success, failure, abort or interruption, and return its measures.
 
-    The world is reset to ``scene`` (with ``seed``, and ``time_limit_s`` when its ``reset`` takes one) and the
-    policy reset first; the clock starts there.
+    The world is reset to ``scene`` (with ``seed`` and ``time_limit_s``) and the policy reset first; the clock
+    starts there.
     control_rate_hz: ticks per second of the world's clock (the world's own period rules its step; this only
     sets the perception schedule). perception_rate_hz: camera frames per second requested while
     ``policy.needs_frames`` (at or above the control rate: every tick), and only when the policy's
-    ``wants_frame(time)`` (if it has one) agrees. time_limit_s: seconds on the world's
+    ``wants_frame(time)`` agrees. time_limit_s: seconds on the world's
     clock before the attempt fails with "time limit". on_sample(row): called every tick with ``sample_row``.
     on_intents(time_s, intent_set): called when the perceived intent set changes. display: the live status
     (``label`` and ``instructions`` are passed on to it).
     should_stop: polled every tick; (outcome, reason) ends the attempt. mapper: the joystick mapping (default:
     ``JoystickMapper()`` with the authors' Xbox 360 layout); it is reset here. The device must already be open.
-    A device with an ``observe(observation, ground_truth, diagnostics)`` method (the simulated operator) gets
-    it called before every ``read``: the last observation, ``world.ground_truth()`` when the world has one
-    (else None), and the previous tick's policy diagnostics (None on the first tick).
+    Before every ``read`` the device's ``observe`` is given the last observation, ``world.ground_truth()``
+    and the previous tick's policy diagnostics (None on the first tick).
     """
 
     if mapper is None:
@@ -259,17 +229,16 @@ def run_attempt(
     obs: Observation | None = None
     try:
         policy.reset()
-        obs = _reset(world, scene, seed, time_limit_s)
+        # The protocol owns the time limit: the world is given it, so a scene file's own default can never end
+        # an attempt early.
+        obs = world.reset(scene, seed=seed, time_limit_s=time_limit_s)
         t0 = obs.time
         next_frame_at = t0
-        observe = getattr(device, "observe", None)
-        ground_truth = getattr(world, "ground_truth", None)
-        diagnostics = None
+        diagnostics: Diagnostics | None = None
         while True:
             tick_start = time.perf_counter()
-            if observe is not None:
-                # A simulated operator sees what a person at the table sees (the arm and the objects) first.
-                observe(obs, ground_truth() if ground_truth is not None else None, diagnostics)
+            # A simulated operator sees what a person at the table sees (the arm and the objects) first.
+            device.observe(obs, world.ground_truth(), diagnostics)
             state = device.read(obs.time)
             if not state.connected:
                 world.stop()
@@ -294,15 +263,14 @@ def run_attempt(
             )
             diagnostics = out.diagnostics
             on_sample(sample_row(obs, human, out))
-            if getattr(diagnostics, "intents_changed", False) and diagnostics.intent_set is not None:
+            if diagnostics.intents_changed and diagnostics.intent_set is not None:
                 on_intents(obs.time, diagnostics.intent_set)
             want_frame = False
-            if policy.needs_frames and obs.time + period >= next_frame_at - 1e-9:
-                # The policy may decline a frame it would not use (VOSA renders none while placing).
-                wants = getattr(policy, "wants_frame", None)
-                if wants is None or wants(obs.time + period):
-                    want_frame = True
-                    next_frame_at = obs.time + period + frame_period
+            # The policy may decline a frame it would not use (VOSA renders none while placing).
+            due = policy.needs_frames and obs.time + period >= next_frame_at - 1e-9
+            if due and policy.wants_frame(obs.time + period):
+                want_frame = True
+                next_frame_at = obs.time + period + frame_period
             command = WorldCommand(
                 velocity=np.asarray(out.velocity, dtype=float), gripper=out.gripper, go_home=bool(out.go_home)
             )
@@ -311,8 +279,7 @@ def run_attempt(
             ticks += 1
             # u_h acts for the whole tick it was read in: a left Riemann sum over the world's clock.
             integral += human.magnitude * max(0.0, obs.time - previous_time)
-            alpha, phase = float(getattr(diagnostics, "alpha", 0.0)), str(getattr(diagnostics, "phase", ""))
-            goal = getattr(diagnostics, "predicted_goal", None)
+            alpha, phase, goal = float(diagnostics.alpha), diagnostics.phase, diagnostics.predicted_goal
             status = world.status()
             elapsed = obs.time - t0
             if status.state is TaskState.SUCCESS:
@@ -381,7 +348,7 @@ class RichStatusDisplay:
     Redraws at most ``refresh_hz`` times a second of wall time, so a fast simulated loop is not slowed by it.
     """
 
-    def __init__(self, console: Any, refresh_hz: float = 5.0) -> None:
+    def __init__(self, console: Console, refresh_hz: float = 5.0) -> None:
         from rich.live import Live
 
         self._console = console
@@ -391,7 +358,7 @@ class RichStatusDisplay:
         self._started = False
         self._status: LiveStatus | None = None
 
-    def _render(self, s: LiveStatus) -> Any:
+    def _render(self, s: LiveStatus) -> Text:
         from rich.text import Text
 
         goal = "none" if s.predicted_goal is None else "(" + ", ".join(f"{v:.2f}" for v in s.predicted_goal) + ") m"

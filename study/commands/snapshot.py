@@ -85,19 +85,13 @@ def render_snapshot(
     from study.scenes import scene_perception_config
     from study.worlds.sim_render import project_points
     from vosa.camera import CameraIntrinsics
-
-    try:
-        from vosa.counting import GeometricCounter
-        from vosa.perception import perceive
-    except ImportError:  # perception not installed yet: show the scene and the known goals only
-        perceive = None
+    from vosa.counting import GeometricCounter
+    from vosa.perception import perceive
 
     world.reset(scene, seed=seed)
     frame = world.render_wrist()
     overview, over_pose, over_intr = world.render_overview(640, 480)
-    intents = None
-    if perceive is not None:
-        intents = perceive(frame, scene_perception_config(scene, perception), GeometricCounter())
+    intents = perceive(frame, scene_perception_config(scene, perception), GeometricCounter())
     wrist = cv2.resize(frame.rgb, (2 * frame.intrinsics.width, 2 * frame.intrinsics.height),
                        interpolation=cv2.INTER_NEAREST)
     fi = frame.intrinsics
@@ -105,11 +99,10 @@ def render_snapshot(
     overview = np.ascontiguousarray(overview)
     wrist = np.ascontiguousarray(wrist)
     groups = [
+        (intents.positions, GREEN, "circle", "V"),
         (scene.oracle_goals, MAGENTA, "cross", "S"),
         (scene.placement_intents, ORANGE, "square", "P"),
     ]
-    if intents is not None:
-        groups.insert(0, (intents.positions, GREEN, "circle", "V"))
     for points, colour, shape, prefix in groups:
         if len(points) == 0:
             continue
@@ -118,9 +111,7 @@ def render_snapshot(
     if wrist.shape[0] != overview.shape[0]:
         wrist = cv2.resize(wrist, (int(wrist.shape[1] * overview.shape[0] / wrist.shape[0]), overview.shape[0]))
     image = np.concatenate([overview, wrist], axis=1)
-    if intents is None:
-        vosa_text = "VOSA perception not available"
-    elif intents.frozen:
+    if intents.frozen:
         vosa_text = f"VOSA frozen: {intents.reason}"
     else:
         vosa_text = f"VOSA {len(intents.intents)} intents (geometric count {intents.count})"

@@ -13,8 +13,14 @@ stick x (right +), axis 1 = left stick y (down +), axis 2 = left trigger, axis 5
 from __future__ import annotations
 
 import abc
+from typing import TYPE_CHECKING
 
 from vosa.joystick import JoystickState
+
+if TYPE_CHECKING:
+    from study.worlds.base import Observation
+    from study.worlds.task_judge import GroundTruth
+    from vosa.assistance import Diagnostics
 
 AXIS_STICK_X = 0
 AXIS_STICK_Y = 1
@@ -61,6 +67,8 @@ class InputDevice(abc.ABC):
     per control tick and must not block. ``now`` is the world's clock in seconds (the simulated clock in
     simulation), which scripted devices key their events on; live devices may ignore it.
     Once the device is lost, ``read`` returns a state with ``connected=False`` (it never raises for that).
+    Before every ``read`` the trial loop calls ``observe`` with what the world shows; a person's device ignores
+    it, the simulated operator steers by it.
     """
 
     name: str = "input device"
@@ -76,6 +84,16 @@ class InputDevice(abc.ABC):
     @abc.abstractmethod
     def close(self) -> None:
         """Release the device. Idempotent."""
+
+    def observe(  # noqa: B027 - a hook whose default is to do nothing, not a forgotten abstract method
+        self, observation: Observation, ground_truth: GroundTruth | None, diagnostics: Diagnostics | None
+    ) -> None:
+        """See the world before this tick's ``read``; nothing by default (a person at a controller sees the table).
+
+        observation: the world's last ``Observation`` (world clock in seconds, positions in metres, base frame).
+        ground_truth: ``World.ground_truth()`` (None where the world has none, the real robot). diagnostics: the
+        assistance policy's diagnostics of the previous tick (None on an attempt's first tick).
+        """
 
     def __enter__(self) -> InputDevice:
         self.open()

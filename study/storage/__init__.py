@@ -57,7 +57,7 @@ from study.storage.records import (
     validate_demographics,
 )
 from study.storage.schema import MIGRATIONS, SCHEMA_VERSION
-from study.storage.store import DATA_DIR, StudyStore, default_db_path, resolve_db_path, study_summary
+from study.storage.store import DATA_DIR, StudyStore, default_db_path, resolve_db_path
 from study.storage.trajectory import TrajectoryWriter
 
 __all__ = [
@@ -82,7 +82,6 @@ __all__ = [
     "TrajectoryWriter",
     "default_db_path",
     "resolve_db_path",
-    "study_summary",
     "validate_code",
     "validate_demographics",
 ]

@@ -9,7 +9,7 @@ import os
 import socket
 import sqlite3
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -222,17 +222,6 @@ class StudyStore:
                 "and its protocol is frozen: restore the file, or start a new study with a new study_id"
             )
         self._replace_protocol(current)
-        return current
-
-    def check_protocol(self, path: Path | str | None = None) -> Protocol:
-        """Load the protocol file (default: the stored path) and refuse it (UserError) if it differs from the
-        study's stored protocol at all; returns it when identical."""
-        current = load_protocol(Path(path) if path is not None else self.protocol.path)
-        changes = self.protocol_changes(current)
-        if changes:
-            raise UserError(
-                f"{'; '.join(changes)}; the study {self.protocol.study_id} was created with another protocol"
-            )
         return current
 
     def protocol_changes(self, current: Protocol) -> list[str]:
@@ -827,8 +816,3 @@ def _stored_protocol(conn: sqlite3.Connection, db_path: Path) -> Protocol:
         for role, rel, sha, content in rows
     )
     return parse_protocol(rows[0][3], path, files=files)
-
-
-def study_summary(store: StudyStore) -> Sequence[Progress]:
-    """Every participant's progress, in enrollment order (what ``vosa-study status`` shows)."""
-    return [store.progress(p.code) for p in store.participants()]

@@ -2,7 +2,7 @@
 
 The trial loop talks only to this interface and cannot tell the worlds apart::
 
-    obs = world.reset(scene, seed=7)          # the task's scene, arm at the sensing pose
+    obs = world.reset(scene, seed=7, time_limit_s=300.0)   # the task's scene, arm at the sensing pose
     while world.status().state is TaskState.RUNNING:
         obs = world.step(WorldCommand(velocity=v, gripper=GripperCommand.CLOSE), want_frame=True)
     world.stop()                               # always, also on exceptions and Ctrl-C
@@ -18,11 +18,17 @@ from __future__ import annotations
 import abc
 import enum
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vosa.camera import RGBDFrame
 from vosa.joystick import GripperAction
+
+if TYPE_CHECKING:
+    # study.scenes imports study.worlds.gen3, which imports this package: names for the annotations only.
+    from study.scenes import Scene
+    from study.worlds.task_judge import GroundTruth
 
 # The gripper command of a tick is the same open / close / nothing the human and the policies speak.
 GripperCommand = GripperAction
@@ -82,8 +88,14 @@ class World(abc.ABC):
     control_rate_hz: float
 
     @abc.abstractmethod
-    def reset(self, scene: object, seed: int | None = None) -> Observation:
-        """Lay out ``scene`` (a ``study.scenes.Scene``), put the arm at its sensing pose, restart the clock."""
+    def reset(self, scene: Scene, *, seed: int | None = None, time_limit_s: float | None = None) -> Observation:
+        """Lay out ``scene``, put the arm at its sensing pose, restart the clock (``Observation.time`` 0 s).
+
+        seed: the attempt's random seed (sensor noise in simulation; None: the world's own). time_limit_s: the
+        attempt's limit in seconds on the world's clock, from the protocol; a world that ends attempts itself
+        (the simulation) must not end one before it, a world that does not (the robot) may ignore it, since the
+        trial loop enforces the limit too. None: the world's own default (the scene's ``time_limit_s``).
+        """
 
     @abc.abstractmethod
     def step(self, command: WorldCommand, want_frame: bool = False) -> Observation:
@@ -96,6 +108,11 @@ class World(abc.ABC):
     @abc.abstractmethod
     def stop(self) -> None:
         """Zero velocity now. Idempotent; safe to call from any exit path, before anything else."""
+
+    def ground_truth(self) -> GroundTruth | None:
+        """The objects' true poses when the world knows them (the simulation), else None (the real robot, which
+        sees the table only through its camera). The trial loop hands it to ``InputDevice.observe``."""
+        return None
 
     def close(self) -> None:
         """Release the world's resources (physics server, robot session). Calls ``stop`` first."""

@@ -31,7 +31,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -52,6 +52,9 @@ from study.worlds.hardware_common import (
 from study.worlds.realsense import RealSenseCamera, RealSenseConfig
 from vosa.camera import RGBDFrame, invert_transform
 from vosa.joystick import GripperAction
+
+if TYPE_CHECKING:
+    from study.scenes import Scene
 
 log = logging.getLogger(__name__)
 
@@ -454,7 +457,8 @@ class KinovaWorld(World):
     ``reset`` clears faults, opens the gripper and runs the Home action to its end. The experimenter confirms a
     success with ``s`` and marks a failure with ``f`` (``task_keys``, polled by ``status`` during attempts), or
     the caller calls ``confirm_success`` / ``mark_failure``. ``last_release_time`` is the world time (s) of the
-    last gripper opening after a close, the authors' end-of-task time.
+    last gripper opening after a close, the authors' end-of-task time. ``ground_truth()`` is the base class's
+    None: the robot knows the objects only through its camera.
 
     clock / sleep: the wall clock and its sleep (injectable for tests). fk: ``q (7,) -> base_T_flange`` for
     ``camera_pose_source="fk"`` (default: ``study.worlds.gen3.gen3_forward_kinematics``).
@@ -489,7 +493,7 @@ class KinovaWorld(World):
         self._t0 = clock()
         self._next_tick = self._t0
         self._state = TaskStatus(TaskState.RUNNING)
-        self._scene: object = None
+        self._scene: Scene | None = None
         self._feedback: ArmFeedback | None = None
         self._reference_rotation: np.ndarray | None = None
         self.last_release_time: float | None = None
@@ -587,9 +591,13 @@ class KinovaWorld(World):
                             f"clear the fault or the obstacle and start the attempt again")
 
     # -- World ------------------------------------------------------------------------------------------
-    def reset(self, scene: object, seed: int | None = None) -> Observation:
+    def reset(
+        self, scene: Scene | None, *, seed: int | None = None, time_limit_s: float | None = None
+    ) -> Observation:
         """Make the arm ready (faults cleared, single-level servoing), open the gripper, run Home to its end,
-        restart the clock. The experimenter lays out ``scene`` by hand; ``seed`` is unused on hardware."""
+        restart the clock. The experimenter lays out ``scene`` by hand: the arm never reads it, so None is
+        accepted (a bench run with no task). ``seed`` is unused on hardware, and so is ``time_limit_s``: the
+        trial loop ends an attempt at its limit (seconds on this world's clock); the arm judges no task."""
         self._check_open()
         self.stop()
         try:

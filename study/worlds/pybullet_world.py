@@ -223,7 +223,7 @@ class PyBulletWorld(World):
 
     def reset(
         self,
-        scene: object,
+        scene: Scene,
         *,
         seed: int | None = None,
         time_limit_s: float | None = None,
@@ -231,9 +231,10 @@ class PyBulletWorld(World):
     ) -> Observation:
         """Lay out ``scene`` (a ``study.scenes.Scene``), put the arm at its sensing pose, restart the clock.
 
-        seed: the depth-noise seed (default: the constructor's). time_limit_s: this attempt's limit
-        (default: the constructor's, else the scene's ``time_limit_s``). video_path: record this attempt to
-        that MP4 (default: the constructor's ``video_path``, rewritten on every reset; None there: no video).
+        seed: the depth-noise seed (default: the constructor's). time_limit_s: this attempt's limit in seconds
+        of simulated time (default: the constructor's, else the scene's ``time_limit_s``). video_path: record
+        this attempt to that MP4 (default: the constructor's ``video_path``, rewritten on every reset; None
+        there: no video).
         """
         if not isinstance(scene, Scene):
             raise TypeError(f"expected a study.scenes.Scene, got {type(scene).__name__}")

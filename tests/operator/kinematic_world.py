@@ -26,6 +26,7 @@ import numpy as np
 
 from study.operator import SubGoal
 from study.worlds.base import GripperCommand, Observation, TaskState, TaskStatus, World, WorldCommand
+from study.worlds.task_judge import GroundTruth, ObjectState
 
 HALF_WIDTH_M = 0.033
 PAD_GAP_M = 0.085
@@ -72,7 +73,7 @@ class KinematicWorld(World):
         self.stops = 0
         self.knocked: set[str] = set()
 
-    def reset(self, scene: object, seed: int | None = None) -> Observation:
+    def reset(self, scene: object, *, seed: int | None = None, time_limit_s: float | None = None) -> Observation:
         assert isinstance(scene, KinematicScene)
         self.scene = scene
         self.time = 0.0
@@ -90,8 +91,12 @@ class KinematicWorld(World):
     def _observe(self) -> Observation:
         return Observation(self.time, self.ee.copy(), np.array([0.0, 0.0, 0.0, 1.0]), self.closed, self.homing)
 
-    def ground_truth(self) -> dict[str, np.ndarray]:
-        return {k: v.copy() for k, v in self.objects.items()}
+    def ground_truth(self) -> GroundTruth:
+        """The objects on the table now (upright: the double does not tip them), as the simulation reports them."""
+        upright = np.array([0.0, 0.0, 0.0, 1.0])
+        states = {k: ObjectState(k, "can", v.copy(), upright, 0.0, present=True, held=k == self.held)
+                  for k, v in self.objects.items()}  # fmt: skip
+        return GroundTruth(self.time, states, self.held)
 
     def _place_below(self, name: str) -> np.ndarray | None:
         for goal in self.scene.plan:

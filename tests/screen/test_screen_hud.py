@@ -9,7 +9,8 @@ from study.protocol import Viewer
 from study.screen.hud import MODE_COLOURS, MODE_XY, MODE_Z, WAITING, HudPainter, HudState, hud_text
 from study.screen.window import WindowConfig
 from study.trial import run_attempt
-from tests.study_run.doubles import FakeDiagnostics, FakeOutput, FakeScene, KinematicWorld, TeleopPolicy
+from tests.study_run.doubles import FakeScene, KinematicWorld, TeleopPolicy, diagnostics
+from vosa.assistance import AssistanceInput, AssistanceOutput
 
 TREATMENT_NAMES = ("teleop", "sag", "vosa", "Teleop", "SAG", "VOSA")
 ALPHA = 0.73
@@ -19,11 +20,11 @@ GOAL = np.array([0.613, 0.482, 0.05])
 class DiagnosingPolicy(TeleopPolicy):
     """Teleop motion with the diagnostics an assisted treatment reports: alpha and a predicted goal."""
 
-    def step(self, inputs):
-        out = super().step(inputs)
-        d = FakeDiagnostics(phase="grasping", alpha=ALPHA, predicted_index=0, predicted_goal=GOAL,
-                            goals=GOAL[None, :], confidences=np.array([0.9]), u_h=out.diagnostics.u_h)  # fmt: skip
-        return FakeOutput(out.velocity, out.gripper, out.go_home, d)
+    def step(self, inp: AssistanceInput) -> AssistanceOutput:
+        out = super().step(inp)
+        d = diagnostics(phase="grasping", alpha=ALPHA, predicted_index=0, predicted_goal=GOAL, goals=GOAL[None, :],
+                        confidences=np.array([0.9]), u_h=out.diagnostics.u_h)  # fmt: skip
+        return AssistanceOutput(out.velocity, out.gripper, out.go_home, d)
 
 
 def _attempt(screen, script: str, seconds: float = 1.5):

@@ -1,4 +1,4 @@
-"""Test doubles for the running half: a kinematic World, a recording World and a minimal policy.
+"""Test doubles for the running half: a kinematic World and a minimal policy, on the real base classes.
 
 The kinematic world integrates the commanded velocity exactly (no physics), succeeds when the end effector
 comes within ``success_radius_m`` of ``scene.target`` with the gripper closed, and records every call in
@@ -7,12 +7,14 @@ comes within ``success_radius_m`` of ``scene.target`` with the gripper closed, a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from study.worlds.base import Observation, TaskState, TaskStatus, World, WorldCommand
+from vosa.assistance import AssistanceConfig, AssistanceInput, AssistanceOutput, AssistancePolicy, Diagnostics
+from vosa.camera import CameraIntrinsics, RGBDFrame
 from vosa.joystick import GripperAction
 
 
@@ -36,17 +38,23 @@ class KinematicWorld(World):
         self.frames_requested: list[float] = []
         self.stops = 0
 
-    def reset(self, scene: Any, seed: int | None = None) -> Observation:
+    def reset(self, scene: Any, *, seed: int | None = None, time_limit_s: float | None = None) -> Observation:
         self.calls.append("reset")
         self.scene = scene
+        self.seed, self.time_limit_s = seed, time_limit_s
         self.t = 0.0
         self.ticks = 0
         self.x = np.array(scene.start, dtype=float)
         self.closed = False
         return self._obs(None)
 
-    def _obs(self, frame: Any) -> Observation:
+    def _obs(self, frame: RGBDFrame | None) -> Observation:
         return Observation(self.t, self.x.copy(), np.array([0.0, 0.0, 0.0, 1.0]), self.closed, frame=frame)
+
+    def _frame(self) -> RGBDFrame:
+        """A 2x2 empty frame: the loop only passes it on, so its content does not matter here."""
+        return RGBDFrame(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2), np.float32),
+                         CameraIntrinsics(2, 2, 1.0, 1.0, 1.0, 1.0), np.eye(4), time=self.t)  # fmt: skip
 
     def step(self, command: WorldCommand, want_frame: bool = False) -> Observation:
         self.calls.append("step")
@@ -61,7 +69,7 @@ class KinematicWorld(World):
             self.closed = False
         if want_frame:
             self.frames_requested.append(self.t)
-        return self._obs("frame" if want_frame else None)
+        return self._obs(self._frame() if want_frame else None)
 
     def status(self) -> TaskStatus:
         self.calls.append("status")
@@ -75,34 +83,26 @@ class KinematicWorld(World):
         self.stops += 1
 
 
-@dataclass
-class FakeDiagnostics:
-    phase: str = "grasping"
-    alpha: float = 0.0
-    predicted_index: int | None = None
-    predicted_goal: np.ndarray | None = None
-    goals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    confidences: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    u_h: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    u_r: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    u: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    intents_changed: bool = False
-    intent_set: Any = None
-    note: str = ""
+def diagnostics(**fields: Any) -> Diagnostics:
+    """Real ``Diagnostics`` of a treatment with no goals (phase "grasping", alpha 0); ``fields`` override."""
+    values: dict[str, Any] = dict(phase="grasping", alpha=0.0, predicted_index=None, predicted_goal=None,
+                                  goals=np.zeros((0, 3)), confidences=np.zeros(0), u_h=np.zeros(3), u_r=np.zeros(3),
+                                  u=np.zeros(3))  # fmt: skip
+    values.update(fields)
+    return Diagnostics(**values)
 
 
-@dataclass
-class FakeOutput:
-    velocity: np.ndarray
-    gripper: GripperAction
-    go_home: bool
-    diagnostics: FakeDiagnostics
+class TeleopPolicy(AssistancePolicy):
+    """Teleop: velocity = u_h x speed, the human's gripper command passed through; optional failure injection.
 
+    A real ``AssistancePolicy`` (its ``wants_frame`` default included) with its own ``step``: ``needs_frames``
+    asks the loop for frames without any perception behind them; ``frames_seen`` records the times they came.
+    """
 
-class TeleopPolicy:
-    """Teleop: velocity = u_h x speed, the human's gripper command passed through; optional failure injection."""
+    treatment = "teleop"
 
     def __init__(self, speed_m_s: float = 0.05, needs_frames: bool = False, raise_at_tick: int | None = None):
+        super().__init__(AssistanceConfig(speed_m_s=speed_m_s), None, has_placing=True)
         self.speed_m_s = speed_m_s
         self.needs_frames = needs_frames
         self.raise_at_tick = raise_at_tick
@@ -110,14 +110,17 @@ class TeleopPolicy:
         self.ticks = 0
 
     def reset(self) -> None:
+        super().reset()
         self.ticks = 0
 
-    def step(self, inputs: Any) -> FakeOutput:
+    def wants_frame(self, time: float, ee_position: np.ndarray | None = None) -> bool:
+        return self.needs_frames
+
+    def step(self, inp: AssistanceInput) -> AssistanceOutput:
         self.ticks += 1
         if self.raise_at_tick is not None and self.ticks >= self.raise_at_tick:
             raise RuntimeError("policy blew up")
-        if inputs.frame is not None:
-            self.frames_seen.append(inputs.time)
-        u_h = np.asarray(inputs.human.direction, dtype=float)
-        d = FakeDiagnostics(u_h=u_h, u=u_h)
-        return FakeOutput(u_h * self.speed_m_s, inputs.human.gripper, False, d)
+        if inp.frame is not None:
+            self.frames_seen.append(inp.time)
+        u_h = np.asarray(inp.human.direction, dtype=float)
+        return AssistanceOutput(u_h * self.speed_m_s, inp.human.gripper, False, diagnostics(u_h=u_h, u=u_h))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from study.errors import UserError
+from study.inputs.base import InputDevice
 from study.session import SessionEnd, run_session
 from study.storage import StudyStore
 from tests.study_run.helpers import NO_INPUT, fake_session_kwargs, make_store, terminal
@@ -122,7 +123,7 @@ def test_ctrl_c_in_an_attempt_keeps_it_interrupted_and_repeats_it(tmp_path):
     worlds: list = []
     kwargs = fake_session_kwargs(worlds=worlds)
 
-    class Interrupting:
+    class Interrupting(InputDevice):
         def __init__(self, device):
             self.device = device
 
@@ -131,13 +132,6 @@ def test_ctrl_c_in_an_attempt_keeps_it_interrupted_and_repeats_it(tmp_path):
 
         def close(self):
             self.device.close()
-
-        def __enter__(self):
-            self.open()
-            return self
-
-        def __exit__(self, *exc):
-            self.close()
 
         def read(self, now=None):
             if now is not None and now >= 1.0:

@@ -189,12 +189,7 @@ def test_rich_live_status_renders_phase_words_time_mode_gripper_input_alpha_and_
     assert "active_sensing" not in text and "_" not in text
 
 
-def test_the_protocols_time_limit_reaches_a_world_that_enforces_one():
-    class LimitWorld(KinematicWorld):
-        def reset(self, scene, seed=None, time_limit_s=None):
-            self.limit, self.seed = time_limit_s, seed
-            return super().reset(scene, seed)
-
-    world = LimitWorld()
+def test_the_protocols_time_limit_and_the_seed_reach_the_world():
+    world = KinematicWorld()
     attempt(world, REACH, limit=7.5, seed=11)
-    assert (world.limit, world.seed) == (7.5, 11)
+    assert (world.time_limit_s, world.seed) == (7.5, 11)

@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from study.scenes import available_scenes, load_scene, scene_path
-from study.session import scene_perception_config
+from study.scenes import available_scenes, load_scene, scene_path, scene_perception_config
 from study.worlds import gen3
 from vosa.camera import CameraIntrinsics
 from vosa.counting import GeometricCounter

@@ -15,7 +15,7 @@ from study.scenes import load_scene, scene_path
 from study.worlds.base import GripperCommand, TaskState, WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_arm import INTEGRAL_LIMIT
-from study.worlds.sim_scripted import ScriptedOperator
+from tests.support.scripted_operator import ScriptedOperator
 
 # The study's set-up: the protocol's 5 cm/s is also the world's speed cap (study/commands/run.py).
 SPEED = 0.05

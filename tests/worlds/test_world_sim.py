@@ -16,7 +16,7 @@ from study.worlds.base import GripperCommand, Observation, TaskState, World, Wor
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_render import DEPTH_MIN_M
 from study.worlds.sim_scene import ROOM_FRONT_X_M
-from study.worlds.sim_scripted import ScriptedOperator
+from tests.support.scripted_operator import ScriptedOperator
 
 
 @pytest.fixture(scope="module")
