@@ -441,3 +441,15 @@ def test_a_home_that_takes_too_long_is_stopped_and_the_attempt_goes_on(make_worl
     assert any("timed out" in text for _, text in world.events)
     assert "Stop" in robot.names()[-4:] and robot.action is None
     assert world.status().state is TaskState.SUCCESS  # the experimenter's keys still work
+
+
+def test_reset_takes_the_world_contracts_keywords_and_the_robot_has_no_ground_truth(make_world):
+    world = make_world()
+    obs = world.reset(None, seed=7, time_limit_s=0.2)
+    for _ in range(5):
+        obs = world.step(WorldCommand())
+    # The limit is the trial loop's to enforce: the arm judges no task, and knows the objects only by camera.
+    assert obs.time > 0.2 and world.status().state is TaskState.RUNNING
+    assert world.ground_truth() is None
+    with pytest.raises(TypeError):
+        world.reset(None, 7)
