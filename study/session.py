@@ -99,11 +99,11 @@ def session_steps(protocol: Protocol, allocation: Mapping[str, Sequence[str]]) -
         order = tuple(allocation[task.name])
         for position, treatment in enumerate(order):
             label = blinded_label(position)
-            common = dict(phase="task", task=task.name, treatment=treatment, position=position, label=label,
-                          time_limit_s=task.time_limit_s, max_attempts=task.max_attempts, treatments=order,
-                          task_index=k, task_count=n_tasks)  # fmt: skip
-            steps.append(Step(f"task/{task.name}/{treatment}/attempt", StepKind.ATTEMPT, **common))
-            steps.append(Step(f"task/{task.name}/{treatment}/questionnaire", StepKind.QUESTIONNAIRE, **common))
+            for kind in (StepKind.ATTEMPT, StepKind.QUESTIONNAIRE):
+                steps.append(
+                    Step(f"task/{task.name}/{treatment}/{kind.value}", kind, "task", task.name, treatment, position,
+                         label, task.time_limit_s, task.max_attempts, order, task_index=k, task_count=n_tasks)
+                )  # fmt: skip
         steps.append(
             Step(f"task/{task.name}/preference", StepKind.PREFERENCE, "task", task.name, None, len(order),
                  "preference", treatments=order, task_index=k, task_count=n_tasks)
@@ -402,6 +402,7 @@ def run_session(
                 elif step.kind is StepKind.QUESTIONNAIRE:
                     io.say(f"\nPlease answer a few questions about {step.label}.")
                     answers = participant.questionnaire(protocol.questionnaire.items, step.label, step)
+                    assert step.treatment is not None  # a questionnaire step is about one treatment
                     for item_id, value in answers.items():
                         store.save_answer(code, step.task, step.treatment, item_id, value)
                     store.record_step_done(code, step.key, {"answers": len(answers)})

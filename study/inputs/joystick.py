@@ -62,9 +62,9 @@ class JoystickDevice(InputDevice):
 
     def read(self, now: float | None = None) -> JoystickState:
         t = 0.0 if now is None else float(now)
-        if self._joystick is None or not self._connected:
-            return JoystickState(time=t, connected=False)
         pg = self._pg
+        if pg is None or self._joystick is None or not self._connected:
+            return JoystickState(time=t, connected=False)
         # Events must be drained every tick or SDL stops updating the joystick's state.
         for event in pg.event.get():
             if event.type == pg.JOYDEVICEREMOVED and getattr(event, "instance_id", None) == self._instance_id:

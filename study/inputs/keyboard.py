@@ -27,7 +27,7 @@ import termios
 import time
 import tty
 from collections.abc import Callable
-from typing import TextIO
+from typing import Any, TextIO
 
 from study.errors import UserError
 from study.inputs.base import InputDevice, xbox_state
@@ -107,7 +107,7 @@ class KeyboardDevice(InputDevice):
         self.fine_step_s = FINE_STEP_M / speed_m_s
         self._clock = clock
         self._legend_to = legend_to
-        self._saved: list | None = None
+        self._saved: list[Any] | None = None  # termios attributes, restored on close
         self._buffer = b""
         self._stick_until = [0.0, 0.0]
         self._stick_value = [0.0, 0.0]

@@ -36,6 +36,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from study.errors import UserError
 from study.inputs.base import (
@@ -64,14 +65,16 @@ class ScriptEvent:
 
     time_s: float
     kind: str
-    value: tuple = ()
+    value: tuple[Any, ...] = ()  # floats for stick / axes, bools for buttons, the button's name for press
 
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _TUPLE = re.compile(r"^\(?\s*(.*?)\s*\)?$")
 
 
-def _numbers(text: str, where: str, count: int | None = None, lo: float = -1.0, hi: float = 1.0) -> tuple:
+def _numbers(
+    text: str, where: str, count: int | None = None, lo: float = -1.0, hi: float = 1.0
+) -> tuple[float, ...]:
     inner = _TUPLE.match(text.strip())
     parts = [p.strip() for p in inner.group(1).split(",")] if inner and inner.group(1) else []
     if not parts or any(not re.fullmatch(_NUM, p) for p in parts):

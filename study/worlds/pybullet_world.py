@@ -32,6 +32,7 @@ import tempfile
 import time as wallclock
 import weakref
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -53,6 +54,9 @@ from study.worlds.sim_render import (
 from study.worlds.sim_scene import BuiltScene, build_static, spawn_object
 from study.worlds.task_judge import GroundTruth, ObjectState, TaskJudge, tilt_from_quaternion
 from vosa.camera import CameraIntrinsics, RGBDFrame
+
+if TYPE_CHECKING:
+    import cv2  # imported where videos are written: a world without video never loads OpenCV
 
 PHYSICS_HZ = 240.0
 DEFAULT_TIME_LIMIT_S = 300.0
@@ -95,6 +99,9 @@ class PyBulletWorld(World):
     of its reach; 50 hold it within 1 cm. Free motion does with 10, so the 50 cost only while holding
     (``benchmarks/bench_sim.py`` prints the figures).
     """
+
+    # Set by every reset (None between attempts); declared here because reset assigns it before the clearing.
+    _static: BuiltScene | None
 
     def __init__(
         self,
@@ -155,7 +162,7 @@ class PyBulletWorld(World):
             raise UserError("the EGL renderer plugin did not load here; use renderer 'auto' or 'tiny'")
         self._video_path = video_path
         self._video_fps = video_fps
-        self._writer = None
+        self._writer: cv2.VideoWriter | None = None
         self._renders = 0
         self._render_sizes: set[tuple[int, int]] = set()
         self.scene: Scene | None = None
@@ -295,7 +302,7 @@ class PyBulletWorld(World):
         self._reenable: str | None = None
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
         # The arm controller and the judge are made anew for each attempt's robot and scene.
-        self._static: BuiltScene | None = None
+        self._static = None
         self._last_frame: RGBDFrame | None = None
         self._next_video = 0.0
         if self._writer is not None:  # the previous attempt's video is complete
@@ -522,7 +529,7 @@ class PyBulletWorld(World):
         self._update_status()
         obs = self._observe(want_frame)
         if self._writer is not None and self.time + 1e-9 >= self._next_video:
-            self._write_video_frame(obs.frame)
+            self._write_video_frame(self._writer, obs.frame)
             self._next_video += 1.0 / self._video_fps
         return obs
 
@@ -676,12 +683,12 @@ class PyBulletWorld(World):
         import cv2
 
         w, h = self.intrinsics.width, self.intrinsics.height
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), self._video_fps, (2 * w, h))
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), self._video_fps, (2 * w, h))
         if not writer.isOpened():
             raise UserError(f"{path}: cannot write an MP4 video there")
         self._writer = writer
 
-    def _write_video_frame(self, frame: RGBDFrame | None) -> None:
+    def _write_video_frame(self, writer: cv2.VideoWriter, frame: RGBDFrame | None) -> None:
         import cv2
 
         w, h = self.intrinsics.width, self.intrinsics.height
@@ -694,4 +701,4 @@ class PyBulletWorld(World):
             pose, quiet = self.camera_pose(), self._quiet_render(self.intrinsics)
             wrist = render(self.client, pose, self.intrinsics, self._renderer, segmentation=False, quiet=quiet).rgb
         both = np.concatenate([overview, wrist], axis=1)
-        self._writer.write(cv2.cvtColor(both, cv2.COLOR_RGB2BGR))
+        writer.write(cv2.cvtColor(both, cv2.COLOR_RGB2BGR))
