@@ -119,8 +119,8 @@ def logging_cost(store, n: int = 3000) -> tuple[float, float]:
     """Microseconds per tick: building the row (sample_row) and enqueueing it (TrajectoryWriter.append)."""
     from study.trial import sample_row
     from study.worlds.base import Observation
-    from vosa.assistance import Diagnostics
-    from vosa.joystick import HumanCommand
+    from vosa.assistance import AssistanceOutput, Diagnostics
+    from vosa.joystick import GripperAction, HumanCommand
 
     k = 3
     diag = Diagnostics(
@@ -129,9 +129,7 @@ def logging_cost(store, n: int = 3000) -> tuple[float, float]:
         u_h=np.array([1.0, 0.0, 0.0]), u_r=np.array([0.0, 1.0, 0.0]), u=np.array([0.6, 0.4, 0.0]),
     )  # fmt: skip
 
-    class Out:
-        diagnostics = diag
-
+    out = AssistanceOutput(np.array([0.03, 0.02, 0.0]), GripperAction.NONE, False, diag)
     obs = Observation(1.0, np.array([0.5, 0.2, 0.3]), np.array([0, 0, 0, 1.0]), False)
     human = HumanCommand(direction=np.array([1.0, 0.0, 0.0]))
     attempt_id = store.begin_attempt("B01", store.protocol.tasks[0].name, "vosa", phase="task")
@@ -139,7 +137,7 @@ def logging_cost(store, n: int = 3000) -> tuple[float, float]:
     rows = []
     t0 = time.perf_counter()
     for _ in range(n):
-        rows.append(sample_row(obs, human, Out))
+        rows.append(sample_row(obs, human, out))
     build = (time.perf_counter() - t0) / n * 1e6
     t0 = time.perf_counter()
     for row in rows:

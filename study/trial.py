@@ -142,8 +142,10 @@ class AttemptResult:
 def _vec(value: np.ndarray | None) -> tuple[float, float, float] | None:
     if value is None:
         return None
-    v = np.asarray(value, dtype=float).ravel()
-    return (float(v[0]), float(v[1]), float(v[2]))
+    # tolist() of a float (3,) array is the fastest exact copy (the row is built every tick).
+    v = value if value.shape == (3,) and value.dtype == np.float64 else np.asarray(value, dtype=float).reshape(3)
+    x, y, z = v.tolist()
+    return (x, y, z)
 
 
 def sample_row(obs: Observation, human: HumanCommand, out: AssistanceOutput) -> dict[str, Any]:
@@ -167,9 +169,9 @@ def sample_row(obs: Observation, human: HumanCommand, out: AssistanceOutput) -> 
         "alpha": float(d.alpha),
         "predicted_index": d.predicted_index,
         "predicted_goal": _vec(d.predicted_goal),
-        "confidences": np.asarray(d.confidences, dtype=float).tolist(),
+        "confidences": d.confidences.tolist(),
         "phase": d.phase,
-        "goals": np.asarray(d.goals, dtype=float).tolist(),
+        "goals": d.goals.tolist(),
         "mode": human.mode.value,
         "gripper_closed": bool(obs.gripper_closed),
         "homing": bool(obs.homing),

@@ -493,7 +493,6 @@ class KinovaWorld(World):
         self._t0 = clock()
         self._next_tick = self._t0
         self._state = TaskStatus(TaskState.RUNNING)
-        self._scene: Scene | None = None
         self._feedback: ArmFeedback | None = None
         self._reference_rotation: np.ndarray | None = None
         self.last_release_time: float | None = None
@@ -616,7 +615,6 @@ class KinovaWorld(World):
                             f"web app, clear the fault or release the emergency stop, then start the attempt again"
                             ) from exc
         self._wait_home()
-        self._scene = scene
         self._state = TaskStatus(TaskState.RUNNING)
         self.last_release_time = None
         self.success_time = None

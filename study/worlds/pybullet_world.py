@@ -51,7 +51,7 @@ from study.worlds.sim_render import (
     render,
     sensor_depth,
 )
-from study.worlds.sim_scene import BuiltScene, build_static, spawn_object
+from study.worlds.sim_scene import build_static, spawn_object
 from study.worlds.task_judge import GroundTruth, ObjectState, TaskJudge, tilt_from_quaternion
 from vosa.camera import CameraIntrinsics, RGBDFrame
 
@@ -99,9 +99,6 @@ class PyBulletWorld(World):
     of its reach; 50 hold it within 1 cm. Free motion does with 10, so the 50 cost only while holding
     (``benchmarks/bench_sim.py`` prints the figures).
     """
-
-    # Set by every reset (None between attempts); declared here because reset assigns it before the clearing.
-    _static: BuiltScene | None
 
     def __init__(
         self,
@@ -259,7 +256,7 @@ class PyBulletWorld(World):
         )
         self._judge = TaskJudge(scene)
         th = scene.table.height
-        self._static = build_static(self.client, scene)
+        build_static(self.client, scene)
         for o in scene.objects:
             body = _Body(o)
             self._bodies[o.name] = body
@@ -301,9 +298,8 @@ class PyBulletWorld(World):
         self._constraint = -1
         self._reenable: str | None = None
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
-        # The arm controller and the judge are made anew for each attempt's robot and scene.
-        self._static = None
-        self._last_frame: RGBDFrame | None = None
+        # The arm controller and the judge are not cleared here: reset makes them anew for each attempt's robot
+        # and scene.
         self._next_video = 0.0
         if self._writer is not None:  # the previous attempt's video is complete
             self._writer.release()
@@ -652,7 +648,6 @@ class PyBulletWorld(World):
             time=self.time,
             segmentation=res.segmentation,
         )
-        self._last_frame = frame
         return frame
 
     def overview_camera(self, width: int = 320, height: int = 240) -> tuple[np.ndarray, CameraIntrinsics]:
