@@ -132,7 +132,6 @@ class TrajectoryWriter:
         self.attempt_id = attempt_id
         self.flush_interval_s = flush_interval_s
         self.batch_size = batch_size
-        self._db_path = db_path
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         # The thread sleeps on this between commits instead of blocking on the queue, so an append never
         # hands the GIL to a woken thread: the control loop pays for a queue put only.
