@@ -32,6 +32,7 @@ import tempfile
 import time as wallclock
 import weakref
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -50,9 +51,12 @@ from study.worlds.sim_render import (
     render,
     sensor_depth,
 )
-from study.worlds.sim_scene import BuiltScene, build_static, spawn_object
+from study.worlds.sim_scene import build_static, spawn_object
 from study.worlds.task_judge import GroundTruth, ObjectState, TaskJudge, tilt_from_quaternion
 from vosa.camera import CameraIntrinsics, RGBDFrame
+
+if TYPE_CHECKING:
+    import cv2  # imported where videos are written: a world without video never loads OpenCV
 
 PHYSICS_HZ = 240.0
 DEFAULT_TIME_LIMIT_S = 300.0
@@ -155,7 +159,7 @@ class PyBulletWorld(World):
             raise UserError("the EGL renderer plugin did not load here; use renderer 'auto' or 'tiny'")
         self._video_path = video_path
         self._video_fps = video_fps
-        self._writer = None
+        self._writer: cv2.VideoWriter | None = None
         self._renders = 0
         self._render_sizes: set[tuple[int, int]] = set()
         self.scene: Scene | None = None
@@ -223,7 +227,7 @@ class PyBulletWorld(World):
 
     def reset(
         self,
-        scene: object,
+        scene: Scene,
         *,
         seed: int | None = None,
         time_limit_s: float | None = None,
@@ -231,9 +235,10 @@ class PyBulletWorld(World):
     ) -> Observation:
         """Lay out ``scene`` (a ``study.scenes.Scene``), put the arm at its sensing pose, restart the clock.
 
-        seed: the depth-noise seed (default: the constructor's). time_limit_s: this attempt's limit
-        (default: the constructor's, else the scene's ``time_limit_s``). video_path: record this attempt to
-        that MP4 (default: the constructor's ``video_path``, rewritten on every reset; None there: no video).
+        seed: the depth-noise seed (default: the constructor's). time_limit_s: this attempt's limit in seconds
+        of simulated time (default: the constructor's, else the scene's ``time_limit_s``). video_path: record
+        this attempt to that MP4 (default: the constructor's ``video_path``, rewritten on every reset; None
+        there: no video).
         """
         if not isinstance(scene, Scene):
             raise TypeError(f"expected a study.scenes.Scene, got {type(scene).__name__}")
@@ -251,7 +256,7 @@ class PyBulletWorld(World):
         )
         self._judge = TaskJudge(scene)
         th = scene.table.height
-        self._static = build_static(self.client, scene)
+        build_static(self.client, scene)
         for o in scene.objects:
             body = _Body(o)
             self._bodies[o.name] = body
@@ -293,9 +298,8 @@ class PyBulletWorld(World):
         self._constraint = -1
         self._reenable: str | None = None
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
-        # The arm controller and the judge are made anew for each attempt's robot and scene.
-        self._static: BuiltScene | None = None
-        self._last_frame: RGBDFrame | None = None
+        # The arm controller and the judge are not cleared here: reset makes them anew for each attempt's robot
+        # and scene.
         self._next_video = 0.0
         if self._writer is not None:  # the previous attempt's video is complete
             self._writer.release()
@@ -521,7 +525,7 @@ class PyBulletWorld(World):
         self._update_status()
         obs = self._observe(want_frame)
         if self._writer is not None and self.time + 1e-9 >= self._next_video:
-            self._write_video_frame(obs.frame)
+            self._write_video_frame(self._writer, obs.frame)
             self._next_video += 1.0 / self._video_fps
         return obs
 
@@ -644,7 +648,6 @@ class PyBulletWorld(World):
             time=self.time,
             segmentation=res.segmentation,
         )
-        self._last_frame = frame
         return frame
 
     def overview_camera(self, width: int = 320, height: int = 240) -> tuple[np.ndarray, CameraIntrinsics]:
@@ -675,12 +678,12 @@ class PyBulletWorld(World):
         import cv2
 
         w, h = self.intrinsics.width, self.intrinsics.height
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), self._video_fps, (2 * w, h))
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), self._video_fps, (2 * w, h))
         if not writer.isOpened():
             raise UserError(f"{path}: cannot write an MP4 video there")
         self._writer = writer
 
-    def _write_video_frame(self, frame: RGBDFrame | None) -> None:
+    def _write_video_frame(self, writer: cv2.VideoWriter, frame: RGBDFrame | None) -> None:
         import cv2
 
         w, h = self.intrinsics.width, self.intrinsics.height
@@ -693,4 +696,4 @@ class PyBulletWorld(World):
             pose, quiet = self.camera_pose(), self._quiet_render(self.intrinsics)
             wrist = render(self.client, pose, self.intrinsics, self._renderer, segmentation=False, quiet=quiet).rgb
         both = np.concatenate([overview, wrist], axis=1)
-        self._writer.write(cv2.cvtColor(both, cv2.COLOR_RGB2BGR))
+        writer.write(cv2.cvtColor(both, cv2.COLOR_RGB2BGR))
