@@ -20,11 +20,14 @@ pilot: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/vosa-study demo
 
-test: $(STAMP)
+# The lint and the type checker first: they take seconds and name the line, the suite takes minutes.
+test: lint
 	$(PY) -m pytest -n 2 -q
 
+# ruff, then mypy on study, vosa and analysis (strict; settings in pyproject.toml, cache in .mypy_cache).
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done

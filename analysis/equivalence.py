@@ -2,11 +2,37 @@
 
 from __future__ import annotations
 
+from typing import Literal, TypedDict
+
 import numpy as np
 import pandas as pd
 from scipy import stats
 
 from analysis.parametric import InsufficientData
+
+
+class NonInferiority(TypedDict):
+    """``noninferiority``'s result: means, differences, margins and the CI in the measure's units, the
+    percentages of the reference mean, ``df`` = n - 1, ``p`` one-sided."""
+
+    treatment: str
+    reference: str
+    n: int
+    direction: str
+    alpha: float
+    reference_mean: float
+    mean_diff: float
+    mean_diff_pct: float
+    margin_pct: float
+    margin: float
+    t: float
+    df: float
+    p: float
+    ci_low: float
+    ci_high: float
+    noninferior: bool
+    smallest_margin: float
+    smallest_margin_pct: float
 
 
 def noninferiority(
@@ -19,7 +45,7 @@ def noninferiority(
     margin_pct: float,
     lower_is_better: bool,
     alpha: float = 0.05,
-) -> dict[str, object]:
+) -> NonInferiority:
     """Is ``treatment`` no worse than ``reference`` by more than a margin? One-sided paired t-test.
 
     d_i = treatment_i - reference_i over the complete subjects; the margin M = margin_pct / 100 x
@@ -50,7 +76,7 @@ def noninferiority(
         raise InsufficientData(f"the mean of {reference} is {ref_mean:g}; a margin in percent of it is undefined")
     margin = margin_pct / 100.0 * ref_mean
     shift = margin if lower_is_better else -margin
-    alternative = "less" if lower_is_better else "greater"
+    alternative: Literal["less", "greater"] = "less" if lower_is_better else "greater"
     sd = float(np.std(d, ddof=1))
     if sd == 0.0:
         # Every participant differs by the same amount: the bound is that amount, the decision certain.

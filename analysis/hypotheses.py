@@ -169,6 +169,7 @@ def not_inferior(results: StudyResults, task: str, measure: str, a: str, b: str)
         what = f"{spell(a)} not inferior to {spell(b)} in {spell(task)} ({spell(measure)})"
         return Claim(f"{what}: cannot be tested: {why}.", None)
     sa, sb = entry.spelled(a), entry.spelled(b)
+    assert sa is not None and sb is not None  # _lookup returns no entry that lacks either
     try:
         ni = noninferiority(entry.data, DV, WITHIN, SUBJECT, sa, sb, o.margin_pct, info.lower_is_better, o.alpha)
     except InsufficientData as exc:

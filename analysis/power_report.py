@@ -233,7 +233,7 @@ def power_json(study: PowerStudy, source: str | Path) -> str:
     """power.json: the settings and versions that reproduce the run, and the N for 80 % per row family."""
     s, o, plan = study.settings, study.settings.options, study.plan
     path = Path(source)
-    versions = {"python": platform.python_version()}
+    versions: dict[str, str | None] = {"python": platform.python_version()}
     for name in ("vosa-study", *PACKAGES):
         try:
             versions[name] = metadata.version(name)

@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pandas as pd
 
 from analysis.data import StudyData
-from analysis.equivalence import noninferiority
+from analysis.equivalence import NonInferiority, noninferiority
 from analysis.measures import MEASURE_BY_KEY, treatment_key
 from analysis.nonparametric import friedman
 from analysis.options import AnalysisOptions
@@ -26,6 +27,7 @@ from analysis.pairwise import paired_ttests, pairwise_wilcoxon
 from analysis.parametric import InsufficientData, between_anova, complete_cases, rm_anova
 
 SUBJECT, WITHIN, DV = "participant", "treatment", "value"
+T = TypeVar("T")
 
 
 @dataclass(eq=False)
@@ -51,13 +53,11 @@ class Entry:
     def omnibus_p(self, kind: str, alpha: float) -> float | None:
         """The p that gates the post-hoc tests: the between-subjects ANOVA's for kind "between"; for "rm",
         the Greenhouse-Geisser corrected p when Mauchly's test rejects sphericity at alpha, else the plain p."""
-        if kind == "between":
-            test = self.record["between_anova"]
-            return None if test is None else test["p"]
-        test = self.record["rm_anova"]
+        test = self.record["between_anova" if kind == "between" else "rm_anova"]
         if test is None:
             return None
-        return test["p_gg"] if self.sphericity_violated(alpha) else test["p"]
+        p = test["p_gg"] if kind != "between" and self.sphericity_violated(alpha) else test["p"]
+        return None if p is None else float(p)
 
     def pair(self, a_key: str, b_key: str) -> dict[str, Any] | None:
         """The post-hoc row of treatments (a, b) oriented as a - b (t, mean_diff and the CI flipped when the
@@ -139,7 +139,7 @@ def _entry(
     complete, dropped = complete_cases(pd.concat([long, everyone], ignore_index=True), DV, WITHIN, SUBJECT, spelled)
     notes: list[str] = []
 
-    def attempt(name: str, fn: Any) -> Any:
+    def attempt(name: str, fn: Callable[[], T]) -> T | None:
         try:
             return fn()
         except InsufficientData as exc:
@@ -175,7 +175,7 @@ def _entry(
 def _noninferiority(
     complete: pd.DataFrame, treatments: list[str], spelled: list[str], lower_is_better: bool,
     options: AnalysisOptions,
-) -> dict[str, Any]:
+) -> NonInferiority:
     keys = {treatment_key(options.treatment): "treatment", treatment_key(options.reference): "reference"}
     chosen = {}
     for key, role in keys.items():
@@ -193,7 +193,8 @@ def _describe(complete: pd.DataFrame, spelled: list[str]) -> list[dict[str, Any]
     out = []
     for t in spelled:
         if t in stats.index:
-            n, mean, sd = int(stats.at[t, "count"]), float(stats.at[t, "mean"]), float(stats.at[t, "std"])
+            count, mean, sd = (float(v) for v in stats.loc[t, ["count", "mean", "std"]].to_numpy(dtype=float))
+            n = int(count)
         else:
             n, mean, sd = 0, float("nan"), float("nan")
         out.append({"treatment": t, "n": n, "mean": mean, "sd": sd,

@@ -57,7 +57,8 @@ class PairedT:
 
 
 def _weighted_mean(x: np.ndarray, w: np.ndarray, n: np.ndarray) -> np.ndarray:
-    return (np.where(w, x, 0.0)).sum(axis=1) / n
+    mean: np.ndarray = np.where(w, x, 0.0).sum(axis=1) / n
+    return mean
 
 
 def rm_anova(y: np.ndarray, w: np.ndarray) -> RmAnova:

@@ -75,9 +75,11 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from study.inputs.base import N_AXES, N_BUTTONS, TRIGGER_PRESSED, TRIGGER_RELEASED, InputDevice
 from study.worlds.base import Observation
+from study.worlds.task_judge import GroundTruth
 from vosa.joystick import XBOX360_LAYOUT, ControlMode, JoystickLayout, JoystickState
 
 # ---------------------------------------------------------------------------------------------------------
@@ -281,29 +283,20 @@ class SubGoal:
     half_height_m: float = 0.0
 
 
-def object_positions(ground_truth: object) -> dict[str, np.ndarray]:
+# What the operator accepts as the world's truth: the simulator's, or a test world's name -> position (3,) m.
+ObjectTruth = GroundTruth | Mapping[str, npt.ArrayLike | None]
+
+
+def object_positions(ground_truth: ObjectTruth | None) -> dict[str, np.ndarray]:
     """Object name -> (3,) position, metres, base frame, from a world's privileged ground truth.
 
-    Accepts a mapping name -> position (or -> something with ``.position``), or an object whose
-    ``objects`` attribute is such a mapping (or a sequence of things with ``.name`` and ``.position``).
-    Objects not on the table yet (a roommate's later drinks) are simply absent.
+    Accepts the simulator's ``GroundTruth`` or a plain mapping name -> position (a test world's); None (a world
+    without ground truth) gives none. Objects not on the table yet (a roommate's later drinks) are absent.
     """
     if ground_truth is None:
         return {}
-    objects = getattr(ground_truth, "objects", ground_truth)
-    out: dict[str, np.ndarray] = {}
-    items = objects.items() if isinstance(objects, Mapping) else ((o.name, o) for o in objects)
-    for name, value in items:
-        if value is None:
-            continue
-        pos = getattr(value, "position", value)
-        if pos is None:
-            continue
-        present = getattr(value, "present", True)
-        if present is False:
-            continue
-        out[str(name)] = np.asarray(pos, dtype=float).reshape(3)
-    return out
+    positions = ground_truth.positions(present_only=True) if isinstance(ground_truth, GroundTruth) else ground_truth
+    return {str(name): np.asarray(pos, dtype=float).reshape(3) for name, pos in positions.items() if pos is not None}
 
 
 def plan_from_scene(scene: Any, lift_margin_m: float = 0.03) -> list[SubGoal]:
@@ -588,7 +581,9 @@ class SimulatedOperator(InputDevice):
 
     # --- perception --------------------------------------------------------------------------------------
 
-    def observe(self, observation: Observation, ground_truth: object = None, diagnostics: object = None) -> None:
+    def observe(
+        self, observation: Observation, ground_truth: ObjectTruth | None = None, diagnostics: object = None
+    ) -> None:
         """Record what the operator sees this tick (before ``read``).
 
         observation: the world's observation (end effector, gripper, homing, time). ground_truth: the world's
@@ -682,7 +677,8 @@ class SimulatedOperator(InputDevice):
         earlier = self._snapshot_before(snap.time - VELOCITY_WINDOW_S)
         if earlier is None or snap.time - earlier.time <= 1e-9:
             return np.zeros(3)
-        return (snap.ee - earlier.ee) / (snap.time - earlier.time)
+        velocity: np.ndarray = (snap.ee - earlier.ee) / (snap.time - earlier.time)
+        return velocity
 
     # --- output -----------------------------------------------------------------------------------------
 

@@ -35,7 +35,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import asdict, dataclass, fields
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from study.errors import UserError
 from study.operator import (
@@ -56,6 +56,11 @@ from study.responses import (
     overall_score,
     reference_time,
 )
+
+if TYPE_CHECKING:
+    from study.survey import TerminalIO
+
+T = TypeVar("T")
 
 PILOT_EVENT = "pilot_started"
 EXPERIENCE_EVENT = "simulated_experience"
@@ -167,7 +172,7 @@ class SimulatedParticipant:
         q = store.protocol.questionnaire
         self.low, self.high = int(q.scale_min), int(q.scale_max)
 
-    def _type_into(self, lines: Sequence[str], ask: Callable[[Any], Any]) -> Any:
+    def _type_into(self, lines: Sequence[str], ask: Callable[[TerminalIO], T]) -> T:
         from study.survey import TerminalIO
 
         terminal = TerminalIO(stdin=io.StringIO("".join(f"{line}\n" for line in lines)), stdout=io.StringIO())
@@ -295,7 +300,7 @@ def worker_pool(jobs: int, log_path: Path) -> ProcessPoolExecutor:
 
 
 def run_participants(
-    submit: Callable[[ParticipantJob], Future],
+    submit: Callable[[ParticipantJob], Future[Any]],
     jobs: Sequence[ParticipantJob],
     capacity: Callable[[], int],
     log_path: Path | str,
@@ -312,7 +317,7 @@ def run_participants(
     twice a second. A session that ends otherwise (stopped, aborted) raises UserError naming ``log_path``; any
     exception cancels the futures not started and is re-raised.
     """
-    pending: dict[Future, ParticipantJob] = {}
+    pending: dict[Future[Any], ParticipantJob] = {}
     retry_at: dict[ParticipantJob, float] = {}
     queue = list(jobs)
     try:

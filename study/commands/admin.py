@@ -33,7 +33,9 @@ DbOption = Annotated[Path | None, typer.Option("--db", help=DB_HELP)]
 
 
 def _text_option(flag: str, help_text: str) -> typer.models.OptionInfo:
-    return typer.Option(flag, help=help_text)
+    # typer.Option is annotated as returning Any (so that it can stand as any parameter's default).
+    option: typer.models.OptionInfo = typer.Option(flag, help=help_text)
+    return option
 
 
 def register(app: typer.Typer) -> None:

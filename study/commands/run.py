@@ -44,10 +44,10 @@ def _script_for(directory: Path, task: str, treatment: str) -> Path | None:
 
 def _scripted_factory(script: Path, protocol: Any) -> Any:
     """A device factory replaying ``script`` (a file, or a folder of per-task files), validated up front."""
-    from study.inputs.scripted import ScriptedDevice, load_script
+    from study.inputs.scripted import ScriptedDevice, ScriptEvent, load_script
 
     if script.is_dir():
-        cache: dict[Path, list] = {}
+        cache: dict[Path, list[ScriptEvent]] = {}
         pairs = [(p.name, p.treatment) for p in protocol.practice]
         pairs += [(t.name, tr) for t in protocol.tasks for tr in protocol.treatment_names]
         for task, treatment in pairs:
@@ -152,7 +152,7 @@ def run(
     from study.session import SessionEnd, run_session
     from study.storage import StudyStore, resolve_db_path
     from study.survey import TerminalIO
-    from study.trial import DisplayGroup, RichStatusDisplay
+    from study.trial import DisplayGroup, RichStatusDisplay, StatusDisplay
 
     world = world.strip().lower()
     input_kind = input_kind.strip().lower()
@@ -188,7 +188,7 @@ def run(
         console = Console() if sys.stdout.isatty() else None
 
         def display_factory() -> Any:
-            displays = [RichStatusDisplay(console)] if console is not None else []
+            displays: list[StatusDisplay] = [RichStatusDisplay(console)] if console is not None else []
             if screen is not None:
                 displays.append(screen.attempt_display())
             return DisplayGroup(*displays) if displays else None

@@ -19,12 +19,17 @@ import os
 import sys
 import tempfile
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
 
 from study.errors import UserError
+
+if TYPE_CHECKING:
+    from study.scenes import Scene
+    from study.worlds.pybullet_world import PyBulletWorld
+    from vosa.perception import PerceptionConfig
 
 GREEN = (40, 200, 60)
 MAGENTA = (220, 40, 200)
@@ -35,7 +40,7 @@ def register(app: typer.Typer) -> None:
     app.command("snapshot")(snapshot)
 
 
-def _resolve_scene(task: str, protocol: Path | None, scene_file: Path | None) -> object:
+def _resolve_scene(task: str, protocol: Path | None, scene_file: Path | None) -> Scene:
     from study.scenes import available_scenes, load_scene, scene_path
 
     if protocol is not None and scene_file is not None:
@@ -49,7 +54,8 @@ def _resolve_scene(task: str, protocol: Path | None, scene_file: Path | None) ->
         tasks = {t.name: t for t in (*proto.tasks, *proto.practice)}
         if task not in tasks:
             raise UserError(f"--task: {task!r} is not a task of {protocol}; expected one of {', '.join(tasks)}")
-        return tasks[task].load_scene()
+        loaded: Scene = tasks[task].load_scene()
+        return loaded
     names = available_scenes()
     if task not in names:
         raise UserError(f"--task: no scene {task!r} in protocols/scenes/; expected one of {', '.join(names)}")
@@ -75,29 +81,23 @@ def _mark(image: np.ndarray, pixels: np.ndarray, colour: tuple[int, int, int], s
 
 
 def render_snapshot(
-    world: object, scene: object, seed: int = 0, perception: object | None = None
+    world: PyBulletWorld, scene: Scene, seed: int = 0, perception: PerceptionConfig | None = None
 ) -> tuple[np.ndarray, str]:
-    """The snapshot image (H, W, 3) RGB uint8 for ``scene`` laid out in ``world`` (a ``PyBulletWorld``), and a
-    one-line summary of what was perceived. ``perception``: the protocol's ``PerceptionConfig`` (its intent
-    offset; ``Protocol.perception_config()``), with the scene's crop on top; None: the defaults."""
+    """The snapshot image (H, W, 3) RGB uint8 for ``scene`` laid out in ``world``, and a one-line summary of
+    what was perceived. ``perception``: the protocol's ``PerceptionConfig`` (its intent offset;
+    ``Protocol.perception_config()``), with the scene's crop on top; None: the defaults."""
     import cv2
 
     from study.scenes import scene_perception_config
     from study.worlds.sim_render import project_points
     from vosa.camera import CameraIntrinsics
-
-    try:
-        from vosa.counting import GeometricCounter
-        from vosa.perception import perceive
-    except ImportError:  # perception not installed yet: show the scene and the known goals only
-        perceive = None
+    from vosa.counting import GeometricCounter
+    from vosa.perception import perceive
 
     world.reset(scene, seed=seed)
     frame = world.render_wrist()
     overview, over_pose, over_intr = world.render_overview(640, 480)
-    intents = None
-    if perceive is not None:
-        intents = perceive(frame, scene_perception_config(scene, perception), GeometricCounter())
+    intents = perceive(frame, scene_perception_config(scene, perception), GeometricCounter())
     wrist = cv2.resize(frame.rgb, (2 * frame.intrinsics.width, 2 * frame.intrinsics.height),
                        interpolation=cv2.INTER_NEAREST)
     fi = frame.intrinsics
@@ -105,11 +105,10 @@ def render_snapshot(
     overview = np.ascontiguousarray(overview)
     wrist = np.ascontiguousarray(wrist)
     groups = [
+        (intents.positions, GREEN, "circle", "V"),
         (scene.oracle_goals, MAGENTA, "cross", "S"),
         (scene.placement_intents, ORANGE, "square", "P"),
     ]
-    if intents is not None:
-        groups.insert(0, (intents.positions, GREEN, "circle", "V"))
     for points, colour, shape, prefix in groups:
         if len(points) == 0:
             continue
@@ -118,9 +117,7 @@ def render_snapshot(
     if wrist.shape[0] != overview.shape[0]:
         wrist = cv2.resize(wrist, (int(wrist.shape[1] * overview.shape[0] / wrist.shape[0]), overview.shape[0]))
     image = np.concatenate([overview, wrist], axis=1)
-    if intents is None:
-        vosa_text = "VOSA perception not available"
-    elif intents.frozen:
+    if intents.frozen:
         vosa_text = f"VOSA frozen: {intents.reason}"
     else:
         vosa_text = f"VOSA {len(intents.intents)} intents (geometric count {intents.count})"
@@ -134,7 +131,7 @@ def render_snapshot(
 
 
 def _participant_view(
-    world: object, scene: object, task: str, protocol: Path | None, seed: int
+    world: PyBulletWorld, scene: Scene, task: str, protocol: Path | None, seed: int
 ) -> tuple[np.ndarray, str]:
     """The participant's window at the start of an attempt of ``scene``, and a one-line summary."""
     from study.inputs.keyboard import KEY_LEGEND
@@ -142,18 +139,18 @@ def _participant_view(
     from study.screen.hud import HudState
     from study.screen.still import participant_still
 
-    viewer, instructions, limit = Viewer(), "", float(scene.time_limit_s)  # type: ignore[attr-defined]
+    viewer, instructions, limit = Viewer(), "", float(scene.time_limit_s)
     if protocol is not None:
         proto = load_protocol(protocol)
         viewer = proto.viewer
         source = next(t for t in (*proto.tasks, *proto.practice) if t.name == task)
         instructions, limit = source.instructions, source.time_limit_s
-    world.reset(scene, seed=seed)  # type: ignore[attr-defined]
+    world.reset(scene, seed=seed)
     state = HudState(label="Treatment I", time_limit_s=limit, instructions=instructions, keys=KEY_LEGEND,
                      waiting=False)  # fmt: skip
     image = participant_still(world, viewer, state)
     eye = ", ".join(f"{v:g}" for v in viewer.eye)
-    return image, f"{scene.name}: the participant's window from ({eye}) m, {viewer.width}x{viewer.height} pixels"  # type: ignore[attr-defined]
+    return image, f"{scene.name}: the participant's window from ({eye}) m, {viewer.width}x{viewer.height} pixels"
 
 
 def write_png(image_rgb: np.ndarray, out: Path) -> None:
@@ -193,7 +190,8 @@ def snapshot(
     the_scene = _resolve_scene(task, protocol, scene)
     from study.worlds.pybullet_world import PyBulletWorld
 
-    with PyBulletWorld(gui=gui, seed=seed) as world:
+    world = PyBulletWorld(gui=gui, seed=seed)
+    with world:
         if participant_view:
             image, summary = _participant_view(world, the_scene, task, protocol, seed)
         else:

@@ -49,11 +49,12 @@ def visual_parts(client: int) -> list[VisualPart]:
         base_origin = p.invertTransform(inertial[3], inertial[4])
         for row in p.getVisualShapeData(uid, physicsClientId=client):
             mesh = row[4].decode(errors="replace") if isinstance(row[4], bytes) else str(row[4])
+            size, rgba = row[3], row[7]
             parts.append(VisualPart(
                 body=int(row[0]), link=int(row[1]), geometry=int(row[2]),
-                dimensions=tuple(float(v) for v in row[3][:3]), mesh=mesh,  # type: ignore[arg-type]
+                dimensions=(float(size[0]), float(size[1]), float(size[2])), mesh=mesh,
                 local_position=tuple(row[5]), local_orientation=tuple(row[6]),
-                rgba=tuple(float(v) for v in row[7]),  # type: ignore[arg-type]
+                rgba=(float(rgba[0]), float(rgba[1]), float(rgba[2]), float(rgba[3])),
                 link_origin=base_origin if row[1] == -1 else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
             ))  # fmt: skip
     return parts

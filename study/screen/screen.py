@@ -23,13 +23,16 @@ import sys
 import tempfile
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from study.errors import UserError
 from study.protocol import Viewer
 from study.screen.hud import MODE_XY, MODE_Z, HudState
 from study.screen.window import WindowConfig
 from study.trial import LiveStatus
+
+if TYPE_CHECKING:  # mirror imports pybullet, which the HUD-only screen (the real arm) never loads
+    from study.screen.mirror import VisualPart
 
 READY_TIMEOUT_S = 30.0
 NO_DISPLAY = "--gui: no display here (DISPLAY is not set); run without --gui, or on the lab machine's desktop"
@@ -66,11 +69,11 @@ class ParticipantScreen:
         )
         self.keys = keys
         self._notify = notify
-        self._process: subprocess.Popen | None = None
+        self._process: subprocess.Popen[bytes] | None = None
         self._lock = threading.Lock()
         self._world: Any = None
         self._layout: tuple[int, ...] = ()
-        self._parts: list = []
+        self._parts: list[VisualPart] = []
         self._last_hud: HudState | None = None
         self._log_path = ""
         self.lost = False
@@ -103,7 +106,7 @@ class ParticipantScreen:
             return ""
         return out.readline().decode(errors="replace").strip()
 
-    def _send(self, message: tuple) -> None:
+    def _send(self, message: tuple[object, ...]) -> None:
         if self.lost or self._process is None or self._process.stdin is None:
             return
         data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)

@@ -4,6 +4,7 @@ drawn off screen (EGL or TinyRenderer, pygame's dummy video driver), for ``snaps
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,13 +12,16 @@ from study.protocol import Viewer
 from study.screen.hud import HudPainter, HudState, import_pygame, view_size
 from study.screen.view import VIEW_FAR_M, VIEW_NEAR_M, viewer_camera
 
+if TYPE_CHECKING:
+    from study.worlds.pybullet_world import PyBulletWorld
 
-def participant_still(world: object, viewer: Viewer, state: HudState) -> np.ndarray:
-    """(H, W, 3) uint8 RGB: what the participant's window shows now for ``world`` (a ``PyBulletWorld``, already
-    reset to its scene) and ``state``, at the window's size (``viewer.width`` x ``viewer.height``)."""
+
+def participant_still(world: PyBulletWorld, viewer: Viewer, state: HudState) -> np.ndarray:
+    """(H, W, 3) uint8 RGB: what the participant's window shows now for ``world`` (already reset to its scene)
+    and ``state``, at the window's size (``viewer.width`` x ``viewer.height``)."""
     size = view_size(viewer.width, viewer.height)
     pose, intrinsics = viewer_camera(viewer, *size)
-    view = world.render_view(pose, intrinsics, near=VIEW_NEAR_M, far=VIEW_FAR_M).rgb  # type: ignore[attr-defined]
+    view = world.render_view(pose, intrinsics, near=VIEW_NEAR_M, far=VIEW_FAR_M).rgb
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     pg = import_pygame()
     pg.display.init()

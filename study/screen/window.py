@@ -27,12 +27,15 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 
 from study.protocol import Viewer
 from study.screen.hud import HudPainter, HudState, import_pygame
+
+if TYPE_CHECKING:  # mirror imports pybullet, which the HUD-only window (the real arm) never loads
+    from study.screen.mirror import VisualPart
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,7 @@ class _Inbox:
     """The latest of each message, written by the reader thread and taken by the drawing loop."""
 
     lock: threading.Lock = field(default_factory=threading.Lock)
-    parts: list | None = None
+    parts: list[VisualPart] | None = None
     parts_version: int = 0
     before: tuple[float, np.ndarray] | None = None
     after: tuple[float, np.ndarray] | None = None
@@ -156,7 +159,8 @@ def run_window(config: WindowConfig, messages: BinaryIO, report: Any) -> None:
             hud = inbox.hud
             parts, version = inbox.parts, inbox.parts_version
             poses = _scene_poses(inbox, time.monotonic())
-        if mirror is not None and parts is not None and poses is not None:
+        if mirror is not None and client is not None and renderer is not None and parts is not None \
+                and poses is not None:
             if version != built_version:
                 mirror.build(parts)
                 built_version = version

@@ -351,7 +351,7 @@ class StudyStore:
 
     @property
     def schema_version(self) -> int:
-        return self.connection.execute("PRAGMA user_version").fetchone()[0]
+        return int(self.connection.execute("PRAGMA user_version").fetchone()[0])
 
     def meta(self) -> dict[str, str]:
         """The study's metadata: study_id, protocol_hash, protocol_path (absolute), protocol_path_relative (to
@@ -361,7 +361,7 @@ class StudyStore:
     # -- participants --------------------------------------------------------------------------------------
 
     def _count_participants(self) -> int:
-        return self.connection.execute("SELECT count(*) FROM participants").fetchone()[0]
+        return int(self.connection.execute("SELECT count(*) FROM participants").fetchone()[0])
 
     def _canonical(self, code: str) -> str:
         validate_code(code)
@@ -369,7 +369,7 @@ class StudyStore:
         if row is None:
             raise UserError(f"no participant {code} in {display_path(self.path)}: enroll them with "
                             f"`vosa-study enroll {code}`")
-        return row[0]
+        return str(row[0])
 
     def _next_code(self) -> str:
         """The smallest free P<n>, zero-padded to at least two digits (P01, P02, ...)."""
@@ -563,7 +563,7 @@ class StudyStore:
                 "INSERT INTO attempts (code, block, task, treatment, attempt, started_at) VALUES (?, ?, ?, ?, ?, ?)",
                 (code, phase, task, treatment, row[0] + 1, started),
             )
-            return int(cur.lastrowid)
+            return _inserted_id(cur)
 
     def finish_attempt(
         self, attempt_id: int, outcome: str, reason: str = "", measures: Mapping[str, Any] | None = None
@@ -649,7 +649,8 @@ class StudyStore:
             rows = self.connection.execute(sql + " ORDER BY id").fetchall()
         else:
             rows = self.connection.execute(sql + " WHERE code = ? ORDER BY id", (self._canonical(code),)).fetchall()
-        return [Attempt(*r[:15], extra=json.loads(r[15]) if r[15] else {}) for r in rows]
+        # r[:15] is the 15 columns before extra; mypy cannot count an untyped row's slice, so it fears a clash.
+        return [Attempt(*r[:15], extra=json.loads(r[15]) if r[15] else {}) for r in rows]  # type: ignore[misc]
 
     def trajectory_writer(self, attempt_id: int, flush_interval_s: float = 0.5) -> TrajectoryWriter:
         """A writer for the attempt's samples (one at a time per attempt); close it, or ``finish_attempt`` does."""
@@ -767,7 +768,7 @@ class StudyStore:
                 "INSERT INTO events (code, at, kind, payload) VALUES (?, ?, ?, ?)",
                 (code, now_iso(), kind, to_json(payload or {})),
             )
-            return int(cur.lastrowid)
+            return _inserted_id(cur)
 
     def events(self, code: str | None = None) -> list[Event]:
         """Events in the order they happened (of one participant when ``code`` is given)."""
@@ -832,3 +833,10 @@ def _stored_protocol(conn: sqlite3.Connection, db_path: Path) -> Protocol:
 def study_summary(store: StudyStore) -> Sequence[Progress]:
     """Every participant's progress, in enrollment order (what ``vosa-study status`` shows)."""
     return [store.progress(p.code) for p in store.participants()]
+
+
+def _inserted_id(cursor: sqlite3.Cursor) -> int:
+    """The rowid of the row ``cursor``'s INSERT just wrote (sqlite3 leaves it None only when none was)."""
+    if cursor.lastrowid is None:
+        raise RuntimeError("the INSERT wrote no row")
+    return cursor.lastrowid

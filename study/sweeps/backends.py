@@ -24,18 +24,21 @@ import time
 from abc import ABC, abstractmethod
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import Future
+from concurrent.futures import Executor, Future
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from study.errors import UserError
 from study.pilot import ParticipantJob, redirect_output, run_participant, worker_pool
 
-try:  # the [scale] extra; without it only the process pool is there
+if TYPE_CHECKING:
     from distributed.diagnostics.plugin import WorkerPlugin
-except ImportError:  # pragma: no cover - exercised where Dask is not installed
-    WorkerPlugin = object
+else:
+    try:  # the [scale] extra; without it only the process pool is there
+        from distributed.diagnostics.plugin import WorkerPlugin
+    except ImportError:  # pragma: no cover - exercised where Dask is not installed
+        WorkerPlugin = object
 
 SCALE_EXTRA = "pip install -e '.[scale]'"
 INFO_REFRESH_S = 2.0
@@ -50,11 +53,11 @@ class Backend(ABC):
     dashboard: str | None = None
 
     @abstractmethod
-    def submit(self, job: ParticipantJob) -> Future:
+    def submit(self, job: ParticipantJob) -> Future[Any]:
         """Start ``run_participant(job.db_path, job.code, job.seed)``; a future of its result."""
 
     @abstractmethod
-    def call(self, fn: Callable[..., Any], *args: Any) -> Future:
+    def call(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         """Run ``fn(*args)`` on any worker (a cell's analysis); a future of its result."""
 
     @abstractmethod
@@ -80,10 +83,10 @@ class ProcessPoolBackend(Backend):
         self.pool = worker_pool(workers, log_path)
         self.description = f"local process pool, {workers} worker process(es)"
 
-    def submit(self, job: ParticipantJob) -> Future:
+    def submit(self, job: ParticipantJob) -> Future[Any]:
         return self.pool.submit(run_participant, job.db_path, job.code, job.seed)
 
-    def call(self, fn: Callable[..., Any], *args: Any) -> Future:
+    def call(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         return self.pool.submit(fn, *args)
 
     def capacity(self) -> int:
@@ -93,7 +96,7 @@ class ProcessPoolBackend(Backend):
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
-class QuietWorker(WorkerPlugin):  # type: ignore[misc,valid-type]
+class QuietWorker(WorkerPlugin):
     """A Dask worker plugin: the worker process's own output (PyBullet and EGL print from C) goes to a log
     file, so the console's progress bar stays readable (used on the local cluster only). Dask's nanny, not
     ``study.signals.end_with_parent``, ends these workers with the cluster."""
@@ -111,7 +114,7 @@ class DaskBackend(Backend):
 
     def __init__(self, client: Any, cluster: Any = None) -> None:
         self.client, self.cluster = client, cluster
-        self._executors: dict[str | None, Any] = {}
+        self._executors: dict[str | None, Executor] = {}
         self._cell_host: dict[str, str] = {}
         self._info: tuple[float, dict[str, Any]] = (-math.inf, {})
         self.dashboard = client.dashboard_link
@@ -124,7 +127,7 @@ class DaskBackend(Backend):
             self._info = (now, dict(self.client.scheduler_info().get("workers", {})))
         return self._info[1]
 
-    def _executor(self, host: str | None) -> Any:
+    def _executor(self, host: str | None) -> Executor:
         if host not in self._executors:
             if host is None:
                 self._executors[host] = self.client.get_executor(pure=False)
@@ -150,10 +153,10 @@ class DaskBackend(Backend):
             self._cell_host[db_path] = host
         return host
 
-    def submit(self, job: ParticipantJob) -> Future:
+    def submit(self, job: ParticipantJob) -> Future[Any]:
         return self._executor(self.host_for(job.db_path)).submit(run_participant, job.db_path, job.code, job.seed)
 
-    def call(self, fn: Callable[..., Any], *args: Any) -> Future:
+    def call(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         return self._executor(None).submit(fn, *args)
 
     def capacity(self) -> int:

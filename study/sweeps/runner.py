@@ -26,6 +26,7 @@ from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from study.errors import UserError
 from study.pilot import ParticipantJob, prepare_pilot, run_participants
@@ -121,7 +122,7 @@ def run_sweep(
     total = sum(len(v) for v in codes.values())
     done = [total - len(jobs)]
 
-    analyses: dict[str, Future] = {}
+    analyses: dict[str, Future[Any]] = {}
     aggregates: list[CellAggregate] = []
 
     def analysed() -> int:

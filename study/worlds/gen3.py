@@ -21,6 +21,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
 
@@ -77,7 +78,8 @@ AUTHORS_RESET_DEG = (287.87, 79.29, 152.622, 253.799, 281.052, 116.668, 90.08)
 def wrap_joint_angles(q_deg: tuple[float, ...] | np.ndarray) -> np.ndarray:
     """Joint angles in degrees (Kinova's 0..360 readings) as radians in (-pi, pi], the range of our limits."""
     q = np.radians(np.asarray(q_deg, dtype=float))
-    return np.pi - np.mod(np.pi - q, 2.0 * np.pi)
+    wrapped: np.ndarray = np.pi - np.mod(np.pi - q, 2.0 * np.pi)
+    return wrapped
 
 # Gripper geometry (flange frame): body from the flange to GRIPPER_BODY_LENGTH, fingers below it.
 GRIPPER_BODY_SIZE = (0.09, 0.055, 0.075)  # x (closing axis), y, z in metres
@@ -211,8 +213,10 @@ def rotation_error(r_desired: np.ndarray, r_actual: np.ndarray) -> np.ndarray:
             return np.zeros(3)
         # 180 degrees: the axis is the eigenvector of r with eigenvalue 1.
         w, v = np.linalg.eigh((r + r.T) / 2.0)
-        return v[:, int(np.argmax(w))] * angle
-    return axis / s * angle
+        rotvec: np.ndarray = v[:, int(np.argmax(w))] * angle
+    else:
+        rotvec = axis / s * angle
+    return rotvec
 
 
 # The sensing pose: the authors' reset angles, and the tool orientation they give (the tool axis, flange z,
@@ -249,6 +253,16 @@ class IKSolution:
     def reached(self) -> bool:
         """Within 1 mm and 0.01 rad of the asked pose."""
         return self.position_error_m <= 1e-3 and self.rotation_error_rad <= 1e-2
+
+
+class ClosestPoseOptions(TypedDict, total=False):
+    """``gen3_closest_pose``'s keyword options, for the functions that pass them on."""
+
+    rotation: np.ndarray
+    q0: np.ndarray
+    tool: np.ndarray | None
+    iterations: int
+    tolerance: float
 
 
 def gen3_closest_pose(
@@ -317,13 +331,13 @@ def gen3_reach_shortfall(
     return float((1.0 - lo) * np.linalg.norm(target - start))
 
 
-def gen3_inverse_kinematics(position: np.ndarray, **closest_pose_options: object) -> np.ndarray:
+def gen3_inverse_kinematics(position: np.ndarray, **closest_pose_options: Unpack[ClosestPoseOptions]) -> np.ndarray:
     """Joint angles (7,) radians putting the tool at ``position`` (3,) m with ``rotation`` (3x3), base frame.
 
     ``gen3_closest_pose`` (its keyword options: rotation, q0, tool, ...). Raises ValueError when the pose is not
     reached within 1 mm / 0.01 rad (out of reach with this orientation).
     """
-    sol = gen3_closest_pose(position, **closest_pose_options)  # type: ignore[arg-type]
+    sol = gen3_closest_pose(position, **closest_pose_options)
     if not sol.reached:
         raise ValueError(
             f"pose {np.round(np.asarray(position, dtype=float), 3).tolist()} not reachable with this orientation "
@@ -372,7 +386,10 @@ def _box_inertial(mass: float, xyz: tuple[float, float, float], size: tuple[floa
     )
 
 
-def _shape(tag: str, geometry: str, xyz: np.ndarray | tuple, rpy: tuple, colour: str | None) -> str:
+def _shape(
+    tag: str, geometry: str, xyz: np.ndarray | tuple[float, float, float], rpy: tuple[float, float, float],
+    colour: str | None,
+) -> str:
     material = f'<material name="{colour}"/>' if colour else ""
     return f'<{tag}><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/><geometry>{geometry}</geometry>{material}</{tag}>'
 

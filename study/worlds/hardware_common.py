@@ -21,7 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from types import ModuleType
-from typing import Protocol
+from typing import Any, Protocol, TextIO
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -178,23 +178,25 @@ class TerminalTaskKeys:
     ``hint`` is printed once to standard error when it opens, so the experimenter knows the keys.
     """
 
-    def __init__(self, stream: object | None = None,
+    def __init__(self, stream: TextIO | None = None,
                  hint: str | None = "experimenter: press s when the task is done, f to mark a failure") -> None:
         self._stream = stream if stream is not None else sys.stdin
         if hint:
             print(hint, file=sys.stderr, flush=True)
-        self._saved: list | None = None
+        self._saved: list[Any] | None = None
+        fd: int | None
         try:
-            self._fd: int | None = self._stream.fileno()  # type: ignore[attr-defined]
+            fd = self._stream.fileno()
         except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is an OSError and a ValueError
-            self._fd = None
-        self._tty = self._fd is not None and os.isatty(self._fd)
-        if self._tty:
+            fd = None
+        self._fd = fd
+        self._tty = fd is not None and os.isatty(fd)
+        if fd is not None and self._tty:
             import termios
             import tty
 
-            self._saved = termios.tcgetattr(self._fd)
-            tty.setcbreak(self._fd)
+            self._saved = termios.tcgetattr(fd)
+            tty.setcbreak(fd)
 
     def poll(self) -> str | None:
         if self._fd is None:
@@ -205,11 +207,11 @@ class TerminalTaskKeys:
         if self._tty:
             data = os.read(self._fd, 1)
             return data.decode(errors="replace") if data else None
-        line = self._stream.readline()  # type: ignore[attr-defined]
+        line = self._stream.readline()
         return line[:1] if line else None
 
     def close(self) -> None:
-        if self._tty and self._saved is not None:
+        if self._tty and self._saved is not None and self._fd is not None:
             import termios
 
             termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)

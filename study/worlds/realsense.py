@@ -193,7 +193,7 @@ class RealSenseCamera:
         for f in self._filters:
             depth_frame = f.process(depth_frame).as_depth_frame()
         depth_units = np.asanyarray(depth_frame.get_data())
-        rgb = np.array(np.asanyarray(color_frame.get_data()), dtype=np.uint8, copy=True)
+        rgb: np.ndarray = np.array(np.asanyarray(color_frame.get_data()), dtype=np.uint8, copy=True)
         depth = depth_units.astype(np.float32) * np.float32(self.depth_scale_m)
         assert self.intrinsics is not None
         size = (self.intrinsics.width, self.intrinsics.height)

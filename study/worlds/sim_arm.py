@@ -184,7 +184,8 @@ class ArmController:
             )
         qdot = JOINT_MOVE_GAIN * d + JOINT_MOVE_INTEGRAL_GAIN * self._joint_integral
         scale = np.max(np.abs(qdot) / (JOINT_MOVE_SPEED_FRACTION * gen3.GEN3_MAX_JOINT_SPEED))
-        return qdot / scale if scale > 1.0 else qdot
+        limited: np.ndarray = qdot / scale if scale > 1.0 else qdot
+        return limited
 
     # ------------------------------------------------------------------ resolved rate
 

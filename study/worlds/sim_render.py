@@ -67,9 +67,12 @@ def quiet_stdout() -> Iterator[None]:
         os.close(devnull)
 
 
-# Imported here, silenced: the import itself prints the build-time banner.
+# Imported here, silenced: the import itself prints the build-time banner. The other modules take pybullet
+# from here, as ``p`` (a name bound by assignment is exported; one bound by ``import ... as p`` is not).
 with quiet_stdout():
-    import pybullet as p
+    import pybullet
+
+p = pybullet
 
 
 def connect(mode: int) -> int:

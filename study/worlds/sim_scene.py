@@ -48,8 +48,8 @@ def static_box(client: int, size: np.ndarray, centre: np.ndarray, colour: np.nda
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
     vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*np.asarray(colour).tolist(), 1.0],
                               physicsClientId=client)
-    return p.createMultiBody(0.0, col, vis, basePosition=np.asarray(centre, dtype=float).tolist(),
-                             physicsClientId=client)
+    return int(p.createMultiBody(0.0, col, vis, basePosition=np.asarray(centre, dtype=float).tolist(),
+                                 physicsClientId=client))
 
 
 def _room(client: int, table_height: float) -> list[int]:
@@ -99,4 +99,4 @@ def spawn_object(client: int, spec: SceneObject, xy: np.ndarray, table_height: f
     uid = p.createMultiBody(spec.mass, col, vis, basePosition=pos, baseOrientation=orn, physicsClientId=client)
     p.changeDynamics(uid, -1, lateralFriction=spec.friction, rollingFriction=0.0005, spinningFriction=0.001,
                      physicsClientId=client)
-    return uid
+    return int(uid)

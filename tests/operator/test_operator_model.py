@@ -19,6 +19,7 @@ from study.operator import (
     stable_seed,
 )
 from study.worlds.base import Observation
+from study.worlds.task_judge import GroundTruth, ObjectState
 from tests.operator.conftest import goal, run_double
 from tests.operator.kinematic_world import KinematicScene
 from vosa.joystick import ControlMode, JoystickMapper
@@ -100,15 +101,13 @@ def test_stick_frame_inverts_the_real_z_mapping(dz: float) -> None:
 
 
 def test_object_positions_reads_mappings_and_skips_absent_objects() -> None:
-    class State:
-        def __init__(self, position: list[float], present: bool) -> None:
-            self.position, self.present = np.array(position), present
+    def state(name: str, position: list[float], present: bool) -> ObjectState:
+        return ObjectState(name, "cube", np.array(position, float), np.array([0, 0, 0, 1.0]), 0.0, present, False)
 
-    class Truth:
-        def __init__(self) -> None:
-            self.objects = {"a": State([1, 2, 3], True), "b": State([np.nan] * 3, False)}
-
-    assert set(object_positions(Truth())) == {"a"}
+    truth = GroundTruth(0.0, {"a": state("a", [1, 2, 3], True), "b": state("b", [np.nan] * 3, False)}, None)
+    positions = object_positions(truth)
+    assert set(positions) == {"a"}
+    np.testing.assert_array_equal(positions["a"], [1, 2, 3])
     assert set(object_positions({"x": [0, 0, 0]})) == {"x"}
     assert object_positions(None) == {}
 
