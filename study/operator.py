@@ -78,6 +78,7 @@ import numpy as np
 import numpy.typing as npt
 
 from study.inputs.base import N_AXES, N_BUTTONS, TRIGGER_PRESSED, TRIGGER_RELEASED, InputDevice
+from study.scenes import Scene
 from study.worlds.base import Observation
 from study.worlds.task_judge import GroundTruth
 from vosa.joystick import XBOX360_LAYOUT, ControlMode, JoystickLayout, JoystickState
@@ -299,7 +300,7 @@ def object_positions(ground_truth: ObjectTruth | None) -> dict[str, np.ndarray]:
     return {str(name): np.asarray(pos, dtype=float).reshape(3) for name, pos in positions.items() if pos is not None}
 
 
-def plan_from_scene(scene: Any, lift_margin_m: float = 0.03) -> list[SubGoal]:
+def plan_from_scene(scene: Scene, lift_margin_m: float = 0.03) -> list[SubGoal]:
     """The sub-goals a participant is told for ``scene`` (a ``study.scenes.Scene``), in its ``targets`` order.
 
     Object positions are the world's ground truth, the object's centre (``PyBulletWorld.ground_truth``), so

@@ -58,6 +58,9 @@ from study.responses import (
 )
 
 if TYPE_CHECKING:
+    from study.protocol import Protocol
+    from study.session import AttemptContext
+    from study.storage import StudyStore
     from study.survey import TerminalIO
 
 T = TypeVar("T")
@@ -94,7 +97,7 @@ class PilotOperator(SimulatedOperator):
     """A simulated operator that stores its experience of the attempt in the study database when it is closed
     (the runner closes the device at the end of every attempt, success, failure or interruption)."""
 
-    def __init__(self, store: Any, code: str, context: Any, **kwargs: Any) -> None:
+    def __init__(self, store: StudyStore, code: str, context: AttemptContext, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.store, self.code, self.context = store, code, context
         self._logged = False
@@ -120,15 +123,15 @@ class PilotOperator(SimulatedOperator):
 
 
 def operator_factory(
-    store: Any, code: str, pilot_seed: int, speed_m_s: float, population: Population | None = None
-) -> Callable[[Any], PilotOperator]:
+    store: StudyStore, code: str, pilot_seed: int, speed_m_s: float, population: Population | None = None
+) -> Callable[[AttemptContext], PilotOperator]:
     """The runner's device factory for participant ``code``: a fresh ``PilotOperator`` per attempt, the same
     person (parameters from (pilot seed, code) under ``population``) every time, with noise keyed by the step
     and the try (an interrupted attempt's repeat gets the noise of the attempt it repeats)."""
     params = draw_params(pilot_seed, code, population or Population())
     seed = stable_seed("operator", pilot_seed, code)
 
-    def factory(context: Any) -> PilotOperator:
+    def factory(context: AttemptContext) -> PilotOperator:
         device = PilotOperator(store, code, context, params=params, seed=seed, speed_m_s=speed_m_s)
         scene = context.scene
         device.begin_attempt(plan_from_scene(scene), f"{context.step.key}/{context.try_number}",
@@ -142,13 +145,13 @@ def _field(record: Any, name: str) -> Any:
     return record.get(name) if isinstance(record, Mapping) else getattr(record, name, None)
 
 
-def _treatment_experience(store: Any, code: str, task: str, treatment: str) -> TreatmentExperience:
+def _treatment_experience(store: StudyStore, code: str, task: str, treatment: str) -> TreatmentExperience:
     """The treatment's attempts in the task (finished ones: interrupted attempts were repeated) pooled with the
     experiences the operator stored for them (the last one stored for each attempt number)."""
     attempts = [
         a for a in store.attempts(code)
-        if _field(a, "phase") == "task" and _field(a, "task") == task and _field(a, "treatment") == treatment
-        and _field(a, "outcome") not in (None, "interrupted")
+        if a.phase == "task" and a.task == task and a.treatment == treatment
+        and a.outcome not in (None, "interrupted")
     ]  # fmt: skip
     by_number: dict[int, AttemptExperience] = {}
     for event in store.events(code):
@@ -157,8 +160,8 @@ def _treatment_experience(store: Any, code: str, task: str, treatment: str) -> T
                 and p.get("treatment") == treatment:
             by_number[int(p["attempt_number"])] = AttemptExperience(**p["experience"])
     experiences = [by_number[n] for n in sorted(by_number)][-len(attempts):] if attempts else []
-    times = [float(_field(a, "completion_time_s") or 0.0) for a in attempts]
-    outcomes = [str(_field(a, "outcome")) for a in attempts]
+    times = [float(a.completion_time_s or 0.0) for a in attempts]
+    outcomes = [str(a.outcome) for a in attempts]
     return TreatmentExperience.combine(experiences, times, outcomes)
 
 
@@ -257,7 +260,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
         protocol = store.protocol
         population = pilot_population(store)
 
-        def world_factory(p: Any) -> Any:
+        def world_factory(p: Protocol) -> PyBulletWorld:
             width, height = p.camera_resolution
             return PyBulletWorld(control_rate_hz=p.control_rate_hz, speed_limit_m_s=p.speed_m_s,
                                  camera_width=width, camera_height=height,
@@ -364,7 +367,7 @@ def _population_payload(population: Population) -> dict[str, float]:
     return {f.name: getattr(population, f.name) for f in fields(population)}
 
 
-def pilot_population(store: Any) -> Population:
+def pilot_population(store: StudyStore) -> Population:
     """The operator population the pilot in ``store`` was started with (``prepare_pilot``); the default
     population for a pilot that stored none (started before populations could be chosen)."""
     for event in store.events():
@@ -373,7 +376,7 @@ def pilot_population(store: Any) -> Population:
     return Population()
 
 
-def _pilot_settings(store: Any, seed: int, population: Population) -> None:
+def _pilot_settings(store: StudyStore, seed: int, population: Population) -> None:
     """Store the seed and the population at the first run; refuse others later (the participants would
     change mid-way)."""
     for event in store.events():
@@ -439,7 +442,7 @@ def check_participant_count(participants: int, db_path: Path) -> None:
                         f"but {folder} has {free / 1e9:.1f} GB free; run fewer participants or free some space")
 
 
-def _steps_done(store: Any, codes: Sequence[str]) -> tuple[int, int]:
+def _steps_done(store: StudyStore, codes: Sequence[str]) -> tuple[int, int]:
     done = total = 0
     for code in codes:
         progress = store.progress(code)

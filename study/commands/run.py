@@ -19,11 +19,17 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from study.errors import UserError
+
+if TYPE_CHECKING:
+    from study.protocol import Protocol
+    from study.screen.screen import ParticipantScreen
+    from study.session import AttemptContext, DeviceFactory, WorldFactory
+    from study.worlds.base import World
 
 SCRIPT_SUFFIXES = (".csv", ".txt", ".jsonl")
 
@@ -42,7 +48,7 @@ def _script_for(directory: Path, task: str, treatment: str) -> Path | None:
     return None
 
 
-def _scripted_factory(script: Path, protocol: Any) -> Any:
+def _scripted_factory(script: Path, protocol: Protocol) -> DeviceFactory:
     """A device factory replaying ``script`` (a file, or a folder of per-task files), validated up front."""
     from study.inputs.scripted import ScriptedDevice, ScriptEvent, load_script
 
@@ -60,7 +66,10 @@ def _scripted_factory(script: Path, protocol: Any) -> Any:
             if path not in cache:
                 cache[path] = load_script(path)
 
-        def factory(context: Any) -> ScriptedDevice:
+        def factory(context: AttemptContext) -> ScriptedDevice:
+            # An attempt always runs under a treatment (only a preference step has none); every pair was
+            # checked above to have its script.
+            assert context.step.treatment is not None
             path = _script_for(script, context.step.task, context.step.treatment)
             assert path is not None
             return ScriptedDevice(cache[path], name=f"script {path.name}")
@@ -70,7 +79,7 @@ def _scripted_factory(script: Path, protocol: Any) -> Any:
     return lambda context: ScriptedDevice(events, name=f"script {script.name}")
 
 
-def _device_factory(kind: str, script: Path | None, protocol: Any) -> Any:
+def _device_factory(kind: str, script: Path | None, protocol: Protocol) -> DeviceFactory:
     if kind == "scripted":
         if script is None:
             raise UserError("--input scripted needs --script FILE (or a folder of per-task scripts)")
@@ -95,11 +104,13 @@ def _device_factory(kind: str, script: Path | None, protocol: Any) -> Any:
     raise UserError(f"--input: expected joystick, keyboard or scripted, got {kind!r}")
 
 
-def _world_factory(kind: str, screen: Any, kinova: dict[str, Any], realtime: bool = False) -> Any:
+def _world_factory(
+    kind: str, screen: ParticipantScreen | None, kinova: dict[str, str | None], realtime: bool = False
+) -> WorldFactory:
     """The session's world factory; ``screen`` (a ``ParticipantScreen`` or None) follows a simulated world."""
     if kind == "sim":
 
-        def make_sim(protocol: Any) -> Any:
+        def make_sim(protocol: Protocol) -> World:
             from study.worlds.pybullet_world import PyBulletWorld
 
             # Headless even with --gui: the participant's window renders a mirror of it in its own process.
@@ -115,7 +126,7 @@ def _world_factory(kind: str, screen: Any, kinova: dict[str, Any], realtime: boo
         return make_sim
     if kind == "kinova":
 
-        def make_kinova(protocol: Any) -> Any:
+        def make_kinova(protocol: Protocol) -> World:
             from study.worlds.kinova import make_kinova_world
 
             return make_kinova_world(protocol, kinova)

@@ -23,7 +23,7 @@ import sys
 import tempfile
 import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from study.errors import UserError
 from study.protocol import Viewer
@@ -31,8 +31,9 @@ from study.screen.hud import MODE_XY, MODE_Z, HudState
 from study.screen.window import WindowConfig
 from study.trial import LiveStatus
 
-if TYPE_CHECKING:  # mirror imports pybullet, which the HUD-only screen (the real arm) never loads
+if TYPE_CHECKING:  # both import pybullet, which the HUD-only screen (the real arm) never loads
     from study.screen.mirror import VisualPart
+    from study.worlds.pybullet_world import PyBulletWorld
 
 READY_TIMEOUT_S = 30.0
 NO_DISPLAY = "--gui: no display here (DISPLAY is not set); run without --gui, or on the lab machine's desktop"
@@ -71,7 +72,7 @@ class ParticipantScreen:
         self._notify = notify
         self._process: subprocess.Popen[bytes] | None = None
         self._lock = threading.Lock()
-        self._world: Any = None
+        self._world: PyBulletWorld | None = None
         self._layout: tuple[int, ...] = ()
         self._parts: list[VisualPart] = []
         self._last_hud: HudState | None = None
@@ -149,9 +150,9 @@ class ParticipantScreen:
 
     # ------------------------------------------------------------------ what it shows
 
-    def follow(self, world: Any) -> Any:
-        """Mirror ``world`` (a ``study.worlds.pybullet_world.PyBulletWorld``: its ``client``) in the view;
-        returns the world, so a world factory can wrap its result."""
+    def follow(self, world: PyBulletWorld) -> PyBulletWorld:
+        """Mirror ``world`` (its bodies, through its pybullet ``client``) in the view; returns the world, so a
+        world factory can wrap its result."""
         self._world = world
         self._layout = ()
         return world
