@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 from study.errors import UserError
 from study.pilot import ParticipantJob, redirect_output, run_participant, worker_pool
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # checked against Dask's real class (make's install includes [scale]); at run time it may be absent
     from distributed.diagnostics.plugin import WorkerPlugin
 else:
     try:  # the [scale] extra; without it only the process pool is there
