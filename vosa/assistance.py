@@ -32,11 +32,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from vosa.arbitration import blend, cap_norm, make_alpha_function
+from vosa.arbitration import (
+    ALPHA_MAX,
+    DEFAULT_ALPHA_FUNCTION,
+    IDLE_THRESHOLD,
+    SPEED_M_S,
+    blend,
+    cap_norm,
+    make_alpha_function,
+)
 from vosa.intents import IntentSet
 from vosa.joystick import GripperAction, HumanCommand
 from vosa.phases import Phase, PhaseConfig, PhaseObservation, PhaseState, initial_state, placement_goals, transition
-from vosa.prediction import predict
+from vosa.prediction import W1, W2, predict
 
 if TYPE_CHECKING:
     from vosa.camera import RGBDFrame
@@ -51,16 +59,16 @@ _NO_VALUES = np.zeros(0)
 class AssistanceConfig:
     """The assistance's parameters (the protocol's ``[assistance]`` values; defaults are the authors').
 
-    speed_m_s: end-effector speed at full command, m/s (5 cm/s). w1, w2: eq. 2's weights. confidence_clip:
-    eq. 2's clip bounds, (0, 1); the authors used (0, 0.8) in deceptive grasping. stop_radius_m: u_r,g is
-    zero this close to g (0.02 m). alpha_function: "piecewise" | "linear" | "sigmoid"; alpha_params: that
-    function's own parameters (``vosa.arbitration``). alpha_max: the robot's largest share while the human
-    gives input (0.8). idle_takeover, idle_threshold: with the stick at rest and c > idle_threshold the robot
-    drives on alone (alpha = 1). takeover_needs_input: only after the human has moved the stick since the
-    last gripper action (off, the authors' behaviour: with eq. 2's u_h still zero, proximity alone can start
-    the arm, e.g. toward the nearest placement intent right after a grasp). auto_return: the assisted
-    treatments return to the sensing pose by themselves after each release; teleop_auto_return: the same for
-    Teleop (off: Y does it).
+    speed_m_s: end-effector speed at full command, m/s (5 cm/s). w1, w2: eq. 2's weights. confidence_clip: eq. 2's
+    clip bounds, (0, 1); the authors used (0, 0.8) in deceptive grasping. stop_radius_m: u_r,g is zero this close to
+    g (0.02 m). alpha_function: "piecewise" | "linear" | "sigmoid"; alpha_params: that function's own parameters
+    (``vosa.arbitration.ALPHA_FUNCTIONS``; a parameter not given takes its declared default). alpha_max: the robot's
+    largest share while the human gives input (0.8). idle_takeover, idle_threshold: with the stick at rest and c >
+    idle_threshold the robot drives on alone (alpha = 1). takeover_needs_input: only after the human has moved the
+    stick since the last gripper action (off, the authors' behaviour: with eq. 2's u_h still zero, proximity alone
+    can start the arm, e.g. toward the nearest placement intent right after a grasp). auto_return: the assisted
+    treatments return to the sensing pose by themselves after each release; teleop_auto_return: the same for Teleop
+    (off: Y does it).
     perception_rate_hz: how often VOSA wants a camera frame (the trial loop schedules them; 2 Hz, the
     authors'). grasp_placement_lift_m: the authors' placement-height rule (None: off; see
     ``vosa.phases.PhaseConfig``). placement_release_radius_m: a placement intent this close to a release is
@@ -72,16 +80,16 @@ class AssistanceConfig:
     Off by default, which keeps G updating while the arm moves (new objects arriving, as in shelving).
     """
 
-    speed_m_s: float = 0.05
-    w1: float = 0.3
-    w2: float = 0.7
+    speed_m_s: float = SPEED_M_S
+    w1: float = W1
+    w2: float = W2
     confidence_clip: tuple[float, float] = (0.0, 1.0)
     stop_radius_m: float = 0.02
-    alpha_function: str = "piecewise"
+    alpha_function: str = DEFAULT_ALPHA_FUNCTION
     alpha_params: Mapping[str, float] = field(default_factory=dict)
-    alpha_max: float = 0.8
+    alpha_max: float = ALPHA_MAX
     idle_takeover: bool = True
-    idle_threshold: float = 0.4
+    idle_threshold: float = IDLE_THRESHOLD
     takeover_needs_input: bool = False
     auto_return: bool = True
     teleop_auto_return: bool = False

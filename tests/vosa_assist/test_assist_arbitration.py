@@ -2,23 +2,24 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 
 from vosa.arbitration import (
     ALPHA_FUNCTIONS,
-    arbitrate,
+    ALPHA_MAX,
     blend,
     cap_norm,
-    linear,
+    default_alpha_params,
     make_alpha_function,
-    piecewise,
-    sigmoid,
 )
 
 UX = np.array([1.0, 0.0, 0.0])
 UY = np.array([0.0, 1.0, 0.0])
 ZERO = np.zeros(3)
+piecewise, linear, sigmoid = (make_alpha_function(name) for name in ("piecewise", "linear", "sigmoid"))
 
 
 @pytest.mark.parametrize(("c", "alpha"), [(0.0, 0.0), (0.39, 0.0), (0.4, 0.0), (0.55, 0.4), (0.7, 0.8), (0.95, 0.8)])
@@ -30,17 +31,17 @@ def test_piecewise_is_linear_on_the_half_open_ramp() -> None:
     assert piecewise(0.4 + 1e-9) > 0.0
     assert piecewise(0.7 - 1e-9) < 0.8
     assert piecewise(0.625) == pytest.approx(0.8 * 0.225 / 0.3)
-    assert piecewise(0.55, alpha_max=1.0) == pytest.approx(0.5)
-    assert piecewise(0.5, low=0.3, high=0.5, alpha_max=0.6) == pytest.approx(0.6)
+    assert make_alpha_function("piecewise", alpha_max=1.0)(0.55) == pytest.approx(0.5)
+    assert make_alpha_function("piecewise", 0.6, low=0.3, high=0.5)(0.5) == pytest.approx(0.6)
 
 
 def test_linear_and_sigmoid() -> None:
     assert linear(0.0) == 0.0 and linear(0.5) == pytest.approx(0.4) and linear(1.0) == pytest.approx(0.8)
-    assert linear(0.75, low=0.5, high=1.0) == pytest.approx(0.4)
+    assert make_alpha_function("linear", low=0.5, high=1.0)(0.75) == pytest.approx(0.4)
     assert linear(-1.0) == 0.0 and linear(2.0) == pytest.approx(0.8)
     assert sigmoid(0.55) == pytest.approx(0.4)
     assert sigmoid(0.0) < 1e-4 and sigmoid(1.0) > 0.8 - 1e-3
-    assert sigmoid(-100.0, steepness=1e4) == 0.0  # no overflow
+    assert make_alpha_function("sigmoid", steepness=1e4)(-100.0) == 0.0  # no overflow
     cs = np.linspace(0, 1, 101)
     assert np.all(np.diff([sigmoid(c) for c in cs]) > 0)
 
@@ -59,6 +60,8 @@ def test_registry_by_name_binds_parameters() -> None:
         ("piecewise", {"midpoint": 0.5}, "has no parameter 'midpoint'"),
         ("piecewise", {"low": 0.7, "high": 0.4}, "needs low < high"),
         ("sigmoid", {"steepness": 0.0}, "needs steepness > 0"),
+        ("piecewise", {"low": -0.1}, "needs low >= 0 and <= 1"),
+        ("sigmoid", {"midpoint": 1.5}, "needs midpoint >= 0 and <= 1"),
     ],
 )
 def test_registry_errors_are_clear(name: str, params: dict[str, float], message: str) -> None:
@@ -68,8 +71,29 @@ def test_registry_errors_are_clear(name: str, params: dict[str, float], message:
         make_alpha_function("linear", alpha_max=1.5)
 
 
-def test_eq3_blends_linearly() -> None:
-    np.testing.assert_allclose(arbitrate(UX, UY, 0.25), [0.75, 0.25, 0.0])
+def test_the_declared_parameters_are_the_functions_own_and_carry_the_authors_defaults() -> None:
+    """The declaration table is the one source of the names and defaults: it must name exactly each
+    function's parameters, and the defaults must be the paper's (Fig. 3: 0.4, 0.7, 0.8)."""
+    for name, spec in ALPHA_FUNCTIONS.items():
+        signature = list(inspect.signature(spec.function).parameters)
+        assert signature == ["c", "alpha_max", *spec.parameter_names], name
+    assert ALPHA_MAX == 0.8
+    assert default_alpha_params("piecewise") == {"low": 0.4, "high": 0.7}
+    assert default_alpha_params("linear") == {"low": 0.0, "high": 1.0}
+    assert default_alpha_params("sigmoid") == {"midpoint": 0.55, "steepness": 20.0}
+    with pytest.raises(ValueError, match="unknown alpha function 'ramp'"):
+        default_alpha_params("ramp")
+
+
+def test_blend_is_eq3_before_the_cap() -> None:
+    """u = (1 - alpha) u_h + alpha u_r, on vectors whose blend stays inside the unit ball (no cap)."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        u_h, u_r = rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.5, 0.5, 3)
+        c = float(rng.uniform(0.0, 1.0))
+        b = blend(u_h, u_r, c, idle_takeover=False)
+        assert b.alpha == piecewise(c)
+        np.testing.assert_allclose(b.u, (1.0 - b.alpha) * u_h + b.alpha * u_r, rtol=0, atol=1e-15)
 
 
 def test_blend_with_input_uses_alpha_of_c_and_never_more_than_alpha_max() -> None:
