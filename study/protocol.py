@@ -1,8 +1,9 @@
-"""The study protocol (SPEC 3.1): one TOML file, validated once on load into frozen dataclasses.
+"""The study protocol: one TOML file, validated once on load into frozen dataclasses.
 
-``load_protocol(path) -> Protocol`` reads the file with ``tomllib`` and checks every key: a wrong type, a
-value out of range, a missing required key, an unknown key (typos must not pass silently) or a scene file
-that does not exist raises ``study.errors.ConfigError(file, dotted_key, expected, got)``, one line.
+``load_protocol(path) -> Protocol`` reads the file with ``study.config_file`` (the reader scenes use too) and
+checks every key: a wrong type, a value out of range, a missing required key, an unknown key (typos must not
+pass silently) or a scene file that does not exist raises ``study.errors.ConfigError(file, dotted_key,
+expected, got)``, one line.
 
 Layout (``protocols/paper.toml`` is the full example; task, treatment and practice tables keep file order)::
 
@@ -15,8 +16,10 @@ Layout (``protocols/paper.toml`` is the full example; task, treatment and practi
     [camera]      width = 320, height = 240          # pixels, the simulated wrist camera
     [viewer]      eye, target (m, base frame), fov_deg, width, height, fullscreen, display: the participant's
                   window (a third-person view of the simulation with the heads-up display)
-    [assistance]  w1, w2, alpha_function, alpha_low, alpha_high (piecewise / linear) or alpha_midpoint,
-                  alpha_steepness (sigmoid), alpha_max, idle_takeover, normalise_input
+    [assistance]  w1, w2, alpha_function, alpha_<parameter> for each parameter of that function (piecewise,
+                  linear: alpha_low, alpha_high; sigmoid: alpha_midpoint, alpha_steepness), alpha_max,
+                  idle_takeover, normalise_input, confidence_max, sensing_radius_m; the names, defaults and
+                  ranges of the alpha functions are ``vosa.arbitration.ALPHA_FUNCTIONS``
     [counter]     kind = "geometric" | "yolo" (+ weights = "path/to/yolov5s.onnx"); "oracle" is refused
     [perception]  intent_offset_m = [x, y, z]        # metres, added to every perceived centroid (VOSA's goals)
     [treatments.<name>]  kind = "teleop" | "sag" | "vosa", auto_return = bool (default: assisted true,
@@ -37,22 +40,26 @@ Scenes are parsed by ``study.scenes.load_scene`` on demand (``Task.load_scene()`
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
-import importlib
 import math
 import re
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from study.config_file import ConfigTable, parse_toml, read_toml
 from study.design import DESIGN_KINDS, ROMAN, DesignSpec, design_rows
 from study.errors import ConfigError
+from vosa.arbitration import ALPHA_FUNCTIONS, ALPHA_MAX, DEFAULT_ALPHA_FUNCTION, default_alpha_params
+from vosa.assistance import AssistanceConfig
+
+if TYPE_CHECKING:
+    from study.scenes import Scene
+    from vosa.perception import PerceptionConfig
 
 TREATMENT_KINDS: tuple[str, ...] = ("teleop", "sag", "vosa")
-ALPHA_FUNCTIONS: tuple[str, ...] = ("piecewise", "linear", "sigmoid")
 COUNTER_KINDS: tuple[str, ...] = ("geometric", "yolo")
 # The questionnaire items of SPEC 3.5 (paper section V-E), in the paper's order.
 PAPER_ITEM_IDS: tuple[str, ...] = (
@@ -64,7 +71,6 @@ PAPER_ITEM_IDS: tuple[str, ...] = (
     "frustration",
     "collaboration",
 )
-_NAME = re.compile(r"[a-z][a-z0-9_]{0,39}")
 _STUDY_ID = re.compile(r"[A-Za-z0-9]{1,40}")
 
 
@@ -114,26 +120,28 @@ class Viewer:
 
 @dataclass(frozen=True)
 class AssistanceParams:
-    """Prediction and arbitration parameters shared by every assisted treatment (SPEC 1.3-1.4).
+    """The protocol's ``[assistance]`` table: prediction (eq. 2) and arbitration (eq. 3) parameters shared by
+    every assisted treatment; the defaults are ``vosa``'s (the authors').
 
-    w1, w2: confidence weights (eq. 2). alpha_function: "piecewise" | "linear" | "sigmoid";
-    alpha_params: that function's parameters (piecewise / linear: low, high; sigmoid: midpoint, steepness),
-    dimensionless confidences. alpha_max: cap of alpha in (0, 1]. idle_takeover: the robot drives alone when
-    the stick is released and c > 0.4. normalise_input: the stick vector is scaled to unit length.
-    confidence_max: the upper clip of c (1; the authors used 0.8 in deceptive grasping). sensing_radius_m:
-    VOSA updates its intents only within this distance (m) of the sensing pose (None: wherever the camera can
-    see; the authors stopped updating once the end effector's x passed 0.45 m).
+    w1, w2: confidence weights (eq. 2). alpha_function: a name of ``vosa.arbitration.ALPHA_FUNCTIONS``;
+    alpha_params: that function's parameters, all of them (piecewise / linear: low, high; sigmoid: midpoint,
+    steepness), dimensionless confidences. alpha_max: cap of alpha in (0, 1]. idle_takeover: the robot drives
+    alone when the stick is released and c > 0.4. normalise_input: the stick vector is scaled to unit length
+    (the gamepad's setting, not the assistance's). confidence_max: the upper clip of c (1; the authors used 0.8
+    in deceptive grasping). sensing_radius_m: VOSA updates its intents only within this distance (m) of the
+    sensing pose (None: wherever the camera can see; the authors stopped updating once the end effector's x
+    passed 0.45 m).
     """
 
-    w1: float = 0.3
-    w2: float = 0.7
-    alpha_function: str = "piecewise"
-    alpha_params: Mapping[str, float] = dataclasses.field(default_factory=lambda: {"low": 0.4, "high": 0.7})
-    alpha_max: float = 0.8
-    idle_takeover: bool = True
+    w1: float = AssistanceConfig.w1
+    w2: float = AssistanceConfig.w2
+    alpha_function: str = DEFAULT_ALPHA_FUNCTION
+    alpha_params: Mapping[str, float] = dataclasses.field(default_factory=default_alpha_params)
+    alpha_max: float = ALPHA_MAX
+    idle_takeover: bool = AssistanceConfig.idle_takeover
     normalise_input: bool = True
-    confidence_max: float = 1.0
-    sensing_radius_m: float | None = None
+    confidence_max: float = AssistanceConfig.confidence_clip[1]
+    sensing_radius_m: float | None = AssistanceConfig.sensing_radius_m
 
 
 @dataclass(frozen=True)
@@ -179,9 +187,13 @@ class Task:
     max_attempts: int
     instructions: str = ""
 
-    def load_scene(self) -> Any:
+    def load_scene(self) -> Scene:
         """Parse this task's scene with ``study.scenes.load_scene`` (a ConfigError if the scene is wrong)."""
-        return _load_scene(self.scene_path)
+        # Imported here: scenes check reach with the Gen3 kinematics (study.worlds), which the analysis, a
+        # reader of protocols, must not load.
+        from study.scenes import load_scene
+
+        return load_scene(self.scene_path)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -305,7 +317,7 @@ class Protocol:
             keys.append(f"task/{task.name}/preference")
         return keys
 
-    def scene_for(self, task: Task) -> Any:
+    def scene_for(self, task: Task) -> Scene:
         """The task's (or practice task's) scene parsed from the text frozen with this protocol (hashed at load,
         or stored in the study database), never from the file on disk now: a scene edited during a session is
         not used. ConfigError if the text no longer matches its hash or the scene is wrong."""
@@ -316,76 +328,61 @@ class Protocol:
         if sha256_hex(entry.text.encode("utf-8")) != entry.sha256:
             raise ConfigError(_display(entry.path), "(file)", "the scene as hashed when the study was created",
                               "a different text")
-        if not _scenes_available():
-            raise RuntimeError("study.scenes is not installed: scenes cannot be parsed")
-        return importlib.import_module("study.scenes").load_scene_text(entry.text, entry.path)
+        from study.scenes import load_scene_text  # here, not above: see Task.load_scene
 
-    def load_scenes(self) -> dict[str, Any]:
+        return load_scene_text(entry.text, entry.path)
+
+    def load_scenes(self) -> dict[str, Scene]:
         """Parse every scene (tasks and practice) with ``study.scenes.load_scene``; {relative path: Scene}.
 
-        Raises ConfigError for a bad scene. Without ``study.scenes`` installed, returns an empty dict.
+        Raises ConfigError for a bad scene.
         """
-        if not _scenes_available():
-            return {}
-        out: dict[str, Any] = {}
+        out: dict[str, Scene] = {}
         for t in (*self.tasks, *self.practice):
             if t.scene not in out:
                 out[t.scene] = t.load_scene()
         return out
 
-    def assistance_config(self, treatment: str | None = None) -> Any:
-        """``vosa.assistance.AssistanceConfig`` from this protocol's parameters.
+    def assistance_config(self, treatment: str | None = None) -> AssistanceConfig:
+        """The assistance's ``vosa.assistance.AssistanceConfig`` from this protocol's parameters.
 
         Return to the sensing pose: ``auto_return`` comes from the assisted treatments and
         ``teleop_auto_return`` from the teleop ones; with ``treatment`` given, that treatment's own setting
-        overrides the one of its kind. Only the fields AssistanceConfig declares are passed.
+        overrides the one of its kind. ``normalise_input`` is the gamepad's, not the assistance's.
         """
-        module = importlib.import_module("vosa.assistance")
-        config_cls = module.AssistanceConfig
         a = self.assistance
         assisted = [t for t in self.treatments if t.kind != "teleop"]
         teleop = [t for t in self.treatments if t.kind == "teleop"]
-        auto_return = assisted[0].auto_return if assisted else True
-        teleop_auto_return = teleop[0].auto_return if teleop else False
+        auto_return = assisted[0].auto_return if assisted else AssistanceConfig.auto_return
+        teleop_auto_return = teleop[0].auto_return if teleop else AssistanceConfig.teleop_auto_return
         if treatment is not None:
             t = self.treatment(treatment)
             if t.kind == "teleop":
                 teleop_auto_return = t.auto_return
             else:
                 auto_return = t.auto_return
-        candidates: dict[str, Any] = {
-            "speed_m_s": self.speed_m_s,
-            "w1": a.w1,
-            "w2": a.w2,
-            "alpha_function": a.alpha_function,
-            "alpha_params": dict(a.alpha_params),
-            "alpha_max": a.alpha_max,
-            "idle_takeover": a.idle_takeover,
-            "auto_return": auto_return,
-            "teleop_auto_return": teleop_auto_return,
-            "perception_rate_hz": self.perception_rate_hz,
-            "confidence_clip": (0.0, a.confidence_max),
-            "sensing_radius_m": a.sensing_radius_m,
-        }
-        names = {f.name for f in dataclasses.fields(config_cls)}
-        return config_cls(**{k: v for k, v in candidates.items() if k in names})
+        return AssistanceConfig(
+            speed_m_s=self.speed_m_s,
+            w1=a.w1,
+            w2=a.w2,
+            alpha_function=a.alpha_function,
+            alpha_params=dict(a.alpha_params),
+            alpha_max=a.alpha_max,
+            idle_takeover=a.idle_takeover,
+            auto_return=auto_return,
+            teleop_auto_return=teleop_auto_return,
+            perception_rate_hz=self.perception_rate_hz,
+            confidence_clip=(0.0, a.confidence_max),
+            sensing_radius_m=a.sensing_radius_m,
+        )
 
-
-    def perception_config(self) -> Any:
+    def perception_config(self) -> PerceptionConfig:
         """``vosa.perception.PerceptionConfig`` with this protocol's perception settings (the intent offset); a
         scene's crop and table height go on top of it (``study.scenes.scene_perception_config(scene, base)``)."""
-        module = importlib.import_module("vosa.perception")
-        return module.PerceptionConfig(intent_offset_m=self.perception.intent_offset_m)
+        # Imported here: vosa.perception loads scipy, which reading a protocol does not need.
+        from vosa.perception import PerceptionConfig
 
-
-def _scenes_available() -> bool:
-    return importlib.util.find_spec("study.scenes") is not None
-
-
-def _load_scene(path: Path) -> Any:
-    if not _scenes_available():
-        raise RuntimeError("study.scenes is not installed: scenes cannot be parsed")
-    return importlib.import_module("study.scenes").load_scene(path)
+        return PerceptionConfig(intent_offset_m=self.perception.intent_offset_m)
 
 
 def sha256_hex(data: bytes) -> str:
@@ -405,148 +402,6 @@ def protocol_hash(files: Iterable[ProtocolFile]) -> str:
     return h.hexdigest()
 
 
-class _Table:
-    """Reads one TOML table, turning every mistake into a ConfigError with its dotted key; tracks unknown keys."""
-
-    def __init__(self, file: str, data: Mapping[str, Any], prefix: str = "") -> None:
-        self.file, self.data, self.prefix = file, data, prefix
-        self.used: set[str] = set()
-
-    def key(self, name: str) -> str:
-        return f"{self.prefix}{name}"
-
-    def error(self, name: str, expected: str, got: object = None) -> ConfigError:
-        return ConfigError(self.file, self.key(name), expected, got)
-
-    def raw(self, name: str, required: bool, expected: str) -> Any:
-        self.used.add(name)
-        if name not in self.data:
-            if required:
-                # A required key that is missing is most often a typo of a key that is there.
-                typo = difflib.get_close_matches(name, [k for k in self.data if k not in self.used], n=1, cutoff=0.8)
-                if typo:
-                    raise self.error(typo[0], f"no such key (unknown key; did you mean {name}?)")
-                raise self.error(name, f"{expected} (the key is missing)")
-            return None
-        return self.data[name]
-
-    def string(self, name: str, default: str | None = None, pattern: re.Pattern[str] | None = None,
-               expected: str = "a non-empty string", choices: Sequence[str] | None = None) -> str:
-        if choices:
-            expected = " or ".join(f'"{c}"' for c in choices)
-        value = self.raw(name, default is None, expected)
-        if value is None:
-            return default  # type: ignore[return-value]
-        if not isinstance(value, str) or not value.strip():
-            raise self.error(name, expected, value)
-        if pattern is not None and not pattern.fullmatch(value):
-            raise self.error(name, expected, value)
-        if choices and value not in choices:
-            raise self.error(name, expected, value)
-        return value
-
-    def text(self, name: str) -> str:
-        """An optional free text (may be empty)."""
-        value = self.raw(name, False, "a string")
-        if value is None:
-            return ""
-        if not isinstance(value, str):
-            raise self.error(name, "a string", value)
-        return value
-
-    def number(self, name: str, default: float | None = None, low: float | None = None, high: float | None = None,
-               low_open: bool = False, expected: str | None = None) -> float:
-        if expected is None:
-            parts = []
-            if low is not None:
-                parts.append(f"{'>' if low_open else '>='} {low:g}")
-            if high is not None:
-                parts.append(f"<= {high:g}")
-            expected = "a number" + (f" {' and '.join(parts)}" if parts else "")
-        value = self.raw(name, default is None, expected)
-        if value is None:
-            return float(default)  # type: ignore[arg-type]
-        # TOML booleans are Python ints; a true/false is never a number here.
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise self.error(name, expected, value)
-        if low is not None and (value < low or (low_open and value == low)):
-            raise self.error(name, expected, value)
-        if high is not None and value > high:
-            raise self.error(name, expected, value)
-        return float(value)
-
-    def integer(self, name: str, default: int | None = None, low: int | None = None, high: int | None = None) -> int:
-        expected = "an integer"
-        expected += f" >= {low}" if low is not None else ""
-        expected += f" <= {high}" if high is not None else ""
-        value = self.raw(name, default is None, expected)
-        if value is None:
-            return int(default)  # type: ignore[arg-type]
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(name, expected, value)
-        if (low is not None and value < low) or (high is not None and value > high):
-            raise self.error(name, expected, value)
-        return value
-
-    def numbers(self, name: str, length: int, default: tuple[float, ...]) -> tuple[float, ...]:
-        """An optional list of ``length`` finite numbers (``default`` when the key is absent)."""
-        expected = f"a list of {length} numbers"
-        value = self.raw(name, False, expected)
-        if value is None:
-            return default
-        if (not isinstance(value, list) or len(value) != length
-                or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                           for v in value)):
-            raise self.error(name, expected, value)
-        return tuple(float(v) for v in value)
-
-    def boolean(self, name: str, default: bool | None = None) -> bool:
-        value = self.raw(name, default is None, "true or false")
-        if value is None:
-            return bool(default)
-        if not isinstance(value, bool):
-            raise self.error(name, "true or false", value)
-        return value
-
-    def string_list(
-        self, name: str, required: bool = True, expected: str = "a list of strings"
-    ) -> tuple[str, ...] | None:
-        value = self.raw(name, required, expected)
-        if value is None:
-            return None
-        if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
-            raise self.error(name, expected, value)
-        return tuple(value)
-
-    def table(self, name: str, required: bool = True) -> _Table | None:
-        value = self.raw(name, required, "a table")
-        if value is None:
-            return None
-        if not isinstance(value, dict):
-            raise self.error(name, "a table", value)
-        return _Table(self.file, value, f"{self.key(name)}.")
-
-    def named_tables(self, name: str, required: bool = True) -> list[tuple[str, _Table]]:
-        """A table of tables keyed by name ([tasks.pick_and_place], ...), in file order."""
-        outer = self.table(name, required)
-        if outer is None:
-            return []
-        out = []
-        for child in outer.data:
-            if not _NAME.fullmatch(child):
-                raise outer.error(child, "a name of lower-case letters, digits and _ starting with a letter", child)
-            out.append((child, outer.table(child)))  # type: ignore[misc]
-        return out
-
-    def done(self) -> None:
-        """Refuse keys nobody read: a typo must not pass silently."""
-        for name in self.data:
-            if name not in self.used:
-                near = difflib.get_close_matches(name, sorted(self.used), n=1, cutoff=0.7)
-                hint = f"did you mean {near[0]}?" if near else "check its spelling"
-                raise self.error(name, f"no such key (unknown key; {hint})")
-
-
 def _file_entry(role: str, relpath: str, base: Path) -> ProtocolFile:
     """The file's digest and, for a scene, its text, from one read (what is hashed is what is used)."""
     path = (base / relpath).resolve()
@@ -561,7 +416,7 @@ def _file_entry(role: str, relpath: str, base: Path) -> ProtocolFile:
     return ProtocolFile(role=role, relpath=relpath, path=path, sha256=sha256_hex(data), text=text)
 
 
-def _existing_file(table: _Table, name: str, base: Path, check: bool, expected: str) -> tuple[str, Path]:
+def _existing_file(table: ConfigTable, name: str, base: Path, check: bool, expected: str) -> tuple[str, Path]:
     rel = table.string(name, expected=expected)
     try:
         path = (base / rel).resolve()
@@ -574,22 +429,13 @@ def _existing_file(table: _Table, name: str, base: Path, check: bool, expected: 
     return rel, path
 
 
-def _viewer(table: _Table | None) -> Viewer:
+def _viewer(table: ConfigTable) -> Viewer:
     """The ``[viewer]`` table (every key optional; defaults: ``Viewer()``)."""
     default = Viewer()
-    if table is None:
-        return default
 
     def point(name: str, fallback: tuple[float, float, float]) -> tuple[float, float, float]:
-        value = table.raw(name, False, "")
-        if value is None:
-            return fallback
-        expected = "a list of 3 numbers (x, y, z in metres, base frame)"
-        if not isinstance(value, list) or len(value) != 3:
-            raise table.error(name, expected, value)
-        if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value):
-            raise table.error(name, expected, value)
-        return (float(value[0]), float(value[1]), float(value[2]))
+        x, y, z = table.numbers(name, 3, fallback, expected="a list of 3 numbers (x, y, z in metres, base frame)")
+        return (x, y, z)
 
     eye = point("eye", default.eye)
     target = point("target", default.target)
@@ -611,9 +457,45 @@ def _viewer(table: _Table | None) -> Viewer:
     return viewer
 
 
+def _assistance(asst: ConfigTable) -> AssistanceParams:
+    """The ``[assistance]`` table: exactly the keys of ``AssistanceParams`` (the alpha function's parameters
+    as ``alpha_<name>``, with the names, defaults and ranges ``vosa.arbitration.ALPHA_FUNCTIONS`` declares)."""
+    default = AssistanceParams()
+    alpha_function = asst.string("alpha_function", default.alpha_function, choices=tuple(ALPHA_FUNCTIONS))
+    spec = ALPHA_FUNCTIONS[alpha_function]
+    alpha_params = {p.name: asst.number(f"alpha_{p.name}", p.default, p.low, p.high, p.low_open)
+                    for p in spec.parameters}
+    if spec.ordered is not None:
+        first, second = spec.ordered
+        if not alpha_params[first] < alpha_params[second]:
+            raise asst.error(f"alpha_{second}", f"a number > alpha_{first} ({alpha_params[first]:g})",
+                             alpha_params[second])
+    own = ", ".join(f"alpha_{name}" for name in spec.parameter_names)
+    for other in ALPHA_FUNCTIONS.values():
+        for p in other.parameters:
+            if p.name not in spec.parameter_names:
+                asst.refuse(f"alpha_{p.name}", f'no alpha_{p.name} for alpha_function = "{alpha_function}" (its '
+                                               f"parameters: {own})")
+    params = AssistanceParams(
+        w1=asst.number("w1", default.w1, 0),
+        w2=asst.number("w2", default.w2, 0),
+        alpha_function=alpha_function,
+        alpha_params=alpha_params,
+        alpha_max=asst.number("alpha_max", default.alpha_max, 0, 1, low_open=True),
+        idle_takeover=asst.boolean("idle_takeover", default.idle_takeover),
+        normalise_input=asst.boolean("normalise_input", default.normalise_input),
+        confidence_max=asst.number("confidence_max", default.confidence_max, 0, 1, low_open=True),
+        sensing_radius_m=(asst.number("sensing_radius_m", low=0, low_open=True)
+                          if asst.raw("sensing_radius_m", None) is not None else default.sensing_radius_m),
+    )
+    # The keys the accessors asked for are AssistanceParams' own: anything else is refused with their names.
+    asst.done()
+    return params
+
+
 def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) -> dict[str, Any]:
     base = path.parent
-    top = _Table(file, data)
+    top = ConfigTable(file, data)
     fields: dict[str, Any] = {}
     fields["study_id"] = top.string(
         "study_id", pattern=_STUDY_ID,
@@ -626,42 +508,14 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
                                               high=fields["control_rate_hz"])
 
     cam = top.table("camera", required=False)
-    if cam is None:
-        fields["camera"] = Camera()
-    else:
-        fields["camera"] = Camera(
-            width=cam.integer("width", 320, 16, 4096), height=cam.integer("height", 240, 16, 4096)
-        )
-        cam.done()
+    fields["camera"] = Camera(width=cam.integer("width", Camera.width, 16, 4096),
+                              height=cam.integer("height", Camera.height, 16, 4096))
+    cam.done()
     fields["viewer"] = _viewer(top.table("viewer", required=False))
+    fields["assistance"] = _assistance(top.table("assistance", required=False))
 
-    asst = top.table("assistance", required=False) or _Table(file, {}, "assistance.")
-    alpha_function = asst.string("alpha_function", "piecewise", choices=ALPHA_FUNCTIONS)
-    if alpha_function == "sigmoid":
-        alpha_params = {"midpoint": asst.number("alpha_midpoint", 0.55, 0, 1),
-                        "steepness": asst.number("alpha_steepness", 20.0, 0, low_open=True)}
-    else:
-        low_default, high_default = (0.4, 0.7) if alpha_function == "piecewise" else (0.0, 1.0)
-        alpha_params = {"low": asst.number("alpha_low", low_default, 0, 1),
-                        "high": asst.number("alpha_high", high_default, 0, 1)}
-        if alpha_params["high"] <= alpha_params["low"]:
-            raise asst.error("alpha_high", f"a number > alpha_low ({alpha_params['low']:g})", alpha_params["high"])
-    fields["assistance"] = AssistanceParams(
-        w1=asst.number("w1", 0.3, 0),
-        w2=asst.number("w2", 0.7, 0),
-        alpha_function=alpha_function,
-        alpha_params=alpha_params,
-        alpha_max=asst.number("alpha_max", 0.8, 0, 1, low_open=True),
-        idle_takeover=asst.boolean("idle_takeover", True),
-        normalise_input=asst.boolean("normalise_input", True),
-        confidence_max=asst.number("confidence_max", 1.0, 0, 1, low_open=True),
-        sensing_radius_m=(asst.number("sensing_radius_m", None, 0, low_open=True)
-                          if asst.raw("sensing_radius_m", False, None) is not None else None),
-    )
-    asst.done()
-
-    per = top.table("perception", required=False) or _Table(file, {}, "perception.")
-    offset = per.numbers("intent_offset_m", 3, (0.0, 0.0, 0.0))
+    per = top.table("perception", required=False)
+    offset = per.numbers("intent_offset_m", 3, PerceptionParams.intent_offset_m)
     if max(abs(v) for v in offset) > 0.2:
         # A centimetre-sized correction: more than 0.2 m is a unit mistake (mm) or a wrong frame.
         raise per.error("intent_offset_m", "a list of 3 numbers in metres, each within 0.2 of 0", list(offset))
@@ -670,25 +524,20 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
 
     extra_files: list[tuple[str, str]] = []
     ctr = top.table("counter", required=False)
-    if ctr is None:
-        fields["counter"] = CounterConfig()
-    else:
-        kind = ctr.raw("kind", False, "")
-        if kind == "oracle":
-            raise ctr.error("kind", '"geometric" or "yolo" (the oracle counter is for tests and diagnostics, '
-                                    "never a real study)", kind)
-        kind = ctr.string("kind", "geometric", choices=COUNTER_KINDS)
-        weights: Path | None = None
-        if kind == "yolo":
-            rel, weights = _existing_file(ctr, "weights", base, check_files,
-                                          "a local YOLOv5 weights file (.pt or .onnx) relative to the protocol")
-            if weights.suffix not in (".pt", ".onnx"):
-                raise ctr.error("weights", "a .pt or .onnx file", rel)
-            extra_files.append(("weights", rel))
-        elif "weights" in ctr.data:
-            raise ctr.error("weights", 'no weights unless kind = "yolo"', ctr.data["weights"])
-        fields["counter"] = CounterConfig(kind=kind, weights=weights)
-        ctr.done()
+    if ctr.raw("kind", None) == "oracle":
+        raise ctr.error("kind", '"geometric" or "yolo" (the oracle counter is for tests and diagnostics, '
+                                "never a real study)", "oracle")
+    kind = ctr.string("kind", CounterConfig.kind, choices=COUNTER_KINDS)
+    weights: Path | None = None
+    if kind == "yolo":
+        rel, weights = _existing_file(ctr, "weights", base, check_files,
+                                      "a local YOLOv5 weights file (.pt or .onnx) relative to the protocol")
+        if weights.suffix not in (".pt", ".onnx"):
+            raise ctr.error("weights", "a .pt or .onnx file", rel)
+        extra_files.append(("weights", rel))
+    ctr.refuse("weights", 'no weights unless kind = "yolo"')
+    fields["counter"] = CounterConfig(kind=kind, weights=weights)
+    ctr.done()
 
     treatments = []
     for name, tt in top.named_tables("treatments"):
@@ -735,21 +584,18 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
     fields["practice"] = tuple(practice)
 
     des = top.table("design", required=False)
-    if des is None:
-        fields["design"] = DesignSpec()
-    else:
-        kind = des.string("kind", "williams", choices=DESIGN_KINDS)
-        seed = des.integer("seed", low=0) if kind == "random" else None
-        order = None
-        if kind == "fixed":
-            order = des.string_list("order", expected=f"a list of the treatment names {list(treatment_names)}")
-            if order is None or sorted(order) != sorted(treatment_names):
-                raise des.error("order", f"each of the treatments {list(treatment_names)} once", list(order or ()))
-        for key in ("seed", "order"):
-            if key in des.data and key not in des.used:
-                raise des.error(key, f"no {key} for a {kind} design", des.data[key])
-        fields["design"] = DesignSpec(kind=kind, seed=seed, order=order)
-        des.done()
+    kind = des.string("kind", DesignSpec.kind, choices=DESIGN_KINDS)
+    seed = des.integer("seed", low=0) if kind == "random" else None
+    order = None
+    if kind == "fixed":
+        order = des.string_list("order", expected=f"a list of the treatment names {list(treatment_names)}")
+        if order is None or sorted(order) != sorted(treatment_names):
+            raise des.error("order", f"each of the treatments {list(treatment_names)} once", list(order or ()))
+    for key in ("seed", "order"):
+        if key not in des.used:
+            des.refuse(key, f"no {key} for a {kind} design")
+    fields["design"] = DesignSpec(kind=kind, seed=seed, order=order)
+    des.done()
 
     q = top.table("questionnaire")
     scale_min = q.integer("scale_min", 1, 0, 10)
@@ -792,13 +638,7 @@ def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | 
     """
     path = Path(path).resolve()
     file = _display(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(file, "(file)", "valid TOML", str(exc)) from None
-    except RecursionError:
-        raise ConfigError(file, "(file)", "TOML nested a few levels deep", "nested too deeply") from None
-    fields = _parse(file, data, path, check_files=files is None)
+    fields = _parse(file, parse_toml(text, file), path, check_files=files is None)
     named = fields.pop("_named_files")
     if files is None:
         entries = [ProtocolFile("protocol", path.name, path, sha256_hex(text.encode("utf-8")), text=text)]
@@ -817,20 +657,9 @@ def load_protocol(path: Path | str) -> Protocol:
     path = Path(path)
     try:
         file = _display(path)
-        path.stat()
-    except FileNotFoundError:
-        raise ConfigError(str(path), "(file)", "an existing protocol TOML file", "no such file") from None
     except (OSError, ValueError, RuntimeError) as exc:  # a NUL byte, a symbolic link loop, a path too long
-        raise ConfigError(repr(str(path)), "(file)", "a usable path to a protocol TOML file", str(exc)) from None
-    if not path.is_file():
-        raise ConfigError(file, "(file)", "an existing protocol TOML file", "not a file")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(file, "(file)", "UTF-8 text", f"undecodable byte at offset {exc.start}") from None
-    except OSError as exc:
-        raise ConfigError(file, "(file)", "a readable file", exc.strerror) from None
-    return parse_protocol(text, path)
+        raise ConfigError(repr(str(path)), "(file)", "a usable path to a protocol file", str(exc)) from None
+    return parse_protocol(read_toml(path, file, "protocol"), path)
 
 
 def flatten_toml(text: str) -> dict[str, Any]:

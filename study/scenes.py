@@ -1,7 +1,8 @@
 """Task scenes: what is on the table, what SAG is told, and what counts as success.
 
 A scene is a TOML file in ``protocols/scenes/`` (the protocol names it by path). ``load_scene`` validates it
-once; every mistake raises ``ConfigError(file, key, expected, got)`` naming the dotted key. All positions
+once, with the reader protocols use (``study.config_file``: unknown keys refused, with a suggestion); every
+mistake raises ``ConfigError(file, key, expected, got)`` naming the dotted key. All positions
 are metres in the robot's base frame (x forward, y left, z up, origin at the base of joint 1); the table
 top is at ``table.height`` (0 in the shipped scenes: the arm stands on the table).
 
@@ -34,13 +35,14 @@ from __future__ import annotations
 
 import functools
 import math
-import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from study.config_file import REQUIRED, ConfigTable, Required, parse_toml, read_toml
 from study.errors import ConfigError, UserError
 from study.worlds import gen3
 
@@ -232,134 +234,59 @@ class Scene:
         return self.fixture(placement.fixture).top_height(self.table.height)
 
 
-class _Reader:
-    """Typed access to a TOML table, raising ConfigError with the file and the dotted key."""
-
-    def __init__(self, file: str, data: dict[str, Any], prefix: str = "") -> None:
-        self.file, self.data, self.prefix = file, data, prefix
-
-    def key(self, name: str) -> str:
-        return f"{self.prefix}{name}"
-
-    def error(self, name: str, expected: str, got: object = None) -> ConfigError:
-        return ConfigError(self.file, self.key(name), expected, got)
-
-    def has(self, name: str) -> bool:
-        return name in self.data
-
-    def raw(self, name: str, default: object = ...) -> Any:
-        if name not in self.data:
-            if default is ...:
-                raise self.error(name, "a value (missing)")
-            return default
-        return self.data[name]
-
-    def string(self, name: str, default: object = ..., choices: tuple[str, ...] | None = None) -> str:
-        v = self.raw(name, default)
-        if not isinstance(v, str) or (not v and choices is None and default is ...):
-            raise self.error(name, "a non-empty string", v)
-        if choices is not None and v not in choices:
-            raise self.error(name, "one of " + ", ".join(choices), v)
-        return v
-
-    def name_of(self, name: str, known: set[str], what: str, default: object = ...) -> str:
-        """A string naming one of ``known`` (the scene's objects, fixtures...); "" only when defaulted so."""
-        v = self.string(name, default)
-        if v and v not in known:
-            raise self.error(name, f"the name of {what} in this scene", v)
-        return v
-
-    def boolean(self, name: str, default: object = ...) -> bool:
-        v = self.raw(name, default)
-        if not isinstance(v, bool):
-            raise self.error(name, "true or false", v)
-        return v
-
-    def number(self, name: str, default: object = ..., minimum: float | None = None, positive: bool = False) -> float:
-        v = self.raw(name, default)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise self.error(name, "a number", v)
-        if positive and v <= 0:
-            raise self.error(name, "a positive number", v)
-        if minimum is not None and v < minimum:
-            raise self.error(name, f"a number >= {minimum}", v)
-        return float(v)
-
-    def vector(self, name: str, length: int, default: object = ..., positive: bool = False) -> np.ndarray:
-        v = self.raw(name, default)
-        ok = (
-            isinstance(v, list)
-            and len(v) == length
-            and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v)
-        )
-        if not ok:
-            raise self.error(name, f"a list of {length} numbers", v)
-        arr = np.array(v, dtype=float)
-        if positive and np.any(arr <= 0):
-            raise self.error(name, f"a list of {length} positive numbers", v)
-        return arr
-
-    def table(self, name: str, required: bool = True) -> _Reader:
-        v = self.raw(name, {} if not required else ...)
-        if not isinstance(v, dict):
-            raise self.error(name, "a table", v)
-        return _Reader(self.file, v, f"{self.key(name)}.")
-
-    def tables(self, name: str, required: bool = False) -> list[_Reader]:
-        v = self.raw(name, [] if not required else ...)
-        if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
-            raise self.error(name, "an array of tables ([[...]])", v)
-        return [_Reader(self.file, x, f"{self.key(name)}[{i}].") for i, x in enumerate(v)]
-
-    def check_keys(self, allowed: set[str]) -> None:
-        for k in self.data:
-            if k not in allowed:
-                raise self.error(k, "no such key (allowed: " + ", ".join(sorted(allowed)) + ")")
+def _vector(r: ConfigTable, name: str, length: int, default: Sequence[float] | Required = REQUIRED,
+            positive: bool = False) -> np.ndarray:
+    """(length,) floats: a position or size in metres, a colour in [0, 1]."""
+    return np.array(r.numbers(name, length, default, positive=positive), dtype=float)
 
 
-def _colour(r: _Reader) -> np.ndarray:
-    c = r.vector("colour", 3, default=[0.6, 0.6, 0.6])
+def _positive(r: ConfigTable, name: str, default: float | Required = REQUIRED) -> float:
+    return r.number(name, default, low=0, low_open=True)
+
+
+def _colour(r: ConfigTable) -> np.ndarray:
+    c = _vector(r, "colour", 3, default=(0.6, 0.6, 0.6))
     if np.any(c < 0) or np.any(c > 1):
         raise r.error("colour", "3 numbers in [0, 1]", c.tolist())
     return c
 
 
-def _object(r: _Reader) -> SceneObject:
-    r.check_keys(
-        {"name", "kind", "size", "mass", "colour", "position", "yaw", "friction", "present", "grasp_height"}
-    )
+def _object(r: ConfigTable) -> SceneObject:
     kind = r.string("kind", choices=OBJECT_KINDS)
-    size = r.vector("size", 3, positive=True)
+    size = _vector(r, "size", 3, positive=True)
     if kind != "box" and abs(size[0] - size[1]) > 1e-9:
         raise r.error("size", "equal x and y sizes (the diameter) for a cylinder", size.tolist())
     if min(size[0], size[1]) > 0.08:
         raise r.error("size", "a footprint that fits the 0.085 m gripper (<= 0.08 m on one side)", size.tolist())
-    grasp = r.number("grasp_height", default=size[2] / 2.0, positive=True)
+    grasp = _positive(r, "grasp_height", default=float(size[2]) / 2.0)
     if grasp > size[2]:
         raise r.error("grasp_height", f"at most the object's height {size[2]}", grasp)
-    return SceneObject(
+    obj = SceneObject(
         name=r.string("name"),
         kind=kind,
         size=size,
-        mass=r.number("mass", positive=True),
+        mass=_positive(r, "mass"),
         colour=_colour(r),
-        position=r.vector("position", 2),
+        position=_vector(r, "position", 2),
         yaw=r.number("yaw", default=0.0),
-        friction=r.number("friction", default=0.7, positive=True),
+        friction=_positive(r, "friction", default=0.7),
         present=r.boolean("present", default=True),
         grasp_height=grasp,
     )
+    r.done()
+    return obj
 
 
-def _fixture(r: _Reader) -> Fixture:
-    r.check_keys({"name", "kind", "size", "position", "colour"})
-    return Fixture(
+def _fixture(r: ConfigTable) -> Fixture:
+    fixture = Fixture(
         name=r.string("name"),
         kind=r.string("kind", choices=FIXTURE_KINDS),
-        size=r.vector("size", 3, positive=True),
-        position=r.vector("position", 2),
+        size=_vector(r, "size", 3, positive=True),
+        position=_vector(r, "position", 2),
         colour=_colour(r),
     )
+    r.done()
+    return fixture
 
 
 def _unique(file: str, key: str, names: list[str]) -> None:
@@ -370,7 +297,7 @@ def _unique(file: str, key: str, names: list[str]) -> None:
         seen.add(n)
 
 
-def _inside(r: _Reader, name: str, point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+def _inside(r: ConfigTable, name: str, point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
     n = len(point)
     if np.any(point < lo[:n]) or np.any(point > hi[:n]):
         raise r.error(name, f"a point inside the workspace {lo.tolist()}..{hi.tolist()}", point.tolist())
@@ -378,65 +305,45 @@ def _inside(r: _Reader, name: str, point: np.ndarray, lo: np.ndarray, hi: np.nda
 
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file. Raises ConfigError(file, key, expected, got) on any mistake."""
-    path = Path(path)
     file = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(file, "(file)", "an existing scene file", "missing") from None
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ConfigError(file, "(file)", "a readable UTF-8 TOML file", str(exc)) from None
-    return load_scene_text(text, file)
+    return load_scene_text(read_toml(Path(path), file, "scene"), file)
 
 
 def load_scene_text(text: str, source: str | Path) -> Scene:
     """Validate a scene from its text (the copy frozen with a study's protocol); ``source`` names it in errors.
     Raises ConfigError(file, key, expected, got) on any mistake."""
     file = str(source)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(file, "(syntax)", "valid TOML", str(exc)) from None
-    except RecursionError:
-        raise ConfigError(file, "(syntax)", "TOML nested a few levels deep", "nested too deeply") from None
-    top = _Reader(file, data)
-    top.check_keys(
-        {
-            "name", "description", "practice", "has_placing", "time_limit_s", "placement_lift_m",
-            "sensing_pose", "workspace", "table", "objects", "fixtures", "placements", "oracle", "targets",
-            "roommate", "success", "perception",
-        }
-    )  # fmt: skip
+    top = ConfigTable(file, parse_toml(text, file))
     ws = top.table("workspace")
-    ws.check_keys({"min", "max"})
-    ws_min, ws_max = ws.vector("min", 3), ws.vector("max", 3)
+    ws_min, ws_max = _vector(ws, "min", 3), _vector(ws, "max", 3)
     if np.any(ws_min >= ws_max):
         raise ws.error("max", "each coordinate greater than workspace.min", ws_max.tolist())
+    ws.done()
     tr = top.table("table")
-    tr.check_keys({"height", "size", "centre", "colour"})
     table = Table(
         height=tr.number("height", default=0.0),
-        size=tr.vector("size", 2, positive=True),
-        centre=tr.vector("centre", 2),
-        colour=tr.vector("colour", 3, default=[0.82, 0.78, 0.7]),
+        size=_vector(tr, "size", 2, positive=True),
+        centre=_vector(tr, "centre", 2),
+        colour=_vector(tr, "colour", 3, default=(0.82, 0.78, 0.7)),
     )
+    tr.done()
     sp = top.table("sensing_pose")
-    sp.check_keys({"joints_deg"})
-    sensing_q = gen3.wrap_joint_angles(sp.vector("joints_deg", 7))
+    sensing_q = gen3.wrap_joint_angles(_vector(sp, "joints_deg", 7))
     if np.any(sensing_q < gen3.GEN3_LOWER) or np.any(sensing_q > gen3.GEN3_UPPER):
         limits = ", ".join(f"{math.degrees(v):.1f}" for v in gen3.GEN3_UPPER[np.isfinite(gen3.GEN3_UPPER)])
         raise sp.error("joints_deg", f"angles within the joint limits (joints 2, 4, 6: +- {limits} deg)",
                        sp.raw("joints_deg"))
     sensing = gen3.gen3_forward_kinematics(sensing_q, gen3.tcp_from_flange())[:3, 3]
     _inside(sp, "joints_deg", sensing, ws_min, ws_max)
-    lift = top.raw("placement_lift_m", None)
-    lift_m = None if lift is None else top.number("placement_lift_m", positive=True)
+    sp.done()
+    lift_m = None if top.raw("placement_lift_m", None) is None else _positive(top, "placement_lift_m")
 
-    objects = tuple(_object(r) for r in top.tables("objects", required=True))
+    object_tables = top.tables("objects", required=True)
+    objects = tuple(_object(r) for r in object_tables)
     if not objects:
         raise top.error("objects", "at least one object")
     _unique(file, "objects", [o.name for o in objects])
-    for r, o in zip(top.tables("objects"), objects, strict=True):
+    for r, o in zip(object_tables, objects, strict=True):
         _inside(r, "position", o.position, ws_min, ws_max)
     fixtures = tuple(_fixture(r) for r in top.tables("fixtures"))
     _unique(file, "fixtures", [f.name for f in fixtures])
@@ -444,48 +351,42 @@ def load_scene_text(text: str, source: str | Path) -> Scene:
 
     placements = []
     for r in top.tables("placements"):
-        r.check_keys({"name", "fixture", "position", "radius"})
         fx = r.name_of("fixture", fixture_names, "a fixture")
-        pos = r.vector("position", 3)
+        pos = _vector(r, "position", 3)
         _inside(r, "position", pos, ws_min, ws_max)
-        placements.append(Placement(r.string("name"), fx, pos, r.number("radius", default=0.05, positive=True)))
+        placements.append(Placement(r.string("name"), fx, pos, _positive(r, "radius", default=0.05)))
+        r.done()
     _unique(file, "placements", [p.name for p in placements])
     placement_names = {p.name for p in placements}
     object_names = {o.name for o in objects}
 
     orr = top.table("oracle")
-    orr.check_keys({"kind", "positions"})
-    raw_positions = orr.raw("positions")
-    if not isinstance(raw_positions, list):
-        raise orr.error("positions", "a list of [x, y, z] points", raw_positions)
-    oracle_pts = [
-        _Reader(file, {"p": p}, f"oracle.positions[{i}]").vector("p", 3) for i, p in enumerate(raw_positions)
-    ]
     oracle = Oracle(
         orr.string("kind", choices=ORACLE_KINDS),
-        np.array(oracle_pts, dtype=float).reshape(-1, 3),
+        np.array(orr.points("positions", 3), dtype=float).reshape(-1, 3),
     )
+    orr.done()
 
     has_placing = top.boolean("has_placing")
     targets = []
     for r in top.tables("targets", required=True):
-        r.check_keys({"object", "placement"})
         obj = r.name_of("object", object_names, "an object")
         pl = r.name_of("placement", placement_names, "a placement", default="")
         if has_placing and not pl:
             raise r.error("placement", "a placement name (has_placing is true)")
         targets.append(Target(obj, pl))
+        r.done()
     if not targets:
         raise top.error("targets", "at least one target")
 
     events = []
     for r in top.tables("roommate"):
-        r.check_keys({"time_s", "action", "object", "position"})
         obj = r.name_of("object", object_names, "an object")
-        pos = r.vector("position", 2)
+        pos = _vector(r, "position", 2)
         _inside(r, "position", pos, ws_min, ws_max)
         action = r.string("action", choices=ROOMMATE_ACTIONS)
-        events.append(RoommateEvent(r.number("time_s", minimum=0.0), action, obj, pos))
+        events.append(RoommateEvent(r.number("time_s", low=0.0), action, obj, pos))
+        r.done()
     events.sort(key=lambda e: e.time_s)
     for o in objects:
         appears = [e for e in events if e.object == o.name and e.action == "appear"]
@@ -495,37 +396,39 @@ def load_scene_text(text: str, source: str | Path) -> Scene:
             raise ConfigError(file, "roommate", f"no appear event for {o.name!r}, which is present from the start")
 
     sr = top.table("success")
-    sr.check_keys({"rule", "objects", "object", "lift_m"})
     rule = sr.string("rule", choices=SUCCESS_RULES)
     if rule == "grasp_and_lift":
         names: tuple[str, ...] = (sr.string("object"),)
+        sr.refuse("objects", 'no objects list for rule = "grasp_and_lift" (it names one object)')
     else:
-        raw = sr.raw("objects")
-        if not isinstance(raw, list) or not raw or not all(isinstance(x, str) for x in raw):
-            raise sr.error("objects", "a non-empty list of object names", raw)
-        names = tuple(raw)
+        listed = sr.string_list("objects", expected="a non-empty list of object names")
+        if not listed:
+            raise sr.error("objects", "a non-empty list of object names", list(listed or ()))
+        names = listed
         if len(names) > len(placements):
             raise sr.error("objects", f"no more objects than placements ({len(placements)})", list(names))
+        sr.refuse("object", f'no object for rule = "{rule}" (it names a list of objects)')
     for n in names:
         if n not in object_names:
             raise sr.error("objects" if rule != "grasp_and_lift" else "object", "names of objects in this scene", n)
-    success = SuccessRule(rule, names, sr.number("lift_m", default=0.05, positive=True))
+    success = SuccessRule(rule, names, _positive(sr, "lift_m", default=0.05))
     if rule != "grasp_and_lift" and not has_placing:
         raise sr.error("rule", "grasp_and_lift when has_placing is false", rule)
+    sr.done()
 
     pr = top.table("perception", required=False)
-    pr.check_keys({"crop_min", "crop_max"})
-    crop_min = pr.vector("crop_min", 3, default=ws_min.tolist())
-    crop_max = pr.vector("crop_max", 3, default=ws_max.tolist())
+    crop_min = _vector(pr, "crop_min", 3, default=tuple(ws_min.tolist()))
+    crop_max = _vector(pr, "crop_max", 3, default=tuple(ws_max.tolist()))
     if np.any(crop_min >= crop_max):
         raise pr.error("crop_max", "each coordinate greater than perception.crop_min", crop_max.tolist())
+    pr.done()
 
     scene = Scene(
         name=top.string("name"),
-        description=top.string("description", default=""),
+        description=top.text("description"),
         practice=top.boolean("practice", default=False),
         has_placing=has_placing,
-        time_limit_s=top.number("time_limit_s", default=DEFAULT_TIME_LIMIT_S, positive=True),
+        time_limit_s=_positive(top, "time_limit_s", default=DEFAULT_TIME_LIMIT_S),
         sensing_pose=sensing,
         sensing_joints=sensing_q,
         workspace_min=ws_min,
@@ -543,6 +446,7 @@ def load_scene_text(text: str, source: str | Path) -> Scene:
         source=file,
         placement_lift_m=lift_m,
     )
+    top.done()
     _check_reach(scene)
     return scene
 
