@@ -26,20 +26,19 @@ def analyze(
     treatment: Annotated[str, typer.Option(help="Treatment tested for non-inferiority.")] = "vosa",
     reference: Annotated[str, typer.Option(help="Reference treatment of the non-inferiority test.")] = "sag",
     attempt: Annotated[str, typer.Option(help="Attempt that counts: successful, first, last.")] = "successful",
-    alpha_function: Annotated[str, typer.Option(help="Fig. 3: piecewise, linear, sigmoid.")] = "piecewise",
-    alpha_low: Annotated[float, typer.Option(help="Fig. 3: confidence where alpha starts rising.")] = 0.4,
-    alpha_high: Annotated[float, typer.Option(help="Fig. 3: confidence where alpha reaches its cap.")] = 0.7,
-    alpha_max: Annotated[float, typer.Option(help="Fig. 3: the cap on alpha.")] = 0.8,
+    protocol: Annotated[Path | None, typer.Option(
+        "--protocol", help="The study's protocol TOML, whose [assistance] table Fig. 3 draws. Default: the protocol "
+        "SOURCE keeps (an export's materials/, a database); a tidy CSV keeps none, so without this option Fig. 3 "
+        "shows vosa's default arbitration.")] = None,
 ) -> None:
     """Analyse a study: ANOVAs, post-hoc and non-inferiority tests, Table I, Fig. 3-5 and report.md."""
     from analysis.pipeline import REPORT, run_analysis
 
     options = AnalysisOptions(
         alpha=alpha, correction=correction.lower(), margin_pct=margin, anova=anova.lower(), treatment=treatment,
-        reference=reference, attempt=attempt.lower(), alpha_function=alpha_function.lower(), alpha_low=alpha_low,
-        alpha_high=alpha_high, alpha_max=alpha_max,
+        reference=reference, attempt=attempt.lower(),
     )
-    written, results, hypotheses = run_analysis(source, out, options, preferences=preferences)
+    written, results, hypotheses = run_analysis(source, out, options, preferences=preferences, protocol=protocol)
     typer.echo(f"analysed {len(results.data.participants)} participants from {results.data.source}")
     for h in hypotheses:
         typer.echo(f"  {h.code}: {h.verdict}")

@@ -1,7 +1,7 @@
 """The paper's figures, drawn with matplotlib's object API on the Agg canvas (no window, no global state).
 
-- Fig. 3: the protocol's arbitration function alpha(c), from ``vosa.arbitration`` (the same code the
-  assistance runs).
+- Fig. 3: the study's arbitration function alpha(c), from the [assistance] table of the protocol the study
+  ran under (``study_arbitration``), computed by ``vosa.arbitration`` (the same code the assistance runs).
 - Fig. 4: completion time and input magnitude per task and treatment: bars at the mean with standard-error
   bars, and every participant's value as a point (the complete cases the tests used).
 - Fig. 5: preference counts per task (each treatment and "no preference").
@@ -12,6 +12,8 @@ Each ``figure_*`` returns a ``matplotlib.figure.Figure``; ``render`` turns one i
 from __future__ import annotations
 
 import io
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -19,9 +21,9 @@ from matplotlib.figure import Figure
 
 from analysis.data import StudyData
 from analysis.measures import NO_PREFERENCE, ordered
-from analysis.options import AnalysisOptions
 from analysis.results import DV, SUBJECT, WITHIN, StudyResults
-from vosa.arbitration import make_alpha_function
+from study.protocol import parse_protocol
+from vosa.arbitration import ALPHA_MAX, DEFAULT_ALPHA_FUNCTION, default_alpha_params, make_alpha_function
 
 # Colour-blind-safe (Okabe-Ito); the treatment's position picks the colour, so figures agree with each other.
 PALETTE: tuple[str, ...] = ("#999999", "#E69F00", "#0072B2", "#009E73", "#CC79A7", "#56B4E9", "#D55E00")
@@ -49,32 +51,52 @@ def render(fig: Figure, dpi: int = 150) -> dict[str, bytes]:
     return out
 
 
-def alpha_curve(options: AnalysisOptions, points: int = 501) -> tuple[np.ndarray, np.ndarray]:
-    """(c, alpha(c)) on [0, 1] for the options' arbitration function (``vosa.arbitration``); for the sigmoid,
-    the midpoint is the centre of [alpha_low, alpha_high] and the steepness vosa's default."""
-    if options.alpha_function == "sigmoid":
-        fn = make_alpha_function("sigmoid", options.alpha_max, midpoint=(options.alpha_low + options.alpha_high) / 2)
-    else:
-        fn = make_alpha_function(options.alpha_function, options.alpha_max, low=options.alpha_low,
-                                 high=options.alpha_high)
+@dataclass(frozen=True)
+class Arbitration:
+    """The arbitration Fig. 3 draws: the alpha function's name (``vosa.arbitration.ALPHA_FUNCTIONS``), its
+    parameters (unitless confidences; a sigmoid's steepness per unit of c), the cap alpha_max, and where
+    they came from (shown in the figure)."""
+
+    function: str = DEFAULT_ALPHA_FUNCTION
+    params: Mapping[str, float] = field(default_factory=default_alpha_params)
+    alpha_max: float = ALPHA_MAX
+    source: str = "vosa's defaults: the data hold no protocol"
+
+
+def study_arbitration(protocol: tuple[str, str] | None) -> Arbitration:
+    """The arbitration of the study's protocol, ``protocol`` = (file name, text) as ``StudyData.protocol``
+    keeps it (an export's ``materials/``, a database); ``vosa.arbitration``'s defaults when None (a tidy CSV).
+    A protocol that does not validate raises its ConfigError."""
+    if protocol is None:
+        return Arbitration()
+    name, text = protocol
+    a = parse_protocol(text, name, files=()).assistance
+    return Arbitration(a.alpha_function, dict(a.alpha_params), a.alpha_max, f"protocol {name}")
+
+
+def alpha_curve(arbitration: Arbitration, points: int = 501) -> tuple[np.ndarray, np.ndarray]:
+    """(c, alpha(c)) at ``points`` confidences on [0, 1], by ``vosa.arbitration.make_alpha_function``."""
+    fn = make_alpha_function(arbitration.function, arbitration.alpha_max, **arbitration.params)
     c = np.linspace(0.0, 1.0, points)
     return c, np.array([fn(float(x)) for x in c])
 
 
-def figure_arbitration(options: AnalysisOptions) -> Figure:
+def figure_arbitration(arbitration: Arbitration) -> Figure:
     """Fig. 3: alpha, the robot's share of the command, against the confidence c of the predicted goal."""
-    c, alpha = alpha_curve(options)
+    c, alpha = alpha_curve(arbitration)
     fig = Figure(figsize=(4.0, 3.0))
     ax = fig.add_subplot()
     ax.plot(c, alpha, color=PALETTE[2], linewidth=2)
-    ax.axhline(options.alpha_max, color="0.6", linestyle=":", linewidth=1)
-    ax.annotate(f"alpha_max = {options.alpha_max:g}", (0.02, options.alpha_max), xytext=(0, 4),
+    ax.axhline(arbitration.alpha_max, color="0.6", linestyle=":", linewidth=1)
+    ax.annotate(f"alpha_max = {arbitration.alpha_max:g}", (0.02, arbitration.alpha_max), xytext=(0, 4),
                 textcoords="offset points", fontsize=8, color="0.35")
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("Confidence c(t)")
     ax.set_ylabel("Arbitration α")
-    ax.set_title(f"Arbitration function ({options.alpha_function})", fontsize=10)
+    params = ", ".join(f"{k} {v:g}" for k, v in arbitration.params.items())
+    ax.set_title(f"Arbitration function ({arbitration.function}: {params})\n{short(arbitration.source, 60)}",
+                 fontsize=9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig

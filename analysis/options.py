@@ -7,7 +7,6 @@ from dataclasses import dataclass
 CORRECTIONS: tuple[str, ...] = ("holm", "bonferroni", "none")
 ANOVA_KINDS: tuple[str, ...] = ("rm", "between")
 ATTEMPT_RULES: tuple[str, ...] = ("successful", "first", "last")
-ALPHA_FUNCTIONS: tuple[str, ...] = ("piecewise", "linear", "sigmoid")
 
 
 @dataclass(frozen=True)
@@ -23,8 +22,8 @@ class AnalysisOptions:
     gates the post-hoc tests in the report: "rm" (repeated measures, correct for the within-subjects design)
     or "between" (the paper's between-subjects one-way ANOVA, labelled as such). treatment, reference: the
     non-inferiority pair (names matched without case). attempt: which attempt counts when a cell holds
-    several ("successful", "first", "last"). alpha_function, alpha_low, alpha_high, alpha_max: the
-    protocol's arbitration function for Fig. 3 (confidence thresholds unitless, alpha_max in [0, 1]).
+    several ("successful", "first", "last"). Fig. 3's arbitration function is not an option: it is the
+    study's own protocol's (``analysis.figures.study_arbitration``).
     """
 
     alpha: float = 0.05
@@ -34,10 +33,6 @@ class AnalysisOptions:
     treatment: str = "vosa"
     reference: str = "sag"
     attempt: str = "successful"
-    alpha_function: str = "piecewise"
-    alpha_low: float = 0.4
-    alpha_high: float = 0.7
-    alpha_max: float = 0.8
 
     def problems(self) -> list[str]:
         """What is wrong with these settings, one line each naming the option (empty when all is well)."""
@@ -52,13 +47,6 @@ class AnalysisOptions:
             out.append(f"--anova: expected one of {', '.join(ANOVA_KINDS)}, got {self.anova!r}")
         if self.attempt not in ATTEMPT_RULES:
             out.append(f"--attempt: expected one of {', '.join(ATTEMPT_RULES)}, got {self.attempt!r}")
-        if self.alpha_function not in ALPHA_FUNCTIONS:
-            out.append(f"--alpha-function: expected one of {', '.join(ALPHA_FUNCTIONS)}, got {self.alpha_function!r}")
-        if not 0.0 <= self.alpha_low < self.alpha_high <= 1.0:
-            out.append(f"--alpha-low/--alpha-high: expected 0 <= low < high <= 1, got {self.alpha_low:g}, "
-                       f"{self.alpha_high:g}")
-        if not 0.0 < self.alpha_max <= 1.0:
-            out.append(f"--alpha-max: expected a number in (0, 1], got {self.alpha_max:g}")
         return out
 
     @property

@@ -11,13 +11,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from analysis.data import load_source
-from analysis.figures import figure_arbitration, figure_measures, figure_preferences, render
+from analysis.figures import figure_arbitration, figure_measures, figure_preferences, render, study_arbitration
 from analysis.hypotheses import Hypothesis, evaluate
 from analysis.measures import treatment_key
 from analysis.options import AnalysisOptions
 from analysis.report import build_report
 from analysis.results import StudyResults, analyze, results_json
 from analysis.tables import likert_table, table_csv, table_latex, table_markdown
+from study.config_file import read_toml
 from study.errors import UserError
 from study.outputs import OutputFolder, claim, publish
 
@@ -35,9 +36,10 @@ def prepare_output(out_dir: str | Path) -> OutputFolder:
 
 def run_analysis(
     source: str | Path, out_dir: str | Path, options: AnalysisOptions | None = None,
-    preferences: str | Path | None = None,
+    preferences: str | Path | None = None, protocol: str | Path | None = None,
 ) -> tuple[list[Path], StudyResults, list[Hypothesis]]:
-    """Analyse SOURCE (tidy CSV, export directory or .db) into ``out_dir``.
+    """Analyse SOURCE (tidy CSV, export directory or .db) into ``out_dir``. ``protocol``: a protocol TOML
+    whose arbitration Fig. 3 draws instead of the one SOURCE keeps (needed for a tidy CSV's Fig. 3).
 
     Returns (the files written, the results, the hypotheses). Raises ``UserError`` on bad input or options,
     before anything is written.
@@ -62,7 +64,9 @@ def run_analysis(
         f"{TABLE1}.tex": table_latex(results, table),
         f"{TABLE1}.csv": table_csv(table),
     }
-    figures = {FIG3: figure_arbitration(options)}
+    protocol_text = data.protocol if protocol is None else (str(protocol), read_toml(Path(protocol), str(protocol),
+                                                                                       "protocol"))
+    figures = {FIG3: figure_arbitration(study_arbitration(protocol_text))}
     if any(e.measure_key in ("time_s", "input_magnitude") for e in results.entries):
         figures[FIG4] = figure_measures(results)
     if data.preferences is not None and not data.preferences.empty:

@@ -21,7 +21,7 @@ TARGET_S = 30.0
 def stages(csv: Path, prefs: Path, out: Path) -> dict[str, float]:
     """Seconds per stage of the pipeline, in this process (imports already paid)."""
     from analysis.data import load_source
-    from analysis.figures import figure_arbitration, figure_measures, figure_preferences, render
+    from analysis.figures import Arbitration, figure_arbitration, figure_measures, figure_preferences, render
     from analysis.hypotheses import evaluate
     from analysis.io import write_atomic
     from analysis.options import AnalysisOptions
@@ -43,7 +43,7 @@ def stages(csv: Path, prefs: Path, out: Path) -> dict[str, float]:
              "report.md": build_report(results, hypotheses, table_markdown(results, table), [])}
     times["hypotheses, tables, report"] = time.perf_counter() - t
     t = time.perf_counter()
-    images = [render(f) for f in (figure_arbitration(AnalysisOptions()), figure_measures(results),
+    images = [render(f) for f in (figure_arbitration(Arbitration()), figure_measures(results),
                                   figure_preferences(data))]
     times["figures (3 x PNG + PDF)"] = time.perf_counter() - t
     t = time.perf_counter()

@@ -113,18 +113,6 @@ def input_key(db_path: Path) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _options(protocol_path: Path) -> Any:
-    """The analysis options, with the cell protocol's arbitration function for Fig. 3."""
-    from analysis.options import AnalysisOptions
-    from study.protocol import load_protocol
-
-    a = load_protocol(protocol_path).assistance
-    if a.alpha_function == "sigmoid":
-        return AnalysisOptions(alpha_max=a.alpha_max)
-    return AnalysisOptions(alpha_function=a.alpha_function, alpha_low=a.alpha_params["low"],
-                           alpha_high=a.alpha_params["high"], alpha_max=a.alpha_max)
-
-
 def aggregate_cell(folder: Path, db_path: Path, protocol_path: Path) -> CellAggregate:
     """The cell's aggregate: read from ``aggregate.json`` when its key matches the database, else computed by
     the analysis (into ``folder/analysis``) and stored."""
@@ -140,7 +128,7 @@ def aggregate_cell(folder: Path, db_path: Path, protocol_path: Path) -> CellAggr
             stored = None  # a damaged cache is recomputed
         if stored is not None and stored.key == key:
             return stored
-    _, results, hypotheses = run_analysis(db_path, folder / ANALYSIS_DIR, _options(protocol_path))
+    _, results, hypotheses = run_analysis(db_path, folder / ANALYSIS_DIR, protocol=protocol_path)
     rows = tuple(
         {"task": e.record["task"], "treatment": t["treatment"], "measure": e.record["measure"],
          "mean": t["mean"], "sd": t["sd"], "n": t["n"]}

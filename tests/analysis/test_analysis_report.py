@@ -3,6 +3,7 @@ small in-memory studies (no figures rendered, fast)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 
 from analysis import apa
 from analysis.data import tidy_from_frame
-from analysis.figures import alpha_curve
+from analysis.figures import Arbitration, alpha_curve, study_arbitration
 from analysis.hypotheses import evaluate
 from analysis.io import write_atomic
 from analysis.options import AnalysisOptions
@@ -19,6 +20,10 @@ from analysis.report import build_report, caveats
 from analysis.results import analyze, results_json
 from analysis.synthetic import generate_study
 from analysis.tables import likert_table
+from study.errors import ConfigError
+from vosa.arbitration import make_alpha_function
+
+PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 
 
 def frame(values: dict[tuple[str, str, str], list[float]]) -> pd.DataFrame:
@@ -104,14 +109,44 @@ def test_simulated_data_are_stated_in_the_report() -> None:
     assert "**These data are simulated**" in build_report(results, evaluate(results), "", [])
 
 
-def test_fig3_curve_is_the_protocols_piecewise_function() -> None:
-    c, alpha = alpha_curve(AnalysisOptions())
+def test_fig3_without_a_protocol_is_vosas_default_piecewise_function() -> None:
+    c, alpha = alpha_curve(study_arbitration(None))
     at = dict(zip(np.round(c, 3), alpha, strict=True))
     assert at[0.2] == 0.0 and at[0.55] == pytest.approx(0.4) and at[0.9] == pytest.approx(0.8)
-    c, alpha = alpha_curve(AnalysisOptions(alpha_function="linear", alpha_low=0.0, alpha_high=1.0, alpha_max=0.6))
-    assert alpha[-1] == pytest.approx(0.6) and alpha[len(c) // 2] == pytest.approx(0.3)
-    _, sig = alpha_curve(AnalysisOptions(alpha_function="sigmoid"))
+    _, sig = alpha_curve(Arbitration("sigmoid", {"midpoint": 0.55, "steepness": 20.0}))
     assert np.all(np.diff(sig) >= 0) and sig.max() < 0.8
+
+
+@pytest.mark.parametrize(("assistance", "function", "params", "alpha_max"), [
+    ('alpha_function = "linear"\nalpha_low = 0.1\nalpha_high = 0.6\nalpha_max = 0.6', "linear",
+     {"low": 0.1, "high": 0.6}, 0.6),
+    ('alpha_function = "sigmoid"\nalpha_midpoint = 0.35\nalpha_steepness = 9.0\nalpha_max = 0.9', "sigmoid",
+     {"midpoint": 0.35, "steepness": 9.0}, 0.9),
+    ('alpha_function = "piecewise"\nalpha_low = 0.2\nalpha_high = 0.5\nalpha_max = 1.0', "piecewise",
+     {"low": 0.2, "high": 0.5}, 1.0),
+])
+def test_fig3_is_drawn_from_the_studys_protocol(assistance: str, function: str, params: dict[str, float],
+                                               alpha_max: float) -> None:
+    """A protocol with a non-default alpha function and parameters gives a Fig. 3 curve equal to that
+    function, computed by vosa.arbitration (the code the assistance runs)."""
+    text = (PROTOCOLS / "paper.toml").read_text(encoding="utf-8")
+    block = re.search(r"\[assistance\][^\n]*\n(.*?)\n\[", text, flags=re.S)
+    assert block is not None
+    kept = [line for line in block.group(1).splitlines() if not line.startswith(("alpha_", "#"))]
+    edited = text.replace(block.group(1), "\n".join([*kept, assistance]))
+    arbitration = study_arbitration(("variant.toml", edited))
+    assert (arbitration.function, dict(arbitration.params), arbitration.alpha_max) == (function, params, alpha_max)
+    c, alpha = alpha_curve(arbitration)
+    expected = make_alpha_function(function, alpha_max, **params)
+    assert alpha.tolist() == [expected(float(x)) for x in c]
+    assert alpha.tolist() != alpha_curve(study_arbitration(None))[1].tolist()
+    assert "variant.toml" in arbitration.source
+
+
+def test_fig3_from_a_protocol_with_a_wrong_assistance_key_is_a_config_error() -> None:
+    text = (PROTOCOLS / "paper.toml").read_text(encoding="utf-8").replace("alpha_max = 0.8", "alpha_maxx = 0.8", 1)
+    with pytest.raises(ConfigError, match=r"assistance\.alpha_maxx"):
+        study_arbitration(("variant.toml", text))
 
 
 def test_apa_formatting() -> None:
@@ -134,8 +169,8 @@ def test_write_atomic_replaces_whole_files_and_leaves_no_temporary(tmp_path: Pat
 
 def test_options_are_checked() -> None:
     assert AnalysisOptions().problems() == []
-    problems = AnalysisOptions(alpha=0.6, margin_pct=0, alpha_low=0.8, alpha_high=0.7).problems()
-    assert [p.split(":")[0] for p in problems] == ["--alpha", "--margin", "--alpha-low/--alpha-high"]
+    problems = AnalysisOptions(alpha=0.6, margin_pct=0, attempt="best").problems()
+    assert [p.split(":")[0] for p in problems] == ["--alpha", "--margin", "--attempt"]
 
 
 def test_an_output_path_that_is_a_file_is_refused(tmp_path: Path) -> None:
