@@ -48,6 +48,9 @@ def run_analysis(
     problems = options.problems()
     if problems:
         raise UserError(problems[0])
+    # A protocol given is read and checked first: a wrong one is refused before anything is computed.
+    given = None if protocol is None else study_arbitration(
+        (str(protocol), read_toml(Path(protocol), str(protocol), "protocol")))
     out = prepare_output(out_dir)
     data = load_source(source, preferences=preferences, attempt=options.attempt)
     for flag, name in (("--treatment", options.treatment), ("--reference", options.reference)):
@@ -64,9 +67,7 @@ def run_analysis(
         f"{TABLE1}.tex": table_latex(results, table),
         f"{TABLE1}.csv": table_csv(table),
     }
-    protocol_text = data.protocol if protocol is None else (str(protocol), read_toml(Path(protocol), str(protocol),
-                                                                                       "protocol"))
-    figures = {FIG3: figure_arbitration(study_arbitration(protocol_text))}
+    figures = {FIG3: figure_arbitration(given or study_arbitration(data.protocol))}
     if any(e.measure_key in ("time_s", "input_magnitude") for e in results.entries):
         figures[FIG4] = figure_measures(results)
     if data.preferences is not None and not data.preferences.empty:

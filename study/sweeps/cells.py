@@ -43,11 +43,14 @@ from study.errors import ConfigError, UserError
 from study.operator import Population
 from study.protocol import load_protocol
 from study.sweeps.spec import Factor, SweepSpec
+from vosa.arbitration import ALPHA_FUNCTIONS, DEFAULT_ALPHA_FUNCTION
 
 PROTOCOL_FILE = "protocol.toml"
 SCENES_DIR = "scenes"
 CELL_FILE = "cell.json"
-ALPHA_PARAMETER_KEYS: tuple[str, ...] = ("alpha_low", "alpha_high", "alpha_midpoint", "alpha_steepness")
+# The protocol keys of every alpha function's parameters (alpha_low, ..., alpha_steepness).
+ALPHA_PARAMETER_KEYS: tuple[str, ...] = tuple(dict.fromkeys(
+    f"alpha_{p.name}" for spec in ALPHA_FUNCTIONS.values() for p in spec.parameters))
 # Two positions closer than this (m, in x-y) are the same point: an object and its oracle entry.
 SAME_POINT_M = 1e-6
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
@@ -154,7 +157,7 @@ class _Base:
             elif kind in ("assistance", "counter"):
                 data.setdefault(kind, {})[key] = value
         assistance = data.get("assistance", {})
-        base_function = self.data.get("assistance", {}).get("alpha_function", "piecewise")
+        base_function = self.data.get("assistance", {}).get("alpha_function", DEFAULT_ALPHA_FUNCTION)
         if assistance.get("alpha_function", base_function) != base_function:
             for key in ALPHA_PARAMETER_KEYS:
                 if f"assistance.{key}" not in settings:

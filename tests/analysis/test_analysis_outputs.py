@@ -139,6 +139,36 @@ def test_between_anova_and_uncorrected_options_are_stated(study: tuple[Path, Pat
     assert doc["results"][0]["noninferiority"]["margin_pct"] == 10
 
 
+def test_fig3_follows_the_protocol_given(study: tuple[Path, Path], tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """A tidy CSV keeps no protocol: Fig. 3 is vosa's default unless --protocol names the study's; a protocol
+    with another alpha function draws another curve; a wrong protocol is refused before anything is written."""
+    measures = tmp_path / "pick.csv"
+    full = pd.read_csv(study[0], dtype=str, keep_default_na=False)
+    full[(full["task"] == "pick_and_place") & (full["measure"] == "time_s")].to_csv(measures, index=False)
+    protocols = Path(__file__).resolve().parents[2] / "protocols"
+    text = (protocols / "paper.toml").read_text(encoding="utf-8")
+    linear = tmp_path / "linear.toml"
+    linear.write_text(text.replace('alpha_function = "piecewise"', 'alpha_function = "linear"', 1)
+                      .replace("alpha_low = 0.4", "alpha_low = 0.1", 1), encoding="utf-8")
+    figures = {}
+    for name, extra in (("default", []), ("linear", ["--protocol", str(linear)])):
+        out = tmp_path / name
+        result = CliRunner().invoke(app, ["analyze", str(measures), "--out", str(out), *extra])
+        assert result.exit_code == 0, result.output
+        figures[name] = (out / "fig3_arbitration.png").read_bytes()
+    assert figures["default"] != figures["linear"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("alpha_max = 0.8", "alpha_max = 1.8", 1), encoding="utf-8")
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as exc:
+        analysis_main([str(measures), "--out", str(out), "--protocol", str(bad)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "assistance.alpha_max: expected a number > 0 and <= 1" in err
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

@@ -76,6 +76,58 @@ def test_the_authors_variants_reach_the_assistance(edit_protocol):
     assert config.confidence_clip == (0.0, 0.8) and config.sensing_radius_m == 0.15
 
 
+def _with_assistance(proto_dir, lines: str):
+    """paper.toml with its [assistance] table's keys replaced by ``lines``, written as variant.toml."""
+    text = (proto_dir / "paper.toml").read_text()
+    start = text.index("[assistance]")
+    end = text.index("\n[", start + 1)
+    path = proto_dir / "variant.toml"
+    path.write_text(text[:start] + "[assistance]\n" + lines + "\n" + text[end:])
+    return path
+
+
+def test_every_assistance_key_reaches_the_assistance_config_of_vosas_own_type(proto_dir):
+    """Each [assistance] value, none of them the default, arrives in vosa's AssistanceConfig (built directly:
+    nothing is filtered, so a key the config lost would fail here and in the type checker)."""
+    from vosa.assistance import AssistanceConfig
+
+    path = _with_assistance(proto_dir, "w1 = 0.25\nw2 = 0.75\nalpha_function = \"sigmoid\"\nalpha_midpoint = 0.35\n"
+                            "alpha_steepness = 9.0\nalpha_max = 0.6\nidle_takeover = false\nnormalise_input = false\n"
+                            "confidence_max = 0.8\nsensing_radius_m = 0.15")
+    p = load_protocol(path)
+    config = p.assistance_config("vosa")
+    assert type(config) is AssistanceConfig
+    assert (config.w1, config.w2, config.alpha_function, dict(config.alpha_params), config.alpha_max) == (
+        0.25, 0.75, "sigmoid", {"midpoint": 0.35, "steepness": 9.0}, 0.6)
+    assert (config.idle_takeover, config.confidence_clip, config.sensing_radius_m) == (False, (0.0, 0.8), 0.15)
+    assert p.assistance.normalise_input is False  # the gamepad's setting (study.session), not the config's
+
+
+def test_an_absent_assistance_table_gives_vosas_defaults(proto_dir):
+    from vosa.arbitration import ALPHA_MAX, DEFAULT_ALPHA_FUNCTION, default_alpha_params
+    from vosa.assistance import AssistanceConfig
+
+    config = load_protocol(_with_assistance(proto_dir, "")).assistance_config("sag")
+    default = AssistanceConfig()
+    assert (config.w1, config.w2, config.alpha_function, config.alpha_max, config.idle_takeover) == (
+        default.w1, default.w2, DEFAULT_ALPHA_FUNCTION, ALPHA_MAX, default.idle_takeover)
+    assert dict(config.alpha_params) == default_alpha_params()
+
+
+@pytest.mark.parametrize(("lines", "key", "expected"), [
+    ("alpha_maxx = 0.8", "assistance.alpha_maxx", "did you mean alpha_max?); the keys of this table: alpha_function"),
+    ('alpha_function = "sigmoid"\nalpha_low = 0.4', "assistance.alpha_low",
+     'no alpha_low for alpha_function = "sigmoid" (its parameters: alpha_midpoint, alpha_steepness)'),
+    ("alpha_midpoint = 0.5", "assistance.alpha_midpoint", "(its parameters: alpha_low, alpha_high)"),
+    ('alpha_function = "sigmoid"\nalpha_steepness = 0', "assistance.alpha_steepness", "expected a number > 0"),
+    ('alpha_function = "ramp"', "assistance.alpha_function", '"piecewise" or "linear" or "sigmoid"'),
+    ("alpha_low = 1.2", "assistance.alpha_low", "expected a number >= 0 and <= 1"),
+])
+def test_assistance_keys_are_exactly_the_declared_ones(proto_dir, lines, key, expected):
+    err = _error(_with_assistance(proto_dir, lines))
+    assert err.key == key and expected in str(err)
+
+
 def test_thirty_hz_validates(edit_protocol):
     p = load_protocol(edit_protocol("paper.toml", "control_rate_hz = 10", "control_rate_hz = 30"))
     assert p.control_rate_hz == 30
