@@ -535,7 +535,8 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
         if weights.suffix not in (".pt", ".onnx"):
             raise ctr.error("weights", "a .pt or .onnx file", rel)
         extra_files.append(("weights", rel))
-    ctr.refuse("weights", 'no weights unless kind = "yolo"')
+    else:
+        ctr.refuse("weights", 'no weights unless kind = "yolo"')
     fields["counter"] = CounterConfig(kind=kind, weights=weights)
     ctr.done()
 

@@ -233,3 +233,12 @@ def test_step_keys_follow_the_allocation():
         "task/pick_and_place/sag/questionnaire",
         "task/pick_and_place/preference",
     ]
+
+
+def test_yolo_weights_are_named_and_hashed_and_other_counters_take_none(edit_protocol, proto_dir):
+    (proto_dir / "yolov5s.onnx").write_bytes(b"not a real model: only named and hashed here")
+    p = load_protocol(edit_protocol("paper.toml", 'kind = "geometric"', 'kind = "yolo"\nweights = "yolov5s.onnx"'))
+    assert p.counter.kind == "yolo" and p.counter.weights == (proto_dir / "yolov5s.onnx").resolve()
+    assert [f.relpath for f in p.files if f.role == "weights"] == ["yolov5s.onnx"]
+    err = _error(edit_protocol("paper.toml", 'kind = "geometric"', 'kind = "geometric"\nweights = "yolov5s.onnx"'))
+    assert err.key == "counter.weights" and 'no weights unless kind = "yolo"' in str(err)
