@@ -159,8 +159,11 @@ class ConfigTable:
     def name_of(self, name: str, known: Collection[str], what: str, default: str | Required = REQUIRED) -> str:
         """A string naming one of ``known`` (e.g. ``what`` = "an object": a scene's objects); "" only as a
         default."""
-        value = self.string(name, default) if default != "" or self.has(name) else ""
-        if value and value not in known:
+        if default == "" and not self.has(name):
+            self.used.add(name)
+            return ""
+        value = self.string(name, default)
+        if value not in known:
             raise self.error(name, f"the name of {what} in this scene", value)
         return value
 
