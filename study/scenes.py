@@ -528,7 +528,13 @@ def scene_perception_config(scene: Scene, base: PerceptionConfig | None = None) 
     cfg = _Config() if base is None else base
     return dataclasses.replace(
         cfg,
-        workspace_min=tuple(float(v) for v in scene.perception_crop_min),
-        workspace_max=tuple(float(v) for v in scene.perception_crop_max),
+        workspace_min=_point(scene.perception_crop_min),
+        workspace_max=_point(scene.perception_crop_max),
         table_height_m=float(scene.table.height),
     )
+
+
+def _point(v: np.ndarray) -> tuple[float, float, float]:
+    """A 3-vector (m) as the plain floats a PerceptionConfig holds."""
+    x, y, z = (float(c) for c in v)
+    return (x, y, z)

@@ -114,14 +114,13 @@ class JoystickLayout:
     z_gain_closed: float = 1.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.dead_zone_mode, DeadZone):
-            # A protocol file gives the mode as text ("axis" / "radial").
-            try:
-                object.__setattr__(self, "dead_zone_mode", DeadZone(self.dead_zone_mode))
-            except ValueError:
-                raise ValueError(
-                    f"JoystickLayout.dead_zone_mode must be 'axis' or 'radial', got {self.dead_zone_mode!r}"
-                ) from None
+        # A configuration file gives the mode as text ("axis" / "radial"); DeadZone(member) is the member.
+        try:
+            object.__setattr__(self, "dead_zone_mode", DeadZone(self.dead_zone_mode))
+        except ValueError:
+            raise ValueError(
+                f"JoystickLayout.dead_zone_mode must be 'axis' or 'radial', got {self.dead_zone_mode!r}"
+            ) from None
         for name in ("x_sign", "y_sign", "z_sign"):
             if getattr(self, name) not in (1.0, -1.0):
                 raise ValueError(f"JoystickLayout.{name} must be +1 or -1, got {getattr(self, name)!r}")

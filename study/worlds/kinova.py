@@ -174,7 +174,7 @@ class KinovaArm:
 
     def __init__(self, connection: KinovaConnection, *, api: SimpleNamespace | None = None) -> None:
         self.connection = connection
-        self.api = api
+        self._api = api
         self._transport: Any = None
         self._router: Any = None
         self._session: Any = None
@@ -193,9 +193,16 @@ class KinovaArm:
         self._action_stale = 0
         self._handles: dict[str, Any] = {}
 
+    @property
+    def api(self) -> SimpleNamespace:
+        """The Kortex modules (``load_kortex_api``): given at construction or loaded by ``connect``."""
+        if self._api is None:
+            raise RuntimeError("KinovaArm: the Kortex API is used before connect()")
+        return self._api
+
     # -- connection -------------------------------------------------------------------------------------
     def connect(self) -> None:
-        api = self.api = self.api or load_kortex_api()
+        api = self._api = self._api or load_kortex_api()
         c = self.connection
         self._transport = api.TCPTransport()
         self._router = api.RouterClient(self._transport, api.RouterClient.basicErrorCallback)
@@ -258,7 +265,7 @@ class KinovaArm:
     # -- information ------------------------------------------------------------------------------------
     def arm_state(self) -> str:
         state = self.base.GetArmState().active_state
-        return self.api.Common_pb2.ArmState.Name(state)
+        return str(self.api.Common_pb2.ArmState.Name(state))
 
     def device_info(self) -> dict[str, str]:
         """Serial number, firmware version, model and arm state, for ``check`` and the session log."""
