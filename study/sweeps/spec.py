@@ -24,19 +24,18 @@ before anything runs. Every mistake is a ``ConfigError`` naming this file and th
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from study.config_file import ConfigTable, parse_toml, read_toml
 from study.errors import ConfigError
 from study.operator import Population
 
 FACTOR_KINDS: tuple[str, ...] = ("population", "assistance", "counter", "scene")
 SCENE_SHIFTS: tuple[str, ...] = ("dx", "dy")
 MAX_SHIFT_M = 0.5
-TOP_KEYS: tuple[str, ...] = ("protocol", "participants", "seed", "factors", "report")
 
 
 @dataclass(frozen=True)
@@ -101,15 +100,6 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _whole(source: str, data: Mapping[str, Any], key: str, low: int, default: int | None = None) -> int:
-    value = data.get(key, default)
-    if value is None:
-        raise ConfigError(source, key, f"a whole number >= {low} (the key is missing)")
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ConfigError(source, key, f"a whole number >= {low}", value)
-    return value
-
-
 def _check_factor(source: str, name: str, values: Any) -> Factor:
     key = f"factors.{name}"
     kind = name.split(".", 1)[0]
@@ -151,41 +141,24 @@ def load_sweep(path: Path | str) -> SweepSpec:
     """Read and check the sweep file at ``path`` (see the module docstring); ConfigError on any mistake."""
     path = Path(path).resolve()
     source = _display(path)
-    if not path.is_file():
-        raise ConfigError(source, "(file)", "an existing sweep TOML file", "no such file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(source, "(file)", "a readable UTF-8 file", str(exc)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(source, "(file)", "valid TOML", str(exc)) from None
-    for key in data:
-        if key not in TOP_KEYS:
-            raise ConfigError(source, key, f"no such key (the keys are {', '.join(TOP_KEYS)})")
-    rel = data.get("protocol")
-    if not isinstance(rel, str) or not rel.strip():
-        raise ConfigError(source, "protocol", "the base protocol file, relative to the sweep file", rel)
+    top = ConfigTable(source, parse_toml(read_toml(path, source, "sweep TOML"), source))
+    rel = top.string("protocol")
     protocol_path = (path.parent / rel).resolve()
     if not protocol_path.is_file():
-        raise ConfigError(source, "protocol", f"an existing protocol file; no file at {protocol_path}", rel)
-    participants = _whole(source, data, "participants", 1)
-    seed = _whole(source, data, "seed", 0, default=0)
-    raw_factors = data.get("factors", {})
-    if not isinstance(raw_factors, dict):
-        raise ConfigError(source, "factors", "a table of factor = [values]", raw_factors)
-    factors = tuple(_check_factor(source, name, values) for name, values in _flatten(raw_factors).items())
-    report = data.get("report", {})
-    if not isinstance(report, dict):
-        raise ConfigError(source, "report", "a table", report)
-    for key in report:
-        if key != "heatmap":
-            raise ConfigError(source, f"report.{key}", "no such key (the key is heatmap)")
-    heatmap = report.get("heatmap")
+        raise top.error("protocol", f"an existing protocol file; no file at {protocol_path}", rel)
+    participants = top.integer("participants", low=1)
+    seed = top.integer("seed", 0, low=0)
+    factor_table = top.table("factors", required=False)
+    factors = tuple(_check_factor(source, name, values) for name, values in _flatten(factor_table.data).items())
+    factor_table.used.update(factor_table.data)
+    report = top.table("report", required=False)
+    heatmap = report.raw("heatmap", None)
+    report.done()
+    top.done()
     names = [f.name for f in factors]
     if heatmap is not None:
         if (not isinstance(heatmap, list) or len(heatmap) != 2 or len(set(map(str, heatmap))) != 2
                 or any(h not in names for h in heatmap)):
-            raise ConfigError(source, "report.heatmap", f"two different factors of this file ({', '.join(names)})",
-                              heatmap)
+            raise report.error("heatmap", f"two different factors of this file ({', '.join(names)})", heatmap)
         heatmap = (str(heatmap[0]), str(heatmap[1]))
     return SweepSpec(path, protocol_path, participants, seed, factors, heatmap)
