@@ -46,6 +46,7 @@ from study.operator import (
     plan_from_scene,
     stable_seed,
 )
+from study.protocol import Questionnaire
 from study.responses import (
     TreatmentExperience,
     answer_items,
@@ -164,8 +165,6 @@ class SimulatedParticipant:
     def __init__(self, store: Any, code: str, pilot_seed: int) -> None:
         self.store, self.code = store, code
         self.style = draw_style(pilot_seed, code)
-        q = store.protocol.questionnaire
-        self.low, self.high = int(q.scale_min), int(q.scale_max)
 
     def _type_into(self, lines: Sequence[str], ask: Callable[[Any], Any]) -> Any:
         from study.survey import TerminalIO
@@ -173,7 +172,7 @@ class SimulatedParticipant:
         terminal = TerminalIO(stdin=io.StringIO("".join(f"{line}\n" for line in lines)), stdout=io.StringIO())
         return ask(terminal)
 
-    def questionnaire(self, items: Sequence[Any], label: str, step: Any) -> dict[str, int]:
+    def questionnaire(self, questionnaire: Questionnaire, label: str, step: Any) -> dict[str, int]:
         from study.survey import ask_questionnaire
 
         exp = _treatment_experience(self.store, self.code, step.task, step.treatment)
@@ -183,27 +182,27 @@ class SimulatedParticipant:
         ]
         feat = features(exp, reference_time(earlier))
         latents = latent_scores(feat)
-        answers = answer_items(latents, self.style, items, f"{step.task}/{step.treatment}", self.low, self.high)
-        ids = [str(_field(i, "id")) for i in items]
-        typed = self._type_into([str(answers[i]) for i in ids] + ["y"], lambda t: ask_questionnaire(t, items, label))
+        answers = answer_items(latents, self.style, questionnaire, f"{step.task}/{step.treatment}")
+        typed = self._type_into([str(answers[i]) for i in questionnaire.item_ids] + ["y"],
+                                lambda t: ask_questionnaire(t, questionnaire, label))
         if typed != answers:
             raise RuntimeError(f"the survey stored {typed} for {self.code}, not the simulated answers {answers}")
         self.store.log_event(self.code, ANSWER_EVENT, {
-            "step": step.key, "features": feat, "latent": latents, "answers": answers,
+            "step": step.key, "features": feat.as_dict(), "latent": latents, "answers": answers,
         })  # fmt: skip
         return typed
 
     def preference(self, question: str, labels: Sequence[str], step: Any) -> Any:
         from study.survey import ask_preference
 
-        items = list(self.store.protocol.questionnaire.items)
+        questionnaire = self.store.protocol.questionnaire
         scores = []
         for treatment in step.treatments:
             answers = {
                 _field(a, "item"): int(_field(a, "value")) for a in self.store.answers(self.code)
                 if _field(a, "task") == step.task and _field(a, "treatment") == treatment
             }  # fmt: skip
-            scores.append(overall_score(answers, items, self.low, self.high))
+            scores.append(overall_score(answers, questionnaire))
         choice = choose_preference(scores, list(labels))
         answer = self._type_into([choice, "", "y"], lambda t: ask_preference(t, question, labels))
         if answer.choice != choice:

@@ -26,7 +26,9 @@ Layout (``protocols/paper.toml`` is the full example; task, treatment and practi
     [practice.<name>]    scene, treatment, time_limit_s, max_attempts, instructions; run in file order
     [design]             kind = "williams" | "latin" | "random" (+ seed) | "fixed" (+ order = [names])
     [questionnaire]      scale_min = 1, scale_max = 7
-    [questionnaire.items.<id>]  text, anchors = [low, high] (or one per scale point), better = higher|lower
+    [questionnaire.items.<id>]  text, anchors = [low, high] (or one per scale point), better = higher|lower,
+                         label (optional: Table I's column title); adding an item here is all it takes: the
+                         survey asks it, simulated participants answer it, the export and the analysis carry it
     [preference]         text, options = ["I", "II", "III", "none"], comment = true
 
 The protocol hash (``Protocol.hash``, sha256 hex) covers the protocol file's bytes and every file it names
@@ -54,16 +56,6 @@ from study.errors import ConfigError
 TREATMENT_KINDS: tuple[str, ...] = ("teleop", "sag", "vosa")
 ALPHA_FUNCTIONS: tuple[str, ...] = ("piecewise", "linear", "sigmoid")
 COUNTER_KINDS: tuple[str, ...] = ("geometric", "yolo")
-# The questionnaire items of SPEC 3.5 (paper section V-E), in the paper's order.
-PAPER_ITEM_IDS: tuple[str, ...] = (
-    "recognition",
-    "control",
-    "speed",
-    "helpfulness",
-    "trust",
-    "frustration",
-    "collaboration",
-)
 _NAME = re.compile(r"[a-z][a-z0-9_]{0,39}")
 _STUDY_ID = re.compile(r"[A-Za-z0-9]{1,40}")
 
@@ -193,18 +185,47 @@ class PracticeTask(Task):
 
 @dataclass(frozen=True)
 class LikertItem:
-    """One questionnaire item: id (a name used in the data), text, anchors (labels of the scale's ends, or
-    one per scale point) and whether higher answers are better (False for e.g. frustration)."""
+    """One questionnaire item, the single description of it every part of the project uses (the survey, the
+    simulated participants, the export and the analysis).
+
+    id: the name in the data (``measure`` in the export). text: the question as the participant reads it.
+    anchors: the words of the scale's two ends, or one per scale point. higher_is_better: False for an item
+    such as frustration, where a lower answer is the better experience (the analysis's direction, Table I's
+    arrow and best mark). label: the short title of Table I's column and of figures ("Help", "Future
+    Collab."); the protocol's ``label`` key, or the id with its first letter capitalised and _ as spaces.
+    """
 
     id: str
     text: str
     anchors: tuple[str, ...]
     higher_is_better: bool
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.label:
+            object.__setattr__(self, "label", default_label(self.id))
+
+    @property
+    def low_anchor(self) -> str:
+        """The words of the scale's lowest point."""
+        return self.anchors[0] if self.anchors else ""
+
+    @property
+    def high_anchor(self) -> str:
+        """The words of the scale's highest point."""
+        return self.anchors[-1] if self.anchors else ""
+
+
+def default_label(item_id: str) -> str:
+    """An item's label when the protocol gives none: ``future_collab`` -> ``Future collab``."""
+    words = item_id.replace("_", " ").strip()
+    return words[:1].upper() + words[1:]
 
 
 @dataclass(frozen=True)
 class Questionnaire:
-    """The Likert questionnaire asked after every treatment: integer answers in [scale_min, scale_max]."""
+    """The Likert questionnaire asked after every treatment: its items in the order they are asked, and the
+    scale every item is answered on (whole numbers from scale_min to scale_max)."""
 
     items: tuple[LikertItem, ...]
     scale_min: int = 1
@@ -219,6 +240,10 @@ class Questionnaire:
     @property
     def item_ids(self) -> tuple[str, ...]:
         return tuple(it.id for it in self.items)
+
+    def on_scale(self, value: int) -> bool:
+        """True for an answer this questionnaire accepts (a whole number within the scale)."""
+        return self.scale_min <= value <= self.scale_max
 
 
 @dataclass(frozen=True)
@@ -751,23 +776,7 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
         fields["design"] = DesignSpec(kind=kind, seed=seed, order=order)
         des.done()
 
-    q = top.table("questionnaire")
-    scale_min = q.integer("scale_min", 1, 0, 10)
-    scale_max = q.integer("scale_max", 7, scale_min + 1, 100)
-    items = []
-    for item_id, it in q.named_tables("items"):
-        anchors = it.string_list("anchors", expected=f"a list of 2 or {scale_max - scale_min + 1} labels")
-        if anchors is None or len(anchors) not in (2, scale_max - scale_min + 1):
-            raise it.error("anchors", f"a list of 2 or {scale_max - scale_min + 1} labels", list(anchors or ()))
-        better = it.string("better", choices=("higher", "lower"))
-        items.append(
-            LikertItem(id=item_id, text=it.string("text"), anchors=anchors, higher_is_better=better == "higher")
-        )
-        it.done()
-    if not items:
-        raise q.error("items", "at least one item")
-    q.done()
-    fields["questionnaire"] = Questionnaire(items=tuple(items), scale_min=scale_min, scale_max=scale_max)
+    fields["questionnaire"] = _questionnaire(top.table("questionnaire"))  # type: ignore[arg-type]
 
     pref = top.table("preference")
     expected_options = (*ROMAN[: len(treatments)], "none")
@@ -783,6 +792,50 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
     return fields
 
 
+def _questionnaire(q: _Table) -> Questionnaire:
+    """The ``[questionnaire]`` table: scale_min, scale_max and ``[questionnaire.items.<id>]`` (text, anchors,
+    better, optional label), items in file order."""
+    scale_min = q.integer("scale_min", 1, 0, 10)
+    scale_max = q.integer("scale_max", 7, scale_min + 1, 100)
+    points = scale_max - scale_min + 1
+    items = []
+    for item_id, it in q.named_tables("items"):
+        anchors = it.string_list("anchors", expected=f"a list of 2 or {points} labels")
+        if anchors is None or len(anchors) not in (2, points):
+            raise it.error("anchors", f"a list of 2 or {points} labels", list(anchors or ()))
+        better = it.string("better", choices=("higher", "lower"))
+        label = it.text("label").strip()
+        if len(label) > 40:
+            raise it.error("label", "a short column title of at most 40 characters", label)
+        items.append(LikertItem(id=item_id, text=it.string("text"), anchors=anchors,
+                                higher_is_better=better == "higher", label=label))
+        it.done()
+    if not items:
+        raise q.error("items", "at least one item")
+    q.done()
+    return Questionnaire(items=tuple(items), scale_min=scale_min, scale_max=scale_max)
+
+
+def _toml(text: str, file: str) -> dict[str, Any]:
+    """The TOML document ``text``; a ConfigError naming ``file`` when it is not valid TOML."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(file, "(file)", "valid TOML", str(exc)) from None
+    except RecursionError:
+        raise ConfigError(file, "(file)", "TOML nested a few levels deep", "nested too deeply") from None
+
+
+def questionnaire_from_text(text: str, file: str) -> Questionnaire:
+    """Only the ``[questionnaire]`` table of a protocol's TOML ``text`` (``file`` names it in errors), checked
+    by the rules ``load_protocol`` applies to it: what the analysis reads from a study's stored protocol,
+    without needing its scenes or the rest of the protocol to be valid under this version.
+    ConfigError on a mistake in it."""
+    data = _toml(text, file)
+    top = _Table(file, data)
+    return _questionnaire(top.table("questionnaire"))  # type: ignore[arg-type]
+
+
 def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | None = None) -> Protocol:
     """Validate protocol ``text`` as if read from ``path`` (scenes resolve relative to its folder).
 
@@ -792,12 +845,7 @@ def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | 
     """
     path = Path(path).resolve()
     file = _display(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(file, "(file)", "valid TOML", str(exc)) from None
-    except RecursionError:
-        raise ConfigError(file, "(file)", "TOML nested a few levels deep", "nested too deeply") from None
+    data = _toml(text, file)
     fields = _parse(file, data, path, check_files=files is None)
     named = fields.pop("_named_files")
     if files is None:

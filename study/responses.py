@@ -1,30 +1,29 @@
-"""The simulated participant's questionnaire answers and preference (SPEC 3.7), from what it experienced.
+"""The simulated participant's questionnaire answers and preference, from what it experienced.
 
 A documented response model (equations in docs/simulated-participants.md), not fitted to any result:
 
-1. Features of the treatment's experience (``features``), each on a fixed range:
-   t = ln(T / T_ref), the completion time relative to the treatments it already did in this task (0 for the
-   first: nothing to compare with yet); e = fraction of ticks it pushed the stick (effort); f = min(1, fight
-   fraction / 0.2) (fighting the robot a fifth of the time is as bad as it gets); h = a (2 m - 1), the robot's
-   share a of the motion signed by whether it aimed at the right goal (m: fraction of assisted ticks the
-   predicted goal matched its target); o = fraction of ticks the robot drove alone toward its target; b = its
-   belief in the robot at the end (starts at its trust); n = failed attempts before the one that counted;
-   q = 1 when it never succeeded.
-2. A latent score per item on the 1-7 scale (``latent_scores``), 4 plus a weighted sum of the features (the
-   weights in ``WEIGHTS``: the change in scale points for a full-range change of the feature).
+1. ``Features`` of the treatment's experience (``features``), each on a fixed range: the completion time
+   relative to the treatments it already did in this task, its effort at the stick, how much it fought the
+   robot, whether the robot's help went to the right goal, how much the robot drove alone, its belief in the
+   robot at the end, its failed attempts, and whether it never succeeded (units on each field).
+2. A latent score per item the model knows on the 1-7 scale (``latent_scores``): 4 plus a weighted sum of the
+   features (``WEIGHTS``: the change in scale points for a full-range change of the feature).
 3. The participant's response style (``draw_style``, seeded from the participant): an overall bias (some use
    the upper part of the scale), a spread (extreme or cautious responders), a per-item bias, and item noise.
-   answer = clip(round(4 + spread (latent - 4) + bias + item_bias + noise), low, high), mapped to the item's
-   scale when it is not 1-7.
+   answer = clip(round(4 + spread (latent - 4) + bias + item_bias + noise), 1, 7), mapped linearly onto the
+   questionnaire's scale when it is not 1-7.
 4. Preference: the treatment with the best overall score (the mean of its stored answers on the 1-7 scale,
    items where lower is better reversed), or "none" when the best two lie within ``TIE_MARGIN``.
 
-Items the protocol names but the model does not know get the mean latent of the known items, oriented by the
-item's ``better`` direction.
+Which items are asked, their scale and their direction come from the protocol (``study.protocol.Questionnaire``,
+``LikertItem``). An item the protocol asks that the model has no weights for is answered from the mean latent
+of the protocol's items the model knows, each turned so that higher is better by its protocol direction, then
+turned into the new item's own direction (4, the scale's middle, when the protocol asks no item the model knows).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -32,30 +31,63 @@ from dataclasses import dataclass
 import numpy as np
 
 from study.operator import AttemptExperience, stable_seed
+from study.protocol import LikertItem, Questionnaire
 
-ITEM_IDS = ("recognition", "control", "speed", "helpfulness", "trust", "frustration", "collaboration")
-LOWER_IS_BETTER = frozenset({"frustration"})
 TIE_MARGIN = 0.25  # scale points between the best two overall scores below which it states no preference
 FIGHT_SATURATION = 0.2  # fraction of ticks fighting that counts as the worst fight
 
-# Latent score = 4 + sum(weight x feature); features: t, e, f, h, o, b (centred: b - 0.5), n, q.
+
+@dataclass(frozen=True)
+class Features:
+    """What a treatment of a task was like to the participant, the response model's input.
+
+    log_time_ratio: ln(T / T_ref), unitless; T its total completion time (s), T_ref the geometric mean of the
+    earlier treatments' totals in this task; 0 for the task's first treatment (nothing to compare with yet).
+    stick_effort: [0, 1], the fraction of ticks it pushed the stick. fight: [0, 1], min(1, fight fraction /
+    ``FIGHT_SATURATION``) (fighting the robot a fifth of the time is as bad as it gets). right_goal_help:
+    [-1, 1], a (2 m - 1): the robot's share a of the ticks, signed by whether it aimed at the right goal (m:
+    fraction of assisted ticks the predicted goal matched its target). robot_alone: [0, 1], the fraction of ticks
+    the robot drove alone toward its target. belief: [-0.5, 0.5], its belief in the robot at the end minus 0.5
+    (the belief starts at its trust). failures_before: failed attempts before the one that counted (a count).
+    never_succeeded: 1 when no attempt succeeded, else 0.
+    """
+
+    log_time_ratio: float
+    stick_effort: float
+    fight: float
+    right_goal_help: float
+    robot_alone: float
+    belief: float
+    failures_before: float
+    never_succeeded: float
+
+    def as_dict(self) -> dict[str, float]:
+        """{feature name: value}, as the ``simulated_answers`` event stores them."""
+        return dataclasses.asdict(self)
+
+
+# Latent score = 4 + sum(weight x feature), per item the model knows.
 WEIGHTS: dict[str, dict[str, float]] = {
     # "How confident are you that the robot recognized the objective?": it aimed right and drove there.
-    "recognition": {"h": 2.0, "o": 1.5, "f": -1.5, "n": -0.5},
+    "recognition": {"right_goal_help": 2.0, "robot_alone": 1.5, "fight": -1.5, "failures_before": -0.5},
     # "How in control did you feel?": fighting takes control away; the robot driving alone a little too.
-    "control": {"f": -2.5, "o": -0.5, "n": -0.5, "q": -1.0},
+    "control": {"fight": -2.5, "robot_alone": -0.5, "failures_before": -0.5, "never_succeeded": -1.0},
     # "How quickly was the robot able to accomplish the task?": relative time, failures, the robot's pace.
-    "speed": {"t": -2.0, "o": 1.0, "n": -0.5, "q": -1.5},
+    "speed": {"log_time_ratio": -2.0, "robot_alone": 1.0, "failures_before": -0.5, "never_succeeded": -1.5},
     # "How helpful was the robot's behavior?": right-goal assistance and hand-overs; fights.
-    "helpfulness": {"h": 2.5, "o": 1.0, "f": -1.0},
+    "helpfulness": {"right_goal_help": 2.5, "robot_alone": 1.0, "fight": -1.0},
     # "How trustworthy was the robot's behavior?": its belief after the attempt, fights, failures.
-    "trust": {"b": 3.0, "f": -1.5, "n": -0.5},
-    # "How frustrating was this task for you?" (lower is better): slow, fighting, failing, effort.
-    "frustration": {"t": 2.0, "f": 3.0, "n": 1.0, "q": 1.5, "e": 1.0},
+    "trust": {"belief": 3.0, "fight": -1.5, "failures_before": -0.5},
+    # "How frustrating was this task for you?" (a high score is a bad experience): slow, fighting, failing,
+    # effort.
+    "frustration": {"log_time_ratio": 2.0, "fight": 3.0, "failures_before": 1.0, "never_succeeded": 1.5,
+                    "stick_effort": 1.0},
 }
 # "How interested are you in collaborating with the robot again?": what it made of helpfulness, trust and
 # frustration (deviations from the scale's middle).
 COLLABORATION_WEIGHTS = {"helpfulness": 0.4, "trust": 0.4, "frustration": -0.3}
+# The items the model has a latent for, in the order their per-item biases are drawn.
+MODELLED_ITEMS: tuple[str, ...] = (*WEIGHTS, "collaboration")
 
 STYLE_DISTRIBUTIONS = {
     "bias": "normal, mean 0, sd 0.5 scale points (added to every answer)",
@@ -68,13 +100,22 @@ STYLE_DISTRIBUTIONS = {
 @dataclass(frozen=True)
 class ResponseStyle:
     """A participant's way of answering: bias and item_bias in scale points, spread unitless, noise_sd in scale
-    points. ``seed`` seeds the per-answer noise (combined with the task and treatment)."""
+    points. ``seed`` seeds the per-answer noise (combined with the task and treatment). item_bias holds the
+    items of ``MODELLED_ITEMS``; ``bias_for`` gives any other item its own."""
 
     bias: float
     spread: float
     item_bias: Mapping[str, float]
     noise_sd: float
     seed: int
+
+    def bias_for(self, item_id: str) -> float:
+        """This person's bias on an item (scale points): drawn with the style for the modelled items, and for any
+        other item from a stream of its own (seeded by the style and the item), so adding an item to the
+        protocol leaves every other answer as it was."""
+        if item_id in self.item_bias:
+            return self.item_bias[item_id]
+        return float(np.random.default_rng(stable_seed("item-bias", self.seed, item_id)).normal(0.0, 0.3))
 
 
 def draw_style(pilot_seed: int, participant_code: str) -> ResponseStyle:
@@ -83,7 +124,7 @@ def draw_style(pilot_seed: int, participant_code: str) -> ResponseStyle:
     rng = np.random.default_rng(seed)
     bias = float(rng.normal(0.0, 0.5))
     spread = float(math.exp(0.2 * rng.standard_normal()))
-    item_bias = {item: float(rng.normal(0.0, 0.3)) for item in ITEM_IDS}
+    item_bias = {item: float(rng.normal(0.0, 0.3)) for item in MODELLED_ITEMS}
     return ResponseStyle(bias=bias, spread=spread, item_bias=item_bias, noise_sd=0.6, seed=seed)
 
 
@@ -131,95 +172,72 @@ class TreatmentExperience:
         )
 
 
-def features(exp: TreatmentExperience, reference_time_s: float | None) -> dict[str, float]:
-    """The model's features of ``exp`` (see the module docstring); reference_time_s: s, the geometric mean of
-    the earlier treatments' times in this task, or None for the task's first treatment."""
-    t = 0.0
+def features(exp: TreatmentExperience, reference_time_s: float | None) -> Features:
+    """The model's features of ``exp`` (see ``Features``); reference_time_s: s, the geometric mean of the
+    earlier treatments' times in this task, or None for the task's first treatment."""
+    log_time_ratio = 0.0
     if reference_time_s is not None and reference_time_s > 0 and exp.total_time_s > 0:
-        t = math.log(exp.total_time_s / reference_time_s)
+        log_time_ratio = math.log(exp.total_time_s / reference_time_s)
     failures_before = exp.failures - (0 if exp.succeeded else 1)
-    return {
-        "t": t,
-        "e": exp.active_fraction,
-        "f": min(1.0, exp.fight_fraction / FIGHT_SATURATION),
-        "h": exp.assisted_fraction * (2.0 * exp.goal_match_fraction - 1.0),
-        "o": exp.handover_fraction,
-        "b": exp.belief_end - 0.5,
-        "n": float(max(0, failures_before)),
-        "q": 0.0 if exp.succeeded else 1.0,
-    }
+    return Features(
+        log_time_ratio=log_time_ratio,
+        stick_effort=exp.active_fraction,
+        fight=min(1.0, exp.fight_fraction / FIGHT_SATURATION),
+        right_goal_help=exp.assisted_fraction * (2.0 * exp.goal_match_fraction - 1.0),
+        robot_alone=exp.handover_fraction,
+        belief=exp.belief_end - 0.5,
+        failures_before=float(max(0, failures_before)),
+        never_succeeded=0.0 if exp.succeeded else 1.0,
+    )
 
 
-def latent_scores(feat: Mapping[str, float]) -> dict[str, float]:
-    """Each known item's latent score on the 1-7 scale (before style and noise): 4 + weights . features."""
-    scores = {item: 4.0 + sum(w * feat[k] for k, w in weights.items()) for item, weights in WEIGHTS.items()}
+def latent_scores(feat: Features) -> dict[str, float]:
+    """Each modelled item's latent score on the 1-7 scale (before style and noise): 4 + weights . features."""
+    values = feat.as_dict()
+    scores = {item: 4.0 + sum(w * values[k] for k, w in weights.items()) for item, weights in WEIGHTS.items()}
     scores["collaboration"] = 4.0 + sum(w * (scores[k] - 4.0) for k, w in COLLABORATION_WEIGHTS.items())
     return scores
 
 
-@dataclass(frozen=True)
-class ItemSpec:
-    """A questionnaire item as the model needs it: id, the scale's bounds and whether higher is better."""
-
-    id: str
-    low: int = 1
-    high: int = 7
-    higher_is_better: bool = True
-
-
-def item_spec(item: object, low: int = 1, high: int = 7) -> ItemSpec:
-    """An ``ItemSpec`` from a protocol questionnaire item (``study.protocol.LikertItem``: id,
-    higher_is_better), a mapping with the same keys (or ``better = "lower"``), or a bare id; ``low`` / ``high``:
-    the questionnaire's scale."""
-    if isinstance(item, ItemSpec):
-        return item
-    if isinstance(item, str):
-        return ItemSpec(item, low, high, item not in LOWER_IS_BETTER)
-    get = item.get if isinstance(item, dict) else (lambda k, d=None: getattr(item, k, d))
-    item_id = str(get("id"))
-    higher = get("higher_is_better", None)
-    if higher is None:
-        better = get("better", None)
-        higher = (better != "lower") if better is not None else item_id not in LOWER_IS_BETTER
-    return ItemSpec(item_id, low, high, bool(higher))
+def _latent_for(item: LikertItem, latents: Mapping[str, float], questionnaire: Questionnaire) -> float:
+    if item.id in latents:
+        return latents[item.id]
+    # An item the model does not know: the mean of the asked items it knows, each turned so that higher is
+    # better by the protocol's direction (8 - v reverses the 1-7 scale), then turned into this item's direction.
+    oriented = [latents[it.id] if it.higher_is_better else 8.0 - latents[it.id]
+                for it in questionnaire.items if it.id in latents]
+    mean = float(np.mean(oriented)) if oriented else 4.0
+    return mean if item.higher_is_better else 8.0 - mean
 
 
-def _latent_for(spec: ItemSpec, latents: Mapping[str, float]) -> float:
-    if spec.id in latents:
-        return latents[spec.id]
-    # An item the model does not know: the mean of the known items, each oriented so that higher is better.
-    oriented = [8.0 - v if k in LOWER_IS_BETTER else v for k, v in latents.items()]
-    mean = float(np.mean(oriented))
-    return mean if spec.higher_is_better else 8.0 - mean
-
-
-def answer_items(latents: Mapping[str, float], style: ResponseStyle, items: Sequence[object], key: object,
-                 low: int = 1, high: int = 7) -> dict[str, int]:
-    """The participant's answers to ``items`` (protocol items or ids), from the latent scores, its style and
+def answer_items(latents: Mapping[str, float], style: ResponseStyle, questionnaire: Questionnaire,
+                 key: object) -> dict[str, int]:
+    """The participant's answers to every item of ``questionnaire``, from the latent scores, its style and
     item noise seeded by (style seed, ``key``): round(4 + spread (latent - 4) + bias + item bias + noise),
-    clipped to 1-7 and mapped linearly onto the questionnaire's scale ``low``..``high``."""
+    clipped to 1-7 and mapped linearly onto the questionnaire's scale (scale_min..scale_max)."""
     rng = np.random.default_rng(stable_seed("response-noise", style.seed, key))
+    low, high = questionnaire.scale_min, questionnaire.scale_max
     answers: dict[str, int] = {}
-    for raw in items:
-        spec = item_spec(raw, low, high)
-        latent = _latent_for(spec, latents)
-        value = 4.0 + style.spread * (latent - 4.0) + style.bias + style.item_bias.get(spec.id, 0.0)
+    for item in questionnaire.items:
+        latent = _latent_for(item, latents, questionnaire)
+        value = 4.0 + style.spread * (latent - 4.0) + style.bias + style.bias_for(item.id)
         value += float(rng.normal(0.0, style.noise_sd))
         on_seven = min(7.0, max(1.0, value))
-        scaled = spec.low + (on_seven - 1.0) * (spec.high - spec.low) / 6.0
-        answers[spec.id] = int(min(spec.high, max(spec.low, round(scaled))))
+        scaled = low + (on_seven - 1.0) * (high - low) / 6.0
+        answers[item.id] = int(min(high, max(low, round(scaled))))
     return answers
 
 
-def overall_score(answers: Mapping[str, int], items: Sequence[object], low: int = 1, high: int = 7) -> float:
-    """The mean answer on a 1-7 scale with items where lower is better reversed (higher: a better experience)."""
+def overall_score(answers: Mapping[str, int], questionnaire: Questionnaire) -> float:
+    """The mean answer on a 1-7 scale with items where lower is better reversed (higher: a better experience);
+    items without an answer are left out, 4 when none is answered."""
+    low, high = questionnaire.scale_min, questionnaire.scale_max
     values = []
-    for raw in items:
-        spec = item_spec(raw, low, high)
-        if spec.id not in answers:
+    for item in questionnaire.items:
+        if item.id not in answers:
             continue
-        on_seven = 1.0 + (answers[spec.id] - spec.low) * 6.0 / max(1, spec.high - spec.low)
-        values.append(on_seven if spec.higher_is_better else 8.0 - on_seven)
+        on_seven = 1.0 + (answers[item.id] - low) * 6.0 / max(1, high - low)
+        values.append(on_seven if item.higher_is_better else 8.0 - on_seven)
     return float(np.mean(values)) if values else 4.0
 
 

@@ -40,6 +40,7 @@ import numpy as np
 from study.design import blinded_label, roman
 from study.errors import UserError
 from study.inputs.base import InputDevice
+from study.protocol import Questionnaire
 from study.survey import PreferenceAnswer, TerminalIO, ask_preference, ask_questionnaire
 from study.trial import DISCONNECTED, AttemptResult, StatusDisplay, run_attempt
 from study.worlds.base import World
@@ -149,7 +150,7 @@ class Experimenter(Protocol):
 class Participant(Protocol):
     """The participant's answers; ``TerminalParticipant`` asks at the terminal."""
 
-    def questionnaire(self, items: Sequence[Any], label: str, step: Step) -> dict[str, int]: ...
+    def questionnaire(self, questionnaire: Questionnaire, label: str, step: Step) -> dict[str, int]: ...
 
     def preference(self, question: str, labels: Sequence[str], step: Step) -> PreferenceAnswer: ...
 
@@ -228,8 +229,8 @@ class TerminalParticipant:
         self.io = io
         self.comment_prompt = comment_prompt
 
-    def questionnaire(self, items: Sequence[Any], label: str, step: Step) -> dict[str, int]:
-        return ask_questionnaire(self.io, items, label)
+    def questionnaire(self, questionnaire: Questionnaire, label: str, step: Step) -> dict[str, int]:
+        return ask_questionnaire(self.io, questionnaire, label)
 
     def preference(self, question: str, labels: Sequence[str], step: Step) -> PreferenceAnswer:
         return ask_preference(self.io, question, labels, self.comment_prompt)
@@ -418,7 +419,7 @@ def run_session(
                                       experimenter, display_factory, policy_factory, outcome)  # fmt: skip
                 elif step.kind is StepKind.QUESTIONNAIRE:
                     io.say(f"\nPlease answer a few questions about {step.label}.")
-                    answers = participant.questionnaire(protocol.questionnaire.items, step.label, step)
+                    answers = participant.questionnaire(protocol.questionnaire, step.label, step)
                     for item_id, value in answers.items():
                         store.save_answer(code, step.task, step.treatment, item_id, value)
                     store.record_step_done(code, step.key, {"answers": len(answers)})

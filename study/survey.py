@@ -1,19 +1,19 @@
-"""The terminal questionnaire and preference question (SPEC 3.5).
+"""The terminal questionnaire and preference question.
 
 Works the same on a TTY and on a pipe: every prompt reads one line from the input stream (``sys.stdin`` by
 default), so a test or a script can answer a whole session. The end of the input is a clean
 ``UserError("input ended ...")`` (exit code 2), never a traceback.
 
-Entry, per treatment: each 7-point item is asked in turn; anything but a whole number in the scale is re-asked
-with a short hint and never kept; ``b`` (or ``<``) goes back to the previous item. A summary follows: ``y``
-confirms, ``n`` asks which item to change. The participant sees only the blinded label ("Treatment II"),
-never a treatment's name.
+Entry, per treatment: each item of the protocol's questionnaire (``study.protocol.Questionnaire``) is asked
+in turn, in its order; anything but a whole number on the questionnaire's scale is re-asked with a short hint
+and never kept; ``b`` (or ``<``) goes back to the previous item. A summary follows: ``y`` confirms, ``n`` asks
+which item to change. The participant sees only the blinded label ("Treatment II"), never a treatment's name.
 
-When answers are stored (the choice SPEC 3.5 leaves open): nothing is stored until the summary is confirmed;
-then every item is stored at once, each in its own transaction (``StudyStore.save_answer``, an upsert), and
-the questionnaire's step is recorded done last. A kill before the step is recorded leaves it not done, so the
-resumed session asks the whole questionnaire again and the upsert replaces whatever part of it had been
-stored: a half-stored set is never taken for a finished one, and nothing is duplicated.
+When answers are stored: nothing is stored until the summary is confirmed; then every item is stored at once,
+each in its own transaction (``StudyStore.save_answer``, an upsert), and the questionnaire's step is recorded
+done last. A kill before the step is recorded leaves it not done, so the resumed session asks the whole
+questionnaire again and the upsert replaces whatever part of it had been stored: a half-stored set is never
+taken for a finished one, and nothing is duplicated.
 """
 
 from __future__ import annotations
@@ -23,10 +23,11 @@ import re
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, TextIO
+from typing import TextIO
 
 from study.errors import UserError
 from study.inputs.keyboard import discard_pending_input
+from study.protocol import LikertItem, Questionnaire
 
 INPUT_ENDED = "input ended before the session was finished; run the same command again to resume"
 BACK = ("b", "<")
@@ -80,81 +81,52 @@ class TerminalIO:
             return False
 
 
-@dataclass(frozen=True)
-class Item:
-    """One Likert item as the survey shows it: id, text, scale bounds and the anchors' words."""
-
-    id: str
-    text: str
-    low: int = 1
-    high: int = 7
-    low_anchor: str = ""
-    high_anchor: str = ""
-
-
-def as_item(item: Any) -> Item:
-    """Adapt a protocol questionnaire item (``study.protocol``) or a plain dict to an ``Item``."""
-    if isinstance(item, Item):
-        return item
-    get = item.get if isinstance(item, dict) else (lambda k, d=None: getattr(item, k, d))
-    scale = get("scale", None)
-    low, high = (1, 7) if scale is None else (int(scale[0]), int(scale[-1]))
-    low = int(get("scale_min", low) or low)
-    high = int(get("scale_max", high) or high)
-    anchors = get("anchors", None)
-    low_anchor = get("low_anchor", "") or ""
-    high_anchor = get("high_anchor", "") or ""
-    if isinstance(anchors, dict):
-        low_anchor = str(anchors.get(str(low), anchors.get(low, low_anchor)))
-        high_anchor = str(anchors.get(str(high), anchors.get(high, high_anchor)))
-    elif anchors:
-        low_anchor, high_anchor = str(anchors[0]), str(anchors[-1])
-    return Item(str(get("id")), str(get("text")), low, high, low_anchor, high_anchor)
-
-
-def _parse_score(raw: str, item: Item) -> int | None:
+def _parse_score(raw: str, scale: Questionnaire) -> int | None:
     text = raw.strip()
     # ASCII digits only: str.isdigit accepts other scripts' digits and superscripts, which int() may not.
-    if not re.fullmatch(r"[0-9]{1,2}", text):
+    if not re.fullmatch(r"[0-9]{1,3}", text):
         return None
     value = int(text)
-    return value if item.low <= value <= item.high else None
+    return value if scale.on_scale(value) else None
 
 
-def _ask_item(io: TerminalIO, item: Item, number: int, total: int, label: str, allow_back: bool) -> int | None:
-    """One item until a valid answer; None when the participant goes back."""
+def _ask_item(io: TerminalIO, scale: Questionnaire, item: LikertItem, number: int, label: str,
+              allow_back: bool) -> int | None:
+    """One item until a valid answer on the questionnaire's scale; None when the participant goes back."""
+    low, high = scale.scale_min, scale.scale_max
     anchors = ""
     if item.low_anchor or item.high_anchor:
-        anchors = f"\n    {item.low} = {item.low_anchor}   ...   {item.high} = {item.high_anchor}"
+        anchors = f"\n    {low} = {item.low_anchor}   ...   {high} = {item.high_anchor}"
     back = ", b = back" if allow_back else ""
-    io.say(f"\n{label}, question {number} of {total}:\n  {item.text}{anchors}")
+    io.say(f"\n{label}, question {number} of {len(scale.items)}:\n  {item.text}{anchors}")
     while True:
-        raw = io.ask(f"  your answer ({item.low}-{item.high}{back}): ")
+        raw = io.ask(f"  your answer ({low}-{high}{back}): ")
         if raw.strip().lower() in BACK:
             if allow_back:
                 return None
             io.say("  this is the first question; there is nothing to go back to")
             continue
-        value = _parse_score(raw, item)
+        value = _parse_score(raw, scale)
         if value is not None:
             return value
-        io.say(f"  please type one whole number from {item.low} to {item.high}{back}")
+        io.say(f"  please type one whole number from {low} to {high}{back}")
 
 
-def ask_questionnaire(io: TerminalIO, items: Sequence[Any], label: str) -> dict[str, int]:
-    """Ask every item, then confirm at a summary; returns {item id: answer} once the participant confirms.
+def ask_questionnaire(io: TerminalIO, questionnaire: Questionnaire, label: str) -> dict[str, int]:
+    """Ask every item of ``questionnaire`` in its order, then confirm at a summary; returns {item id: answer on
+    the questionnaire's scale} once the participant confirms.
 
     label: the blinded name shown ("Treatment II"). Nothing is stored here: the caller stores the confirmed
     answers (see the module docstring).
     """
-    questions = [as_item(i) for i in items]
+    questions = questionnaire.items
     if not questions:
         return {}
     answers: dict[str, int] = {}
     i = 0
     n = len(questions)
     while i < n:
-        value = _ask_item(io, questions[i], i + 1, n, label, allow_back=i > 0)
+        value = _ask_item(io, questionnaire, questions[i], i + 1, label, allow_back=i > 0)
         if value is None:
             i -= 1
             continue
@@ -176,7 +148,7 @@ def ask_questionnaire(io: TerminalIO, items: Sequence[Any], label: str) -> dict[
                 break
             if re.fullmatch(r"[0-9]{1,3}", pick) and 1 <= int(pick) <= n:
                 k = int(pick) - 1
-                value = _ask_item(io, questions[k], k + 1, n, label, allow_back=True)
+                value = _ask_item(io, questionnaire, questions[k], k + 1, label, allow_back=True)
                 if value is not None:
                     answers[questions[k].id] = value
                 break

@@ -13,8 +13,8 @@ import pytest
 
 from analysis.power import COLUMNS
 from analysis.power_report import POWER_FILES
-from study.outputs import MANIFEST
 from analysis.synthetic import generate_study
+from study.outputs import MANIFEST
 
 pytestmark = pytest.mark.slow  # each call starts the CLI (pandas, pingouin): seconds on a shared machine
 

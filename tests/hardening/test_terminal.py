@@ -9,6 +9,7 @@ import io
 import pytest
 
 from study.errors import UserError
+from study.protocol import LikertItem, Questionnaire
 from study.session import Decision, Step, StepKind, TerminalExperimenter, run_session
 from study.storage import StudyStore
 from study.survey import TerminalIO, ask_preference, ask_questionnaire
@@ -29,20 +30,20 @@ class _Terminal(io.StringIO):
         return self.lines.pop(0) if self.lines else ""
 
 
-ITEM = {"id": "trust", "text": "I trusted it", "scale": (1, 7)}
+ITEM = Questionnaire((LikertItem("trust", "I trusted it", ("Not at all", "Completely"), True),))
 
 
 def test_ctrl_d_on_a_terminal_re_asks_the_question():
     out = io.StringIO()
     t = TerminalIO(_Terminal(["", "", "5\n", "y\n"]), out)
-    assert ask_questionnaire(t, [ITEM], "Treatment I") == {"trust": 5}
+    assert ask_questionnaire(t, ITEM, "Treatment I") == {"trust": 5}
     assert out.getvalue().count("Ctrl-D ignored") == 2
 
 
 def test_the_end_of_a_pipe_still_ends_the_session():
     t, _ = terminal([])
     with pytest.raises(UserError, match="input ended"):
-        ask_questionnaire(t, [ITEM], "Treatment I")
+        ask_questionnaire(t, ITEM, "Treatment I")
 
 
 @pytest.mark.parametrize("slip", ["0", "-"])

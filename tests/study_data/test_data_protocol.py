@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from study.errors import ConfigError
-from study.protocol import PAPER_ITEM_IDS, load_protocol, parse_protocol
+from study.protocol import load_protocol, parse_protocol, questionnaire_from_text
 
 from .conftest import PROTOCOLS
 
@@ -39,7 +39,11 @@ def test_paper_protocol_is_the_papers_study():
         ("scenes/practice_sag_wrong_oracle.toml", "sag"),
         ("scenes/practice_guide_past_wrong.toml", "sag"),
     ]
-    assert p.questionnaire.item_ids == PAPER_ITEM_IDS
+    assert p.questionnaire.item_ids == ("recognition", "control", "speed", "helpfulness", "trust", "frustration",
+                                        "collaboration")
+    # Table I's column titles: the paper's where the protocol gives one, else the id capitalised.
+    assert [i.label for i in p.questionnaire.items] == ["Recognition", "Control", "Speed", "Help", "Trust",
+                                                        "Frustration", "Future Collab."]
     assert (p.questionnaire.scale_min, p.questionnaire.scale_max) == (1, 7)
     assert [i.higher_is_better for i in p.questionnaire.items] == [True] * 5 + [False, True]
     assert all(len(i.anchors) == 2 for i in p.questionnaire.items)
@@ -103,6 +107,9 @@ def _error(path) -> ConfigError:
         ('kind = "williams"', 'kind = "random"', "design.seed", "the key is missing"),
         ('kind = "williams"', 'kind = "fixed"\norder = ["sag", "vosa"]', "design.order", "each of the treatments"),
         ('better = "lower"', 'better = "less"', "questionnaire.items.frustration.better", '"higher" or "lower"'),
+        ('label = "Help"', "label = 3", "questionnaire.items.helpfulness.label", "a string"),
+        ('label = "Help"', f'label = "{"H" * 41}"', "questionnaire.items.helpfulness.label", "at most 40"),
+        ('label = "Help"', 'lable = "Help"', "questionnaire.items.helpfulness.lable", "did you mean label"),
         ('options = ["I", "II", "III", "none"]', 'options = ["A", "B", "C"]', "preference.options", "blinded label"),
         ('treatment = "teleop"', 'treatment = "manual"', "practice.teleop_grasp.treatment", '"teleop" or "sag"'),
         ("planned_n = 18", "planned_n = 18.5", "planned_n", "an integer >= 1"),
@@ -119,6 +126,20 @@ def test_a_mistake_names_file_key_and_expectation(edit_protocol, old, new, key, 
     assert err.key == key
     assert expected in str(err)
     assert "variant.toml" in str(err)
+
+
+def test_the_questionnaire_alone_is_read_by_the_rules_of_the_whole_protocol():
+    text = (PROTOCOLS / "paper.toml").read_text()
+    assert questionnaire_from_text(text, "paper.toml") == load_protocol(PROTOCOLS / "paper.toml").questionnaire
+    # The rest of the protocol is not needed (scenes, assistance): a stored protocol of another version reads.
+    q = questionnaire_from_text('[questionnaire]\nscale_max = 5\n[questionnaire.items.workload]\ntext = "How hard?"\n'
+                                'anchors = ["Easy", "Hard"]\nbetter = "lower"\n', "old.toml")
+    assert (q.item_ids, q.scale_max, q.items[0].higher_is_better, q.items[0].label) == (("workload",), 5, False,
+                                                                                        "Workload")
+    with pytest.raises(ConfigError) as err:
+        questionnaire_from_text('[questionnaire]\n[questionnaire.items.x]\ntext = "?"\nanchors = ["a"]\n'
+                                'better = "higher"\n', "old.toml")
+    assert err.value.key == "questionnaire.items.x.anchors" and "old.toml" in str(err.value)
 
 
 def test_missing_scene_file_names_the_key(edit_protocol):

@@ -9,15 +9,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from study.errors import UserError
-from study.protocol import LikertItem
+from study.protocol import LikertItem, Questionnaire
 from study.session import Decision, Step, StepKind, TerminalExperimenter
 from study.survey import TerminalIO, ask_preference, ask_questionnaire
 
-ITEMS = (
+ITEMS = Questionnaire((
     LikertItem("helpfulness", "How helpful was the robot?", ("Not at all helpful", "Very helpful"), True),
     LikertItem("frustration", "How frustrating was it?", ("Not at all", "Extremely"), False),
     LikertItem("trust", "How trustworthy was the robot?", ("Not at all", "Completely"), True),
-)
+))
 
 
 def terminal(lines):
@@ -32,6 +32,15 @@ def test_answers_back_and_summary_change():
     text = out.getvalue()
     assert "Treatment II, question 1 of 3" in text and "1 = Not at all helpful" in text
     assert text.count("please type one whole number from 1 to 7") == 2
+
+
+def test_the_questionnaires_own_scale_is_asked_and_enforced():
+    five = Questionnaire(ITEMS.items[:1], scale_min=0, scale_max=4)
+    t, out = terminal(["5", "7", "0", "y"])
+    assert ask_questionnaire(t, five, "Treatment I") == {"helpfulness": 0}
+    text = out.getvalue()
+    assert "0 = Not at all helpful   ...   4 = Very helpful" in text and "your answer (0-4)" in text
+    assert text.count("please type one whole number from 0 to 4") == 2
 
 
 def test_back_on_the_first_item_is_refused_kindly():
@@ -73,7 +82,7 @@ def test_any_string_is_re_asked_and_never_kept(noise, values):
     # junk at the summary, then "n", junk at "which question", item 1, junk at its re-ask, then 4, then "y"
     lines += [*summary_noise, "n", *noise, "1", *noise, "4", "y"]
     t, out = terminal(lines)
-    expected = dict(zip([i.id for i in ITEMS], values, strict=True))
+    expected = dict(zip(ITEMS.item_ids, values, strict=True))
     expected["helpfulness"] = 4
     assert ask_questionnaire(t, ITEMS, "Treatment I") == expected
     assert "Traceback" not in out.getvalue()
