@@ -26,6 +26,9 @@ def analyze(
     treatment: Annotated[str, typer.Option(help="Treatment tested for non-inferiority.")] = "vosa",
     reference: Annotated[str, typer.Option(help="Reference treatment of the non-inferiority test.")] = "sag",
     attempt: Annotated[str, typer.Option(help="Attempt that counts: successful, first, last.")] = "successful",
+    protocol: Annotated[Path | None, typer.Option(
+        "--protocol", help="Protocol TOML whose questionnaire items the data hold (default: the protocol an "
+                           "export or database carries; protocols/paper.toml for a tidy CSV).")] = None,
     alpha_function: Annotated[str, typer.Option(help="Fig. 3: piecewise, linear, sigmoid.")] = "piecewise",
     alpha_low: Annotated[float, typer.Option(help="Fig. 3: confidence where alpha starts rising.")] = 0.4,
     alpha_high: Annotated[float, typer.Option(help="Fig. 3: confidence where alpha reaches its cap.")] = 0.7,
@@ -39,7 +42,7 @@ def analyze(
         reference=reference, attempt=attempt.lower(), alpha_function=alpha_function.lower(), alpha_low=alpha_low,
         alpha_high=alpha_high, alpha_max=alpha_max,
     )
-    written, results, hypotheses = run_analysis(source, out, options, preferences=preferences)
+    written, results, hypotheses = run_analysis(source, out, options, preferences=preferences, protocol=protocol)
     typer.echo(f"analysed {len(results.data.participants)} participants from {results.data.source}")
     for h in hypotheses:
         typer.echo(f"  {h.code}: {h.verdict}")

@@ -19,16 +19,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.items import paper_vocabulary, vocabulary_from_file, vocabulary_from_text
 from analysis.measures import (
-    LIKERT_ITEMS,
-    LIKERT_RANGE,
-    MEASURE_BY_KEY,
-    MEASURES,
     NO_PREFERENCE,
     TASKS,
     TREATMENTS,
+    Vocabulary,
     is_no_preference,
-    measure_key,
     name_key,
     ordered,
     task_key,
@@ -52,7 +49,8 @@ class StudyData:
 
     measures: columns participant (str), task, treatment, measure (the data's spellings), value (float; NaN
     where the cell is missing), task_key, treatment_key, measure_key (canonical names, see
-    ``analysis.measures``). Time in seconds, input magnitude in units of 0.1 s at full deflection, Likert 1-7.
+    ``analysis.measures``). Time in seconds, input magnitude in units of 0.1 s at full deflection, Likert items
+    on their questionnaire's scale.
     preferences: columns participant, task, preference (spelling, or "no preference"), task_key,
     preference_key (a treatment key or "no preference"); None when the source has none.
     simulated: "all", "some", "none" or "unknown" (the data have no ``simulated`` column).
@@ -62,6 +60,8 @@ class StudyData:
     allocations: each participant's treatment order per task (columns participant, task_key, position (0-based),
     treatment_key), from an export or a database; None for a tidy CSV. protocol: (file name, text) of the
     protocol the study ran under, from an export's ``materials/`` or a database; None when the source has none.
+    vocabulary: the measures the analysis knows, the Likert items (key, label, direction, scale) from that
+    protocol, or from the paper's protocol or ``--protocol`` for data without one (``analysis.items``).
     """
 
     measures: pd.DataFrame
@@ -75,6 +75,7 @@ class StudyData:
     names: dict[str, str] = field(default_factory=dict)
     allocations: pd.DataFrame | None = None
     protocol: tuple[str, str] | None = None
+    vocabulary: Vocabulary = field(default_factory=paper_vocabulary)
 
     def spell(self, key: str) -> str:
         """The data's spelling of a canonical task, treatment or measure key (the key itself if unseen)."""
@@ -92,9 +93,9 @@ class StudyData:
 
     @property
     def measure_keys(self) -> list[str]:
-        """Known measure keys present, in ``analysis.measures.MEASURES`` order."""
+        """Known measure keys present, in the vocabulary's order (time and input, then the items)."""
         present = set(self.measures["measure_key"])
-        return [m.key for m in MEASURES if m.key in present]
+        return [key for key in self.vocabulary.keys if key in present]
 
     @functools.cached_property
     def participants(self) -> list[str]:
@@ -102,24 +103,28 @@ class StudyData:
         return sorted(pd.unique(self.measures["participant"]))
 
 
-def load_source(source: str | Path, preferences: str | Path | None = None, attempt: str = "successful") -> StudyData:
+def load_source(source: str | Path, preferences: str | Path | None = None, attempt: str = "successful",
+                protocol: str | Path | None = None) -> StudyData:
     """Read SOURCE, whichever kind it is: a tidy CSV, an export directory (psych-DS) or a study database.
 
     preferences: an optional preference CSV (participant, task, preference), for a tidy CSV source or to
     replace an export's own. attempt: which attempt counts when a cell holds several ("successful", "first",
-    "last"). Raises ``UserError`` on anything it cannot read.
+    "last"). protocol: a protocol TOML whose questionnaire items the data hold, in place of the source's own
+    (an export or a database carries its protocol; a tidy CSV otherwise gets the paper's). Raises
+    ``UserError`` on anything it cannot read.
     """
     if attempt not in ATTEMPT_RULES:
         raise UserError(f"--attempt: expected one of {', '.join(ATTEMPT_RULES)}, got {attempt!r}")
+    vocabulary = None if protocol is None else vocabulary_from_file(protocol)
     path = Path(source)
     if not path.exists():
         raise UserError(f"{path}: no such file or directory; expected a tidy CSV, an export directory or a .db file")
     if path.is_dir():
-        data = read_export(path, attempt=attempt)
+        data = read_export(path, attempt=attempt, vocabulary=vocabulary)
     elif path.suffix.lower() in _DB_SUFFIXES:
-        data = read_database(path, attempt=attempt)
+        data = read_database(path, attempt=attempt, vocabulary=vocabulary)
     elif path.suffix.lower() in (".csv", ".tsv", ".txt"):
-        data = read_tidy_csv(path, attempt=attempt)
+        data = read_tidy_csv(path, attempt=attempt, vocabulary=vocabulary)
     else:
         raise UserError(f"{path}: unknown kind of source; expected a tidy .csv, an export directory or a .db file")
     if preferences is not None:
@@ -130,16 +135,29 @@ def load_source(source: str | Path, preferences: str | Path | None = None, attem
     return data
 
 
-def read_tidy_csv(path: str | Path, attempt: str = "successful") -> StudyData:
-    """A tidy measures CSV: participant, task, treatment, measure, value; optional simulated, attempt, outcome."""
+def read_tidy_csv(path: str | Path, attempt: str = "successful", vocabulary: Vocabulary | None = None) -> StudyData:
+    """A tidy measures CSV: participant, task, treatment, measure, value; optional simulated, attempt, outcome.
+    vocabulary: the items it holds (None: the paper's protocol's)."""
     path = Path(path)
-    return tidy_from_frame(_read_csv(path), str(path), attempt=attempt)
+    return tidy_from_frame(_read_csv(path), str(path), attempt=attempt, vocabulary=vocabulary)
 
 
-def read_export(directory: str | Path, attempt: str = "successful") -> StudyData:
+def read_export(directory: str | Path, attempt: str = "successful", vocabulary: Vocabulary | None = None) -> StudyData:
     """An export directory (psych-DS, see docs/architecture.md "Export"): ``data/*_table-measures_data.csv``,
-    ``*_table-preferences_data.csv`` and, for the first / last attempt rules, ``*_table-attempts_data.csv``."""
-    directory = Path(directory)
+    ``*_table-preferences_data.csv`` and, for the first / last attempt rules, ``*_table-attempts_data.csv``.
+    Its items come from the protocol in ``materials/`` unless ``vocabulary`` is given (the paper's protocol's
+    when it has none)."""
+    return _read_export(Path(directory), attempt, vocabulary, protocol_place=None)
+
+
+def _read_export(directory: Path, attempt: str, vocabulary: Vocabulary | None,
+                 protocol_place: str | None) -> StudyData:
+    """``read_export``; protocol_place: how the report names where the protocol came from (None: its file in
+    the export's materials/)."""
+    protocol = _materials_protocol(directory / "materials")
+    if vocabulary is None and protocol is not None:
+        name, text = protocol
+        vocabulary = vocabulary_from_text(text, name, protocol_place or str(directory / "materials" / name))
     data_dir = directory / "data" if (directory / "data").is_dir() else directory
     measures_path = _one_table(data_dir, "measures", required=True)
     assert measures_path is not None
@@ -153,14 +171,15 @@ def read_export(directory: str | Path, attempt: str = "successful") -> StudyData
                 f"{data_dir}: --attempt {attempt} needs the attempts table (*_table-attempts_data.csv); "
                 "this export has none"
             )
-        frame = _measures_with_attempts(frame, _read_csv(attempts_path), str(attempts_path), attempt)
-    data = tidy_from_frame(frame, str(measures_path), attempt=attempt)
+        frame = _measures_with_attempts(frame, _read_csv(attempts_path), str(attempts_path), attempt,
+                                        vocabulary or paper_vocabulary())
+    data = tidy_from_frame(frame, str(measures_path), attempt=attempt, vocabulary=vocabulary)
     prefs_path = _one_table(data_dir, "preferences", required=False)
     if prefs_path is not None:
         data = _with_preferences(data, _read_csv(prefs_path), str(prefs_path))
     allocations_path = _one_table(data_dir, "allocations", required=False)
     allocations = None if allocations_path is None else _allocations(_read_csv(allocations_path), str(allocations_path))
-    return dataclasses.replace(data, allocations=allocations, protocol=_materials_protocol(directory / "materials"))
+    return dataclasses.replace(data, allocations=allocations, protocol=protocol)
 
 
 def _allocations(frame: pd.DataFrame, source: str) -> pd.DataFrame:
@@ -187,9 +206,10 @@ def _materials_protocol(materials: Path) -> tuple[str, str] | None:
     return (found[0].name, found[0].read_text(encoding="utf-8")) if len(found) == 1 else None
 
 
-def read_database(path: str | Path, attempt: str = "successful") -> StudyData:
+def read_database(path: str | Path, attempt: str = "successful", vocabulary: Vocabulary | None = None) -> StudyData:
     """A study database (``data/<study>.db``): exported to a temporary directory with
-    ``study.export.export_study`` and read from there, so the analysis never depends on the schema."""
+    ``study.export.export_study`` and read from there, so the analysis never depends on the schema. Its items
+    come from the protocol the database stores unless ``vocabulary`` is given."""
     path = Path(path)
     try:
         from study.export import export_study
@@ -200,15 +220,18 @@ def read_database(path: str | Path, attempt: str = "successful") -> StudyData:
         ) from None
     with tempfile.TemporaryDirectory(prefix="vosa-analysis-") as tmp:
         export_study(path, Path(tmp))
-        data = read_export(Path(tmp), attempt=attempt)
+        data = _read_export(Path(tmp), attempt, vocabulary, protocol_place=f"the protocol stored in {path}")
     return dataclasses.replace(data, source=str(path))
 
 
-def tidy_from_frame(frame: pd.DataFrame, source: str, attempt: str = "successful") -> StudyData:
+def tidy_from_frame(frame: pd.DataFrame, source: str, attempt: str = "successful",
+                    vocabulary: Vocabulary | None = None) -> StudyData:
     """Validate a measures table (all columns as strings) and pick the attempt that counts.
 
     ``frame``'s row i is line i + 2 of ``source`` (line 1 is the header), which is how errors name lines.
+    vocabulary: the measures to keep, with the items' scale (None: the paper's protocol's).
     """
+    vocabulary = vocabulary or paper_vocabulary()
     frame = _normalised_columns(frame)
     _require_columns(frame, MEASURE_COLUMNS, source, "a tidy measures table")
     df = pd.DataFrame(
@@ -227,7 +250,7 @@ def tidy_from_frame(frame: pd.DataFrame, source: str, attempt: str = "successful
             raise UserError(f"{source}: line {line}: column {column!r} is empty; expected a name")
     df["value"] = _numbers(frame["value"], df["line"], source, "value")
     # Names are matched on their canonical key; the unique values are few, so map those, not every row.
-    for column, keyer in (("task", task_key), ("treatment", treatment_key), ("measure", measure_key)):
+    for column, keyer in (("task", task_key), ("treatment", treatment_key), ("measure", vocabulary.key)):
         uniques = pd.unique(df[column])
         df[f"{column}_key"] = df[column].map({u: keyer(u) for u in uniques})
     simulated = "unknown"
@@ -237,13 +260,14 @@ def tidy_from_frame(frame: pd.DataFrame, source: str, attempt: str = "successful
     if "attempt" in frame.columns:
         df["attempt"] = _numbers(frame["attempt"], df["line"], source, "attempt")
         df["outcome"] = frame["outcome"].str.strip().str.lower() if "outcome" in frame.columns else ""
-    known = df["measure_key"].isin(MEASURE_BY_KEY.keys())
+    known = df["measure_key"].isin(vocabulary.keys)
     ignored = tuple(sorted(set(df.loc[~known, "measure"])))
     df = df[known]
-    _check_values(df, source)
+    _check_values(df, source, vocabulary)
     df, summary, notes = _select_attempts(df, source, attempt, has_outcome="outcome" in frame.columns)
     if df.empty:
-        raise UserError(f"{source}: no rows with a known measure; expected measures among {_known_measures()}")
+        raise UserError(f"{source}: no rows with a known measure; expected measures among "
+                        f"{', '.join(vocabulary.keys)} (items from {vocabulary.source})")
     names = _spellings(df)
     measures = df[["participant", "task", "treatment", "measure", "value", "task_key", "treatment_key", "measure_key"]]
     return StudyData(
@@ -256,6 +280,7 @@ def tidy_from_frame(frame: pd.DataFrame, source: str, attempt: str = "successful
         attempt_notes=notes,
         ignored_measures=ignored,
         names=names,
+        vocabulary=vocabulary,
     )
 
 
@@ -308,16 +333,17 @@ def _booleans(column: pd.Series, lines: pd.Series, source: str) -> pd.Series:
     return text.isin(_TRUE)
 
 
-def _check_values(df: pd.DataFrame, source: str) -> None:
+def _check_values(df: pd.DataFrame, source: str, vocabulary: Vocabulary) -> None:
     """Values outside a measure's range are refused: they would bias every test that uses them."""
-    low, high = LIKERT_RANGE
+    low, high = vocabulary.scale
+    items = vocabulary.likert_keys
     key, value = df["measure_key"], df["value"]
     checks = [
         ((key == "time_s") & (value <= 0.0), "a positive time in seconds"),
         ((key == "input_magnitude") & (value < 0.0), "a non-negative input magnitude"),
-        (key.isin(LIKERT_ITEMS) & ((value < low) | (value > high)), f"a Likert answer from {low} to {high}"),
+        (key.isin(items) & ((value < low) | (value > high)), f"a Likert answer from {low} to {high}"),
         # A missing value (NaN) is a missing cell, dropped by the complete-case rule, not a fractional answer.
-        (key.isin(LIKERT_ITEMS) & value.notna() & (value != np.floor(value)),
+        (key.isin(items) & value.notna() & (value != np.floor(value)),
          f"a whole-number Likert answer from {low} to {high}"),
     ]
     for bad, expected in checks:
@@ -403,13 +429,14 @@ def _select_attempts(
     return pd.concat([plain, chosen]).sort_values("line"), summary, tuple(notes)
 
 
-def _measures_with_attempts(measures: pd.DataFrame, attempts: pd.DataFrame, source: str, rule: str) -> pd.DataFrame:
+def _measures_with_attempts(measures: pd.DataFrame, attempts: pd.DataFrame, source: str, rule: str,
+                            vocabulary: Vocabulary) -> pd.DataFrame:
     """Replace the objective measures of an export's measures table with every attempt's, from the attempts
     table (participant, task, treatment, attempt, outcome and a column per objective measure)."""
     attempts = _normalised_columns(attempts)
     _require_columns(attempts, ("participant", "task", "treatment", "attempt", "outcome"), source, "the attempts table")
-    objective = [c for c in attempts.columns if measure_key(c) in MEASURE_BY_KEY and not MEASURE_BY_KEY[
-        measure_key(c)].likert]
+    objective = [c for c in attempts.columns
+                 if vocabulary.key(c) in vocabulary and not vocabulary.measure(vocabulary.key(c)).likert]
     if not objective:
         raise UserError(
             f"{source}: --attempt {rule} needs the attempts table to hold the measures (time_s, input_magnitude); "
@@ -420,8 +447,8 @@ def _measures_with_attempts(measures: pd.DataFrame, attempts: pd.DataFrame, sour
         var_name="measure", value_name="value",
     )
     measures = _normalised_columns(measures)
-    objective_keys = {measure_key(c) for c in objective}
-    subjective = measures[~measures["measure"].map(measure_key).isin(objective_keys)].copy()
+    objective_keys = {vocabulary.key(c) for c in objective}
+    subjective = measures[~measures["measure"].map(vocabulary.key).isin(objective_keys)].copy()
     subjective["attempt"] = ""
     subjective["outcome"] = ""
     columns = [*MEASURE_COLUMNS, "attempt", "outcome"] + (["simulated"] if "simulated" in measures.columns else [])
@@ -452,10 +479,6 @@ def _spellings(df: pd.DataFrame) -> dict[str, str]:
         counts = counts.sort_values("n", ascending=False, kind="stable").drop_duplicates(f"{column}_key")
         names.update(dict(zip(counts[f"{column}_key"], counts[column], strict=True)))
     return names
-
-
-def _known_measures() -> str:
-    return ", ".join(m.key for m in MEASURES)
 
 
 def _with_preferences(data: StudyData, frame: pd.DataFrame, source: str) -> StudyData:

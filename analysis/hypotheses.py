@@ -19,7 +19,6 @@ from typing import Any
 
 from analysis import apa
 from analysis.equivalence import noninferiority
-from analysis.measures import MEASURE_BY_KEY
 from analysis.parametric import InsufficientData
 from analysis.results import DV, SUBJECT, WITHIN, Entry, StudyResults
 
@@ -108,8 +107,7 @@ def _lookup(results: StudyResults, task: str, measure: str, *treatments: str) ->
     return entry, ""
 
 
-def _means(entry: Entry, *keys: str) -> str:
-    unit = MEASURE_BY_KEY[entry.measure_key].unit
+def _means(entry: Entry, unit: str, *keys: str) -> str:
     parts = []
     for key in keys:
         stats = entry.record["treatments"][entry.treatment_keys.index(key)]
@@ -121,16 +119,19 @@ def _means(entry: Entry, *keys: str) -> str:
 def better(results: StudyResults, task: str, measure: str, a: str, b: str) -> Claim:
     """Claim: treatment ``a`` is better than ``b`` on ``measure`` in ``task`` (keys)."""
     o = results.options
-    info = MEASURE_BY_KEY[measure]
+    spell = results.data.spell
+    if measure not in results.data.vocabulary:
+        return Claim(f"{spell(a)} was rated better on {spell(measure)} than {spell(b)} in {spell(task)}: cannot be "
+                     f"tested: the study's questionnaire has no item {measure!r}.", None)
+    info = results.data.vocabulary.measure(measure)
     entry, why = _lookup(results, task, measure, a, b)
     word = {"time_s": "took less time than", "input_magnitude": "needed less input than"}.get(
-        measure, f"was rated {'lower' if info.lower_is_better else 'higher'} on {results.data.spell(measure)} than")
+        measure, f"was rated {'lower' if info.lower_is_better else 'higher'} on {spell(measure)} than")
     if entry is None:
-        spell = results.data.spell
         return Claim(f"{spell(a)} {word} {spell(b)} in {spell(task)}: cannot be tested: {why}.", None)
     sa, sb = entry.spelled(a), entry.spelled(b)
     effect = _effect(entry, a, b, info.lower_is_better)
-    head = f"{entry.record['task']}: {sa} {word} {sb} (n = {entry.record['n']}; {_means(entry, a, b)})"
+    head = f"{entry.record['task']}: {sa} {word} {sb} (n = {entry.record['n']}; {_means(entry, info.unit, a, b)})"
     gate = entry.omnibus_p(o.anova, o.alpha)
     corrected = o.anova == "rm" and entry.sphericity_violated(o.alpha)
     label = "repeated-measures ANOVA" if o.anova == "rm" else "between-subjects ANOVA (the paper's method)"
@@ -162,7 +163,7 @@ def better(results: StudyResults, task: str, measure: str, a: str, b: str) -> Cl
 def not_inferior(results: StudyResults, task: str, measure: str, a: str, b: str) -> Claim:
     """Claim: treatment ``a`` is not inferior to ``b`` on ``measure`` in ``task``, at the options' margin."""
     o = results.options
-    info = MEASURE_BY_KEY[measure]
+    info = results.data.vocabulary.measure(measure)  # time and input: never missing from a vocabulary
     entry, why = _lookup(results, task, measure, a, b)
     if entry is None:
         spell = results.data.spell

@@ -35,9 +35,10 @@ def prepare_output(out_dir: str | Path) -> OutputFolder:
 
 def run_analysis(
     source: str | Path, out_dir: str | Path, options: AnalysisOptions | None = None,
-    preferences: str | Path | None = None,
+    preferences: str | Path | None = None, protocol: str | Path | None = None,
 ) -> tuple[list[Path], StudyResults, list[Hypothesis]]:
-    """Analyse SOURCE (tidy CSV, export directory or .db) into ``out_dir``.
+    """Analyse SOURCE (tidy CSV, export directory or .db) into ``out_dir``; protocol: the protocol TOML whose
+    questionnaire items the data hold, in place of the source's own (``analysis.data.load_source``).
 
     Returns (the files written, the results, the hypotheses). Raises ``UserError`` on bad input or options,
     before anything is written.
@@ -47,7 +48,7 @@ def run_analysis(
     if problems:
         raise UserError(problems[0])
     out = prepare_output(out_dir)
-    data = load_source(source, preferences=preferences, attempt=options.attempt)
+    data = load_source(source, preferences=preferences, attempt=options.attempt, protocol=protocol)
     for flag, name in (("--treatment", options.treatment), ("--reference", options.reference)):
         if treatment_key(name) not in data.treatments:
             present = ", ".join(data.spell(t) for t in data.treatments)

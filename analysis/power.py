@@ -39,7 +39,6 @@ from statsmodels.stats.proportion import proportion_confint
 from analysis import vectorised
 from analysis.data import StudyData
 from analysis.hypotheses import HYPOTHESES, ClaimSpec, HypothesisSpec, better_holds, evaluate
-from analysis.measures import MEASURE_BY_KEY
 from analysis.options import AnalysisOptions
 from analysis.resampling import SamplingPlan, plan_sampling
 from analysis.results import Entry, StudyResults, analyze
@@ -150,11 +149,13 @@ def check_settings(settings: PowerSettings, plan: SamplingPlan) -> tuple[tuple[i
 @dataclass(frozen=True)
 class EntryArrays:
     """One task x measure as arrays: values (participants x the task's treatments), complete (participants
-    with every value), treatments (keys, columns of values)."""
+    with every value), treatments (keys, columns of values), lower_is_better (the measure's direction, from
+    the data's vocabulary)."""
 
     values: np.ndarray
     complete: np.ndarray
     treatments: tuple[str, ...]
+    lower_is_better: bool
 
 
 def entry_arrays(data: StudyData, keys: set[tuple[str, str]]) -> dict[tuple[str, str], EntryArrays]:
@@ -170,7 +171,8 @@ def entry_arrays(data: StudyData, keys: set[tuple[str, str]]) -> dict[tuple[str,
         wide = rows.pivot(index="participant", columns="treatment_key", values="value")
         wide = wide.reindex(index=data.participants, columns=list(treatments))
         values = wide.to_numpy(float)
-        out[(task, measure)] = EntryArrays(values, np.isfinite(values).all(axis=1), treatments)
+        out[(task, measure)] = EntryArrays(values, np.isfinite(values).all(axis=1), treatments,
+                                           data.vocabulary.measure(measure).lower_is_better)
     return out
 
 
@@ -185,7 +187,7 @@ def claim_outcomes(
     out: dict[ClaimSpec, dict[str, np.ndarray]] = {}
     for claim in claims:
         entry = entries[(claim.task, claim.measure)]
-        lower = MEASURE_BY_KEY[claim.measure].lower_is_better
+        lower = entry.lower_is_better
         y, w = entry.values[idx], entry.complete[idx]
         cols = {t: i for i, t in enumerate(entry.treatments)}
         if claim.kind == "not_inferior":
@@ -384,7 +386,7 @@ def _analytic(
         for claim in h.claims:
             entry = results.entry(claim.task, claim.measure)
             assert entry is not None  # a testable claim has its entry
-            lower = MEASURE_BY_KEY[claim.measure].lower_is_better
+            lower = results.data.vocabulary.measure(claim.measure).lower_is_better
             labels = _labels(h, claim, options.margin_pct)
             for key, label in labels.items():
                 if key == "holds":

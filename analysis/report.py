@@ -8,7 +8,7 @@ from collections import defaultdict
 
 from analysis import apa
 from analysis.hypotheses import Hypothesis
-from analysis.measures import MEASURE_BY_KEY, treatment_key
+from analysis.measures import treatment_key
 from analysis.results import StudyResults
 
 CORRECTION_WORDS: dict[str, str] = {
@@ -77,6 +77,28 @@ def caveats(results: StudyResults) -> list[str]:
     return out
 
 
+def _directions(results: StudyResults) -> str:
+    """Which measures are better low and which high, from the data's vocabulary (the protocol's items)."""
+    spell = results.data.spell
+    present = results.data.measure_keys
+    vocabulary = results.data.vocabulary
+    lower = [spell(k) for k in present if vocabulary.measure(k).lower_is_better]
+    higher = [spell(k) for k in present if not vocabulary.measure(k).lower_is_better]
+    parts = [f"lower is better for {', '.join(lower)}" if lower else "",
+             f"higher for {', '.join(higher)}" if higher else ""]
+    return "; ".join(p for p in parts if p)
+
+
+def _items_sentence(results: StudyResults) -> str:
+    """The questionnaire's items as the analysis read them (label, direction, scale) and where from."""
+    vocabulary, spell = results.data.vocabulary, results.data.spell
+    items = [m for m in vocabulary if m.likert]
+    listed = ", ".join(f"{spell(m.key)} (\"{m.label}\", {'lower' if m.lower_is_better else 'higher'} is better)"
+                       for m in items)
+    low, high = vocabulary.scale
+    return f"- Questionnaire items, answered {low}-{high}, from {vocabulary.source}: {listed}."
+
+
 def _results_table(results: StudyResults) -> list[str]:
     o, spell = results.options, results.data.spell
     ni_pair = f"{spell(treatment_key(o.treatment))} vs {spell(treatment_key(o.reference))}"
@@ -105,7 +127,7 @@ def _posthoc_lines(results: StudyResults) -> list[str]:
         gate = e.omnibus_p(o.anova, o.alpha)
         if gate is None or gate >= o.alpha:
             continue
-        unit = MEASURE_BY_KEY[e.measure_key].unit
+        unit = results.data.vocabulary.measure(e.measure_key).unit
         pairs = "; ".join(f"{row['a']} - {row['b']}: {apa.t_test(row, o.p_column, unit, p_label=o.correction)}"
                           for row in e.record["posthoc"])
         lines.append(f"- {e.record['task']} / {e.record['measure']}: {pairs}")
@@ -137,7 +159,8 @@ def build_report(results: StudyResults, hypotheses: list[Hypothesis], table_mark
         f"- Non-inferiority of {spell(treatment_key(o.treatment))} against {spell(treatment_key(o.reference))}: "
         f"one-sided paired t-test at alpha against a margin of {o.margin_pct:g} % of "
         f"{spell(treatment_key(o.reference))}'s mean, with the {(1 - 2 * o.alpha) * 100:g} % CI of the difference; "
-        "lower is better for time, input magnitude and frustration, higher for the other items.",
+        f"{_directions(results)}.",
+        _items_sentence(results),
         f"- Attempt that counts: {o.attempt} ({data.attempt_summary}).",
         "- Differences are always the first-named treatment minus the second.",
         "",

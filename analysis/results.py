@@ -19,7 +19,7 @@ import pandas as pd
 
 from analysis.data import StudyData
 from analysis.equivalence import noninferiority
-from analysis.measures import MEASURE_BY_KEY, treatment_key
+from analysis.measures import treatment_key
 from analysis.nonparametric import friedman
 from analysis.options import AnalysisOptions
 from analysis.pairwise import paired_ttests, pairwise_wilcoxon
@@ -127,7 +127,7 @@ def analyze(data: StudyData, options: AnalysisOptions) -> StudyResults:
 def _entry(
     data: StudyData, options: AnalysisOptions, task: str, measure: str, treatments: list[str], rows: pd.DataFrame
 ) -> Entry:
-    info = MEASURE_BY_KEY[measure]
+    info = data.vocabulary.measure(measure)
     spelled = [data.spell(t) for t in treatments]
     long = pd.DataFrame({
         SUBJECT: rows["participant"].to_numpy(),

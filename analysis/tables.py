@@ -1,27 +1,32 @@
 """The paper's Table I: Likert mean +- standard error per task and treatment, as CSV, Markdown and LaTeX.
 
-Marks (stated under the table): the best mean of each task and item is bold (highest; lowest for
-frustration; ties all bold). A ``*`` marks a treatment that differs significantly from every other treatment
-of the task on that item: the omnibus ANOVA rejects and so does each of its post-hoc tests, at alpha under
-the chosen correction (the reading of the paper's marks that fits its table). Means and standard errors
-are over the participants the item's tests used (complete cases).
+One column per Likert item of the study's protocol, in its order, titled with the item's label and an arrow
+for its direction (both from the protocol). Marks (stated under the table): the best mean of each task and
+item is bold (highest; lowest for an item where lower is better, such as frustration; ties all bold). A
+``*`` marks a treatment that differs significantly from every other treatment of the task on that item: the
+omnibus ANOVA rejects and so does each of its post-hoc tests, at alpha under the chosen correction (the
+reading of the paper's marks that fits its table). Means and standard errors are over the participants the
+item's tests used (complete cases).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pandas as pd
 
-from analysis.measures import MEASURE_BY_KEY, measure_key
+from analysis.measures import Measure
 from analysis.results import StudyResults
 
 TABLE_COLUMNS: tuple[str, ...] = ("task", "treatment", "item", "n", "mean", "se", "best", "significant")
 
 
 def likert_table(results: StudyResults) -> pd.DataFrame:
-    """One row per task x treatment x Likert item: columns ``TABLE_COLUMNS`` (mean and se on the 1-7 scale)."""
+    """One row per task x treatment x Likert item: columns ``TABLE_COLUMNS`` (mean and se on the items' scale;
+    item: the data's spelling of the item)."""
     rows = []
     for entry in results.entries:
-        info = MEASURE_BY_KEY[entry.measure_key]
+        info = results.data.vocabulary.measure(entry.measure_key)
         if not info.likert:
             continue
         stats = entry.record["treatments"]
@@ -54,10 +59,15 @@ def _grid(table: pd.DataFrame, cell: object) -> tuple[list[str], list[tuple[str,
     return items, rows
 
 
-def _lower_is_better(item: str) -> bool:
-    """The item's direction, from its canonical key (the arrows of the table header)."""
-    info = MEASURE_BY_KEY.get(measure_key(item))
-    return info is not None and info.lower_is_better
+def _items(results: StudyResults) -> dict[str, Measure]:
+    """{the data's spelling of an item: its measure (label, direction)}, for the table's column titles."""
+    return {e.record["measure"]: results.data.vocabulary.measure(e.measure_key) for e in results.entries}
+
+
+def _title(item: Measure, down: str, up: str, escape: Callable[[str], str] = str) -> str:
+    """A column's title: the item's label (through ``escape``) and its direction's arrow (``down`` when lower is
+    better)."""
+    return f"{escape(item.label)} ({down if item.lower_is_better else up})"
 
 
 def _caption(results: StudyResults, table: pd.DataFrame) -> str:
@@ -81,7 +91,8 @@ def table_markdown(results: StudyResults, table: pd.DataFrame) -> str:
         return f"**{text}**" if r["best"] else text
 
     items, rows = _grid(table, cell)
-    header = ["Task", "Method", *[f"{i} ({'↓' if _lower_is_better(i) else '↑'})" for i in items]]
+    measures = _items(results)
+    header = ["Task", "Method", *[_title(measures[i], "↓", "↑") for i in items]]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     previous = None
     for task, treatment, cells in rows:
@@ -112,8 +123,8 @@ def table_latex(results: StudyResults, table: pd.DataFrame) -> str:
 
     items, rows = _grid(table, cell)
     caption = latex_escape(_caption(results, table)).replace("±", r"$\pm$")
-    header = ["Task", "Method", *[
-        f"{latex_escape(i)} ($\\{'downarrow' if _lower_is_better(i) else 'uparrow'}$)" for i in items]]
+    measures = _items(results)
+    header = ["Task", "Method", *[_title(measures[i], "$\\downarrow$", "$\\uparrow$", latex_escape) for i in items]]
     out = [
         r"\begin{table*}[t]",
         r"\centering",

@@ -1,10 +1,11 @@
-"""Export a study database as tidy CSVs in the psych-DS layout (SPEC 3.6), the analysis's input.
+"""Export a study database as tidy CSVs in the psych-DS layout, the analysis's input.
 
 ``export_study(db_path, out_dir) -> Path`` writes::
 
     out_dir/
       dataset_description.json          schema.org Dataset: name, description, variableMeasured (every column)
-      codebook.csv                      table, column, type, unit, description: one row per column per table
+      codebook.csv                      table, column, type, unit, description: one row per column per table,
+                                        then one per questionnaire item (its text, anchors, direction, label)
       data/study-<id>_table-<name>_data.csv   for name in TABLES (participants, allocations, demographics,
                                         attempts, measures, trajectories, intents, answers, preferences, events)
       materials/                        the protocol and scene files as stored at init
@@ -33,6 +34,7 @@ from typing import Any
 
 from study.design import roman
 from study.outputs import claim, publish
+from study.protocol import Questionnaire
 from study.storage import StudyStore
 
 
@@ -244,7 +246,7 @@ def export_study(db_path: Path | str, out_dir: Path | str) -> Path:
                 _write_materials(store, tmp / "materials")
             finally:
                 conn.execute("COMMIT")
-            _write_codebook(tmp / "codebook.csv")
+            _write_codebook(tmp / "codebook.csv", store.protocol.questionnaire)
             _write_description(store, tmp / "dataset_description.json", counts)
 
         publish(folder, build)
@@ -396,16 +398,27 @@ def _write_materials(store: StudyStore, folder: Path) -> None:
         target.write_text(content, encoding="utf-8")
 
 
-def codebook_rows() -> list[tuple[str, str, str, str, str]]:
-    """(table, column, type, unit, description) for every column of every exported table."""
-    return [(table, c.name, c.type, c.unit, c.description) for table, cols in TABLES.items() for c in cols]
+def codebook_rows(questionnaire: Questionnaire) -> list[tuple[str, str, str, str, str]]:
+    """(table, column, type, unit, description) for every column of every exported table, then for each
+    questionnaire item the values it gives the measures and answers tables (``value`` where measure / item is
+    the item's id): its text, anchors, direction and label, as the protocol states them."""
+    rows = [(table, c.name, c.type, c.unit, c.description) for table, cols in TABLES.items() for c in cols]
+    low, high = questionnaire.scale_min, questionnaire.scale_max
+    for item in questionnaire.items:
+        points = (low, high) if len(item.anchors) == 2 else tuple(range(low, high + 1))
+        anchors = ", ".join(f"{p} = {a}" for p, a in zip(points, item.anchors, strict=True))
+        what = (f'"{item.text}" ({anchors}); {"higher" if item.higher_is_better else "lower"} is better; '
+                f"Table I label {item.label!r}")
+        for table, key in (("measures", "measure"), ("answers", "item")):
+            rows.append((table, "value", "integer", f"scale point {low}-{high}", f"{key} = {item.id}: {what}"))
+    return rows
 
 
-def _write_codebook(path: Path) -> None:
+def _write_codebook(path: Path, questionnaire: Questionnaire) -> None:
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(["table", "column", "type", "unit", "description"])
-        w.writerows(codebook_rows())
+        w.writerows(codebook_rows(questionnaire))
 
 
 def _write_description(store: StudyStore, path: Path, counts: dict[str, int]) -> None:

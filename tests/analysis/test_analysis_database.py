@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from analysis.data import load_source
-from analysis.measures import LIKERT_ITEMS
 from analysis.options import AnalysisOptions
 from analysis.results import analyze
 
 REPO = Path(__file__).resolve().parents[2]
+ITEMS = ("recognition", "control", "speed", "helpfulness", "trust", "frustration", "collaboration")
 pytestmark = pytest.mark.slow  # a real study database, exported and analysed: about 5 s
 
 
@@ -39,7 +39,7 @@ def database(tmp_path_factory: pytest.TempPathFactory) -> Path:
                     store.finish_attempt(ok, "success", "", {
                         "completion_time_s": mean + float(rng.normal(0, 5)),
                         "input_magnitude": 3 * mean + float(rng.normal(0, 9)), "input_integral_s": mean / 3})
-                    for item in LIKERT_ITEMS:
+                    for item in ITEMS:
                         store.save_answer(code, task, treatment, item, int(rng.integers(1, 8)))
                 store.save_preference(code, task, "II", "")
     finally:
@@ -51,6 +51,8 @@ def test_a_database_is_analysed_through_its_export(database: Path) -> None:
     data = load_source(database)
     assert data.source == str(database) and data.participants == ["P01", "P02", "P03", "P04"]
     assert data.simulated == "all"
+    # The items come from the protocol the database stores.
+    assert data.vocabulary.likert_keys == ITEMS and str(database) in data.vocabulary.source
     assert data.preferences is not None and len(data.preferences) == 4 * 3
     assert set(data.preferences["preference_key"]) <= {"teleop", "sag", "vosa"}
     assert "several attempts" in data.attempt_summary
@@ -58,7 +60,7 @@ def test_a_database_is_analysed_through_its_export(database: Path) -> None:
     entry = results.entry("pick_and_place", "time_s")
     assert entry is not None and entry.record["n"] == 4 and entry.record["rm_anova"]["df2"] == 6
     assert {e.measure_key for e in results.entries} == {"time_s", "input_magnitude", "input_integral_s",
-                                                        *LIKERT_ITEMS}
+                                                        *ITEMS}
 
 
 def test_the_attempt_rule_reaches_the_database_rows(database: Path) -> None:

@@ -110,7 +110,9 @@ def test_table_csv_and_markdown_agree(analysed: Path) -> None:
     frustration = table[(table["item"] == "frustration") & (table["task"] == "deceptive_grasping")]
     assert frustration.loc[frustration["best"], "mean"].min() == frustration["mean"].min()
     md = (analysed / "table1.md").read_text()
-    assert sum(line.startswith("| ") for line in md.splitlines()) == 1 + 9 and "frustration (↓)" in md
+    assert sum(line.startswith("| ") for line in md.splitlines()) == 1 + 9
+    # Column titles are the protocol's labels (the paper's Table I), arrows its directions.
+    assert "| Help (↑) |" in md and "| Frustration (↓) |" in md and "| Future Collab. (↑) |" in md
 
 
 def test_report_states_hypotheses_and_caveats(analysed: Path) -> None:

@@ -82,7 +82,7 @@ def test_a_killed_export_leaves_the_old_export_and_its_temporaries_are_cleaned(s
     # A real export killed (SIGKILL) while it writes: its codebook step blocks until the test kills it.
     script = (
         "import sys, time, pathlib, study.export as e\n"
-        "def slow(path):\n"
+        "def slow(*args):\n"
         "    pathlib.Path(sys.argv[3]).write_text('building')\n"
         "    time.sleep(60)\n"
         "e._write_codebook = slow\n"
