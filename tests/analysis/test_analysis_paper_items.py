@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
+
 from analysis.data import tidy_from_frame
 from analysis.items import PAPER_PROTOCOL, paper_vocabulary
 from analysis.options import AnalysisOptions
@@ -40,8 +42,8 @@ def _same(got: object, want: object, where: str = "") -> None:
 def test_the_papers_items_give_the_results_they_gave_before() -> None:
     before = json.loads(BEFORE.read_text())
     measures, preferences = generate_study(18, 0)
-    def digest(frame: object) -> str:
-        return hashlib.sha256(frame.to_csv(index=False).encode()).hexdigest()  # type: ignore[attr-defined]
+    def digest(frame: pd.DataFrame) -> str:
+        return hashlib.sha256(frame.to_csv(index=False).encode()).hexdigest()
 
     assert digest(measures) == before["synthetic_measures_sha256"]
     assert digest(preferences) == before["synthetic_preferences_sha256"]
