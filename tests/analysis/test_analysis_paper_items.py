@@ -76,3 +76,18 @@ def test_reading_a_protocols_items_never_loads_the_simulator(tmp_path: Path) -> 
     )
     done = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
+
+
+def test_a_hypothesis_on_an_item_the_protocol_does_not_ask_cannot_be_tested() -> None:
+    from analysis.hypotheses import evaluate
+    from analysis.items import vocabulary_from_file
+
+    short = vocabulary_from_file(REPO / "protocols" / "pilot-short.toml")  # helpfulness and frustration only
+    measures, _ = generate_study(6, 0, short)
+    assert set(measures["measure"]) == {"time_s", "input_magnitude", "helpfulness", "frustration"}
+    hypotheses = {h.code: h for h in evaluate(analyze(tidy_from_frame(measures, "short", vocabulary=short),
+                                                      AnalysisOptions()))}
+    h4 = hypotheses["H4"]
+    assert h4.verdict == "cannot be tested"
+    assert all("the study's questionnaire has no item 'recognition'" in c.text for c in h4.claims)
+    assert all(c.holds is not None for c in hypotheses["H5"].claims)  # helpfulness is asked: tested
