@@ -26,7 +26,8 @@ def power(
     reps: Annotated[int, typer.Option("--reps", help="Resamples per N (at least 100).")] = 1000,
     seed: Annotated[int, typer.Option("--seed", help="Random seed: the same seed gives the same powers.")] = 0,
     protocol: Annotated[Path | None, typer.Option(
-        "--protocol", help="Protocol TOML for the design's blocks (default: the one the source keeps).")] = None,
+        "--protocol", help="Protocol TOML for the design's blocks and the questionnaire items (default: the one "
+                           "the source keeps).")] = None,
     alpha: Annotated[float, typer.Option(help="Significance level of every test.")] = 0.05,
     margin: Annotated[float, typer.Option(help="Non-inferiority margin, % of the reference's mean.")] = 20.0,
     correction: Annotated[str, typer.Option(help="Post-hoc p that decides: none, holm, bonferroni.")] = "none",
@@ -52,7 +53,7 @@ def power(
     folder = claim(out, "power", "--out")
     options = AnalysisOptions(alpha=alpha, margin_pct=margin, correction=correction.lower(), attempt=attempt.lower())
     settings = PowerSettings(n_values=parse_n_spec(n), reps=reps, seed=seed, options=options)
-    data = load_source(source, attempt=options.attempt)
+    data = load_source(source, attempt=options.attempt, protocol=protocol)
     study = compute_power(data, settings, protocol)
     files = power_files(study, source)
 
