@@ -232,6 +232,7 @@ class Questionnaire:
     scale_max: int = 7
 
     def item(self, item_id: str) -> LikertItem:
+        """The item with id ``item_id``; KeyError when the questionnaire has none."""
         for it in self.items:
             if it.id == item_id:
                 return it
@@ -239,6 +240,7 @@ class Questionnaire:
 
     @property
     def item_ids(self) -> tuple[str, ...]:
+        """The items' ids, in the order they are asked."""
         return tuple(it.id for it in self.items)
 
     def on_scale(self, value: int) -> bool:
