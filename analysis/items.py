@@ -9,6 +9,7 @@ tidy CSV from another lab) use the paper's protocol, ``protocols/paper.toml`` be
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from pathlib import Path
 
@@ -48,6 +49,5 @@ def paper_vocabulary() -> Vocabulary:
     if not PAPER_PROTOCOL.is_file():
         raise UserError(f"{PAPER_PROTOCOL}: the paper's protocol is missing, and the data name no protocol; pass "
                         "--protocol FILE.toml to say which items the study asked")
-    vocabulary = vocabulary_from_file(PAPER_PROTOCOL)
-    return Vocabulary(vocabulary.measures, vocabulary.scale, f"{PAPER_PROTOCOL.name} (the paper's protocol: the data "
-                      "name none)")
+    source = f"{PAPER_PROTOCOL.name} (the paper's protocol: the data carry none)"
+    return dataclasses.replace(vocabulary_from_file(PAPER_PROTOCOL), source=source)
