@@ -104,9 +104,10 @@ TASKS: tuple[str, ...] = ("pick_and_place", "deceptive_grasping", "shelving")
 TREATMENTS: tuple[str, ...] = ("teleop", "sag", "vosa")
 NO_PREFERENCE = "no preference"
 
-# Other spellings of the same name (after normalisation by ``name_key``): a few obvious variants another
-# lab may use (an item's label is matched from its protocol). A spelling maps only to a measure of the study's
-# vocabulary; an item's direction and label come from the protocol alone.
+# Other spellings of the same name (after normalisation by ``name_key``): the paper's Table I titles (for a
+# protocol that gives its items no label) and a few obvious variants another lab may use. They only name a
+# measure; an item's direction and label come from the protocol alone, and a spelling whose measure the
+# study's protocol lacks is left out like any unknown measure.
 _MEASURE_ALIASES: dict[str, str] = {
     "time": "time_s",
     "completion_time": "time_s",
@@ -118,9 +119,11 @@ _MEASURE_ALIASES: dict[str, str] = {
     "recognised": "recognition",
     "in_control": "control",
     "quickly": "speed",
+    "help": "helpfulness",
     "helpful": "helpfulness",
     "trustworthy": "trust",
     "frustrating": "frustration",
+    "future_collab": "collaboration",
     "future_collaboration": "collaboration",
     "collaborate": "collaboration",
     "collab": "collaboration",
