@@ -27,9 +27,9 @@ def analyze(
     reference: Annotated[str, typer.Option(help="Reference treatment of the non-inferiority test.")] = "sag",
     attempt: Annotated[str, typer.Option(help="Attempt that counts: successful, first, last.")] = "successful",
     protocol: Annotated[Path | None, typer.Option(
-        "--protocol", help="The study's protocol TOML, whose [assistance] table Fig. 3 draws. Default: the protocol "
-        "SOURCE keeps (an export's materials/, a database); a tidy CSV keeps none, so without this option Fig. 3 "
-        "shows vosa's default arbitration.")] = None,
+        "--protocol", help="The study's protocol TOML, in place of the one SOURCE keeps (an export's materials/, a "
+        "database): its questionnaire items are analysed and its [assistance] table draws Fig. 3. A tidy CSV keeps "
+        "none: without this option it gets protocols/paper.toml's items and vosa's default arbitration.")] = None,
 ) -> None:
     """Analyse a study: ANOVAs, post-hoc and non-inferiority tests, Table I, Fig. 3-5 and report.md."""
     from analysis.pipeline import REPORT, run_analysis

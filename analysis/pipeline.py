@@ -13,12 +13,12 @@ from pathlib import Path
 from analysis.data import load_source
 from analysis.figures import figure_arbitration, figure_measures, figure_preferences, render, study_arbitration
 from analysis.hypotheses import Hypothesis, evaluate
+from analysis.items import read_protocol_file
 from analysis.measures import treatment_key
 from analysis.options import AnalysisOptions
 from analysis.report import build_report
 from analysis.results import StudyResults, analyze, results_json
 from analysis.tables import likert_table, table_csv, table_latex, table_markdown
-from study.config_file import read_toml
 from study.errors import UserError
 from study.outputs import OutputFolder, claim, publish
 
@@ -38,8 +38,9 @@ def run_analysis(
     source: str | Path, out_dir: str | Path, options: AnalysisOptions | None = None,
     preferences: str | Path | None = None, protocol: str | Path | None = None,
 ) -> tuple[list[Path], StudyResults, list[Hypothesis]]:
-    """Analyse SOURCE (tidy CSV, export directory or .db) into ``out_dir``. ``protocol``: a protocol TOML
-    whose arbitration Fig. 3 draws instead of the one SOURCE keeps (needed for a tidy CSV's Fig. 3).
+    """Analyse SOURCE (tidy CSV, export directory or .db) into ``out_dir``. ``protocol``: a protocol TOML in
+    place of the one SOURCE keeps: the questionnaire items the data hold (``analysis.data.load_source``) and
+    the arbitration Fig. 3 draws.
 
     Returns (the files written, the results, the hypotheses). Raises ``UserError`` on bad input or options,
     before anything is written.
@@ -49,10 +50,9 @@ def run_analysis(
     if problems:
         raise UserError(problems[0])
     # A protocol given is read and checked first: a wrong one is refused before anything is computed.
-    given = None if protocol is None else study_arbitration(
-        (str(protocol), read_toml(Path(protocol), str(protocol), "protocol")))
+    given = None if protocol is None else study_arbitration(read_protocol_file(protocol))
     out = prepare_output(out_dir)
-    data = load_source(source, preferences=preferences, attempt=options.attempt)
+    data = load_source(source, preferences=preferences, attempt=options.attempt, protocol=protocol)
     for flag, name in (("--treatment", options.treatment), ("--reference", options.reference)):
         if treatment_key(name) not in data.treatments:
             present = ", ".join(data.spell(t) for t in data.treatments)

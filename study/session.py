@@ -47,7 +47,7 @@ from vosa.assistance import AssistancePolicy
 from vosa.joystick import XBOX360_LAYOUT, JoystickMapper
 
 if TYPE_CHECKING:
-    from study.protocol import LikertItem, Protocol, Task
+    from study.protocol import Protocol, Questionnaire, Task
     from study.scenes import Scene
     from study.storage import StudyStore, TrajectoryWriter
     from vosa.counting import ObjectCounter
@@ -156,7 +156,7 @@ class Experimenter(typing.Protocol):
 class Participant(typing.Protocol):
     """The participant's answers; ``TerminalParticipant`` asks at the terminal."""
 
-    def questionnaire(self, items: Sequence[LikertItem], label: str, step: Step) -> dict[str, int]: ...
+    def questionnaire(self, questionnaire: Questionnaire, label: str, step: Step) -> dict[str, int]: ...
 
     def preference(self, question: str, labels: Sequence[str], step: Step) -> PreferenceAnswer: ...
 
@@ -235,8 +235,8 @@ class TerminalParticipant:
         self.io = io
         self.comment_prompt = comment_prompt
 
-    def questionnaire(self, items: Sequence[LikertItem], label: str, step: Step) -> dict[str, int]:
-        return ask_questionnaire(self.io, items, label)
+    def questionnaire(self, questionnaire: Questionnaire, label: str, step: Step) -> dict[str, int]:
+        return ask_questionnaire(self.io, questionnaire, label)
 
     def preference(self, question: str, labels: Sequence[str], step: Step) -> PreferenceAnswer:
         return ask_preference(self.io, question, labels, self.comment_prompt)
@@ -401,7 +401,7 @@ def run_session(
                                       experimenter, display_factory, policy_factory, outcome)  # fmt: skip
                 elif step.kind is StepKind.QUESTIONNAIRE:
                     io.say(f"\nPlease answer a few questions about {step.label}.")
-                    answers = participant.questionnaire(protocol.questionnaire.items, step.label, step)
+                    answers = participant.questionnaire(protocol.questionnaire, step.label, step)
                     assert step.treatment is not None  # a questionnaire step is about one treatment
                     for item_id, value in answers.items():
                         store.save_answer(code, step.task, step.treatment, item_id, value)

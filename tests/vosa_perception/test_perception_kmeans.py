@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.cluster import KMeans
-from threadpoolctl import threadpool_info
+from sklearn.utils._openmp_helpers import _openmp_effective_n_threads
 
 from vosa.counting import Components
 from vosa.perception import PerceptionConfig, kmeans_labels, kmeans_start, voxelise
@@ -56,13 +56,15 @@ def test_fits_on_one_openmp_thread(monkeypatch: pytest.MonkeyPatch) -> None:
 
     class Recording(KMeans):
         def fit(self, *args: object, **kwargs: object) -> Recording:
-            seen.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "openmp")
+            # What KMeans itself reads to size its OpenMP pool (scikit-learn's own runtime: another library's,
+            # torch's, may be loaded beside it and is not the one that sums the clusters).
+            seen.append(_openmp_effective_n_threads())
             return super().fit(*args, **kwargs)
 
     monkeypatch.setattr("sklearn.cluster.KMeans", Recording)
     x = blobs(1, 3, 400, 0.1)
     kmeans_labels(x, x[[0, 400, 800]])
-    assert seen and set(seen) == {1}
+    assert seen == [1]
 
 
 def test_same_labels_every_run() -> None:
