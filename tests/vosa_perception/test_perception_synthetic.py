@@ -157,8 +157,9 @@ def test_look_at_is_a_right_handed_pose_facing_the_target(eye: tuple, target: tu
     assert np.allclose(pose[:3, 3], eye_v)
     forward = (target_v - eye_v) / np.linalg.norm(target_v - eye_v)
     assert np.allclose(rot[:, 2], forward, atol=1e-9)
-    # Image "down" (camera +y) never points up in the world, so the table is at the image bottom.
-    assert rot[2, 1] <= 1e-9
+    # Image "down" (camera +y) never points up in the world, so the table is at the image bottom. Within 1e-6
+    # of looking straight down look_at takes the base x axis as "up": there "down" may tilt up by that much.
+    assert rot[2, 1] <= 1e-6
     # The transform and its inverse round-trip points.
     pts = np.array([eye, target, (0.3, -0.2, 0.1)], dtype=float)
     assert np.allclose(transform_points(invert_transform(pose), transform_points(pose, pts)), pts, atol=1e-9)
