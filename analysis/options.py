@@ -15,7 +15,7 @@ class AnalysisOptions:
 
     alpha: the significance level of every test (two-sided tests at alpha; the non-inferiority test one-sided
     at alpha, with its (1 - 2 alpha) CI). correction: which post-hoc p decides ("none", the paper's
-    uncorrected p and the default, as SPEC 4 asks; "holm"; "bonferroni"); all three are always in
+    uncorrected p and the default, as design 4 says; "holm"; "bonferroni"); all three are always in
     results.json. margin_pct: the
     non-inferiority margin in percent of the reference treatment's mean (our default, 20 %, is a choice:
     the paper states none in advance, only the smallest margin its data support). anova: which omnibus test

@@ -103,13 +103,13 @@ def table_markdown(results: StudyResults, table: pd.DataFrame) -> str:
     return "\n".join(lines) + f"\n\n{caption}\n"
 
 
-_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+_LATEX_ESCAPES = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
                   "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
 
 
 def latex_escape(text: str) -> str:
     """``text`` with LaTeX's special characters escaped (``pick_and_place`` -> ``pick\\_and\\_place``)."""
-    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in str(text))
+    return "".join(_LATEX_ESCAPES.get(ch, ch) for ch in str(text))
 
 
 def table_latex(results: StudyResults, table: pd.DataFrame) -> str:

@@ -1,6 +1,6 @@
 """A faithful re-implementation of the paper's authors' perception pipeline (the benchmark's baseline).
 
-From their public ROS code (see /work/shared/reference/authors-implementation.md, "Perception"); none of their
+From their public ROS code (design 7.5); none of their
 code is copied, and the steps are vectorised numpy, each done the cheapest way we know (the colour test before
 back-projection, a linear voxel key), so that the comparison measures their method, not ROS or a slow port:
 

@@ -1,4 +1,4 @@
-"""Benchmark: ``analyze`` on 1,000 generated participants (SPEC 5: under 30 s).
+"""Benchmark: ``analyze`` on 1,000 generated participants (design 5: under 30 s).
 
 Prints, for a generated study of N participants (18 and 1,000): the wall time of the whole command
 (``python -m analysis SOURCE --preferences FILE --out DIR`` in a fresh process, imports included) and, in

@@ -1,4 +1,4 @@
-"""Prediction + arbitration per control tick (SPEC 5: under 50 microseconds for 10 goals), and SAG's whole step.
+"""Prediction + arbitration per control tick (design 5: under 50 microseconds for 10 goals), and SAG's whole step.
 
 Run: ``.venv/bin/python benchmarks/bench_assistance.py``. Prints median and p99 in microseconds per tick over
 a moving end effector with changing human input, so no call sees the same numbers twice.

@@ -1,4 +1,4 @@
-"""The control loop's tick time during simulated VOSA attempts, and the cost of logging a tick (SPEC 5).
+"""The control loop's tick time during simulated VOSA attempts, and the cost of logging a tick (design 5).
 
     .venv/bin/python benchmarks/bench_trial_loop.py [--seconds 20] [--task pick_and_place]
 

@@ -1,4 +1,4 @@
-"""Counterbalancing and blinding (SPEC 3.2): which order of treatments each participant gets in each task.
+"""Counterbalancing and blinding (design 3.2): which order of treatments each participant gets in each task.
 
 Designs (``DesignSpec.kind``):
 

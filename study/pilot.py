@@ -1,4 +1,4 @@
-"""The pilot (SPEC 3.7): the whole protocol run unattended with simulated participants, then the analysis.
+"""The pilot (design 3.7): the whole protocol run unattended with simulated participants, then the analysis.
 
 ``run_pilot`` enrolls N simulated participants (``simulated = 1`` in the database, hence in the export and the
 report), runs each one's session through the real session runner (``study.session.run_session``: practice,

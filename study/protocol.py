@@ -55,13 +55,13 @@ from study.config_file import ConfigTable, parse_toml, read_toml
 from study.design import DESIGN_KINDS, ROMAN, DesignSpec, design_rows
 from study.errors import ConfigError
 from vosa.arbitration import ALPHA_FUNCTIONS, ALPHA_MAX, DEFAULT_ALPHA_FUNCTION, default_alpha_params
-from vosa.assistance import AssistanceConfig
+from vosa.assistance import TREATMENTS, AssistanceConfig
 
 if TYPE_CHECKING:
     from study.scenes import Scene
     from vosa.perception import PerceptionConfig
 
-TREATMENT_KINDS: tuple[str, ...] = ("teleop", "sag", "vosa")
+TREATMENT_KINDS: tuple[str, ...] = TREATMENTS  # the assistance kinds vosa.assistance.make_policy builds
 COUNTER_KINDS: tuple[str, ...] = ("geometric", "yolo")
 _STUDY_ID = re.compile(r"[A-Za-z0-9]{1,40}")
 

@@ -1,4 +1,4 @@
-"""The session runner (SPEC 3.3): one participant's practice, tasks, treatments, questionnaires, preferences.
+"""The session runner (design 3.3): one participant's practice, tasks, treatments, questionnaires, preferences.
 
 A session is a fixed list of steps (``Protocol.step_keys``)::
 

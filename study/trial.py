@@ -1,4 +1,4 @@
-"""One attempt's control loop (SPEC 3.3, 3.4): input -> observe -> policy -> command -> log.
+"""One attempt's control loop (design 3.3, 3.4): input -> observe -> policy -> command -> log.
 
 Each tick::
 
@@ -99,7 +99,7 @@ class StatusDisplay(Protocol):
 
 @dataclass
 class AttemptResult:
-    """One attempt's outcome and measures (SPEC 3.4).
+    """One attempt's outcome and measures (design 3.4).
 
     outcome: "success" | "failure" | "aborted" | "interrupted"; reason: why it was not a success.
     completion_time_s: seconds on the world's clock from the start (the reset, right after the experimenter's
@@ -149,7 +149,7 @@ def _vec(value: np.ndarray | None) -> tuple[float, float, float] | None:
 
 
 def sample_row(obs: Observation, human: HumanCommand, out: AssistanceOutput) -> dict[str, Any]:
-    """The trajectory row of one tick (SPEC 3.4), in ``StudyStore.trajectory_writer``'s keys.
+    """The trajectory row of one tick (design 3.4), in ``StudyStore.trajectory_writer``'s keys.
 
     time: seconds, world clock. ee_position: (x, y, z) metres, base frame. u_h, u_r, u: unitless directions
     (u is the blend before scaling by the speed: velocity = u x speed_m_s). alpha: the arbitration weight.

@@ -1,4 +1,4 @@
-"""The joystick mapping (SPEC 1.7): raw controller axes and buttons -> the human's command.
+"""The joystick mapping (design 1.7): raw controller axes and buttons -> the human's command.
 
 Every input device (the Xbox 360 controller, the keyboard, a scripted replay, the simulated operator)
 produces a ``JoystickState`` in the controller's own terms; this module alone turns it into a
@@ -76,7 +76,7 @@ class DeadZone(enum.Enum):
 
 @dataclass(frozen=True)
 class JoystickLayout:
-    """Where a controller reports what, and how the stick becomes a direction (SPEC 1.7).
+    """Where a controller reports what, and how the stick becomes a direction (design 1.7).
 
     Indices are SDL's (pygame) axes and buttons. Signs (each +1 or -1) take an SDL axis to the base frame:
     SDL reports the left stick's y axis down-positive and its x axis right-positive, so the defaults (all -1)
@@ -200,7 +200,7 @@ def map_joystick(
     layout: JoystickLayout = XBOX360_LAYOUT,
     gripper_closed: bool = False,
 ) -> HumanCommand:
-    """SPEC 1.7 as a pure function: this tick's ``HumanCommand`` from the raw state and the previous one.
+    """Design 1.7 as a pure function: this tick's ``HumanCommand`` from the raw state and the previous one.
 
     previous: last tick's state (None on the first tick: nothing held counts as a new press, so a button
     held at start-up does not fire). mode: the mode before this tick. gripper_closed: the gripper's state,

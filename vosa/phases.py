@@ -1,4 +1,4 @@
-"""The phase machine (paper section IV-D, SPEC 1.6): which set of goals the assistance uses, and when the arm
+"""The phase machine (paper section IV-D, design 1.6): which set of goals the assistance uses, and when the arm
 returns to its sensing pose.
 
     OBJECT_SENSING --(arm leaves the sensing pose)--> GRASPING --(gripper closes)--> PLACING
@@ -200,7 +200,7 @@ def _quiet(state: PhaseState, obs: PhaseObservation, config: PhaseConfig) -> boo
 
 
 def transition(state: PhaseState, obs: PhaseObservation, config: PhaseConfig) -> PhaseState:
-    """One tick of the phase machine (SPEC 1.6): the state after seeing ``obs``. Pure."""
+    """One tick of the phase machine (design 1.6): the state after seeing ``obs``. Pure."""
     # dataclasses.replace costs microseconds; on a quiet tick the state is returned untouched.
     if _quiet(state, obs, config):
         return state

@@ -1,4 +1,4 @@
-"""Intent prediction (paper eq. 1-2, SPEC 1.3): which goal is the human heading for, and how sure are we.
+"""Intent prediction (paper eq. 1-2, design 1.3): which goal is the human heading for, and how sure are we.
 
 For every candidate goal g (an object in the grasping phase, a placement intent in the placing phase) the
 robot's action is the unit step towards it, eq. 1, and its confidence combines the agreement of the human's

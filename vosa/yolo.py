@@ -1,4 +1,4 @@
-"""Counting objects with a YOLOv5 detector, the paper's choice of k (SPEC 1.2).
+"""Counting objects with a YOLOv5 detector, the paper's choice of k (design 1.2).
 
 The model is a local file the user gives; nothing is ever downloaded:
 
@@ -149,10 +149,10 @@ def decode(
 
 
 class YoloCounter:
-    """k = the number of YOLOv5 detections in the frame's colour image (SPEC 1.2; see the module docstring).
+    """k = the number of YOLOv5 detections in the frame's colour image (design 1.2; see the module docstring).
 
     weights_path: a local ``.onnx`` (OpenCV DNN) or ``.torchscript`` / ``.pt`` / ``.pth`` (torch) file.
-    confidence: the score threshold (SPEC: 0.25; the authors' code used 0.2). nms_iou: per-class NMS IoU.
+    confidence: the score threshold (design 1.2: 0.25; the authors' code used 0.2). nms_iou: per-class NMS IoU.
     merge_iou: class-agnostic duplicate merge IoU. input_size: the square input side, pixels (640 for yolov5s).
     The model is loaded here, so a bad file fails at construction with ``WeightsError``; a ``.pt`` without
     torch installed raises ``YoloUnavailableError``.

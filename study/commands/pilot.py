@@ -1,4 +1,4 @@
-"""``vosa-study pilot``: run the whole protocol with simulated participants, then the analysis (SPEC 3.7).
+"""``vosa-study pilot``: run the whole protocol with simulated participants, then the analysis (design 3.7).
 
     vosa-study pilot --participants 18 [--protocol protocols/paper.toml] [--seed 0] [--jobs J]
                      [--db data/<study>_pilot.db] [--out data/<study>_pilot]

@@ -1,4 +1,4 @@
-"""``vosa-study run CODE``: run (or resume) one participant's session (SPEC 3.3).
+"""``vosa-study run CODE``: run (or resume) one participant's session (design 3.3).
 
     vosa-study run P07 --world sim --input joystick            # the PyBullet simulation, the Xbox 360 controller
     vosa-study run P07 --world sim --input keyboard --gui      # a desk without a controller; the participant's window

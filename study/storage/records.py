@@ -127,7 +127,7 @@ class Participant:
 class Attempt:
     """One attempt: ``phase`` "task" or "practice"; ``attempt`` counts from 1 per (participant, task,
     treatment); ``outcome`` None while running (or cut off, until ``mark_interrupted_attempts``). Times in
-    Unix seconds; measures in the units of SPEC 3.4 (input_magnitude in the authors' units, 0.1 s at full
+    Unix seconds; measures in the units of design 3.4 (input_magnitude in the authors' units, 0.1 s at full
     deflection); ``extra`` holds any further measures the runner reported."""
 
     id: int

@@ -1,4 +1,4 @@
-"""The real robot: a Kinova Gen3 7-DoF through Kinova's Kortex Python API, with a wrist RealSense D435i (SPEC 2.3).
+"""The real robot: a Kinova Gen3 7-DoF through Kinova's Kortex Python API, with a wrist RealSense D435i (design 2.3).
 
 Two layers:
 

@@ -1,4 +1,4 @@
-"""The wrist camera on hardware: an Intel RealSense D435i through ``pyrealsense2`` (SPEC 2.3).
+"""The wrist camera on hardware: an Intel RealSense D435i through ``pyrealsense2`` (design 2.3).
 
 Depth (z16) and colour (rgb8) streams at the same resolution (the protocol's, default 640x480 at 30 fps), the
 depth aligned to the colour image with ``rs.align(rs.stream.color)``, so one pinhole model (the colour stream's

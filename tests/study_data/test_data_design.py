@@ -1,4 +1,4 @@
-"""Counterbalancing (SPEC 3.2): Williams / latin / random / fixed designs, allocation by enrollment, audit."""
+"""Counterbalancing (design 3.2): Williams / latin / random / fixed designs, allocation by enrollment, audit."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Export (SPEC 3.6): psych-DS layout, a codebook covering every column, the tidy measures table."""
+"""Export (design 3.6): psych-DS layout, a codebook covering every column, the tidy measures table."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Protocol files (SPEC 3.1): the shipped protocols load; every mistake is one ConfigError naming file and key."""
+"""Protocol files (design 3.1): the shipped protocols load; every mistake is one ConfigError naming file and key."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The study database (SPEC 3.6): schema checks, protocol freeze, enrollment, attempts, answers, trajectories."""
+"""The study database (design 3.6): schema checks, protocol freeze, enrollment, attempts, answers, trajectories."""
 
 from __future__ import annotations
 

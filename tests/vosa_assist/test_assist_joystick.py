@@ -1,4 +1,4 @@
-"""SPEC 1.7: the Xbox 360 mapping (modes, B edge, dead zone, normalisation, triggers, Y)."""
+"""Design 1.7: the Xbox 360 mapping (modes, B edge, dead zone, normalisation, triggers, Y)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""SPEC 1.6: the phase machine through whole tasks."""
+"""Design 1.6: the phase machine through whole tasks."""
 
 from __future__ import annotations
 

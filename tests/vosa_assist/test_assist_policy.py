@@ -1,4 +1,4 @@
-"""Each treatment's behaviour through ``make_policy`` (SPEC 1.5, docs/architecture.md's contract)."""
+"""Each treatment's behaviour through ``make_policy`` (design 1.5, docs/architecture.md's contract)."""
 
 from __future__ import annotations
 

@@ -84,7 +84,7 @@ def test_no_goals_gives_no_prediction() -> None:
 
 
 def test_distance_for_confidence_matches_the_authors_figures() -> None:
-    # authors-implementation.md: aligned input, alpha > 0 under ~1.95 m, capped under ~0.56 m; orthogonal ~0.56 m.
+    # design 7.2: aligned input, alpha > 0 under ~1.95 m, capped under ~0.56 m; orthogonal ~0.56 m.
     assert distance_for_confidence(0.4, 1.0) == pytest.approx(1.946, abs=1e-3)
     assert distance_for_confidence(0.7, 1.0) == pytest.approx(0.560, abs=1e-3)
     assert distance_for_confidence(0.4, 0.0) == pytest.approx(0.560, abs=1e-3)

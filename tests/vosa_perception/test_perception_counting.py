@@ -1,4 +1,4 @@
-"""Object counters (SPEC 1.2): the geometric counter's components, the oracle, make_counter."""
+"""Object counters (design 1.2): the geometric counter's components, the oracle, make_counter."""
 
 from __future__ import annotations
 

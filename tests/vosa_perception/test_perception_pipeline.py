@@ -1,4 +1,4 @@
-"""perceive() on synthetic RGB-D frames (SPEC 1.1): counts, centroids, table/background removal, freezing.
+"""perceive() on synthetic RGB-D frames (design 1.1): counts, centroids, table/background removal, freezing.
 
 The reference for every centroid is the centroid of the object's visible surface: the mean of the base-frame
 points of the pixels that the noise-free frame's segmentation mask gives to the object, above the table-removal
