@@ -81,6 +81,7 @@ from study.inputs.base import N_AXES, N_BUTTONS, TRIGGER_PRESSED, TRIGGER_RELEAS
 from study.scenes import Scene
 from study.worlds.base import Observation
 from study.worlds.task_judge import GroundTruth
+from vosa.assistance import Diagnostics
 from vosa.joystick import XBOX360_LAYOUT, ControlMode, JoystickLayout, JoystickState
 
 # ---------------------------------------------------------------------------------------------------------
@@ -308,7 +309,7 @@ def plan_from_scene(scene: Scene, lift_margin_m: float = 0.03) -> list[SubGoal]:
     object is placed when its centre rests on the placement's fixture top (plus half its height) at the
     placement's x-y. A grasp-and-lift task lifts ``lift_margin_m`` beyond the success rule's lift.
     """
-    rule_lift = float(getattr(scene.success, "lift_m", 0.05) or 0.05)
+    rule_lift = scene.success.lift_m
     plan: list[SubGoal] = []
     for target in scene.targets:
         obj = scene.object(target.object)
@@ -583,7 +584,8 @@ class SimulatedOperator(InputDevice):
     # --- perception --------------------------------------------------------------------------------------
 
     def observe(
-        self, observation: Observation, ground_truth: ObjectTruth | None = None, diagnostics: object = None
+        self, observation: Observation, ground_truth: ObjectTruth | None = None,
+        diagnostics: Diagnostics | None = None
     ) -> None:
         """Record what the operator sees this tick (before ``read``).
 
@@ -622,12 +624,11 @@ class SimulatedOperator(InputDevice):
         if diagnostics is not None:
             self._record_diagnostics(diagnostics, objects)
 
-    def _record_diagnostics(self, diagnostics: object, objects: Mapping[str, np.ndarray]) -> None:
-        alpha = float(getattr(diagnostics, "alpha", 0.0) or 0.0)
-        if alpha <= 0.05:
+    def _record_diagnostics(self, diagnostics: Diagnostics, objects: Mapping[str, np.ndarray]) -> None:
+        if diagnostics.alpha <= 0.05:
             return
         self._counts["assisted_ticks"] += 1
-        goal = getattr(diagnostics, "predicted_goal", None)
+        goal = diagnostics.predicted_goal
         target = self._true_target(objects)
         if goal is None or target is None:
             return

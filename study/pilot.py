@@ -30,7 +30,7 @@ import io
 import os
 import shutil
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, fields
 from multiprocessing import get_context
@@ -60,9 +60,9 @@ from study.responses import (
 
 if TYPE_CHECKING:
     from study.protocol import Protocol
-    from study.session import AttemptContext
+    from study.session import AttemptContext, Step
     from study.storage import StudyStore
-    from study.survey import TerminalIO
+    from study.survey import PreferenceAnswer, TerminalIO
 
 T = TypeVar("T")
 
@@ -142,10 +142,6 @@ def operator_factory(
     return factory
 
 
-def _field(record: Any, name: str) -> Any:
-    return record.get(name) if isinstance(record, Mapping) else getattr(record, name, None)
-
-
 def _treatment_experience(store: StudyStore, code: str, task: str, treatment: str) -> TreatmentExperience:
     """The treatment's attempts in the task (finished ones: interrupted attempts were repeated) pooled with the
     experiences the operator stored for them (the last one stored for each attempt number)."""
@@ -170,7 +166,7 @@ class SimulatedParticipant:
     """Answers the questionnaire and the preference question from what it experienced (``study.responses``),
     typing the answers into the real terminal survey."""
 
-    def __init__(self, store: Any, code: str, pilot_seed: int) -> None:
+    def __init__(self, store: StudyStore, code: str, pilot_seed: int) -> None:
         self.store, self.code = store, code
         self.style = draw_style(pilot_seed, code)
 
@@ -180,9 +176,10 @@ class SimulatedParticipant:
         terminal = TerminalIO(stdin=io.StringIO("".join(f"{line}\n" for line in lines)), stdout=io.StringIO())
         return ask(terminal)
 
-    def questionnaire(self, questionnaire: Questionnaire, label: str, step: Any) -> dict[str, int]:
+    def questionnaire(self, questionnaire: Questionnaire, label: str, step: Step) -> dict[str, int]:
         from study.survey import ask_questionnaire
 
+        assert step.treatment is not None  # a questionnaire step is about one treatment
         exp = _treatment_experience(self.store, self.code, step.task, step.treatment)
         earlier = [
             _treatment_experience(self.store, self.code, step.task, t).total_time_s
@@ -200,15 +197,15 @@ class SimulatedParticipant:
         })  # fmt: skip
         return typed
 
-    def preference(self, question: str, labels: Sequence[str], step: Any) -> Any:
+    def preference(self, question: str, labels: Sequence[str], step: Step) -> PreferenceAnswer:
         from study.survey import ask_preference
 
         questionnaire = self.store.protocol.questionnaire
         scores = []
         for treatment in step.treatments:
             answers = {
-                _field(a, "item"): int(_field(a, "value")) for a in self.store.answers(self.code)
-                if _field(a, "task") == step.task and _field(a, "treatment") == treatment
+                a.item: a.value for a in self.store.answers(self.code)
+                if a.task == step.task and a.treatment == treatment
             }  # fmt: skip
             scores.append(overall_score(answers, questionnaire))
         choice = choose_preference(scores, list(labels))

@@ -54,6 +54,7 @@ from vosa.camera import RGBDFrame, invert_transform
 from vosa.joystick import GripperAction
 
 if TYPE_CHECKING:
+    from study.protocol import Protocol
     from study.scenes import Scene
 
 log = logging.getLogger(__name__)
@@ -774,14 +775,6 @@ class KinovaWorld(World):
         return peak
 
 
-def _get(source: object, name: str, default: Any = None) -> Any:
-    if source is None:
-        return default
-    if isinstance(source, Mapping):
-        return source.get(name, default)
-    return getattr(source, name, default)
-
-
 ENV_SETTINGS = {
     "hand_eye": "VOSA_HAND_EYE",
     "camera_serial": "VOSA_CAMERA_SERIAL",
@@ -790,7 +783,8 @@ ENV_SETTINGS = {
 }
 
 
-def make_kinova_world(protocol_or_params: object, args: Mapping[str, Any] | object | None = None, **inject: Any
+def make_kinova_world(protocol_or_params: Protocol | KinovaConfig, args: Mapping[str, Any] | object | None = None,
+                      **inject: Any
                       ) -> KinovaWorld:
     """The Kinova world for ``vosa-study run --world kinova``: connection from ``args`` or the environment.
 
@@ -809,33 +803,30 @@ def make_kinova_world(protocol_or_params: object, args: Mapping[str, Any] | obje
         if given.get(name) is None and os.environ.get(var):
             value: Any = os.environ[var]
             given[name] = parse_transform(value, var) if name == "hand_eye" else value
-    args = given
-    connection = KinovaConnection.from_options(_get(args, "kinova_ip"), _get(args, "kinova_username"),
-                                               _get(args, "kinova_password"))
+    connection = KinovaConnection.from_options(given.get("kinova_ip"), given.get("kinova_username"),
+                                               given.get("kinova_password"))
     if isinstance(protocol_or_params, KinovaConfig):
         config = protocol_or_params
         width, height = 640, 480
     else:
         p = protocol_or_params
-        camera_cfg = _get(p, "camera")
-        width, height = int(_get(camera_cfg, "width", 640)), int(_get(camera_cfg, "height", 480))
-        config = KinovaConfig(control_rate_hz=float(_get(p, "control_rate_hz", 10.0)),
-                              speed_m_s=float(_get(p, "speed_m_s", 0.05)))
+        width, height = p.camera.width, p.camera.height
+        config = KinovaConfig(control_rate_hz=p.control_rate_hz, speed_m_s=p.speed_m_s)
     overrides: dict[str, Any] = {}
     for arg, name, cast in (("watchdog_s", "watchdog_timeout_s", float), ("home_action", "home_action", str),
                             ("camera_pose_source", "camera_pose_source", str)):
-        if _get(args, arg) is not None:
-            overrides[name] = cast(_get(args, arg))
-    if _get(args, "hand_eye") is not None:
-        overrides["flange_T_camera"] = np.asarray(_get(args, "hand_eye"), dtype=float)
+        if given.get(arg) is not None:
+            overrides[name] = cast(given[arg])
+    if given.get("hand_eye") is not None:
+        overrides["flange_T_camera"] = np.asarray(given.get("hand_eye"), dtype=float)
     if overrides:
         config = replace(config, **overrides)
     camera: RealSenseConfig | None = None
-    if str(_get(args, "camera", "realsense")) != "none":
-        camera = RealSenseConfig(width=width, height=height, fps=int(_get(args, "camera_fps", 30)),
-                                 serial=_get(args, "camera_serial"),
-                                 spatial_filter=bool(_get(args, "spatial_filter", False)),
-                                 hole_filling=bool(_get(args, "hole_filling", False)))
-    if "task_keys" not in inject and _get(args, "experimenter_keys", True):
+    if str(given.get("camera", "realsense")) != "none":
+        camera = RealSenseConfig(width=width, height=height, fps=int(given.get("camera_fps", 30)),
+                                 serial=given.get("camera_serial"),
+                                 spatial_filter=bool(given.get("spatial_filter", False)),
+                                 hole_filling=bool(given.get("hole_filling", False)))
+    if "task_keys" not in inject and given.get("experimenter_keys", True):
         inject["task_keys"] = TerminalTaskKeys
     return KinovaWorld(connection, config, camera, **inject)

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from study.errors import UserError
+from study.protocol import load_protocol
 from study.worlds.base import TaskState, WorldCommand
 from study.worlds.kinova import KinovaConfig, KinovaConnection, KinovaWorld, make_kinova_world
 from vosa.joystick import GripperAction
+
+PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 
 HOME_DEG = (0.0, 15.0, 180.0, 230.0, 0.0, 55.0, 90.0)
 
@@ -348,9 +353,9 @@ def test_orientation_hold_turns_back_towards_the_reset_orientation(make_world, r
 
 
 def test_make_kinova_world_reads_the_protocol_and_args(clock, robot, d435i):
-    from types import SimpleNamespace
-
-    protocol = SimpleNamespace(control_rate_hz=30.0, speed_m_s=0.04, camera=SimpleNamespace(width=424, height=240))
+    paper = load_protocol(PROTOCOLS / "paper.toml")
+    protocol = dataclasses.replace(paper, control_rate_hz=30.0, speed_m_s=0.04,
+                                   camera=dataclasses.replace(paper.camera, width=424, height=240))
     args = {"kinova_ip": "10.0.0.7", "kinova_username": "lab", "kinova_password": "s3cret", "watchdog_s": 0.3,
             "experimenter_keys": False}
     world = make_kinova_world(protocol, args, clock=clock, sleep=clock.sleep)
@@ -362,7 +367,7 @@ def test_make_kinova_world_reads_the_protocol_and_args(clock, robot, d435i):
     finally:
         world.close()
     with pytest.raises(UserError, match=r"above the Gen3's 0\.5 m/s"):
-        make_kinova_world(SimpleNamespace(control_rate_hz=10.0, speed_m_s=0.9), args, clock=clock)
+        make_kinova_world(dataclasses.replace(paper, speed_m_s=0.9), args, clock=clock)
 
 
 def test_make_kinova_world_takes_lab_settings_from_the_environment(monkeypatch, clock, robot):
