@@ -18,12 +18,16 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import typer
 
 from study.errors import UserError
+
+if TYPE_CHECKING:
+    from study.inputs.base import InputDevice
+    from study.worlds.realsense import RealSenseConfig
 
 WORLDS = ("kinova", "none")
 CAMERAS = ("realsense", "none")
@@ -125,7 +129,7 @@ def check_kinova(
 
 
 def check_realsense(
-    config: Any,
+    config: RealSenseConfig,
     *,
     seconds: float = 3.0,
     echo: Callable[[str], None] = typer.echo,
@@ -179,7 +183,7 @@ def check_realsense(
 
 
 def check_joystick(
-    device: Any,
+    device: InputDevice,
     *,
     seconds: float = 3.0,
     echo: Callable[[str], None] = typer.echo,
@@ -209,14 +213,14 @@ def check_joystick(
         device.close()
 
 
-def _default_joystick(index: int) -> Any:
+def _default_joystick(index: int) -> InputDevice:
     from study.inputs.joystick import JoystickDevice
 
     return JoystickDevice(index)
 
 
 # Tests replace this to hand in a controller double; the default opens the real one through pygame.
-JOYSTICK_FACTORY: Callable[[int], Any] = _default_joystick
+JOYSTICK_FACTORY: Callable[[int], InputDevice] = _default_joystick
 
 
 def check(

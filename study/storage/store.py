@@ -43,6 +43,7 @@ from study.storage.schema import (
 )
 from study.storage.trajectory import (
     INSERT_INTENTS,
+    Intents,
     TrajectoryWriter,
     intents_row,
 )
@@ -656,7 +657,7 @@ class StudyStore:
         self._writers[attempt_id] = writer
         return writer
 
-    def record_intents(self, attempt_id: int, time_s: float, intents: Any) -> None:
+    def record_intents(self, attempt_id: int, time_s: float, intents: Intents) -> None:
         """Record the intent set in force from ``time_s`` (world clock, s): through the attempt's open
         trajectory writer (no disk wait), else in its own transaction. ``intents``: a vosa IntentSet, a
         sequence of Intents, or a sequence of (3,) positions in metres."""

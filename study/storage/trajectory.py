@@ -9,15 +9,21 @@ import queue
 import sqlite3
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy.typing as npt
 
 from study.storage.gate import (
     connect,
     transaction,
 )
 from study.storage.values import plain, to_json
+from vosa.intents import Intent, IntentSet
+
+# What a perception update is logged from: a whole IntentSet, or (tests, replays) its intents or positions.
+Intents = IntentSet | Sequence[Intent | npt.ArrayLike]
 
 
 class _Stop:
@@ -80,16 +86,18 @@ def _json_floats(values: Any) -> str:
     return to_json(seq)
 
 
-def intents_row(attempt_id: int, seq: int, t: float, intents: Any) -> tuple[Any, ...]:
-    """An IntentSet (vosa.intents) or a sequence of Intents or of (3,) positions -> one intents row."""
+def intents_row(attempt_id: int, seq: int, t: float, intents: Intents) -> tuple[Any, ...]:
+    """An IntentSet (vosa.intents) or a sequence of Intents or of (3,) positions (metres) -> one intents row."""
     frozen, reason, count = False, None, None
-    items = intents
-    if hasattr(intents, "intents"):
-        frozen, reason, count = bool(intents.frozen), intents.reason or None, intents.count
+    items: Sequence[Intent | npt.ArrayLike]
+    if isinstance(intents, IntentSet):
+        frozen, reason, count = intents.frozen, intents.reason or None, intents.count
         items = intents.intents
+    else:
+        items = intents
     out = []
     for it in items:
-        if hasattr(it, "position"):
+        if isinstance(it, Intent):
             out.append({
                 "position": plain(it.position),
                 "point_count": int(it.point_count),
@@ -179,7 +187,7 @@ class TrajectoryWriter:
         if self._queue.qsize() >= self.batch_size:
             self._wake.set()
 
-    def append_intents(self, time_s: float, intents: Any) -> None:
+    def append_intents(self, time_s: float, intents: Intents) -> None:
         """Queue the intent set (an IntentSet, Intents or positions) that holds from ``time_s`` on."""
         self._check()
         self._queue.put(("i", (time_s, intents)))
