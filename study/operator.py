@@ -428,7 +428,6 @@ BELIEF_RATE = 0.3  # how far one probe's outcome moves the belief toward 0 or 1
 PROBE_SUCCESS_S = 0.8  # s the robot must carry on alone toward the target for a probe to count as a success
 MOVING_FRACTION = 0.4  # the arm "moves" when faster than this fraction of the nominal speed
 FIGHT_COS = math.cos(math.radians(35.0))  # the arm deviates from its push by more than this: a pull
-PUSH_BACK_GAIN = 1.0  # how hard it steers against a pull (0: straight at the target)
 NOISE_TIME_CONSTANT_S = 0.5  # correlation time of the angular stick error
 REPLAN_DISTANCE_M = 0.03  # its target moved this much: re-plan the approach
 CLEARANCE_M = 0.04  # height above an object or placement it goes up to before moving horizontally
@@ -508,7 +507,6 @@ class SimulatedOperator(InputDevice):
         self.layout = layout
         self.speed_m_s = float(speed_m_s)
         self._plan: list[SubGoal] = []
-        self._key: object = 0
         self._open = False
         self.begin_attempt([], 0)
 
@@ -520,7 +518,6 @@ class SimulatedOperator(InputDevice):
         table_height_m: m, the table top (objects stand on it: an object's top is judged from its centre)."""
         self._plan = list(plan)
         self._table_h = float(table_height_m)
-        self._key = key
         self._rng = np.random.default_rng(stable_seed("operator-noise", self.seed, key))
         self._history: deque[_Snapshot] = deque()
         self._stage = _Stage.GRASP if self._plan else _Stage.DONE
@@ -1392,11 +1389,6 @@ class SimulatedOperator(InputDevice):
     def finished(self) -> bool:
         """True once every sub-goal of the plan is done."""
         return self._stage is _Stage.DONE
-
-    @property
-    def belief(self) -> float:
-        """Its current belief that the robot helps, [0, 1]."""
-        return self._belief
 
     def experience(self) -> AttemptExperience:
         """The attempt so far as the operator lived it (the questionnaire model's input)."""

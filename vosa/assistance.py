@@ -220,11 +220,6 @@ class AssistancePolicy:
         self._phase: PhaseState = initial_state(self.phase_config)
         self._u_h_memory = np.zeros(3)
 
-    @property
-    def phase_state(self) -> PhaseState:
-        """The phase machine's state after the last tick."""
-        return self._phase
-
     def wants_frame(self, time: float, ee_position: np.ndarray | None = None) -> bool:
         """Whether a camera frame at ``time`` (seconds), taken with the end effector at ``ee_position`` (metres,
         when known), would be used; False for treatments without vision."""

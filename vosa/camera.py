@@ -45,11 +45,6 @@ class CameraIntrinsics:
         """The 3x3 camera matrix K."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
-    @property
-    def vertical_fov_deg(self) -> float:
-        """Vertical field of view in degrees."""
-        return float(np.degrees(2.0 * np.arctan2(self.height / 2.0, self.fy)))
-
 
 @dataclass(frozen=True, eq=False)
 class RGBDFrame:

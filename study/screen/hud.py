@@ -97,7 +97,6 @@ class HudPainter:
         self.pg = pygame
         pygame.font.init()
         self._fonts: dict[int, Any] = {}
-        self._height = 0
 
     def _font(self, size: int) -> Any:
         if size not in self._fonts:

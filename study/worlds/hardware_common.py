@@ -129,10 +129,6 @@ class Watchdog:
         with self._lock:
             self._last_kick = None
 
-    @property
-    def armed(self) -> bool:
-        return self._last_kick is not None
-
     def check(self) -> bool:
         """Fire if armed and stalled; True when it fired now."""
         with self._lock:

@@ -93,7 +93,6 @@ class RealSenseCamera:
     def __init__(self, config: RealSenseConfig | None = None, *, clock: Clock = time.monotonic) -> None:
         self.config = config or RealSenseConfig()
         self._clock = clock
-        self._rs: Any = None
         self._pipeline: Any = None
         self._align: Any = None
         self._filters: list[Any] = []
@@ -151,13 +150,9 @@ class RealSenseCamera:
             self._filters.append(rs.spatial_filter())
         if cfg.hole_filling:
             self._filters.append(rs.hole_filling_filter())
-        self._rs, self._pipeline = rs, pipeline
+        self._pipeline = pipeline
         self._align = rs.align(rs.stream.color)
         self._offset_s = None
-
-    @property
-    def is_open(self) -> bool:
-        return self._pipeline is not None
 
     def _next_frameset(self) -> Any:
         # Drain what is queued so the newest frame is used, not one that waited in the queue.

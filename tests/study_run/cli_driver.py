@@ -57,10 +57,6 @@ class Cli:
                 raise AssertionError(f"timed out waiting for {text!r}:\n{self.output}")
             time.sleep(0.02)
 
-    def close_input(self) -> None:
-        assert self.proc.stdin is not None
-        self.proc.stdin.close()
-
     def finish(self, timeout: float = 120.0) -> int:
         try:
             if self.proc.stdin is not None and not self.proc.stdin.closed:
