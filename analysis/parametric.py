@@ -86,19 +86,31 @@ def rm_anova(data: pd.DataFrame, dv: str, within: str, subject: str) -> dict[str
     with np.errstate(all="ignore"):
         np2 = ss_effect / (ss_effect + ss_error) if ss_effect + ss_error > 0 else float("nan")
     spherical_trivially = k == 2
+    degenerate = _no_residual(ss_error, wide)
     return {
         "n": int(n),
-        "F": float(effect.get("F", np.nan)),
+        "F": float("nan") if degenerate else float(effect.get("F", np.nan)),
         "df1": float(effect.get("DF", np.nan)),
         "df2": float(error.get("DF", np.nan)),
-        "p": float(effect.get("p_unc", np.nan)),
+        "p": float("nan") if degenerate else float(effect.get("p_unc", np.nan)),
         "np2": float(np2),
         "ng2": float(effect.get("ng2", np.nan)),
         "mauchly_W": float("nan") if spherical_trivially else float(effect.get("W_spher", np.nan)),
         "mauchly_p": float("nan") if spherical_trivially else float(effect.get("p_spher", np.nan)),
         "eps_gg": 1.0 if spherical_trivially else float(effect.get("eps", np.nan)),
-        "p_gg": float(effect.get("p_unc" if spherical_trivially else "p_GG_corr", np.nan)),
+        "p_gg": float("nan") if degenerate else float(effect.get("p_unc" if spherical_trivially else "p_GG_corr",
+                                                                     np.nan)),
     }
+
+
+def _no_residual(ss_error: float, wide: pd.DataFrame) -> bool:
+    """Whether the residual sum of squares is zero up to rounding: every participant differs between the
+    treatments by the same amounts (two participants answering a Likert item alike, say). F is then 0 / 0 or
+    infinite, and the subtraction that gives SS_error can even leave it a hair below zero (a negative F), so
+    F and p are reported as not computable rather than as a test."""
+    y = wide.to_numpy(float)
+    ss_total = float(((y - y.mean()) ** 2).sum())
+    return bool(ss_error <= 1e-10 * ss_total) if ss_total > 0 else True
 
 
 def _rm_anova_without_mauchly(wide: pd.DataFrame) -> dict[str, float]:
@@ -115,7 +127,7 @@ def _rm_anova_without_mauchly(wide: pd.DataFrame) -> dict[str, float]:
     ss_error = np.float64(((y - grand) ** 2).sum()) - ss_effect - ss_subjects
     df1, df2 = k - 1, (k - 1) * (n - 1)
     with np.errstate(all="ignore"):
-        f_value = (ss_effect / df1) / (ss_error / df2)
+        f_value = np.float64("nan") if _no_residual(float(ss_error), wide) else (ss_effect / df1) / (ss_error / df2)
         eps = float(pg.epsilon(wide, correction="gg"))
         np2 = float(ss_effect / (ss_effect + ss_error))
         ng2 = float(ss_effect / (ss_effect + ss_subjects + ss_error))

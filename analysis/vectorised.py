@@ -82,7 +82,10 @@ def rm_anova(y: np.ndarray, w: np.ndarray) -> RmAnova:
         ss_total = (wf[..., None] * (y0 - grand[:, None, None]) ** 2).sum(axis=(1, 2))
         ss_error = ss_total - ss_effect - ss_subjects
         df1, df2 = k - 1.0, (k - 1.0) * (n - 1.0)
-        f_value = (ss_effect / df1) / (ss_error / df2)
+        # No residual up to rounding (every participant differs between treatments by the same amounts): F is
+        # not computable, as in analysis.parametric.rm_anova (the subtraction can leave SS_error just below 0).
+        no_residual = ~(ss_error > 1e-10 * ss_total)
+        f_value = np.where(no_residual, np.nan, (ss_effect / df1) / (ss_error / df2))
         p = np.where(n >= 2, stats.f.sf(f_value, df1, df2), np.nan)
         if k == 2:
             nan = np.full(r, np.nan)

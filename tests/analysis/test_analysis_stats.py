@@ -272,3 +272,24 @@ def test_rm_anova_of_constant_data_is_nan_not_an_exception() -> None:
     result = rm_anova(long, "time_s", "treatment", "subject")
     assert math.isnan(result["F"]) and math.isnan(result["p"]) and math.isnan(result["np2"])
     assert result["df1"] == 2 and result["df2"] == 2
+
+
+@pytest.mark.parametrize("subjects", [2, 5])
+def test_rm_anova_without_residual_variance_is_not_computable(subjects: int) -> None:
+    """Every participant differing between the treatments by the same amounts (two participants answering an
+    item alike) leaves no residual: F is 0 / 0 or infinite, and the subtraction can give SS_error = -1e-16 and
+    a negative F (a 2-participant pilot printed F(2, 2) = -3e15). Reported as NaN, in the report's path (2
+    subjects: the sums of squares; 5: pingouin) and in power's vectorised one alike."""
+    from analysis import vectorised
+
+    values = np.array([[1.0 + 0.7 * i + 0.3 * j + 0.1 for j in range(3)] for i in range(subjects)])
+    long = pd.DataFrame({"subject": np.repeat(np.arange(subjects), 3), "treatment": ["a", "b", "c"] * subjects,
+                         "y": values.ravel()})
+    result = rm_anova(long, "y", "treatment", "subject")
+    assert math.isnan(result["F"]) and math.isnan(result["p"]) and math.isnan(result["p_gg"])
+    batch = vectorised.rm_anova(values[None], np.ones((1, subjects), dtype=bool))
+    assert np.isnan(batch.F[0]) and np.isnan(batch.p[0]) and np.isnan(batch.p_gg[0])
+    # A hair of residual variance is a test again.
+    values[0, 0] += 0.05
+    long["y"] = values.ravel()
+    assert rm_anova(long, "y", "treatment", "subject")["F"] > 0
