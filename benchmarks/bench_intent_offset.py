@@ -105,7 +105,8 @@ def sim_rows(protocol: object, seeds: int, offsets: dict[str, tuple[float, float
 def synthetic_rows(protocol: object, seeds: int, offsets: dict[str, tuple[float, float, float]]) -> list[Row]:
     """Figures from ray-cast frames of the same objects, seen from the same camera pose (no simulator)."""
     from study.worlds.pybullet_world import PyBulletWorld
-    from vosa.synthetic import Box, Cylinder, DepthModel, TableScene, render
+    from tests.support.synthetic_scene import synthetic_scene
+    from vosa.synthetic import DepthModel, render
 
     base = protocol.perception_config()
     rows = []
@@ -114,23 +115,11 @@ def synthetic_rows(protocol: object, seeds: int, offsets: dict[str, tuple[float,
         for name, scene in protocol.load_scenes().items():
             world.reset(scene, seed=0)  # only for the camera's pose at the sensing pose
             pose = world.camera_pose()
-            table_h = float(scene.table.height)
-            shapes, centres = [], []
-            for obj in scene.objects:
-                if not obj.present:
-                    continue
-                xy = (float(obj.position[0]), float(obj.position[1]))
-                size = np.asarray(obj.size, dtype=float)
-                if obj.kind == "box":
-                    shapes.append(Box(xy, (float(size[0]), float(size[1]), float(size[2])), float(obj.yaw)))
-                else:
-                    shapes.append(Cylinder(xy, float(size[0]) / 2, float(size[2])))
-                centres.append((xy[0], xy[1], table_h + float(size[2]) / 2))
-            synthetic = TableScene(objects=tuple(shapes), table_height=table_h)
+            synthetic, centres = synthetic_scene(scene)
             row = Row(Path(name).stem, offsets)
             for seed in range(seeds):
                 frame = render(synthetic, intrinsics, pose, depth_model=DepthModel(), rng=np.random.default_rng(seed))
-                row.add(frame, np.array(centres), scene_perception_config(scene, base))
+                row.add(frame, centres, scene_perception_config(scene, base))
             rows.append(row)
     return rows
 

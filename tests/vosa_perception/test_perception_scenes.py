@@ -12,10 +12,11 @@ import pytest
 
 from study.scenes import available_scenes, load_scene, scene_path, scene_perception_config
 from study.worlds import gen3
+from tests.support.synthetic_scene import synthetic_scene
 from vosa.camera import CameraIntrinsics
 from vosa.counting import GeometricCounter
 from vosa.perception import perceive
-from vosa.synthetic import Box, Cylinder, DepthModel, TableScene, render
+from vosa.synthetic import DepthModel, render
 
 AUTHORS_OFFSET = (0.025, -0.01, 0.0)
 
@@ -50,35 +51,13 @@ def test_the_crop_holds_every_object_and_no_fixture(name: str) -> None:
         assert apart or fixture.top_height(scene.table.height) < lo[2], (name, fixture.name)
 
 
-def _synthetic(scene: object) -> tuple[TableScene, np.ndarray]:
-    """The scene's present objects and its fixtures as ray-cast shapes, and the objects' centres (K, 3)."""
-    shapes: list[Box | Cylinder] = []
-    centres = []
-    table_h = float(scene.table.height)
-    for obj in scene.objects:
-        if not obj.present:
-            continue
-        xy = (float(obj.position[0]), float(obj.position[1]))
-        size = np.asarray(obj.size, dtype=float)
-        if obj.kind == "box":
-            shapes.append(Box(xy, (float(size[0]), float(size[1]), float(size[2])), float(obj.yaw)))
-        else:
-            shapes.append(Cylinder(xy, float(size[0]) / 2, float(size[2])))
-        centres.append((xy[0], xy[1], table_h + float(size[2]) / 2))
-    for fixture in scene.fixtures:
-        size = np.asarray(fixture.size, dtype=float)
-        shapes.append(Box((float(fixture.position[0]), float(fixture.position[1])),
-                          (float(size[0]), float(size[1]), float(size[2])), color=(200, 160, 110)))
-    return TableScene(objects=tuple(shapes), table_height=table_h, wall_x=1.9), np.array(centres)
-
-
 @pytest.mark.parametrize("name", available_scenes())
 def test_the_sensing_pose_counts_exactly_the_scenes_objects(name: str) -> None:
     scene = load_scene(scene_path(name))
     pose = gen3.gen3_forward_kinematics(scene.sensing_joints, gen3.GEN3_CAMERA_MOUNT)
     # The camera looks forward, level: the authors' sensing pose.
     assert pose[:3, 2] @ (1.0, 0.0, 0.0) > 0.99
-    synthetic, centres = _synthetic(scene)
+    synthetic, centres = synthetic_scene(scene, with_fixtures=True, wall_x=1.9)
     config = scene_perception_config(scene)
     for width, height in ((320, 240), (640, 480)):
         frame = render(synthetic, CameraIntrinsics.d435i_color(width, height), pose,
