@@ -26,7 +26,6 @@ import math
 import mmap
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import threading
@@ -41,6 +40,7 @@ from study.protocol import Viewer
 from study.scenes import load_scene, scene_path
 from study.trial import LiveStatus
 from study.worlds.base import WorldCommand
+from tests.support.xvfb import virtual_display
 
 SAMPLE_HZ = 120.0
 SCREEN = (1280, 800)
@@ -167,13 +167,6 @@ def bench_gui(viewer: Viewer, seconds: float, fb_file: Path) -> dict:
             "pace": pace, "worst_late_s": worst}  # fmt: skip
 
 
-def _free_display() -> int:
-    for n in range(90, 140):
-        if not Path(f"/tmp/.X11-unix/X{n}").exists() and not Path(f"/tmp/.X{n}-lock").exists():
-            return n
-    raise SystemExit("no free X display number")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=8.0, help="simulated seconds measured per way")
@@ -185,33 +178,20 @@ def main() -> None:
         # make bench runs every benchmark: say why there are no figures, and let the others run.
         print("bench_viewer: skipped, it needs Xvfb (apt-get install xvfb)")
         return
-    fbdir = Path(tempfile.mkdtemp(prefix="bench_viewer_"))
-    number = _free_display()
-    size = f"{SCREEN[0]}x{SCREEN[1]}x24"
-    command = ["Xvfb", f":{number}", "-screen", "0", size, "-fbdir", str(fbdir), "-nolisten", "tcp"]
-    xvfb = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        for _ in range(50):
-            if (fbdir / "Xvfb_screen0").exists():
-                break
-            time.sleep(0.1)
-        os.environ["DISPLAY"] = f":{number}"
+    with virtual_display(SCREEN[0], SCREEN[1]) as (display_name, framebuffer):
+        os.environ["DISPLAY"] = display_name
         viewer = Viewer()
         rows = {}
         if args.way in ("both", "egl"):
             for scale in sorted({args.render_scale, 1.0}):
-                rows[f"egl + pygame x{scale:g}"] = bench_egl(viewer, args.seconds, fbdir / "Xvfb_screen0",
+                rows[f"egl + pygame x{scale:g}"] = bench_egl(viewer, args.seconds, framebuffer,
                                                              args.max_fps, scale)  # fmt: skip
         if args.way in ("both", "gui"):
             from study.worlds.sim_render import quiet_stdout
 
             # PyBullet's window prints its OpenGL vendor lines and more from its own thread: not our figures.
             with quiet_stdout():
-                rows["PyBullet GUI"] = bench_gui(viewer, args.seconds, fbdir / "Xvfb_screen0")
-    finally:
-        xvfb.terminate()
-        xvfb.wait()
-        shutil.rmtree(fbdir, ignore_errors=True)
+                rows["PyBullet GUI"] = bench_gui(viewer, args.seconds, framebuffer)
     print(f"participant's view {viewer.width}x{viewer.height}, {args.seconds:g} s of motion in real time with "
           f"wrist frames at 2 Hz (VOSA), {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(f"{'way':22s} {'fps on screen':>14s} {'fps (window)':>13s} {'render ms':>10s} {'sim pace':>9s} "

@@ -4,10 +4,7 @@ scene fills at least a quarter of the participant's real window, read back from 
 from __future__ import annotations
 
 import shutil
-import subprocess
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,23 +16,15 @@ from study.trial import LiveStatus
 from study.worlds.base import WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
 from tests.screen.frames import read_xwd, window_scene_fraction
+from tests.support.xvfb import virtual_display
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(shutil.which("Xvfb") is None, reason="needs Xvfb")]
 
 
 def test_the_scene_fills_a_quarter_of_the_participants_window(monkeypatch):
     viewer = Viewer()
-    fbdir = Path(tempfile.mkdtemp(prefix="xvfb_"))
-    number = next(n for n in range(150, 200) if not Path(f"/tmp/.X{n}-lock").exists())
-    size = f"{viewer.width}x{viewer.height}x24"
-    command = ["Xvfb", f":{number}", "-screen", "0", size, "-fbdir", str(fbdir), "-nolisten", "tcp"]
-    xvfb = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        for _ in range(100):
-            if (fbdir / "Xvfb_screen0").exists():
-                break
-            time.sleep(0.05)
-        monkeypatch.setenv("DISPLAY", f":{number}")
+    with virtual_display(viewer.width, viewer.height) as (display_name, framebuffer):
+        monkeypatch.setenv("DISPLAY", display_name)
         monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
         screen = ParticipantScreen(viewer).open()
         try:
@@ -52,11 +41,7 @@ def test_the_scene_fills_a_quarter_of_the_participants_window(monkeypatch):
                     display.update(LiveStatus("Practice 1 of 1", "object_sensing", obs.time, 60, 0, 0, None))
                     time.sleep(0.05)
                     if obs.time > 1.0:
-                        fraction = window_scene_fraction(read_xwd(fbdir / "Xvfb_screen0"))
+                        fraction = window_scene_fraction(read_xwd(framebuffer))
         finally:
             screen.close()
-    finally:
-        xvfb.terminate()
-        xvfb.wait()
-        shutil.rmtree(fbdir, ignore_errors=True)
     assert fraction >= 0.25, f"the scene fills {fraction:.0%} of the window"
