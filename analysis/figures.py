@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 from analysis.data import StudyData
 from analysis.measures import NO_PREFERENCE, ordered
 from analysis.results import DV, SUBJECT, WITHIN, StudyResults
-from study.protocol import parse_protocol
+from study.protocol import assistance_from_text
 from vosa.arbitration import ALPHA_MAX, DEFAULT_ALPHA_FUNCTION, default_alpha_params, make_alpha_function
 
 # Colour-blind-safe (Okabe-Ito); the treatment's position picks the colour, so figures agree with each other.
@@ -66,11 +66,12 @@ class Arbitration:
 def study_arbitration(protocol: tuple[str, str] | None) -> Arbitration:
     """The arbitration of the study's protocol, ``protocol`` = (file name, text) as ``StudyData.protocol``
     keeps it (an export's ``materials/``, a database); ``vosa.arbitration``'s defaults when None (a tidy CSV).
-    A protocol that does not validate raises its ConfigError."""
+    Only the [assistance] table is read (the rest may be of another version); a mistake in it raises its
+    ConfigError."""
     if protocol is None:
         return Arbitration()
     name, text = protocol
-    a = parse_protocol(text, name, files=()).assistance
+    a = assistance_from_text(text, name)
     return Arbitration(a.alpha_function, dict(a.alpha_params), a.alpha_max, f"protocol {name}")
 
 

@@ -673,6 +673,13 @@ def questionnaire_from_text(text: str, file: str) -> Questionnaire:
     return _questionnaire(ConfigTable(file, parse_toml(text, file)).table("questionnaire"))
 
 
+def assistance_from_text(text: str, file: str) -> AssistanceParams:
+    """Only the ``[assistance]`` table of a protocol's TOML ``text`` (its defaults when absent), by the rules
+    ``load_protocol`` applies to it: the arbitration Fig. 3 draws, read as ``questionnaire_from_text`` reads
+    the items. ConfigError on a mistake in it."""
+    return _assistance(ConfigTable(file, parse_toml(text, file)).table("assistance", required=False))
+
+
 def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | None = None) -> Protocol:
     """Validate protocol ``text`` as if read from ``path`` (scenes resolve relative to its folder).
 

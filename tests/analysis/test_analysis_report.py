@@ -149,6 +149,14 @@ def test_fig3_from_a_protocol_with_a_wrong_assistance_key_is_a_config_error() ->
         study_arbitration(("variant.toml", text))
 
 
+def test_fig3_reads_only_the_assistance_table_of_a_kept_protocol() -> None:
+    """A protocol kept by an older study may not validate as a whole under this version (here a table this
+    version no longer knows): Fig. 3 still draws its arbitration, as the items are still read."""
+    text = (PROTOCOLS / "paper.toml").read_text(encoding="utf-8").replace(
+        "alpha_max = 0.8", "alpha_max = 0.7", 1) + '\n[retired_table]\nold_key = 1\n'
+    assert study_arbitration(("old.toml", text)).alpha_max == 0.7
+
+
 def test_apa_formatting() -> None:
     assert apa.p_value(0.0004) == "p < .001" and apa.p_value(0.0342) == "p = .034" and apa.p_value(1.0) == "p > .999"
     assert apa.unit_interval(0.2345) == ".23" and apa.df_value(34.0) == "34" and apa.df_value(23.78) == "23.78"
