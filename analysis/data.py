@@ -20,7 +20,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 
-from analysis.items import paper_vocabulary, vocabulary_from_file, vocabulary_from_text
+from analysis.items import paper_vocabulary, read_protocol_file, vocabulary_from_text
 from analysis.measures import (
     NO_PREFERENCE,
     TASKS,
@@ -110,13 +110,14 @@ def load_source(source: str | Path, preferences: str | Path | None = None, attem
 
     preferences: an optional preference CSV (participant, task, preference), for a tidy CSV source or to
     replace an export's own. attempt: which attempt counts when a cell holds several ("successful", "first",
-    "last"). protocol: a protocol TOML whose questionnaire items the data hold, in place of the source's own
-    (an export or a database carries its protocol; a tidy CSV otherwise gets the paper's). Raises
-    ``UserError`` on anything it cannot read.
+    "last"). protocol: a protocol TOML in place of the source's own (an export or a database carries its
+    protocol; a tidy CSV otherwise gets the paper's items): read once, it gives the items and becomes
+    ``StudyData.protocol`` (what Fig. 3 draws). Raises ``UserError`` on anything it cannot read.
     """
     if attempt not in ATTEMPT_RULES:
         raise UserError(f"--attempt: expected one of {', '.join(ATTEMPT_RULES)}, got {attempt!r}")
-    vocabulary = None if protocol is None else vocabulary_from_file(protocol)
+    given = None if protocol is None else read_protocol_file(protocol)
+    vocabulary = None if given is None else vocabulary_from_text(given[1], given[0], str(protocol))
     path = Path(source)
     if not path.exists():
         raise UserError(f"{path}: no such file or directory; expected a tidy CSV, an export directory or a .db file")
@@ -133,7 +134,7 @@ def load_source(source: str | Path, preferences: str | Path | None = None, attem
         if not prefs_path.is_file():
             raise UserError(f"{prefs_path}: no such file; expected a preference CSV (participant, task, preference)")
         data = _with_preferences(data, _read_csv(prefs_path), str(prefs_path))
-    return data
+    return data if given is None else dataclasses.replace(data, protocol=given)
 
 
 def read_tidy_csv(path: str | Path, attempt: str = "successful", vocabulary: Vocabulary | None = None) -> StudyData:

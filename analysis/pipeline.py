@@ -13,7 +13,6 @@ from pathlib import Path
 from analysis.data import load_source
 from analysis.figures import figure_arbitration, figure_measures, figure_preferences, render, study_arbitration
 from analysis.hypotheses import Hypothesis, evaluate
-from analysis.items import read_protocol_file
 from analysis.measures import treatment_key
 from analysis.options import AnalysisOptions
 from analysis.report import build_report
@@ -49,10 +48,10 @@ def run_analysis(
     problems = options.problems()
     if problems:
         raise UserError(problems[0])
-    # A protocol given is read and checked first: a wrong one is refused before anything is computed.
-    given = None if protocol is None else study_arbitration(read_protocol_file(protocol))
     out = prepare_output(out_dir)
     data = load_source(source, preferences=preferences, attempt=options.attempt, protocol=protocol)
+    # Read before any test runs: a protocol whose [assistance] table is wrong is refused before the work.
+    arbitration = study_arbitration(data.protocol)
     for flag, name in (("--treatment", options.treatment), ("--reference", options.reference)):
         if treatment_key(name) not in data.treatments:
             present = ", ".join(data.spell(t) for t in data.treatments)
@@ -67,7 +66,7 @@ def run_analysis(
         f"{TABLE1}.tex": table_latex(results, table),
         f"{TABLE1}.csv": table_csv(table),
     }
-    figures = {FIG3: figure_arbitration(given or study_arbitration(data.protocol))}
+    figures = {FIG3: figure_arbitration(arbitration)}
     if any(e.measure_key in ("time_s", "input_magnitude") for e in results.entries):
         figures[FIG4] = figure_measures(results)
     if data.preferences is not None and not data.preferences.empty:
