@@ -182,11 +182,14 @@ def test_a_sweep_killed_mid_run_and_resumed_gives_the_same_sweep_csv(
         os.killpg(proc.pid, signal.SIGKILL) if _group_alive(proc.pid) else None
     finished_before = _count(dbs, "SELECT count(*) FROM steps WHERE step_key = 'task/pick_and_place/preference'")
     assert 1 <= finished_before < 8
+    # What the kill cut off, read after it: an attempt seen in flight before the kill may have ended in the
+    # instant between (a run on CI once saw none left).
+    cut_off = _count(dbs, "SELECT count(*) FROM attempts WHERE outcome IS NULL")
     resumed = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert resumed.returncode == 0, resumed.stderr
     assert (tmp_path / "sweep.csv").read_text() == (out / "sweep.csv").read_text()
-    # The kill cut sessions off mid-attempt: their attempts were replayed, and nothing is duplicated.
-    assert _count(dbs, "SELECT count(*) FROM attempts WHERE outcome = 'interrupted'") >= 1
+    # Every attempt the kill cut off is kept as interrupted (and replayed), and nothing is duplicated.
+    assert _count(dbs, "SELECT count(*) FROM attempts WHERE outcome = 'interrupted'") == cut_off
     assert all(check_pilot_database(db) == [] for db in dbs)
 
 
