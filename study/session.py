@@ -18,8 +18,10 @@ runs again. Two processes can never run the same participant: the whole session 
 The experimenter drives it from the same input stream as the participant (so a pipe can script a whole
 session): before each attempt ``Enter``/``s`` starts, ``n`` adds a note, ``q`` stops the session (resume later
 with the same command), ``a`` aborts this participant; after a failed attempt ``r`` re-attempts and ``m``
-marks it failed and moves on. Ctrl-C during an attempt stops the arm, keeps the attempt as ``interrupted`` and
-ends the session cleanly (resumable). Everything on screen names treatments only by their blinded labels.
+marks it failed and moves on. Ctrl-C during an attempt, an unplugged controller or a hardware interruption (an arm
+fault, the emergency stop, a lost link or camera: ``study.worlds.base.WorldInterrupted``) stops the arm, keeps the
+attempt as ``interrupted``, tells the experimenter what to do and ends the session cleanly (resumable). Everything
+on screen names treatments only by their blinded labels.
 
 ``run_session`` is what ``vosa-study run`` and the pilot call; the world, the input devices, the
 experimenter's decisions and the participant's answers are injected.
@@ -41,7 +43,7 @@ from study.errors import UserError
 from study.inputs.base import InputDevice
 from study.scenes import scene_perception_config
 from study.survey import PreferenceAnswer, TerminalIO, ask_preference, ask_questionnaire
-from study.trial import DISCONNECTED, AttemptResult, StatusDisplay, run_attempt
+from study.trial import DISCONNECTED, INTERRUPTED, AttemptResult, StatusDisplay, run_attempt
 from study.worlds.base import World
 from vosa.assistance import AssistancePolicy
 from vosa.joystick import XBOX360_LAYOUT, JoystickMapper
@@ -506,13 +508,17 @@ def _run_attempt_step(
                           display_factory, seed)  # fmt: skip
         outcome.attempts.append(result)
         if result.outcome == "interrupted":
-            store.log_event(code, "attempt_interrupted", {"step": step.key, "attempt_id": attempt_id})
+            # Not the participant's doing (Ctrl-C, an unplugged controller, the hardware): kept, repeated on resume.
+            store.log_event(code, "attempt_interrupted", {"step": step.key, "attempt_id": attempt_id,
+                                                          "reason": result.reason})
+            if result.reason == DISCONNECTED:
+                store.log_event(code, "disconnect", {"step": step.key, "attempt_id": attempt_id})
+                io.say("\nThe input device was disconnected: reconnect it, then run the same command to resume.")
+            elif result.reason != INTERRUPTED:
+                io.say(f"\nThe attempt was interrupted: {result.reason}.")
             io.say("\nThe arm is stopped. The attempt is kept as interrupted and will be repeated.")
             raise _Stop(SessionEnd.INTERRUPTED)
         finished += 1
-        if result.reason == DISCONNECTED:
-            store.log_event(code, "disconnect", {"step": step.key, "attempt_id": attempt_id})
-            io.say("\nThe input device was disconnected: the arm is stopped. Reconnect it before going on.")
         if result.success:
             io.say(f"\nSuccess in {result.completion_time_s:.1f} s.")
             store.record_step_done(code, step.key, {"attempt_id": attempt_id, "outcome": "success"})

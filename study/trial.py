@@ -11,9 +11,10 @@ Each tick::
 
 Safety: any exception raised inside the loop (by the device, the policy, the logger, the display or the world)
 calls ``world.stop()`` (zero velocity) before anything else happens, and is then re-raised; a Ctrl-C
-(KeyboardInterrupt) stops the arm the same way and ends the attempt as ``interrupted``; a disconnected input
-device stops the arm and ends it as ``failure`` / "input device disconnected". The arm is stopped at every
-end of an attempt.
+(KeyboardInterrupt) stops the arm the same way and ends the attempt as ``interrupted``; so does a disconnected
+input device ("input device disconnected") and a world that cannot go on (``WorldInterrupted``: an arm fault,
+the emergency stop, a lost link or camera; its one line is the reason): none of these is the participant's
+failure. The arm is stopped at every end of an attempt.
 
 Timing: the loop never sleeps. A simulated world advances its clock by one control period per ``step`` and
 runs as fast as it can; a real-time world's ``step`` waits for the next tick of the wall clock
@@ -31,7 +32,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from study.inputs.base import InputDevice
-from study.worlds.base import Observation, TaskState, World, WorldCommand
+from study.worlds.base import Observation, TaskState, World, WorldCommand, WorldInterrupted
 from vosa.assistance import AssistanceInput, AssistanceOutput, AssistancePolicy, Diagnostics
 from vosa.intents import IntentSet
 from vosa.joystick import GripperAction, HumanCommand, JoystickMapper
@@ -244,7 +245,7 @@ def run_attempt(
             state = device.read(obs.time)
             if not state.connected:
                 world.stop()
-                outcome, reason = "failure", DISCONNECTED
+                outcome, reason = "interrupted", DISCONNECTED
                 completion = obs.time - t0
                 if display is not None:
                     display.message(f"{DISCONNECTED}: the arm is stopped")
@@ -304,6 +305,10 @@ def run_attempt(
     except KeyboardInterrupt:
         world.stop()
         outcome, reason = "interrupted", INTERRUPTED
+        completion = 0.0 if obs is None else obs.time - t0
+    except WorldInterrupted as exc:
+        world.stop()
+        outcome, reason = "interrupted", str(exc)
         completion = 0.0 if obs is None else obs.time - t0
     except BaseException:
         world.stop()

@@ -82,6 +82,16 @@ class Observation:
     joint_positions: np.ndarray = field(default_factory=lambda: np.zeros(7))
 
 
+class WorldInterrupted(Exception):
+    """The attempt cannot go on for a reason that is not the participant's: the arm faulted, its emergency stop was
+    pressed, another session took control, the link to the arm or the camera was lost.
+
+    Raised by a world's ``reset`` or ``step`` after it stopped the arm. The trial loop ends the attempt as
+    ``interrupted`` (kept, and repeated when the session resumes); ``str(exc)`` is one line for the experimenter
+    saying what happened and what to do.
+    """
+
+
 class World(abc.ABC):
     """A robot arm with a wrist camera on a table (simulated or real)."""
 

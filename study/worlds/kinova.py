@@ -21,16 +21,17 @@ import atexit
 import logging
 import os
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from study.errors import UserError
-from study.worlds.base import Observation, TaskState, TaskStatus, World, WorldCommand
+from study.worlds.base import Observation, TaskState, TaskStatus, World, WorldCommand, WorldInterrupted
 from study.worlds.hardware_common import (
     AUTHORS_FLANGE_T_CAMERA,
     Clock,
@@ -40,7 +41,7 @@ from study.worlds.hardware_common import (
     Watchdog,
     parse_transform,
 )
-from study.worlds.kinova_arm import (  # noqa: F401 - the arm's names are part of this module's interface
+from study.worlds.kinova_arm import (  # re-exported (__all__): the arm is part of this module's interface
     ENV_IP,
     ENV_PASSWORD,
     ENV_USERNAME,
@@ -49,8 +50,14 @@ from study.worlds.kinova_arm import (  # noqa: F401 - the arm's names are part o
     ArmFeedback,
     KinovaArm,
     KinovaConnection,
-    _one_line,
     load_kortex_api,
+)
+from study.worlds.kinova_motion import (
+    AUTHORS_SENSING_JOINTS_DEG,
+    SensingPoseMove,
+    fault_line,
+    interruption,
+    kortex_errors,
 )
 from study.worlds.realsense import RealSenseCamera, RealSenseConfig
 from vosa.camera import RGBDFrame, invert_transform
@@ -62,6 +69,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+__all__ = ["ENV_IP", "ENV_PASSWORD", "ENV_SETTINGS", "ENV_USERNAME", "INSTALL_HINT", "TCP_PORT", "ArmFeedback",
+           "KinovaArm", "KinovaConfig", "KinovaConnection", "KinovaWorld", "load_kortex_api", "make_kinova_world"]
+
 
 @dataclass(frozen=True, eq=False)
 class KinovaConfig:
@@ -69,8 +79,14 @@ class KinovaConfig:
 
     control_rate_hz: ticks per second of the wall clock (the protocol's). speed_m_s: the cap on the commanded
     linear speed (the protocol's end-effector speed, 5 cm/s). watchdog_timeout_s: stop the arm when no tick
-    came for this long while it moves. home_action: the arm's saved action for the sensing pose. home_timeout_s:
-    give up waiting for it. gripper_open / gripper_closed: position commands (0 .. 1). camera_pose_source:
+    came for this long while it moves. home_action: None (default) to move to the scene's ``[sensing_pose]``
+    joint angles (the authors' reset), or the name of a saved joint-angle action on the arm to run instead.
+    backoff_velocity_m_s / backoff_s: the authors' back-off before that move (a twist toward -x and +z; the
+    speed is ours, their reset does not state it). still_deg_s: the arm counts as still when no joint turns
+    faster (Kortex refuses a joint move started earlier); settle_timeout_s: how long to wait for that.
+    start_retries: how often a move refused with CONTROL_WRONG_STARTING_SPEED is settled and started again.
+    home_timeout_s: give up waiting for the move. clear_faults_timeout_s: how long ``ClearFaults`` may take to
+    leave the fault state. gripper_open / gripper_closed: position commands (0 .. 1). camera_pose_source:
     "feedback" (the arm's tool pose, minus its configured tool transform) or "fk" (our Gen3 forward kinematics
     of the actuator angles). flange_T_camera: the hand-eye transform (camera optical frame in the flange frame).
     orientation_gain_per_s: proportional hold of the orientation at reset (0 = off, as the authors: linear
@@ -80,8 +96,14 @@ class KinovaConfig:
     control_rate_hz: float = 10.0
     speed_m_s: float = 0.05
     watchdog_timeout_s: float = 0.5
-    home_action: str = "Home"
+    home_action: str | None = None
+    backoff_velocity_m_s: tuple[float, float, float] = (-0.03, 0.0, 0.03)
+    backoff_s: float = 3.0
+    still_deg_s: float = 0.5
+    settle_timeout_s: float = 3.0
+    start_retries: int = 2
     home_timeout_s: float = 30.0
+    clear_faults_timeout_s: float = 5.0
     gripper_open: float = 0.0
     gripper_closed: float = 1.0
     camera_pose_source: str = "feedback"
@@ -99,6 +121,8 @@ class KinovaConfig:
             raise UserError(f"kinova: camera pose source must be 'feedback' or 'fk', got {self.camera_pose_source!r}")
         if np.asarray(self.flange_T_camera).shape != (4, 4):
             raise UserError("kinova: the hand-eye transform must be a 4x4 matrix")
+        if float(np.linalg.norm(self.backoff_velocity_m_s)) > 0.5 or self.backoff_s < 0:
+            raise UserError("kinova: the back-off twist must stay under the Gen3's 0.5 m/s and last >= 0 s")
 
 
 class KinovaWorld(World):
@@ -106,7 +130,10 @@ class KinovaWorld(World):
 
     Construction connects: the arm (``KinovaArm.connect``), reads its tool transform, starts the watchdog and
     opens the camera; if any step fails, what was opened is closed and the ``UserError`` propagates.
-    ``reset`` clears faults, opens the gripper and runs the Home action to its end. The experimenter confirms a
+    ``reset`` clears faults (waiting until the arm is ready), opens the gripper, backs off and moves to the
+    scene's sensing pose (``study.worlds.kinova_motion``). Every tick reads the arm's state: a fault, the
+    emergency stop, another session taking control, a lost link or a lost camera stops the arm and raises
+    ``WorldInterrupted`` (the trial loop keeps the attempt as interrupted). The experimenter confirms a
     success with ``s`` and marks a failure with ``f`` (``task_keys``, polled by ``status`` during attempts), or
     the caller calls ``confirm_success`` / ``mark_failure``. ``last_release_time`` is the world time (s) of the
     last gripper opening after a close, the authors' end-of-task time. ``ground_truth()`` is the base class's
@@ -139,8 +166,10 @@ class KinovaWorld(World):
 
             self._fk = gen3_forward_kinematics
         self._closed = False
-        self._homing = False
-        self._home_started = 0.0
+        self._move: SensingPoseMove | None = None
+        self._scene: Scene | None = None
+        # The feedback of the last ticks, stamped on the world's clock: the camera pose at a frame's capture time.
+        self._history: deque[ArmFeedback] = deque(maxlen=16)
         self._gripper_closed = False
         self._t0 = clock()
         self._next_tick = self._t0
@@ -192,7 +221,7 @@ class KinovaWorld(World):
         quat = Rotation.from_matrix(fb.base_T_tool[:3, :3]).as_quat()  # x, y, z, w
         return Observation(
             time=self._now(), ee_position=fb.base_T_tool[:3, 3].copy(), ee_orientation=quat,
-            gripper_closed=self._gripper_closed, homing=self._homing, frame=frame,
+            gripper_closed=self._gripper_closed, homing=self._move is not None, frame=frame,
             joint_positions=fb.joint_positions.copy(),
         )
 
@@ -205,11 +234,37 @@ class KinovaWorld(World):
             return np.asarray(self._fk(fb.joint_positions))
         return fb.base_T_tool @ self._tool_T_flange
 
+    def flange_at(self, t: float) -> np.ndarray:
+        """The flange pose (4x4, base frame) at time ``t`` (seconds on the world's clock, not since reset),
+        interpolated between the feedback samples of the last ticks: the joint angles (``"fk"``) or the tool pose
+        (``"feedback"``: position linearly, orientation by slerp) at a frame's capture time, not at the tick's end.
+        Outside the samples kept, the nearest one."""
+        samples = list(self._history)
+        if not samples:
+            return self.base_T_flange()
+        before = [f for f in samples if f.time <= t]
+        after = [f for f in samples if f.time >= t]
+        a = before[-1] if before else samples[0]
+        b = after[0] if after else samples[-1]
+        w = 0.0 if b.time - a.time <= 1e-9 else (t - a.time) / (b.time - a.time)
+        if self.config.camera_pose_source == "fk":
+            assert self._fk is not None
+            step = (b.joint_positions - a.joint_positions + np.pi) % (2 * np.pi) - np.pi
+            return np.asarray(self._fk(a.joint_positions + w * step))
+        rotation = Slerp([0.0, 1.0], Rotation.from_matrix([a.base_T_tool[:3, :3], b.base_T_tool[:3, :3]]))([w])
+        tool = np.eye(4)
+        tool[:3, :3] = rotation.as_matrix()[0]
+        tool[:3, 3] = (1.0 - w) * a.base_T_tool[:3, 3] + w * b.base_T_tool[:3, 3]
+        return tool @ self._tool_T_flange
+
     def _frame(self) -> RGBDFrame | None:
         if self.camera is None:
             return None
-        capture = self.camera.latest()
-        base_T_camera = self.base_T_flange() @ np.asarray(self.config.flange_T_camera)
+        try:
+            capture = self.camera.latest()
+        except WorldInterrupted as exc:
+            raise self._interrupt(exc) from exc
+        base_T_camera = self.flange_at(capture.capture_time_s) @ np.asarray(self.config.flange_T_camera)
         return RGBDFrame(rgb=capture.rgb, depth=capture.depth, intrinsics=capture.intrinsics,
                          base_T_camera=base_T_camera, time=capture.capture_time_s - self._t0)
 
@@ -226,54 +281,119 @@ class KinovaWorld(World):
         if self._closed:
             raise RuntimeError("KinovaWorld used after close()")
 
-    def _wait_home(self) -> None:
-        deadline = self._clock() + self.config.home_timeout_s
-        while (result := self.arm.action_result()) is None:
-            if self._clock() > deadline:
-                self.stop()
-                raise UserError(f"the arm did not reach {self.config.home_action!r} within "
-                                f"{self.config.home_timeout_s:g} s; check it in Kinova's web app")
-            self._feedback = self.arm.feedback()
-            self._sleep(0.05)
-        self._homing = False
-        if result != "ACTION_END":
-            self.stop()
-            raise UserError(f"the arm aborted {self.config.home_action!r} ({self.arm.action_detail or result}); "
-                            f"clear the fault or the obstacle and start the attempt again")
+    # -- interruptions ----------------------------------------------------------------------------------
+    def _interrupt(self, exc: WorldInterrupted) -> WorldInterrupted:
+        """Stop the arm and note why, before ``exc`` ends the attempt."""
+        self.stop()
+        self._note(f"interrupted: {exc}")
+        return exc
+
+    def _command(self, doing: str, call: Callable[[], object]) -> None:
+        """One command to the arm; a refusal or a lost link interrupts the attempt (``doing`` names it)."""
+        try:
+            call()
+        except kortex_errors(self.arm) as exc:
+            raise self._interrupt(interruption(self.arm, exc, doing)) from exc
+
+    def _read(self) -> ArmFeedback:
+        """The arm's cyclic feedback, stamped on the world's clock and kept for the camera pose. A fault, the
+        emergency stop or a lost link interrupts the attempt: the arm may ignore twists while faulted, and
+        the attempt must not run on to its time limit as the participant's failure."""
+        try:
+            fb = replace(self.arm.feedback(), time=self._clock())
+        except kortex_errors(self.arm) as exc:
+            raise self._interrupt(interruption(self.arm, exc, "reading the arm's feedback")) from exc
+        self._feedback = fb
+        self._history.append(fb)
+        if fb.in_fault:
+            raise self._interrupt(WorldInterrupted(fault_line(fb)))
+        return fb
+
+    # -- the sensing pose -------------------------------------------------------------------------------
+    def _sensing_move(self) -> SensingPoseMove:
+        action = self.config.home_action
+        target = None
+        if not action:
+            joints = AUTHORS_SENSING_JOINTS_DEG if self._scene is None else np.degrees(self._scene.sensing_joints)
+            target = np.asarray(joints, dtype=float)
+        return SensingPoseMove(self.arm, self.config, target, action or "", self._now(), self._note)
+
+    def _advance_move(self, fb: ArmFeedback) -> None:
+        move = self._move
+        assert move is not None
+        try:
+            done = move.tick(self._now(), fb)
+        except kortex_errors(self.arm) as exc:
+            raise self._interrupt(interruption(self.arm, exc, move.phase.value)) from exc
+        except WorldInterrupted as exc:
+            raise self._interrupt(exc) from exc
+        if move.commands_twists:
+            self.watchdog.kick()
+        else:
+            self.watchdog.disarm()
+        if done:
+            self._move = None
+            self._note(f"at {move.name}")
+
+    def go_to_sensing_pose(self, scene: Scene | None = None) -> ArmFeedback:
+        """Back off, wait for the arm to be still, move to ``scene``'s sensing pose (the authors' angles when
+        None, or the saved ``home_action``), tick by tick on the wall clock; the feedback there."""
+        self._check_open()
+        self._scene = scene
+        self._next_tick = self._clock()
+        self._move = self._sensing_move()
+        fb = self._read()
+        while self._moving():
+            self._advance_move(fb)
+            if self._moving():
+                self._wait_tick()
+                fb = self._read()
+        return fb
+
+    def _moving(self) -> bool:
+        return self._move is not None
+
+    def _get_ready(self) -> None:
+        """Clear a fault (waiting until the arm reports ready), single-level servoing, gripper open."""
+        try:
+            if self.arm.arm_state() == "ARMSTATE_IN_FAULT":
+                if not self.config.clear_faults_on_reset:
+                    raise WorldInterrupted(fault_line(self.arm.feedback()))
+                if not self.arm.clear_faults(self.config.clear_faults_timeout_s, self._clock, self._sleep):
+                    waited = self.config.clear_faults_timeout_s
+                    raise WorldInterrupted(f"the arm's fault did not clear within {waited:g} s: "
+                                           f"{fault_line(self.arm.feedback())}")
+                self._note("fault cleared before the attempt")
+        except kortex_errors(self.arm) as exc:
+            raise self._interrupt(interruption(self.arm, exc, "clearing its faults")) from exc
+        except WorldInterrupted as exc:
+            raise self._interrupt(exc) from exc
+        self._command("single-level servoing", self.arm.set_single_level_servoing)
+        self._command("opening the gripper", lambda: self.arm.send_gripper(self.config.gripper_open))
+        self._gripper_closed = False
 
     # -- World ------------------------------------------------------------------------------------------
     def reset(
         self, scene: Scene | None, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> Observation:
-        """Make the arm ready (faults cleared, single-level servoing), open the gripper, run Home to its end,
-        restart the clock. The experimenter lays out ``scene`` by hand: the arm never reads it, so None is
-        accepted (a bench run with no task). ``seed`` is unused on hardware, and so is ``time_limit_s``: the
-        trial loop ends an attempt at its limit (seconds on this world's clock); the arm judges no task."""
+        """Make the arm ready (faults cleared and the arm ready again, single-level servoing), open the gripper,
+        back off and move to ``scene``'s ``[sensing_pose]`` (``go_to_sensing_pose``), restart the clock. The
+        experimenter lays out ``scene`` by hand: the arm reads only its sensing pose, and None (a bench run with
+        no task) moves to the authors' angles. ``seed`` is unused on hardware, and so is ``time_limit_s``: the
+        trial loop ends an attempt at its limit (seconds on this world's clock); the arm judges no task.
+        Raises ``WorldInterrupted`` (the arm stopped) when the arm cannot get ready or reach the pose."""
         self._check_open()
         self.stop()
-        try:
-            if self.config.clear_faults_on_reset and self.arm.arm_state() == "ARMSTATE_IN_FAULT":
-                self.arm.clear_faults()
-                self._note("fault cleared before the attempt")
-            self.arm.set_single_level_servoing()
-            self.arm.send_gripper(self.config.gripper_open)
-            self._gripper_closed = False
-            self._homing = True
-            self.arm.start_action(self.config.home_action)
-        except self.arm.api.KServerException as exc:
-            # Between attempts the experimenter can act on it (a fault, the e-stop): one line, not a traceback.
-            self.stop()
-            raise UserError(f"the arm refused to get ready for the attempt ({_one_line(exc)}); check it in Kinova's "
-                            f"web app, clear the fault or release the emergency stop, then start the attempt again"
-                            ) from exc
-        self._wait_home()
+        self._history.clear()
+        self._get_ready()
+        self.go_to_sensing_pose(scene)
         self._state = TaskStatus(TaskState.RUNNING)
         self.last_release_time = None
         self.success_time = None
         self._t0 = self._clock()
         self._next_tick = self._t0
-        self._feedback = self.arm.feedback()
-        self._reference_rotation = self._feedback.base_T_tool[:3, :3].copy()
+        fb = self._read()
+        self._reference_rotation = fb.base_T_tool[:3, :3].copy()
         if self._task_keys_source is not None:
             src = self._task_keys_source
             # An instance is shared across attempts; a class or factory gives a fresh one per attempt (a terminal
@@ -290,45 +410,34 @@ class KinovaWorld(World):
             self.stop()
             raise ValueError(f"non-finite velocity command {velocity}")
         # A command issued while the last observation said "homing" keeps its velocity ignored (the contract),
-        # even when the action ended meanwhile.
-        was_homing = self._homing
-        if self._homing:
-            result = self.arm.action_result()
-            if result is not None:
-                self._homing = False
-                if result != "ACTION_END":
-                    self._note(f"{self.config.home_action} aborted ({self.arm.action_detail or result})")
-            elif self._clock() - self._home_started > self.config.home_timeout_s:
-                # Stop the arm but keep the attempt (and the experimenter's keys) going.
-                self.arm.stop_motion()
-                self._homing = False
-                self._note(f"{self.config.home_action} timed out after {self.config.home_timeout_s:g} s; arm stopped")
+        # even when the move ended meanwhile.
+        was_homing = self._move is not None
         if command.gripper is GripperAction.CLOSE:
-            self.arm.send_gripper(self.config.gripper_closed)
+            self._command("closing the gripper", lambda: self.arm.send_gripper(self.config.gripper_closed))
             self._gripper_closed = True
         elif command.gripper is GripperAction.OPEN:
-            self.arm.send_gripper(self.config.gripper_open)
+            self._command("opening the gripper", lambda: self.arm.send_gripper(self.config.gripper_open))
             if self._gripper_closed:
                 self.last_release_time = self._now()
             self._gripper_closed = False
-        if command.go_home and not self._homing:
+        if command.go_home and self._move is None:
             self.arm.stop_motion()
             self.watchdog.disarm()
-            self._homing = True
-            self._home_started = self._clock()
-            self.arm.start_action(self.config.home_action)
-        if not self._homing and not was_homing:
+            self._move = self._sensing_move()
+        if self._move is None and not was_homing:
             speed = float(np.linalg.norm(velocity))
             if speed > self.config.speed_m_s:
                 velocity = velocity * (self.config.speed_m_s / speed)
             angular = self._angular_hold()
-            self.arm.send_twist(velocity, angular)
+            self._command("a twist", lambda: self.arm.send_twist(velocity, angular))
             if speed > 0 or np.any(angular):
                 self.watchdog.kick()
             else:
                 self.watchdog.disarm()
         self._wait_tick()
-        self._feedback = self.arm.feedback()
+        fb = self._read()
+        if self._move is not None:
+            self._advance_move(fb)
         return self._observe(self._frame() if want_frame else None)
 
     def _wait_tick(self) -> None:
@@ -366,9 +475,9 @@ class KinovaWorld(World):
             self._state = TaskStatus(TaskState.FAILURE, reason)
 
     def stop(self) -> None:
-        """Zero twist and ``Stop`` now (also aborts a running Home). Idempotent; never raises."""
+        """Zero twist and ``Stop`` now (also aborts a move to the sensing pose). Idempotent; never raises."""
         self.watchdog.disarm()
-        self._homing = False
+        self._move = None
         if self.arm.connected:
             self.arm.stop_motion()
         keys, self._task_keys = self._task_keys, None

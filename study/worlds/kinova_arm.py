@@ -4,7 +4,13 @@ TCP transport (port 10000) and router, a session with the credentials given (``K
 the environment, never defaults in code), ``BaseClient`` for commands and ``BaseCyclicClient`` for feedback.
 Twists are sent in the base frame (``CARTESIAN_REFERENCE_FRAME_BASE``): linear in m/s, angular in deg/s, the
 API's units. Gripper position commands take 0 (open) .. 1 (closed). Named actions (``Home``) run with their
-END / ABORT notification. Faults are cleared with ``ClearFaults``.
+END / ABORT notification, and so does a joint-angle move sent whole (``start_joint_move``, Kortex's
+ReachJointAngles). Faults are cleared with ``ClearFaults``, waited on until the arm reports it is ready.
+
+Threads: the control loop sends the commands; the watchdog thread may send ``stop_motion`` at any moment. No lock
+is shared between the two, so a Stop never waits behind a twist that hangs (a request in flight on a dying
+link). The stops and the close use short time-outs, and once a request failed for a lost link the close sends
+nothing more: it ends in about a second instead of waiting out every request's time-out.
 
 ``kortex_api`` is imported only when an arm connects (``load_kortex_api``), so the tests run this code unchanged
 against a fake ``kortex_api``.
@@ -16,7 +22,7 @@ import logging
 import math
 import os
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any
@@ -61,7 +67,17 @@ def load_kortex_api() -> SimpleNamespace:
         Session_pb2=sub("autogen.messages.Session_pb2"),
         Errors_pb2=sub("autogen.messages.Errors_pb2"),
         KServerException=sub("Exceptions.KServerException").KServerException,
+        KClientException=sub("Exceptions.KClientException").KClientException,
     )
+
+
+# Kortex SubErrorCodes that mean the session or the link is gone, not that the arm refused a command.
+LINK_SUB_ERRORS = ("INVALID_SESSION", "METHOD_TIMEOUT", "SEND_FAILED")
+# Base.SafetyIdentifier bits of BaseFeedback.fault_bank_a that mean the emergency stop, not another fault.
+ESTOP_BITS = {"EMERGENCY_STOP_ACTIVATED": 0x800000, "EMERGENCY_LINE_ACTIVATED": 0x1000000}
+# Short time-outs (ms) for the requests on exit paths, so a dead link cannot hold the stop or the close.
+STOP_TIMEOUT_MS = 500
+CLOSE_TIMEOUT_MS = 500
 
 
 @dataclass(frozen=True)
@@ -112,13 +128,26 @@ class ArmFeedback:
 
     base_T_tool: (4, 4) the Kortex tool frame (flange + the tool transform configured on the arm) in the base
     frame, metres. joint_positions: (7,) radians in (-pi, pi]. gripper: 0 open .. 1 closed, None without a
-    gripper. arm_state: Kortex's active state name (e.g. "ARMSTATE_SERVOING_READY").
+    gripper. arm_state: Kortex's active state name (e.g. "ARMSTATE_SERVOING_READY"). joint_speeds: (7,) deg/s.
+    fault_bank_a: the base's safety bits (Base.SafetyIdentifier; ``ESTOP_BITS`` mark the emergency stop).
+    time: when it was read, on the world's clock (seconds; 0 until the world stamps it).
     """
 
     base_T_tool: np.ndarray
     joint_positions: np.ndarray
     gripper: float | None
     arm_state: str
+    joint_speeds: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    fault_bank_a: int = 0
+    time: float = 0.0
+
+    @property
+    def in_fault(self) -> bool:
+        return self.arm_state == "ARMSTATE_IN_FAULT"
+
+    @property
+    def estop(self) -> bool:
+        return any(self.fault_bank_a & bit for bit in ESTOP_BITS.values())
 
 
 # The events that end a run of an action (Kortex Base.ActionEvent).
@@ -130,6 +159,24 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
+def sub_error_name(api: SimpleNamespace, exc: BaseException) -> str:
+    """The Kortex sub-error name of a KServerException / KClientException (e.g. "ROBOT_IN_FAULT"), or ""."""
+    get = getattr(exc, "get_error_sub_code", None)
+    if not callable(get):
+        return ""
+    try:
+        return str(api.Errors_pb2.SubErrorCodes.Name(int(get())))
+    except (ValueError, TypeError):
+        return ""
+
+
+def is_link_error(api: SimpleNamespace, exc: BaseException) -> bool:
+    """A request failed because the session or the link is gone (not because the arm refused it)."""
+    if isinstance(exc, api.KClientException | TimeoutError | ConnectionError | OSError):
+        return True
+    return isinstance(exc, api.KServerException) and sub_error_name(api, exc) in LINK_SUB_ERRORS
+
+
 def _wrap(angles_rad: np.ndarray) -> np.ndarray:
     return (angles_rad + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -138,8 +185,9 @@ class KinovaArm:
     """A Kortex session with a Gen3: the calls the world and ``vosa-study check`` make.
 
     ``connect`` raises ``UserError`` (one line) when the arm cannot be reached or refuses the credentials;
-    everything opened is closed again before it raises. Commands are serialised with a lock so the watchdog
-    thread can stop the arm while the control loop is inside a call.
+    everything opened is closed again before it raises. The control loop sends the commands; ``stop_motion``
+    shares no lock with them, so the watchdog thread can stop the arm while the loop is blocked inside a call.
+    ``link_lost`` turns True once a request failed because the link or the session is gone.
     """
 
     def __init__(self, connection: KinovaConnection, *, api: SimpleNamespace | None = None) -> None:
@@ -153,13 +201,14 @@ class KinovaArm:
         self.base_cyclic: Any = None
         self.device_config: Any = None
         self.control_config: Any = None
-        self._lock = threading.RLock()
+        self.link_lost = False
         self._action_done = threading.Event()
         self._action_event: str | None = None
         self._action_detail = ""
-        # The action we started: its handle identifier, and how many ends of earlier runs are still owed.
+        # The action we started: ("handle", identifier) for a saved action, ("type", action type) for one sent
+        # whole (the arm names its handle itself), and how many ends of earlier runs are still owed.
         self._action_lock = threading.Lock()
-        self._action_handle: int | None = None
+        self._action_key: tuple[str, int] | None = None
         self._action_stale = 0
         self._handles: dict[str, Any] = {}
 
@@ -213,29 +262,49 @@ class KinovaArm:
             except Exception:  # nothing more to do with a transport that will not close
                 log.exception("kinova: disconnecting the transport failed")
 
+    def _options(self, timeout_ms: int) -> Any:
+        options = self.api.RouterClientSendOptions()
+        options.timeout_ms = int(timeout_ms)
+        return options
+
     def close(self) -> None:
-        """Stop the arm, unsubscribe, close the session and the transport. Idempotent, never raises."""
+        """Stop the arm, unsubscribe, close the session and the transport. Idempotent, never raises.
+
+        Bounded: each request has a ``CLOSE_TIMEOUT_MS`` time-out, and after a lost link none is sent (the arm
+        stops by itself when the session's connection times out)."""
         if self._session is not None:
             self.stop_motion()
-            try:
-                if self._notification is not None:
-                    self.base.Unsubscribe(self._notification)
-            except Exception:
-                log.exception("kinova: unsubscribing from action notifications failed")
+            for what, call in (("unsubscribing from action notifications", self._unsubscribe),
+                               ("closing the session", lambda: self._session.CloseSession(
+                                   self._options(CLOSE_TIMEOUT_MS)))):
+                if self.link_lost:
+                    break
+                try:
+                    call()
+                except Exception as exc:
+                    self.link_lost = self.link_lost or is_link_error(self.api, exc)
+                    log.warning("kinova: %s failed (%s)", what, _one_line(exc))
             self._notification = None
-            try:
-                options = self.api.RouterClientSendOptions()
-                options.timeout_ms = 1000
-                self._session.CloseSession(options)
-            except Exception:
-                log.exception("kinova: closing the session failed")
             self._session = None
         self._disconnect()
+
+    def _unsubscribe(self) -> None:
+        if self._notification is not None:
+            self.base.Unsubscribe(self._notification, options=self._options(CLOSE_TIMEOUT_MS))
 
     # -- information ------------------------------------------------------------------------------------
     def arm_state(self) -> str:
         state = self.base.GetArmState().active_state
         return str(self.api.Common_pb2.ArmState.Name(state))
+
+    def _call(self, call: Callable[[], Any]) -> Any:
+        """One request; a link error marks the link lost before it propagates."""
+        try:
+            return call()
+        except Exception as exc:
+            if is_link_error(self.api, exc):
+                self.link_lost = True
+            raise
 
     def device_info(self) -> dict[str, str]:
         """Serial number, firmware version, model and arm state, for ``check`` and the session log."""
@@ -251,7 +320,7 @@ class KinovaArm:
         return kortex_pose_matrix(t.x, t.y, t.z, t.theta_x, t.theta_y, t.theta_z)
 
     def feedback(self) -> ArmFeedback:
-        fb = self.base_cyclic.RefreshFeedback()
+        fb = self._call(self.base_cyclic.RefreshFeedback)
         b = fb.base
         pose = kortex_pose_matrix(b.tool_pose_x, b.tool_pose_y, b.tool_pose_z,
                                   b.tool_pose_theta_x, b.tool_pose_theta_y, b.tool_pose_theta_z)
@@ -259,21 +328,32 @@ class KinovaArm:
         motors = fb.interconnect.gripper_feedback.motor
         gripper = float(motors[0].position) / 100.0 if len(motors) else None
         state = self.api.Common_pb2.ArmState.Name(b.active_state)
-        return ArmFeedback(base_T_tool=pose, joint_positions=q, gripper=gripper, arm_state=state)
+        speeds = np.array([a.velocity for a in fb.actuators], dtype=float)
+        return ArmFeedback(base_T_tool=pose, joint_positions=q, gripper=gripper, arm_state=state,
+                           joint_speeds=speeds, fault_bank_a=int(b.fault_bank_a))
 
     # -- commands ---------------------------------------------------------------------------------------
-    def clear_faults(self) -> None:
-        with self._lock:
-            self.base.ClearFaults()
+    def clear_faults(self, timeout_s: float, clock: Callable[[], float], sleep: Callable[[float], None],
+                     poll_s: float = 0.1) -> bool:
+        """``ClearFaults``, then wait until the arm reports it left the fault state (it does so asynchronously:
+        Kinova's own example waits 2.5 s). True when ready within ``timeout_s`` seconds; False while the fault
+        stays (the emergency stop still pressed, a fault that does not clear)."""
+        self._call(self.base.ClearFaults)
+        deadline = clock() + timeout_s
+        while self._call(self.arm_state) == "ARMSTATE_IN_FAULT":
+            if clock() >= deadline:
+                return False
+            sleep(poll_s)
+        return True
 
     def set_single_level_servoing(self) -> None:
         b = self.api.Base_pb2
         mode = b.ServoingModeInformation()
         mode.servoing_mode = b.SINGLE_LEVEL_SERVOING
-        with self._lock:
-            self.base.SetServoingMode(mode)
+        self._call(lambda: self.base.SetServoingMode(mode))
 
-    def send_twist(self, linear_m_s: np.ndarray, angular_deg_s: np.ndarray | None = None) -> None:
+    def send_twist(self, linear_m_s: np.ndarray, angular_deg_s: np.ndarray | None = None,
+                   timeout_ms: int | None = None) -> None:
         """A twist of the tool frame in the base frame: linear m/s, angular deg/s (Kortex's units)."""
         b = self.api.Base_pb2
         command = b.TwistCommand()
@@ -283,19 +363,27 @@ class KinovaArm:
         twist = command.twist
         twist.linear_x, twist.linear_y, twist.linear_z = (float(v) for v in linear_m_s)
         twist.angular_x, twist.angular_y, twist.angular_z = (float(v) for v in w)
-        with self._lock:
-            self.base.SendTwistCommand(command)
+        if timeout_ms is None:
+            self._call(lambda: self.base.SendTwistCommand(command))
+        else:
+            self._call(lambda: self.base.SendTwistCommand(command, options=self._options(timeout_ms)))
 
     def stop_motion(self) -> bool:
-        """Zero twist, then ``Stop``. Never raises (it runs on exit paths); False when a call failed."""
+        """Zero twist, then ``Stop``, each with a ``STOP_TIMEOUT_MS`` time-out and no lock (the watchdog calls it
+        while the control loop may be blocked in a request). Never raises (it runs on exit paths); False when a
+        call failed. Nothing is sent once the link is known lost: no request could arrive."""
+        if self.link_lost:
+            return False
         ok = True
-        with self._lock:
-            for what, call in (("zero twist", lambda: self.send_twist(np.zeros(3))), ("Stop", self.base.Stop)):
-                try:
-                    call()
-                except Exception:  # try the other stop, report, never mask the original error
-                    ok = False
-                    log.exception("kinova: sending %s failed", what)
+        for what, call in (("zero twist", lambda: self.send_twist(np.zeros(3), timeout_ms=STOP_TIMEOUT_MS)),
+                           ("Stop", lambda: self.base.Stop(options=self._options(STOP_TIMEOUT_MS)))):
+            try:
+                self._call(call)
+            except Exception as exc:  # try the other stop, report, never mask the original error
+                ok = False
+                log.warning("kinova: sending %s failed (%s)", what, _one_line(exc))
+                if is_link_error(self.api, exc):
+                    break
         return ok
 
     def send_gripper(self, value: float) -> None:
@@ -306,8 +394,7 @@ class KinovaArm:
         finger = command.gripper.finger.add()
         finger.finger_identifier = 1
         finger.value = float(min(1.0, max(0.0, value)))
-        with self._lock:
-            self.base.SendGripperCommand(command)
+        self._call(lambda: self.base.SendGripperCommand(command))
 
     # -- named actions ----------------------------------------------------------------------------------
     def _on_action(self, notification: Any) -> None:
@@ -327,7 +414,11 @@ class KinovaArm:
             return
         detail = int(notification.abort_details)
         with self._action_lock:
-            if self._action_handle is None or notification.handle.identifier != self._action_handle:
+            key = self._action_key
+            if key is None:
+                return
+            mine = (notification.handle.identifier if key[0] == "handle" else notification.handle.action_type)
+            if mine != key[1]:
                 return
             if event == "ACTION_POSTPROCESS_ABORT":
                 if self._action_stale == 0:
@@ -362,21 +453,40 @@ class KinovaArm:
             if name not in self._handles:
                 raise UserError(f"the arm has no saved action {name!r} (found: {', '.join(sorted(self._handles))})")
         handle = self._handles[name]
+        self._run_action(("handle", int(handle.identifier)), lambda: self.base.ExecuteActionFromReference(handle))
+
+    def start_joint_move(self, angles_deg: np.ndarray, name: str = "sensing pose") -> None:
+        """Start a joint-angle move sent whole (Kortex's ReachJointAngles through ``ExecuteAction``): ``angles_deg``
+        (7,) degrees, joint identifiers 0..6; ``action_result`` tells its end, as for a saved action."""
+        b = self.api.Base_pb2
+        action = b.Action()
+        action.name = name
+        action.application_data = ""
+        for i, value in enumerate(np.asarray(angles_deg, dtype=float) % 360.0):
+            angle = action.reach_joint_angles.joint_angles.joint_angles.add()
+            angle.joint_identifier = i
+            angle.value = float(value)
+        self._run_action(("type", int(b.REACH_JOINT_ANGLES)), lambda: self.base.ExecuteAction(action))
+
+    def _run_action(self, key: tuple[str, int], execute: Callable[[], Any]) -> None:
         with self._action_lock:
-            if self._action_handle == handle.identifier and not self._action_done.is_set():
-                self._action_stale += 1  # the earlier run's end is still on its way
-            elif self._action_handle != handle.identifier:
+            previous = self._action_key
+            # The end of an earlier run still on its way would be taken for this run's if it matches its key (a
+            # saved joint-angle action's end also matches the type key of a move sent whole).
+            overlaps = previous == key or (previous is not None and key[0] == "type" and previous[0] == "handle")
+            if overlaps and not self._action_done.is_set():
+                self._action_stale += 1
+            elif not overlaps:
                 self._action_stale = 0
-            self._action_handle = handle.identifier
+            self._action_key = key
             self._action_done.clear()
             self._action_event = None
             self._action_detail = ""
         try:
-            with self._lock:
-                self.base.ExecuteActionFromReference(handle)
+            self._call(execute)
         except BaseException:
             with self._action_lock:
-                self._action_handle = None  # refused: no run of ours will end
+                self._action_key = None  # refused: no run of ours will end
             raise
 
     def action_result(self) -> str | None:

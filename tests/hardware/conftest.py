@@ -39,6 +39,10 @@ class FakeClock:
         time.sleep(0.001)
         self.t += max(0.0, dt)
 
+    def advance(self, dt: float) -> None:
+        """Time spent inside a request to the fake arm (not a sleep of the code under test)."""
+        self.t += max(0.0, dt)
+
 
 @pytest.fixture(autouse=True)
 def vendor_fakes(monkeypatch: pytest.MonkeyPatch):
@@ -58,7 +62,7 @@ def robot(clock: FakeClock):
     from kortex_api import _fake_robot
 
     return _fake_robot.add_robot(_fake_robot.FakeGen3(ip="10.0.0.7", username="lab", password="s3cret", clock=clock,
-                                                      action_speed_deg_s=120.0))
+                                                      sleep=clock.advance, action_speed_deg_s=120.0))
 
 
 @pytest.fixture

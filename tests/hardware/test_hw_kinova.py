@@ -1,4 +1,4 @@
-"""The Kinova Gen3 world against the fake Kortex API: connection, twists, gripper, Home, exit paths, watchdog."""
+"""The Kinova Gen3 world against the fake Kortex API: connection, twists, gripper, sensing pose, exits, watchdog."""
 
 from __future__ import annotations
 
@@ -12,8 +12,9 @@ import pytest
 
 from study.errors import UserError
 from study.protocol import load_protocol
-from study.worlds.base import TaskState, WorldCommand
+from study.worlds.base import TaskState, WorldCommand, WorldInterrupted
 from study.worlds.kinova import KinovaConfig, KinovaConnection, KinovaWorld, make_kinova_world
+from study.worlds.kinova_motion import AUTHORS_SENSING_JOINTS_DEG
 from vosa.joystick import GripperAction
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
@@ -79,25 +80,33 @@ def test_missing_kortex_api_gives_a_one_line_install_hint(monkeypatch, clock, co
     assert "pip install" in message and "docs/hardware.md" in message and "\n" not in message
 
 
-def test_reset_readies_the_arm_opens_the_gripper_and_runs_home_to_its_end(make_world, robot):
+def test_reset_readies_the_arm_opens_the_gripper_and_moves_to_the_sensing_pose(make_world, robot):
     world = make_world()
     obs = world.reset(scene=None)
     names = robot.names()
-    i_servo, i_grip, i_exec = (names.index(n) for n in ("SetServoingMode", "SendGripperCommand",
-                                                         "ExecuteActionFromReference"))
+    i_servo, i_grip, i_exec = (names.index(n) for n in ("SetServoingMode", "SendGripperCommand", "ExecuteAction"))
     assert i_servo < i_exec and i_grip < i_exec
     servo = next(p for _, n, p in robot.calls if n == "SetServoingMode")
     assert servo["servoing_mode"] == 2  # SINGLE_LEVEL_SERVOING
     grip = next(p for _, n, p in robot.calls if n == "SendGripperCommand")
     assert grip["mode"] == 3 and grip["gripper"]["finger"][0]["value"] == 0.0  # GRIPPER_POSITION, open
+    executed = next(p for _, n, p in robot.calls if n == "ExecuteAction")
+    sent = [a["value"] for a in executed["reach_joint_angles"]["joint_angles"]["joint_angles"]]
+    np.testing.assert_allclose(sent, AUTHORS_SENSING_JOINTS_DEG)  # no scene: the authors' angles
+    np.testing.assert_allclose(np.degrees(robot.q) % 360, AUTHORS_SENSING_JOINTS_DEG, atol=1e-6)
+    assert obs.time == 0.0 and not obs.homing and not obs.gripper_closed
+    np.testing.assert_allclose(obs.ee_position, robot.tool_pose()[:3, 3], atol=1e-9)
+    assert obs.ee_orientation.shape == (4,) and abs(np.linalg.norm(obs.ee_orientation) - 1) < 1e-9
+    np.testing.assert_allclose(np.degrees(obs.joint_positions) % 360, AUTHORS_SENSING_JOINTS_DEG, atol=1e-6)
+
+
+def test_the_saved_action_path_stays_an_option(make_world, robot):
+    world = make_world(KinovaConfig(home_action="Home"))
+    world.reset(scene=None)
     executed = next(p for _, n, p in robot.calls if n == "ExecuteActionFromReference")
     assert executed["identifier"] == 1  # "Home" in the arm's action list
+    assert "ExecuteAction" not in robot.names()
     np.testing.assert_allclose(np.degrees(robot.q) % 360, np.array(HOME_DEG) % 360, atol=1e-6)
-    assert obs.time == 0.0 and not obs.homing and not obs.gripper_closed
-    # The tool pose from feedback: Kinova's Home (x 0.457 m, z 0.434 m for the flange) plus the 12 cm tool.
-    np.testing.assert_allclose(obs.ee_position, [0.5766, 0.0014, 0.4338], atol=2e-3)
-    assert obs.ee_orientation.shape == (4,) and abs(np.linalg.norm(obs.ee_orientation) - 1) < 1e-9
-    np.testing.assert_allclose(np.degrees(obs.joint_positions) % 360, np.array(HOME_DEG) % 360, atol=1e-6)
 
 
 def test_reset_clears_a_fault_before_homing(make_world, robot):
@@ -105,22 +114,23 @@ def test_reset_clears_a_fault_before_homing(make_world, robot):
     robot.inject_fault()
     world.reset(scene=None)
     names = robot.names()
-    assert names.index("ClearFaults") < names.index("ExecuteActionFromReference")
+    assert names.index("ClearFaults") < names.index("ExecuteAction")
     assert any("fault cleared" in text for _, text in world.events)
 
 
-def test_a_home_abort_at_reset_is_a_clear_error_and_the_arm_is_stopped(make_world, robot):
+def test_a_fault_during_the_move_at_reset_interrupts_in_one_line_and_the_arm_is_stopped(make_world, robot):
     world = make_world()
-    original = robot.start_action
+    original = robot.start_joint_move
 
-    def start_then_fault(identifier, name):
-        original(identifier, name)
-        robot.inject_fault()  # an obstacle / e-stop: the arm aborts the action
+    def start_then_fault(identifier, target):
+        original(identifier, target)
+        robot.inject_fault()  # an obstacle: the arm aborts the move and faults
 
-    robot.start_action = start_then_fault
-    with pytest.raises(UserError, match=r"aborted 'Home' \(ROBOT_IN_FAULT\)"):
+    robot.start_joint_move = start_then_fault
+    with pytest.raises(WorldInterrupted, match="the arm is in fault") as err:
         world.reset(scene=None)
-    assert tail(robot, 2) == ["SendTwistCommand", "Stop"]
+    assert "\n" not in str(err.value) and "vosa-study run" in str(err.value)
+    assert "Stop" in tail(robot, 3)
 
 
 def test_twists_are_base_frame_metres_per_second_capped_at_the_protocol_speed(make_world, robot, clock):
@@ -186,39 +196,43 @@ def test_gripper_position_commands_and_the_last_release_time(make_world, robot, 
     assert status.state is TaskState.SUCCESS and "last gripper release at 0.50 s" in status.reason
 
 
-def test_go_home_runs_the_action_without_twists_until_it_ends(make_world, robot):
+def test_go_home_backs_off_then_moves_without_the_participants_twists_until_it_ends(make_world, robot):
     world = make_world()
     world.reset(scene=None)
     for _ in range(10):
         world.step(WorldCommand(velocity=np.array([0.0, 0.05, 0.0])))
-    n_twists = len(twists(robot))
+    n_calls = len(robot.calls)
     obs = world.step(WorldCommand(velocity=np.array([0.0, 0.05, 0.0]), go_home=True))
     assert obs.homing
-    assert robot.names().count("ExecuteActionFromReference") == 2
     homing_ticks = 0
     while obs.homing:
         obs = world.step(WorldCommand(velocity=np.array([0.05, 0.0, 0.0])))  # ignored while homing
         homing_ticks += 1
-        assert homing_ticks < 100
-    assert homing_ticks >= 1
-    # Only the stop before the action: no twist reached the arm while it homed (it would abort the action).
-    sent = twists(robot)[n_twists:]
-    assert len(sent) <= 2 and all(t["twist"]["linear_x"] == 0.0 for t in sent[:1])
-    np.testing.assert_allclose(np.degrees(robot.q) % 360, np.array(HOME_DEG) % 360, atol=1e-6)
+        assert homing_ticks < 200
+    assert robot.names().count("ExecuteAction") == 2
+    # Every twist sent while homing is the back-off (-x, +z) or a stop: the participant's +x never reached the arm.
+    sent = [p["twist"] for _, n, p in robot.calls[n_calls:] if n == "SendTwistCommand"]
+    assert all(t["linear_x"] <= 0.0 and t["linear_y"] == 0.0 for t in sent)
+    backoff = [t for t in sent if t["linear_z"] > 0]
+    assert len(backoff) == pytest.approx(3.0 * 10, abs=2) and backoff[0]["linear_x"] == pytest.approx(-0.03)
+    # After the move started, no twist at all (one would abort it).
+    i_exec = max(i for i, (_, n, _) in enumerate(robot.calls) if n == "ExecuteAction")
+    assert "SendTwistCommand" not in [n for _, n, _ in robot.calls[i_exec:]][:-1]
+    np.testing.assert_allclose(np.degrees(robot.q) % 360, AUTHORS_SENSING_JOINTS_DEG, atol=1e-6)
 
 
-def test_a_home_aborted_mid_attempt_ends_homing_and_is_noted(make_world, robot):
-    world = make_world()
+def test_a_fault_while_moving_to_the_sensing_pose_mid_attempt_interrupts_it(make_world, robot):
+    world = make_world(KinovaConfig(backoff_s=0.0))
     world.reset(scene=None)
-    robot.action_speed = np.radians(2.0)  # a slow Home, so the fault comes while it runs
-    world.step(WorldCommand(velocity=np.array([0.0, 0.05, 0.0])))
-    world.step(WorldCommand(velocity=np.array([0.0, 0.05, 0.0])))
-    assert world.step(WorldCommand(go_home=True)).homing
+    robot.action_speed = np.radians(2.0)  # a slow move, so the fault comes while it runs
+    obs = world.step(WorldCommand(go_home=True))
+    while robot.action is None:
+        obs = world.step(WorldCommand())
+    assert obs.homing
     robot.inject_fault()
-    robot.wait_notifications()  # the ABORT reaches us before the next tick
-    obs = world.step(WorldCommand())
-    assert not obs.homing
-    assert any("Home aborted" in text for _, text in world.events)
+    with pytest.raises(WorldInterrupted, match="the arm is in fault"):
+        world.step(WorldCommand())
+    assert any("interrupted" in text for _, text in world.events)
 
 
 def test_close_sends_zero_twist_and_stop_before_the_session_closes(make_world, robot):
@@ -345,8 +359,8 @@ def test_orientation_hold_turns_back_towards_the_reset_orientation(make_world, r
         r = world._reference_rotation @ robot.tool_pose()[:3, :3].T
         return np.degrees(np.linalg.norm(Rotation.from_matrix(r).as_rotvec()))
 
-    # One tick of correction so far, at the 10 deg/s cap: 5 -> 4 degrees.
-    assert error_deg() == pytest.approx(4.0, abs=0.05)
+    # One tick of correction so far, at most the 10 deg/s cap (the joints accelerate into it): 5 -> 4 to 4.5 degrees.
+    assert 3.95 <= error_deg() <= 4.5
     for _ in range(40):
         world.step(WorldCommand())
     assert error_deg() < 0.2
@@ -419,33 +433,28 @@ def test_terminal_keys_read_single_keys_on_a_tty_and_lines_on_a_pipe():
         os.close(follower)
 
 
-def test_an_arm_refusing_to_get_ready_is_one_line_and_stopped(make_world, robot):
+def test_an_arm_left_in_fault_is_one_line_and_stopped(make_world, robot):
     world = make_world(KinovaConfig(clear_faults_on_reset=False))
     robot.inject_fault()
-    with pytest.raises(UserError, match="the arm refused to get ready") as err:
+    with pytest.raises(WorldInterrupted, match="the arm is in fault") as err:
         world.reset(scene=None)
     assert "\n" not in str(err.value)
     assert tail(robot, 1) == ["Stop"]
 
 
-def test_a_home_that_takes_too_long_is_stopped_and_the_attempt_goes_on(make_world, robot):
+def test_a_move_that_takes_too_long_is_stopped_and_interrupts(make_world, robot):
     from dataclasses import replace
 
-    world = make_world(task_keys=lambda: type("K", (), {"poll": lambda s: "s"})())
+    world = make_world()
     world.reset(scene=None)
-    world.config = replace(world.config, home_timeout_s=0.5)
+    world.config = replace(world.config, home_timeout_s=0.5, backoff_s=0.0)
     world.step(WorldCommand(velocity=np.array([0.0, 0.05, 0.0])))
-    robot.action_speed = np.radians(0.1)  # the action crawls
-    obs = world.step(WorldCommand(go_home=True))
-    ticks = 0
-    while obs.homing:
-        obs = world.step(WorldCommand())
-        ticks += 1
-        assert ticks < 20
-    assert 4 <= ticks <= 7
-    assert any("timed out" in text for _, text in world.events)
+    robot.action_speed = np.radians(0.1)  # the move crawls
+    world.step(WorldCommand(go_home=True))
+    with pytest.raises(WorldInterrupted, match=r"did not reach the sensing pose within 0\.5 s"):
+        for _ in range(20):
+            world.step(WorldCommand())
     assert "Stop" in robot.names()[-4:] and robot.action is None
-    assert world.status().state is TaskState.SUCCESS  # the experimenter's keys still work
 
 
 def test_reset_takes_the_world_contracts_keywords_and_the_robot_has_no_ground_truth(make_world):

@@ -87,7 +87,7 @@ def test_a_scripted_participant_runs_a_whole_session_on_the_fake_hardware(tmp_pa
     assert len(worlds) == 1 and worlds[0]._closed
     names = robot.names()
     # Each attempt: Home at reset, the gripper closed (1.0) and opened (0.0) as scripted.
-    assert names.count("ExecuteActionFromReference") >= 4
+    assert names.count("ExecuteAction") >= 4
     grips = [p["gripper"]["finger"][0]["value"] for _, n, p in robot.calls if n == "SendGripperCommand"]
     assert grips.count(1.0) == 4
     # The arm moved under the participant's stick, in the base frame's +x at the protocol's 5 cm/s.
@@ -112,7 +112,7 @@ def test_a_lost_input_device_stops_the_arm_through_the_trial_loop(make_world, ro
         result = run_attempt(world, device, make_policy("teleop"), None, control_rate_hz=10.0,
                              perception_rate_hz=2.0, time_limit_s=30.0, on_sample=lambda row: None,
                              on_intents=lambda t, s: None)
-    assert result.outcome == "failure" and result.reason == DISCONNECTED
+    assert result.outcome == "interrupted" and result.reason == DISCONNECTED
     calls = robot.calls
     last_moving = max(i for i, (_, n, p) in enumerate(calls) if n == "SendTwistCommand" and p["twist"]["linear_x"])
     after = [n for _, n, _ in calls[last_moving + 1:] if n != "RefreshFeedback"]

@@ -80,21 +80,34 @@ def test_stop_and_resume_at_the_first_unfinished_step(tmp_path):
     assert "Resuming session P01: 3 of 8 steps done" in out.getvalue()
 
 
-def test_accept_failure_after_the_last_attempt_and_unplug(tmp_path):
+def test_accept_failure_after_the_last_attempt(tmp_path):
     db = make_store(tmp_path)
-    scripts = {("practice/1", 1): "0.5, unplug\n", ("practice/1", 2): NO_INPUT}
+    scripts = {("practice/1", 1): NO_INPUT, ("practice/1", 2): NO_INPUT}
     t, out = terminal(["", "r", "", "m", *full_session_lines()[3:]])
     with StudyStore.open(db) as store:
         assert run_session(store, "P01", io=t, **fake_session_kwargs(scripts)).end is SessionEnd.COMPLETED
         practice = [a for a in store.attempts("P01") if a.phase == "practice"]
-        assert [(a.outcome, a.reason) for a in practice] == [
-            ("failure", "input device disconnected"),
-            ("failure", "time limit (25 s)"),
-        ]
+        assert [(a.outcome, a.reason) for a in practice] == [("failure", "time limit (25 s)")] * 2
+        assert "failure_accepted" in [e.kind for e in store.events("P01")]
+    assert "no attempts left" in out.getvalue()
+
+
+def test_an_unplugged_controller_interrupts_the_attempt_and_run_resumes_it(tmp_path):
+    db = make_store(tmp_path)
+    scripts = {("practice/1", 1): "0.5, unplug\n"}
+    t, out = terminal([""])
+    with StudyStore.open(db) as store:
+        assert run_session(store, "P01", io=t, **fake_session_kwargs(scripts)).end is SessionEnd.INTERRUPTED
+        practice = [a for a in store.attempts("P01") if a.phase == "practice"]
+        assert [(a.outcome, a.reason) for a in practice] == [("interrupted", "input device disconnected")]
         kinds = [e.kind for e in store.events("P01")]
-        assert "disconnect" in kinds and "failure_accepted" in kinds
-    text = out.getvalue()
-    assert "disconnected: the arm is stopped" in text and "no attempts left" in text
+        assert "disconnect" in kinds and "attempt_interrupted" in kinds and "failure_accepted" not in kinds
+    assert "reconnect it, then run the same command to resume" in out.getvalue()
+    t, out = terminal(full_session_lines()[2:])
+    with StudyStore.open(db) as store:
+        assert run_session(store, "P01", io=t, **fake_session_kwargs()).end is SessionEnd.COMPLETED
+        practice = [a for a in store.attempts("P01") if a.phase == "practice"]
+        assert [a.outcome for a in practice] == ["interrupted", "success"]
 
 
 def test_abort_is_final(tmp_path):

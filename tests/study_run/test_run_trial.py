@@ -142,7 +142,8 @@ def test_unplugged_joystick_stops_the_arm_and_tells_the_experimenter():
             messages.append(text)
 
     result, _ = attempt(world, "0.0, stick=(0,-1)\n1.0, unplug\n", display=Display())
-    assert result.outcome == "failure" and result.reason == DISCONNECTED
+    # Not the participant's failure: the attempt is interrupted (kept, and repeated when the session resumes).
+    assert result.outcome == "interrupted" and result.reason == DISCONNECTED
     assert result.completion_time_s == pytest.approx(1.0)
     # the world saw no command after the unplug: stop came straight after the last step/status
     assert world.calls[-2:] == ["stop", "stop"] and len(world.commands) == 10

@@ -23,6 +23,6 @@ class SessionManager:
 
     def CloseSession(self, options: RouterClientSendOptions | None = None) -> None:
         robot = self.router.robot
-        robot.record("CloseSession")
+        robot.record("CloseSession", None, options)
         robot.session_info = None
         robot.sessions_closed += 1

@@ -15,21 +15,20 @@ class BaseClient:
     def __init__(self, router: RouterClient) -> None:
         self.router = router
 
-    def _robot(self, method: str, payload: dict[str, Any] | None = None) -> Any:
+    def _robot(self, method: str, payload: dict[str, Any] | None = None, options: Any = None) -> Any:
         robot = self.router.robot
         robot.require_session()
-        robot.record(method, payload)
+        robot.record(method, payload, options)
         return robot
 
     def _check_ready(self, robot: Any) -> None:
-        if robot.arm_state == "ARMSTATE_IN_FAULT":
-            raise KServerException(3, 22, "robot in fault: clear the faults first")
+        robot.check_motion()
 
     def SendTwistCommand(self, twistcommand: Any, deviceId: int = 0,
                          options: RouterClientSendOptions | None = None) -> None:
         if not isinstance(twistcommand, Base_pb2.TwistCommand):
             raise TypeError("SendTwistCommand expects a Base_pb2.TwistCommand")
-        robot = self._robot("SendTwistCommand", twistcommand.to_dict())
+        robot = self._robot("SendTwistCommand", twistcommand.to_dict(), options)
         self._check_ready(robot)
         if twistcommand.reference_frame != Base_pb2.CARTESIAN_REFERENCE_FRAME_BASE:
             raise KServerException(2, 3, "the fake arm integrates base-frame twists only")
@@ -42,14 +41,18 @@ class BaseClient:
         robot.flush_notifications()
 
     def Stop(self, deviceId: int = 0, options: RouterClientSendOptions | None = None) -> None:
-        robot = self._robot("Stop")
+        robot = self._robot("Stop", None, options)
+        if robot.control_taken:
+            raise KServerException(3, 130, "session not in control")
         with robot._lock:
             robot.stop()
         robot.flush_notifications()
 
     def SendGripperCommand(self, grippercommand: Any, deviceId: int = 0,
                            options: RouterClientSendOptions | None = None) -> None:
-        robot = self._robot("SendGripperCommand", grippercommand.to_dict())
+        robot = self._robot("SendGripperCommand", grippercommand.to_dict(), options)
+        if robot.control_taken:
+            raise KServerException(3, 130, "session not in control")
         if grippercommand.mode != Base_pb2.GRIPPER_POSITION:
             raise KServerException(2, 3, "the fake gripper takes position commands only")
         fingers = list(grippercommand.gripper.finger)
@@ -65,16 +68,17 @@ class BaseClient:
         return out
 
     def GetArmState(self, deviceId: int = 0, options: RouterClientSendOptions | None = None) -> Any:
-        robot = self._robot("GetArmState")
+        robot = self._robot("GetArmState", None, options)
         return Base_pb2.ArmStateInformation(active_state=Common_pb2.ArmState.Value(robot.arm_state))
 
     def ClearFaults(self, deviceId: int = 0, options: RouterClientSendOptions | None = None) -> None:
-        robot = self._robot("ClearFaults")
-        robot.arm_state = "ARMSTATE_SERVOING_READY"
+        robot = self._robot("ClearFaults", None, options)
+        with robot._lock:
+            robot.clear_faults()
 
     def SetServoingMode(self, servoingmodeinformation: Any, deviceId: int = 0,
                         options: RouterClientSendOptions | None = None) -> None:
-        robot = self._robot("SetServoingMode", servoingmodeinformation.to_dict())
+        robot = self._robot("SetServoingMode", servoingmodeinformation.to_dict(), options)
         robot.servoing_mode = servoingmodeinformation.servoing_mode
 
     def ReadAllActions(self, requestedactiontype: Any, deviceId: int = 0,
@@ -90,12 +94,25 @@ class BaseClient:
 
     def ExecuteActionFromReference(self, actionhandle: Any, deviceId: int = 0,
                                    options: RouterClientSendOptions | None = None) -> None:
-        robot = self._robot("ExecuteActionFromReference", actionhandle.to_dict())
+        robot = self._robot("ExecuteActionFromReference", actionhandle.to_dict(), options)
         identifier = actionhandle.identifier
         if not 1 <= identifier <= len(_ACTIONS):
             raise KServerException(2, 3, f"no action with handle {identifier}")
         with robot._lock:
             robot.start_action(identifier, _ACTIONS[identifier - 1])
+        robot.flush_notifications()
+
+    def ExecuteAction(self, action: Any, deviceId: int = 0, options: RouterClientSendOptions | None = None) -> None:
+        """A joint-angle action sent whole (Kortex's ReachJointAngles): degrees, one value per joint identifier.
+        The arm gives it a handle of its own, which the caller does not learn; its notifications carry it."""
+        if not isinstance(action, Base_pb2.Action):
+            raise TypeError("ExecuteAction expects a Base_pb2.Action")
+        robot = self._robot("ExecuteAction", action.to_dict(), options)
+        angles = sorted(action.reach_joint_angles.joint_angles.joint_angles, key=lambda a: a.joint_identifier)
+        if [a.joint_identifier for a in angles] != list(range(7)):
+            raise KServerException(2, 57, "one angle per actuator expected (CONTROL_ACTUATOR_COUNT_MISMATCH)")
+        with robot._lock:
+            robot.start_joint_move(robot.new_id(), tuple(a.value for a in angles))
         robot.flush_notifications()
 
     def OnNotificationActionTopic(self, callback: Any, notificationoptions: Any, deviceId: int = 0,
@@ -107,5 +124,5 @@ class BaseClient:
 
     def Unsubscribe(self, notificationhandle: Any, deviceId: int = 0,
                     options: RouterClientSendOptions | None = None) -> None:
-        robot = self._robot("Unsubscribe", notificationhandle.to_dict())
+        robot = self._robot("Unsubscribe", notificationhandle.to_dict(), options)
         robot.subscribers.pop(notificationhandle.identifier, None)

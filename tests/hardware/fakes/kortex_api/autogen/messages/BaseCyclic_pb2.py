@@ -9,6 +9,7 @@ class BaseFeedback(Message):
         "tool_pose_x": float, "tool_pose_y": float, "tool_pose_z": float,
         "tool_pose_theta_x": float, "tool_pose_theta_y": float, "tool_pose_theta_z": float,
         "tool_twist_linear_x": float, "tool_twist_linear_y": float, "tool_twist_linear_z": float,
+        "fault_bank_a": int, "fault_bank_b": int,
     })
 
 

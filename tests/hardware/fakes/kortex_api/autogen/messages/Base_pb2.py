@@ -10,6 +10,11 @@ from kortex_api.autogen.messages.Common_pb2 import (  # noqa: F401 - generated c
     NotificationOptions,
 )
 
+# As published in Kinova's Kortex API reference (enums/Base/SafetyIdentifier), the bits of BaseFeedback.fault_bank_a.
+SafetyIdentifier = EnumType("SafetyIdentifier", {"UNSPECIFIED_BASE_SAFETY_IDENTIFIER": 0,
+                                                 "EMERGENCY_STOP_ACTIVATED": 0x800000,
+                                                 "EMERGENCY_LINE_ACTIVATED": 0x1000000})
+export_enum(globals(), SafetyIdentifier)
 # As published in Kinova's Kortex API reference (enums/Base/ActionEvent).
 ActionEvent = EnumType("ActionEvent", {
     "UNSPECIFIED_ACTION_EVENT": 0, "ACTION_END": 1, "ACTION_ABORT": 2, "ACTION_PAUSE": 3, "ACTION_START": 4,
@@ -66,8 +71,21 @@ class ActionHandle(Message):
     FIELDS = frozen({"identifier": int, "action_type": int, "permission": int})
 
 
+class JointAngle(Message):
+    FIELDS = frozen({"joint_identifier": int, "value": float})  # degrees
+
+
+class JointAngles(Message):
+    FIELDS = frozen({"joint_angles": repeated(JointAngle)})
+
+
+class ConstrainedJointAngles(Message):
+    FIELDS = frozen({"joint_angles": JointAngles})
+
+
 class Action(Message):
-    FIELDS = frozen({"handle": ActionHandle, "name": str, "application_data": str})
+    FIELDS = frozen({"handle": ActionHandle, "name": str, "application_data": str,
+                     "reach_joint_angles": ConstrainedJointAngles})
 
 
 class ActionList(Message):
