@@ -1,11 +1,16 @@
 """``vosa-study check``: exercise the real devices before a session, and say pass or fail for each.
 
-    vosa-study check --world kinova --camera realsense --input joystick [--move]
+    vosa-study check --world kinova --camera realsense --input joystick [--move] [--sensing-pose]
 
 - kinova: connects (address and credentials from --kinova-ip / --kinova-username / --kinova-password or
   VOSA_KINOVA_IP / VOSA_KINOVA_USERNAME / VOSA_KINOVA_PASSWORD), reports serial, firmware, model, arm state,
-  the tool transform, the tool pose and the joint angles. It moves nothing unless ``--move``: then, after a
-  prompt, it jogs the tool 2 cm up and back at 1 cm/s and checks the displacement in the feedback.
+  the tool transform, the tool pose, the joint angles and how far they are from the authors' sensing pose. It
+  moves nothing unless asked: ``--move`` (after a prompt) jogs the tool 2 cm up and back at 1 cm/s and checks
+  the displacement in the feedback; ``--sensing-pose`` (after a prompt) runs the session's way to the sensing
+  pose (back-off, then the joint move) and checks the arm got there: every joint within
+  ``SENSING_TOLERANCE_DEG`` of the authors' angles, and the flange where our Gen3 kinematics puts it (within
+  ``FK_TOLERANCE_M``, so the tool transform and the kinematics agree with the arm); it prints the camera's
+  position there.
 - realsense: opens the D435i at the protocol's resolution, reports serial and firmware, the colour intrinsics,
   the depth scale, and a live summary of the frames (rate, valid depth, median depth).
 - joystick: opens the Xbox 360 controller through pygame and shows its axes and buttons live.
@@ -35,6 +40,8 @@ INPUTS = ("joystick", "none")
 JOG_DISTANCE_M = 0.02
 JOG_SPEED_M_S = 0.01
 JOG_TOLERANCE_M = 0.005
+SENSING_TOLERANCE_DEG = 0.5
+FK_TOLERANCE_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -71,16 +78,51 @@ def _choice(value: str, choices: tuple[str, ...], option: str) -> str:
     return value
 
 
+def _joint_gap_deg(q_rad: np.ndarray) -> float:
+    """The largest joint difference (degrees, wrapped) from the authors' sensing pose."""
+    from study.worlds.kinova_motion import AUTHORS_SENSING_JOINTS_DEG
+
+    gap = (np.degrees(q_rad) - np.asarray(AUTHORS_SENSING_JOINTS_DEG) + 180.0) % 360.0 - 180.0
+    return float(np.max(np.abs(gap)))
+
+
+def check_sensing_pose(world: Any, echo: Callable[[str], None]) -> CheckResult:
+    """Drive ``world`` (a ``KinovaWorld``) to the authors' sensing pose and check it got there (see the module doc)."""
+    from study.worlds.gen3 import gen3_forward_kinematics
+
+    fb = world.go_to_sensing_pose(None)
+    world.stop()
+    gap = _joint_gap_deg(fb.joint_positions)
+    ours = gen3_forward_kinematics(fb.joint_positions)
+    arms = world.base_T_flange(fb)
+    off = float(np.linalg.norm(arms[:3, 3] - ours[:3, 3]))
+    camera = (arms @ np.asarray(world.config.flange_T_camera))[:3, 3]
+    echo(f"kinova: at the sensing pose: joints within {gap:.2f} deg of the authors' angles; flange "
+         f"({arms[0, 3]:.3f}, {arms[1, 3]:.3f}, {arms[2, 3]:.3f}) m, {off * 1000:.1f} mm from our kinematics; "
+         f"camera at ({camera[0]:.3f}, {camera[1]:.3f}, {camera[2]:.3f}) m")
+    if gap > SENSING_TOLERANCE_DEG:
+        return CheckResult("kinova", False, f"the arm stopped {gap:.2f} deg from the sensing pose (expected within "
+                                            f"{SENSING_TOLERANCE_DEG:g}); check it in Kinova's web app")
+    if off > FK_TOLERANCE_M:
+        return CheckResult("kinova", False, f"the arm's flange is {off * 1000:.1f} mm from where our Gen3 kinematics "
+                                            "puts it: check the tool transform in Kinova's web app (docs/hardware.md)")
+    return CheckResult("kinova", True, f"sensing pose within {gap:.2f} deg, flange {off * 1000:.1f} mm from our "
+                                       "kinematics")
+
+
 def check_kinova(
     options: dict[str, Any],
     *,
     move: bool = False,
+    sensing_pose: bool = False,
     confirm: Callable[[str], bool] = lambda q: typer.confirm(q, default=False),
     echo: Callable[[str], None] = typer.echo,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
 ) -> CheckResult:
-    """Connect to the arm, report it, and (only with ``move`` and a yes at the prompt) jog it 2 cm and back."""
+    """Connect to the arm, report it, and (only with ``move`` / ``sensing_pose`` and a yes at the prompt) jog it 2 cm
+    and back / drive it to the sensing pose and check it."""
+    from study.worlds.base import WorldInterrupted
     from study.worlds.hardware_common import matrix_kortex_pose
     from study.worlds.kinova import KinovaConfig, KinovaConnection, KinovaWorld
 
@@ -98,7 +140,8 @@ def check_kinova(
         fb = world.arm.feedback()
         x, y, z, tx, ty, tz = matrix_kortex_pose(fb.base_T_tool)
         echo(f"kinova: tool pose x {x:.3f} y {y:.3f} z {z:.3f} m, theta {tx:.1f} {ty:.1f} {tz:.1f} deg")
-        echo("kinova: joints " + " ".join(f"{v:.1f}" for v in np.degrees(fb.joint_positions)) + " deg")
+        echo("kinova: joints " + " ".join(f"{v:.1f}" for v in np.degrees(fb.joint_positions) % 360.0) + " deg, "
+             f"{_joint_gap_deg(fb.joint_positions):.1f} deg from the authors' sensing pose at most")
         tool = matrix_kortex_pose(world.arm.flange_T_tool())
         echo(f"kinova: tool transform z {tool[2]:.3f} m (set in Kinova's web app)")
         gripper = "none" if fb.gripper is None else f"{fb.gripper:.2f} (0 open, 1 closed)"
@@ -121,8 +164,18 @@ def check_kinova(
                                                     f"{JOG_DISTANCE_M * 1000:.0f}) and came back within "
                                                     f"{back * 1000:.1f} mm")
             detail += f"; jog {peak * 1000:.1f} mm and back"
+        if sensing_pose:
+            question = ("Move the arm to the sensing pose (back off 3 s toward -x and +z, then the joint move)? "
+                        "Clear the workspace and keep the emergency stop at hand")
+            if not confirm(question):
+                echo("kinova: sensing pose skipped")
+                return CheckResult("kinova", True, detail + "; sensing pose skipped")
+            pose = check_sensing_pose(world, echo)
+            if not pose.ok:
+                return pose
+            detail += f"; {pose.detail}"
         return CheckResult("kinova", True, detail)
-    except UserError as exc:
+    except (UserError, WorldInterrupted) as exc:
         return CheckResult("kinova", False, str(exc))
     finally:
         world.close()
@@ -136,6 +189,7 @@ def check_realsense(
     clock: Callable[[], float] = time.monotonic,
 ) -> CheckResult:
     """Open the camera, report it, and summarise the frames that arrive in ``seconds``."""
+    from study.worlds.base import WorldInterrupted
     from study.worlds.realsense import RealSenseCamera
 
     camera = RealSenseCamera(config, clock=clock)
@@ -149,7 +203,8 @@ def check_realsense(
         echo(f"realsense: {camera.info['name']}, serial {camera.info['serial']}, firmware {camera.info['firmware']}"
              + (f", USB {camera.info['usb']}" if "usb" in camera.info else ""))
         echo(f"realsense: colour intrinsics {k.width}x{k.height} fx {k.fx:.1f} fy {k.fy:.1f} cx {k.cx:.1f} "
-             f"cy {k.cy:.1f} px; depth scale {camera.depth_scale_m * 1000:.3f} mm/unit")
+             f"cy {k.cy:.1f} px, distortion {camera.distortion} (undone); depth scale "
+             f"{camera.depth_scale_m * 1000:.3f} mm/unit")
         start = clock()
         frames, first, last = 0, None, None
         valid_fraction, median = 0.0, 0.0
@@ -176,7 +231,7 @@ def check_realsense(
         detail = (f"serial {camera.info['serial']}, firmware {camera.info['firmware']}, {rate}, "
                   f"valid depth {valid_fraction * 100:.0f} %, median {median:.2f} m")
         return CheckResult("realsense", True, detail)
-    except UserError as exc:
+    except (UserError, WorldInterrupted) as exc:
         return CheckResult("realsense", False, str(exc))
     finally:
         camera.close()
@@ -231,6 +286,8 @@ def check(
     kinova_username: str | None = typer.Option(None, "--kinova-username", help="Or env VOSA_KINOVA_USERNAME."),
     kinova_password: str | None = typer.Option(None, "--kinova-password", help="Or env VOSA_KINOVA_PASSWORD."),
     move: bool = typer.Option(False, "--move", help="Jog the tool 2 cm up and back at 1 cm/s (asks first)."),
+    sensing_pose: bool = typer.Option(False, "--sensing-pose",
+                                      help="Drive the arm to the sensing pose and check it (asks first)."),
     width: int = typer.Option(640, "--width", help="Camera image width in pixels."),
     height: int = typer.Option(480, "--height", help="Camera image height in pixels."),
     fps: int = typer.Option(30, "--fps", help="Camera frame rate."),
@@ -247,7 +304,7 @@ def check(
     results: list[CheckResult] = []
     if world == "kinova":
         arm = {"kinova_ip": kinova_ip, "kinova_username": kinova_username, "kinova_password": kinova_password}
-        results.append(guarded("kinova", lambda: check_kinova(arm, move=move)))
+        results.append(guarded("kinova", lambda: check_kinova(arm, move=move, sensing_pose=sensing_pose)))
     if camera == "realsense":
         from study.worlds.realsense import RealSenseConfig
 

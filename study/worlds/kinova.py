@@ -368,7 +368,7 @@ class KinovaWorld(World):
             raise self._interrupt(interruption(self.arm, exc, "clearing its faults")) from exc
         except WorldInterrupted as exc:
             raise self._interrupt(exc) from exc
-        self._command("single-level servoing", self.arm.set_single_level_servoing)
+        self._command("setting single-level servoing", self.arm.set_single_level_servoing)
         self._command("opening the gripper", lambda: self.arm.send_gripper(self.config.gripper_open))
         self._gripper_closed = False
 
@@ -429,7 +429,7 @@ class KinovaWorld(World):
             if speed > self.config.speed_m_s:
                 velocity = velocity * (self.config.speed_m_s / speed)
             angular = self._angular_hold()
-            self._command("a twist", lambda: self.arm.send_twist(velocity, angular))
+            self._command("sending a twist", lambda: self.arm.send_twist(velocity, angular))
             if speed > 0 or np.any(angular):
                 self.watchdog.kick()
             else:

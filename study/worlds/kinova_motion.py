@@ -123,12 +123,14 @@ class SensingPoseMove:
         raise WorldInterrupted(line)
 
 
+ESTOP_LINE = (f"the arm's emergency stop is pressed: release it, clear the fault (the controller or Kinova's web "
+              f"app), {RESUME}")
+FAULT_LINE = f"the arm is in fault: check it and clear the fault (the controller or Kinova's web app), {RESUME}"
+
+
 def fault_line(fb: ArmFeedback) -> str:
     """The experimenter's line for an arm that reports a fault (the emergency stop, or another fault)."""
-    if fb.estop:
-        return (f"the arm's emergency stop is pressed: release it, clear the fault (the controller or Kinova's web "
-                f"app), {RESUME}")
-    return f"the arm is in fault: check it and clear the fault (the controller or Kinova's web app), {RESUME}"
+    return ESTOP_LINE if fb.estop else FAULT_LINE
 
 
 def interruption(arm: KinovaArm, exc: BaseException, doing: str) -> WorldInterrupted:
@@ -143,8 +145,9 @@ def interruption(arm: KinovaArm, exc: BaseException, doing: str) -> WorldInterru
         return WorldInterrupted(f"another session took control of the arm while {doing} (the web app or another "
                                 f"program): release it there, {RESUME}")
     if sub == "ROBOT_IN_EMERGENCY_STOP":
-        return WorldInterrupted(f"the arm's emergency stop is pressed (while {doing}): release it, clear the fault, "
-                                f"{RESUME}")
+        return WorldInterrupted(ESTOP_LINE)
+    if sub == "ROBOT_IN_FAULT":
+        return WorldInterrupted(FAULT_LINE)
     return WorldInterrupted(f"the arm refused {doing} ({sub or _one_line(exc)}): check it in Kinova's web app, "
                             f"clear the fault or release the emergency stop, {RESUME}")
 

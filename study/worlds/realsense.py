@@ -6,6 +6,14 @@ intrinsics, read from the device) describes both. Depth units are converted to m
 scale (0.001 m per unit on a D435i by default); 0 stays "invalid". Optional librealsense post-processing:
 spatial filtering and hole filling of the aligned depth, off by default.
 
+Distortion: a D435i reports its colour stream with the inverse Brown-Conrady model and, on recent firmware,
+non-zero coefficients; the aligned depth shares that geometry. Perception deprojects with a pinhole model, so
+both images are resampled onto the undistorted pinhole grid of the same fx, fy, cx, cy (maps computed once at
+``open``; nothing is done when the coefficients are zero).
+
+A camera that stops sending frames (unplugged, a USB reset) raises ``WorldInterrupted``: during an attempt that
+is an interruption, not the participant's failure.
+
 ``pyrealsense2`` is imported only when a camera opens. The camera pose in the base frame is not known here: the
 Kinova world composes it from the arm's pose and the hand-eye transform.
 """
@@ -20,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from study.errors import UserError
+from study.worlds.base import WorldInterrupted
 from study.worlds.hardware_common import Clock, import_optional
 from vosa.camera import CameraIntrinsics
 
@@ -29,6 +38,44 @@ INSTALL_HINT = "install it with `pip install pyrealsense2` (or `pip install -e '
 def import_pyrealsense2() -> ModuleType:
     """The ``pyrealsense2`` module, or a one-line ``UserError`` with the install hint."""
     return import_optional("pyrealsense2", INSTALL_HINT)
+
+
+RESUME = "then run the same `vosa-study run` command again to resume"
+
+
+def undistortion_maps(width: int, height: int, fx: float, fy: float, cx: float, cy: float, model: str,
+                      coeffs: list[float]) -> tuple[np.ndarray, np.ndarray] | None:
+    """For each pixel of the undistorted pinhole image (same fx, fy, cx, cy), the (x, y) pixel of the distorted
+    image it comes from, as float32 maps for ``cv2.remap``; None when there is no distortion.
+
+    model: librealsense's name, "inverse_brown_conrady" (what a D435i's colour stream reports: its coefficients
+    take a distorted pixel to an undistorted ray, as in ``rs2_deproject_pixel_to_point``, so the map is that
+    function's inverse, found by fixed-point iteration) or "modified_brown_conrady" / "brown_conrady" (the
+    coefficients take a ray to its distorted pixel, as in ``rs2_project_point_to_pixel``).
+    """
+    k1, k2, p1, p2, k3 = (float(c) for c in (list(coeffs) + [0.0] * 5)[:5])
+    if model == "none" or not any((k1, k2, p1, p2, k3)):
+        return None
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    xu, yu = (u - cx) / fx, (v - cy) / fy
+
+    def brown(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r2 = x * x + y * y
+        f = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+        return (x * f + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+                y * f + 2.0 * p2 * x * y + p1 * (r2 + 2.0 * y * y))
+
+    if model == "inverse_brown_conrady":
+        xd, yd = xu.copy(), yu.copy()
+        for _ in range(20):  # the distortion is a small perturbation of the identity: this converges fast
+            fx_d, fy_d = brown(xd, yd)
+            xd, yd = xd + (xu - fx_d), yd + (yu - fy_d)
+    elif model in ("modified_brown_conrady", "brown_conrady"):
+        xd, yd = brown(xu, yu)
+    else:
+        raise UserError(f"the RealSense colour stream reports the {model} distortion model, which this program "
+                        f"does not undo; expected inverse_brown_conrady (a D435i)")
+    return (xd * fx + cx).astype(np.float32), (yd * fy + cy).astype(np.float32)
 
 
 # Image sizes a D435i streams for both depth and colour (its firmware's mode tables).
@@ -97,6 +144,8 @@ class RealSenseCamera:
         self._align: Any = None
         self._filters: list[Any] = []
         self._offset_s: float | None = None
+        self._undistort: tuple[np.ndarray, np.ndarray] | None = None
+        self.distortion = "none"
         self.intrinsics: CameraIntrinsics | None = None
         self.stream_intrinsics: CameraIntrinsics | None = None
         self.depth_scale_m: float = 0.0
@@ -135,6 +184,10 @@ class RealSenseCamera:
             width=int(intr.width), height=int(intr.height), fx=float(intr.fx), fy=float(intr.fy),
             cx=float(intr.ppx), cy=float(intr.ppy),
         )
+        model = str(getattr(intr.model, "name", intr.model)).split(".")[-1]
+        self._undistort = undistortion_maps(int(intr.width), int(intr.height), float(intr.fx), float(intr.fy),
+                                            float(intr.ppx), float(intr.ppy), model, list(intr.coeffs))
+        self.distortion = model if self._undistort is not None else "none"
         self.intrinsics = self.stream_intrinsics
         if (cfg.width, cfg.height) != (sw, sh):
             self.intrinsics = self.stream_intrinsics.scaled(cfg.width, cfg.height)
@@ -166,8 +219,8 @@ class RealSenseCamera:
             try:
                 newest = self._pipeline.wait_for_frames(self.config.frame_timeout_ms)
             except RuntimeError as exc:
-                raise UserError(f"the RealSense camera sent no frame within {self.config.frame_timeout_ms} ms "
-                                f"({' '.join(str(exc).split())}); check the USB cable") from exc
+                raise WorldInterrupted(f"the RealSense camera sent no frame within {self.config.frame_timeout_ms} "
+                                       f"ms ({' '.join(str(exc).split())}): check its USB cable, {RESUME}") from exc
         return newest
 
     def latest(self) -> CameraCapture:
@@ -183,7 +236,8 @@ class RealSenseCamera:
             if depth_frame and color_frame:
                 break
         else:
-            raise UserError("the RealSense camera keeps sending incomplete framesets (depth or colour missing)")
+            raise WorldInterrupted(f"the RealSense camera keeps sending incomplete framesets (depth or colour "
+                                   f"missing): check its USB cable, {RESUME}")
         # Filtering after alignment also fills the holes that reprojecting depth onto the colour image leaves.
         for f in self._filters:
             depth_frame = f.process(depth_frame).as_depth_frame()
@@ -192,6 +246,13 @@ class RealSenseCamera:
         depth = depth_units.astype(np.float32) * np.float32(self.depth_scale_m)
         assert self.intrinsics is not None
         size = (self.intrinsics.width, self.intrinsics.height)
+        if self._undistort is not None:
+            import cv2
+
+            # Depth by nearest neighbour: no depths invented across edges; outside the image stays 0 (invalid).
+            map_x, map_y = self._undistort
+            rgb = cv2.remap(rgb, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+            depth = cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
         if depth.shape[::-1] != size:
             import cv2
 

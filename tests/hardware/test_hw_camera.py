@@ -45,6 +45,7 @@ def test_camera_pose_matches_our_forward_kinematics_on_recorded_joint_angles(clo
         flange_T_tool = parse_transform(" ".join(str(v) for v in tool), "tool")
         for q_deg in RECORDED_DEG:
             robot.q = np.radians(np.array(q_deg))
+            world.step(WorldCommand())  # a tick at rest first: the frame's capture time falls between two samples
             obs = world.step(WorldCommand(), want_frame=True)
             q = np.radians(np.array(q_deg))
             expected_camera = gen3_forward_kinematics(q) @ GEN3_CAMERA_MOUNT

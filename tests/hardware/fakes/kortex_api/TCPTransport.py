@@ -17,6 +17,6 @@ class TCPTransport:
         self.robot, self.address = robot, (ip, port)
 
     def disconnect(self) -> None:
-        if self.robot is not None:
-            self.robot.record("TCPTransport.disconnect")
+        if self.robot is not None:  # closing the local socket: no request to the arm, it cannot time out
+            self.robot.calls.append((self.robot.clock(), "TCPTransport.disconnect", {}))
         self.robot = None

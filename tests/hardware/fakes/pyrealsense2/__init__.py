@@ -10,6 +10,11 @@ Behind it, ``FakeD435i`` devices (register them in ``DEVICES``) render a scene g
 optical frame (metres): a plane at ``plane_depth_m`` and fronto-parallel boxes. The raw depth stream has its own
 intrinsics and sits ``baseline_m`` to the colour camera's left, so only an aligned depth matches the colour image.
 Frames are produced at ``fps`` on the device's clock (injectable).
+
+The colour stream reports librealsense's ``distortion.inverse_brown_conrady`` model, as a D435i does, with the
+device's ``color_coeffs`` (zero by default), and renders through them: a pixel shows what its distorted ray
+(``rs2_deproject_pixel_to_point``'s formula) hits. ``unplug()`` makes the camera stop sending frames, as a pulled
+USB cable does: ``poll_for_frames`` returns nothing, ``wait_for_frames`` raises after its time-out.
 """
 
 from __future__ import annotations
@@ -47,6 +52,15 @@ class format:
     y8 = _Named("format", "y8")
 
 
+class distortion:
+    none = _Named("distortion", "none")
+    modified_brown_conrady = _Named("distortion", "modified_brown_conrady")
+    inverse_brown_conrady = _Named("distortion", "inverse_brown_conrady")
+    ftheta = _Named("distortion", "ftheta")
+    brown_conrady = _Named("distortion", "brown_conrady")
+    kannala_brandt4 = _Named("distortion", "kannala_brandt4")
+
+
 class camera_info:
     name = _Named("camera_info", "name")
     serial_number = _Named("camera_info", "serial_number")
@@ -59,7 +73,7 @@ class intrinsics:
     def __init__(self, width: int, height: int, fx: float, fy: float, ppx: float, ppy: float) -> None:
         self.width, self.height, self.fx, self.fy, self.ppx, self.ppy = width, height, fx, fy, ppx, ppy
         self.coeffs = [0.0] * 5
-        self.model = "brown_conrady"
+        self.model = distortion.none
 
 
 @dataclass
@@ -91,11 +105,18 @@ class FakeD435i:
     invalid_columns: int = 0
     clock: Callable[[], float] = time.monotonic
     timestamp_origin_ms: float = 1.7e12
+    color_coeffs: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    unplugged: bool = False
+
+    def unplug(self) -> None:
+        self.unplugged = True
 
     def color_intrinsics(self, w: int, h: int) -> intrinsics:
         s = h / 480.0  # wider modes see more to the sides at the same vertical field of view; square pixels
-        return intrinsics(w, h, self.color_fx_640 * s, self.color_fx_640 * s,
-                          self.color_center_640[0] * s + (w - 640.0 * s) / 2.0, self.color_center_640[1] * s)
+        out = intrinsics(w, h, self.color_fx_640 * s, self.color_fx_640 * s,
+                         self.color_center_640[0] * s + (w - 640.0 * s) / 2.0, self.color_center_640[1] * s)
+        out.model, out.coeffs = distortion.inverse_brown_conrady, list(self.color_coeffs)
+        return out
 
     def depth_intrinsics(self, w: int, h: int) -> intrinsics:
         s = h / 480.0
@@ -103,7 +124,8 @@ class FakeD435i:
 
     def render(self, intr: intrinsics, shift_x: float) -> tuple[np.ndarray, np.ndarray]:
         """Depth (metres) and colour of the scene seen by a camera ``shift_x`` metres along the colour x axis."""
-        key = (intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy, shift_x, self.plane_depth_m,
+        key = (intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy, intr.model.name, tuple(intr.coeffs),
+               shift_x, self.plane_depth_m,
                tuple((b.x0, b.x1, b.y0, b.y1, b.z, b.rgb) for b in self.boxes))
         cache = self.__dict__.setdefault("_cache", {})
         if key not in cache:
@@ -117,6 +139,12 @@ class FakeD435i:
         u = (np.arange(intr.width) - intr.ppx) / intr.fx
         v = (np.arange(intr.height) - intr.ppy) / intr.fy
         uu, vv = np.meshgrid(u, v)
+        if intr.model is distortion.inverse_brown_conrady:
+            k1, k2, p1, p2, k3 = intr.coeffs
+            r2 = uu * uu + vv * vv
+            f = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+            uu, vv = (uu * f + 2 * p1 * uu * vv + p2 * (r2 + 2 * uu * uu),
+                      vv * f + 2 * p2 * uu * vv + p1 * (r2 + 2 * vv * vv))
         depth = np.full((intr.height, intr.width), self.plane_depth_m, dtype=np.float64)
         rgb = np.full((intr.height, intr.width, 3), 128, dtype=np.uint8)
         for box in sorted(self.boxes, key=lambda b: -b.z):
@@ -313,6 +341,8 @@ class pipeline:
     def poll_for_frames(self) -> composite_frame:
         if self._dev is None:
             raise _Error("poll_for_frames cannot be called before start()")
+        if self._dev.unplugged:
+            return composite_frame(None)
         due = self._due()
         if due <= self._delivered:
             return composite_frame(None)
@@ -321,6 +351,8 @@ class pipeline:
         return self._make(self._delivered)
 
     def wait_for_frames(self, timeout_ms: int = 5000) -> composite_frame:
+        if self._dev is not None and self._dev.unplugged:
+            raise _Error(f"Frame didn't arrive within {timeout_ms}")
         frames = self.poll_for_frames()
         if not frames:
             # The fake's frames come from the device clock; without a frame due, hand out the next one.
