@@ -90,6 +90,7 @@ def check_sensing_pose(world: Any, echo: Callable[[str], None]) -> CheckResult:
     """Drive ``world`` (a ``KinovaWorld``) to the authors' sensing pose and check it got there (see the module doc)."""
     from study.worlds.gen3 import gen3_forward_kinematics
 
+    world.arm.set_single_level_servoing()  # twists and joint moves are taken in that mode only
     fb = world.go_to_sensing_pose(None)
     world.stop()
     gap = _joint_gap_deg(fb.joint_positions)

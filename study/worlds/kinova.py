@@ -5,8 +5,10 @@ Two layers:
 - ``KinovaArm`` (study/worlds/kinova_arm.py): the Kortex connection, one call per thing the study needs.
 - ``KinovaWorld``: the ``study.worlds.base.World`` the trial loop drives. ``step`` sends the twist (its norm
   capped at the protocol's speed), waits for the next control tick on the wall clock, reads the tool pose from
-  cyclic feedback and, when a frame is wanted, grabs the newest RealSense frame and composes
-  base_T_camera = base_T_flange @ flange_T_camera (the hand-eye transform). ``stop`` sends a zero twist and
+  cyclic feedback (and the arm's state: a fault or a lost link interrupts the attempt) and, when a frame is
+  wanted, grabs the newest RealSense frame and composes base_T_camera = base_T_flange @ flange_T_camera (the
+  hand-eye transform, relative to the flange), with the flange's pose at the frame's capture time. ``reset`` and
+  Y move to the scene's sensing pose (``study.worlds.kinova_motion``). ``stop`` sends a zero twist and
   ``Stop``; it runs on every exit path (``close``, ``with``-block exit on an exception or Ctrl-C, interpreter
   exit) and from a watchdog thread when the control loop stalls. Task success on hardware is confirmed by the
   experimenter (a key, or ``confirm_success``); the last gripper release time is kept too.
@@ -544,9 +546,10 @@ def make_kinova_world(protocol_or_params: Protocol | KinovaConfig, args: Mapping
     protocol_or_params: a ``study.protocol.Protocol`` (its control_rate_hz, speed_m_s and camera width/height
     are used), or a ``KinovaConfig``. args: a mapping or namespace with any of kinova_ip, kinova_username,
     kinova_password, camera ("realsense" | "none", default "realsense"), camera_serial, camera_fps,
-    spatial_filter, hole_filling, hand_eye (a 4x4 array), camera_pose_source, watchdog_s, home_action,
-    experimenter_keys (default True: ``s`` / ``f`` on the terminal during attempts; pass False when the caller
-    routes keys to ``confirm_success`` / ``mark_failure`` itself). hand_eye, camera_serial, home_action and
+    spatial_filter, hole_filling, hand_eye (a 4x4 array), camera_pose_source, watchdog_s, home_action (a saved
+    joint-angle action to run instead of the move to the scene's sensing-pose angles), experimenter_keys
+    (default True: ``s`` / ``f`` on the terminal during attempts; pass False when the caller routes keys to
+    ``confirm_success`` / ``mark_failure`` itself). hand_eye, camera_serial, home_action and
     camera_pose_source fall back to the environment (``ENV_SETTINGS``: VOSA_HAND_EYE as "x y z rx ry rz" in
     metres and degrees or 16 numbers, VOSA_CAMERA_SERIAL, VOSA_KINOVA_HOME_ACTION, VOSA_CAMERA_POSE_SOURCE), so
     a lab sets them once per machine. inject: passed to ``KinovaWorld`` (clock, sleep, task_keys, fk, api).

@@ -294,7 +294,7 @@ class KinovaArm:
 
     # -- information ------------------------------------------------------------------------------------
     def arm_state(self) -> str:
-        state = self.base.GetArmState().active_state
+        state = self._call(self.base.GetArmState).active_state
         return str(self.api.Common_pb2.ArmState.Name(state))
 
     def _call(self, call: Callable[[], Any]) -> Any:

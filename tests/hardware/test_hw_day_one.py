@@ -125,6 +125,22 @@ def test_a_fault_of_the_arms_own_mid_attempt_interrupts_it_with_one_line(make_wo
     assert robot.linear.tolist() == [0.0, 0.0, 0.0]
 
 
+def test_an_arm_that_ignores_twists_while_faulted_is_caught_by_the_state_read_not_the_time_limit(make_world, robot,
+                                                                                                  clock):
+    class FaultKeys:  # the fault comes 1 s into the attempt (after its reset)
+        def __init__(self) -> None:
+            robot.fault_at(clock() + 1.0)
+
+        def poll(self) -> None:
+            return None
+
+    world = make_world(task_keys=FaultKeys)
+    robot.check_motion = lambda: None  # twists are taken without an error, and do nothing: the arm is braked
+    result = attempt(world, "0.0, stick=(0,-1)\n", time_limit_s=10.0)
+    assert result.outcome == "interrupted" and result.reason.startswith("the arm is in fault")
+    assert result.completion_time_s == pytest.approx(1.0, abs=0.25)
+
+
 def test_the_emergency_stop_mid_attempt_says_to_release_it(make_world, robot, clock):
     world = make_world()
     world.reset(None)
