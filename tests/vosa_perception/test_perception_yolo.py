@@ -108,9 +108,11 @@ def test_nms_properties(raw: list[tuple[float, ...]], threshold: float) -> None:
     dropped = np.setdiff1d(np.arange(len(boxes)), keep)
     for d in dropped:
         ious = box_iou(boxes[d], kept)[0]
-        assert np.any((ious > threshold - IOU_TOLERANCE) & (scores[keep] >= scores[d]))
+        # Scores compared as nms compares them, in float32 (0.01 and 0.010000000000000002 are one score there).
+        kept_scores, score = scores[keep].astype(np.float32), np.float32(scores[d])
+        assert np.any((ious > threshold - IOU_TOLERANCE) & (kept_scores >= score))
     # ...and the kept ones come best first.
-    assert np.all(np.diff(scores[keep]) <= 0)
+    assert np.all(np.diff(scores[keep].astype(np.float32)) <= 0)
 
 
 def test_nms_per_class_never_suppresses_across_classes() -> None:
