@@ -10,9 +10,10 @@
 from the protocol's ``[viewer]`` with the heads-up display; on the real arm the heads-up display alone.
 
 Every prompt reads a line from standard input, so a pipe can drive a whole session. Exit codes: 0 when the
-session completed, was stopped by the experimenter (q) or the participant was aborted; 130 after Ctrl-C (the
-arm stopped, the attempt kept as interrupted; run again to resume); 2 for a mistake at the command line, in a
-file, or input that ended early.
+session completed, was stopped by the experimenter (q) or the participant was aborted; 130 after Ctrl-C or an
+interruption that is not the participant's (an unplugged controller; on the arm a fault, the emergency stop, a
+lost link or camera): the arm stopped, the attempt kept as interrupted, run again to resume; 2 for a mistake at
+the command line, in a file, or input that ended early.
 """
 
 from __future__ import annotations

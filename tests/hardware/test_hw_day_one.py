@@ -273,16 +273,22 @@ def test_the_watchdog_stops_the_arm_while_the_control_loop_hangs_inside_a_twist(
     loop = threading.Thread(target=lambda: world.step(WorldCommand(velocity=FORWARD)), daemon=True)
     loop.start()
     time.sleep(0.05)  # the loop is now blocked inside SendTwistCommand
-    clock.t += world.watchdog.timeout_s + 0.1
-    fired = threading.Thread(target=world.watchdog.check, daemon=True)
-    started = time.monotonic()
-    fired.start()
-    fired.join(timeout=2.0)
-    stopped_in = time.monotonic() - started
+    hung_at = len(robot.calls)
+    clock.t += world.watchdog.timeout_s + 0.1  # the watchdog's own thread notices the stall
+    deadline = time.monotonic() + 1.0
+    while "Stop" not in robot.names()[hung_at:] and time.monotonic() < deadline:
+        time.sleep(0.01)
+    stopped_while_hung = "Stop" in robot.names()[hung_at:]
     released.set()
     loop.join(timeout=5.0)
-    assert not fired.is_alive() and stopped_in < 1.0
-    assert "Stop" in robot.names() and world.watchdog.trips == 1
+    assert stopped_while_hung  # the Stop went out while the twist still hung, not after it
+    assert world.watchdog.trips == 1
+    # The hung twist landed late and the loop kicked the watchdog again: if it ticks no more, the arm stops again.
+    clock.t += world.watchdog.timeout_s + 0.1
+    deadline = time.monotonic() + 1.0
+    while world.watchdog.trips < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert world.watchdog.trips == 2 and robot.linear.tolist() == [0.0, 0.0, 0.0]
 
 
 def test_a_lost_link_during_reset_is_an_interruption_not_a_client_exception(make_world, robot):
