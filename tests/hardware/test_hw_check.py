@@ -94,6 +94,14 @@ def test_move_asks_first_and_a_no_moves_nothing(robot):
     assert moving_twists(robot) == []
 
 
+def test_sensing_pose_asks_first_and_a_no_moves_nothing(robot):
+    result = invoke(["--camera", "none", "--input", "none", "--sensing-pose"], input="n\n")
+    assert result.exit_code == 0, result.output
+    assert "Move the arm to the sensing pose" in result.output and "sensing pose skipped" in result.output
+    assert "from the authors' sensing pose" in result.output
+    assert "ExecuteAction" not in robot.names() and moving_twists(robot) == []
+
+
 def test_move_jogs_two_centimetres_up_and_back_at_low_speed(robot, clock):
     from study.commands.check import check_kinova
 
