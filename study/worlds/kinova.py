@@ -2,42 +2,38 @@
 
 Two layers:
 
-- ``KinovaArm``: the Kortex connection, one call per thing the study needs. TCP transport (port 10000) and
-  router, a session with the credentials given (``KinovaConnection``: options or the environment, never
-  defaults in code), ``BaseClient`` for commands and ``BaseCyclicClient`` for feedback. Twists are sent in the
-  base frame (``CARTESIAN_REFERENCE_FRAME_BASE``): linear in m/s, angular in deg/s, the API's units. Gripper
-  position commands take 0 (open) .. 1 (closed). Named actions (``Home``) run with their END / ABORT
-  notification. Faults are cleared with ``ClearFaults``.
+- ``KinovaArm`` (study/worlds/kinova_arm.py): the Kortex connection, one call per thing the study needs.
 - ``KinovaWorld``: the ``study.worlds.base.World`` the trial loop drives. ``step`` sends the twist (its norm
   capped at the protocol's speed), waits for the next control tick on the wall clock, reads the tool pose from
-  cyclic feedback and, when a frame is wanted, grabs the newest RealSense frame and composes
-  base_T_camera = base_T_flange @ flange_T_camera (the hand-eye transform). ``stop`` sends a zero twist and
+  cyclic feedback (and the arm's state: a fault or a lost link interrupts the attempt) and, when a frame is
+  wanted, grabs the newest RealSense frame and composes base_T_camera = base_T_flange @ flange_T_camera (the
+  hand-eye transform, relative to the flange), with the flange's pose at the frame's capture time. ``reset`` and
+  Y move to the scene's sensing pose (``study.worlds.kinova_motion``). ``stop`` sends a zero twist and
   ``Stop``; it runs on every exit path (``close``, ``with``-block exit on an exception or Ctrl-C, interpreter
   exit) and from a watchdog thread when the control loop stalls. Task success on hardware is confirmed by the
   experimenter (a key, or ``confirm_success``); the last gripper release time is kept too.
 
-``kortex_api`` is imported only when an arm connects (``load_kortex_api``). The clock and the sleep are
-injectable, so the tests run this code unchanged against a fake ``kortex_api`` at full speed.
+The clock and the sleep are injectable, so the tests run this code unchanged against a fake ``kortex_api`` at
+full speed.
 """
 
 from __future__ import annotations
 
 import atexit
 import logging
-import math
 import os
-import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from study.errors import UserError
-from study.worlds.base import Observation, TaskState, TaskStatus, World, WorldCommand
+from study.worlds.base import Observation, TaskState, TaskStatus, World, WorldCommand, WorldInterrupted
 from study.worlds.hardware_common import (
     AUTHORS_FLANGE_T_CAMERA,
     Clock,
@@ -45,9 +41,25 @@ from study.worlds.hardware_common import (
     TaskKeys,
     TerminalTaskKeys,
     Watchdog,
-    import_optional,
-    kortex_pose_matrix,
     parse_transform,
+)
+from study.worlds.kinova_arm import (  # re-exported (__all__): the arm is part of this module's interface
+    ENV_IP,
+    ENV_PASSWORD,
+    ENV_USERNAME,
+    INSTALL_HINT,
+    TCP_PORT,
+    ArmFeedback,
+    KinovaArm,
+    KinovaConnection,
+    load_kortex_api,
+)
+from study.worlds.kinova_motion import (
+    AUTHORS_SENSING_JOINTS_DEG,
+    SensingPoseMove,
+    fault_line,
+    interruption,
+    kortex_errors,
 )
 from study.worlds.realsense import RealSenseCamera, RealSenseConfig
 from vosa.camera import RGBDFrame, invert_transform
@@ -59,364 +71,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-ENV_IP = "VOSA_KINOVA_IP"
-ENV_USERNAME = "VOSA_KINOVA_USERNAME"
-ENV_PASSWORD = "VOSA_KINOVA_PASSWORD"
-TCP_PORT = 10000
-
-INSTALL_HINT = (
-    "Kinova ships it as a wheel, not on PyPI: `pip install protobuf==3.20.3 deprecated` then "
-    "`pip install kortex_api-2.6.0.post3-py3-none-any.whl --no-deps` (see docs/hardware.md)"
-)
-
-
-def load_kortex_api() -> SimpleNamespace:
-    """The Kortex API classes and message modules this backend uses, or a one-line ``UserError`` to install it."""
-    import_optional("kortex_api", INSTALL_HINT)
-
-    def sub(name: str) -> Any:
-        return import_optional(f"kortex_api.{name}", INSTALL_HINT)
-
-    router = sub("RouterClient")
-    return SimpleNamespace(
-        TCPTransport=sub("TCPTransport").TCPTransport,
-        RouterClient=router.RouterClient,
-        RouterClientSendOptions=router.RouterClientSendOptions,
-        SessionManager=sub("SessionManager").SessionManager,
-        BaseClient=sub("autogen.client_stubs.BaseClientRpc").BaseClient,
-        BaseCyclicClient=sub("autogen.client_stubs.BaseCyclicClientRpc").BaseCyclicClient,
-        DeviceConfigClient=sub("autogen.client_stubs.DeviceConfigClientRpc").DeviceConfigClient,
-        ControlConfigClient=sub("autogen.client_stubs.ControlConfigClientRpc").ControlConfigClient,
-        Base_pb2=sub("autogen.messages.Base_pb2"),
-        Common_pb2=sub("autogen.messages.Common_pb2"),
-        Session_pb2=sub("autogen.messages.Session_pb2"),
-        Errors_pb2=sub("autogen.messages.Errors_pb2"),
-        KServerException=sub("Exceptions.KServerException").KServerException,
-    )
-
-
-@dataclass(frozen=True)
-class KinovaConnection:
-    """Where the arm is and how to log in. Timeouts in milliseconds, as the Kortex session takes them.
-
-    connection_inactivity_timeout_ms: the arm ends the session (and stops) when it hears nothing for this long,
-    the last line of defence if this process dies without its ``Stop``.
-    """
-
-    ip: str
-    username: str
-    password: str = field(repr=False)
-    port: int = TCP_PORT
-    session_inactivity_timeout_ms: int = 60_000
-    connection_inactivity_timeout_ms: int = 2_000
-
-    @classmethod
-    def from_options(
-        cls,
-        ip: str | None = None,
-        username: str | None = None,
-        password: str | None = None,
-        port: int | None = None,
-        environ: Mapping[str, str] | None = None,
-    ) -> KinovaConnection:
-        """From command-line values, else ``VOSA_KINOVA_IP`` / ``VOSA_KINOVA_USERNAME`` / ``VOSA_KINOVA_PASSWORD``.
-
-        A missing value is a ``UserError`` naming the option and the variable; nothing is defaulted in code.
-        """
-        env = os.environ if environ is None else environ
-        values = {"ip": ip or env.get(ENV_IP), "username": username or env.get(ENV_USERNAME),
-                  "password": password if password is not None else env.get(ENV_PASSWORD)}
-        names = {"ip": ("--kinova-ip", ENV_IP), "username": ("--kinova-username", ENV_USERNAME),
-                 "password": ("--kinova-password", ENV_PASSWORD)}
-        for key, value in values.items():
-            if not value:
-                option, var = names[key]
-                raise UserError(f"the Kinova arm's {key} is not set: pass {option} or set {var} "
-                                f"(see docs/hardware.md for the factory settings)")
-        return cls(ip=str(values["ip"]), username=str(values["username"]), password=str(values["password"]),
-                   port=int(port) if port is not None else TCP_PORT)
-
-
-@dataclass(frozen=True, eq=False)
-class ArmFeedback:
-    """One cyclic feedback sample, in our units.
-
-    base_T_tool: (4, 4) the Kortex tool frame (flange + the tool transform configured on the arm) in the base
-    frame, metres. joint_positions: (7,) radians in (-pi, pi]. gripper: 0 open .. 1 closed, None without a
-    gripper. arm_state: Kortex's active state name (e.g. "ARMSTATE_SERVOING_READY").
-    """
-
-    base_T_tool: np.ndarray
-    joint_positions: np.ndarray
-    gripper: float | None
-    arm_state: str
-
-
-# The events that end a run of an action (Kortex Base.ActionEvent).
-_ACTION_ENDS = ("ACTION_END", "ACTION_ABORT", "ACTION_PREPROCESS_ABORT")
-
-
-def _one_line(exc: BaseException) -> str:
-    """A vendor exception's text on one line (some span several)."""
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
-def _wrap(angles_rad: np.ndarray) -> np.ndarray:
-    return (angles_rad + math.pi) % (2.0 * math.pi) - math.pi
-
-
-class KinovaArm:
-    """A Kortex session with a Gen3: the calls the world and ``vosa-study check`` make.
-
-    ``connect`` raises ``UserError`` (one line) when the arm cannot be reached or refuses the credentials;
-    everything opened is closed again before it raises. Commands are serialised with a lock so the watchdog
-    thread can stop the arm while the control loop is inside a call.
-    """
-
-    def __init__(self, connection: KinovaConnection, *, api: SimpleNamespace | None = None) -> None:
-        self.connection = connection
-        self._api = api
-        self._transport: Any = None
-        self._router: Any = None
-        self._session: Any = None
-        self._notification: Any = None
-        self.base: Any = None
-        self.base_cyclic: Any = None
-        self.device_config: Any = None
-        self.control_config: Any = None
-        self._lock = threading.RLock()
-        self._action_done = threading.Event()
-        self._action_event: str | None = None
-        self._action_detail = ""
-        # The action we started: its handle identifier, and how many ends of earlier runs are still owed.
-        self._action_lock = threading.Lock()
-        self._action_handle: int | None = None
-        self._action_stale = 0
-        self._handles: dict[str, Any] = {}
-
-    @property
-    def api(self) -> SimpleNamespace:
-        """The Kortex modules (``load_kortex_api``): given at construction or loaded by ``connect``."""
-        if self._api is None:
-            raise RuntimeError("KinovaArm: the Kortex API is used before connect()")
-        return self._api
-
-    # -- connection -------------------------------------------------------------------------------------
-    def connect(self) -> None:
-        api = self._api = self._api or load_kortex_api()
-        c = self.connection
-        self._transport = api.TCPTransport()
-        self._router = api.RouterClient(self._transport, api.RouterClient.basicErrorCallback)
-        try:
-            self._transport.connect(c.ip, c.port)
-        except Exception as exc:
-            self._transport = None
-            raise UserError(f"cannot reach the Kinova Gen3 at {c.ip}:{c.port} ({_one_line(exc)}); check the Ethernet "
-                            f"cable, the arm's power and --kinova-ip") from exc
-        info = api.Session_pb2.CreateSessionInfo()
-        info.username = c.username
-        info.password = c.password
-        info.session_inactivity_timeout = int(c.session_inactivity_timeout_ms)
-        info.connection_inactivity_timeout = int(c.connection_inactivity_timeout_ms)
-        session = api.SessionManager(self._router)
-        try:
-            session.CreateSession(info)
-        except Exception as exc:
-            self._disconnect()
-            raise UserError(f"the Kinova Gen3 at {c.ip} refused the session ({_one_line(exc)}); check the username "
-                            f"and password (--kinova-username / --kinova-password)") from exc
-        self._session = session
-        self.base = api.BaseClient(self._router)
-        self.base_cyclic = api.BaseCyclicClient(self._router)
-        self.device_config = api.DeviceConfigClient(self._router)
-        self.control_config = api.ControlConfigClient(self._router)
-        self._notification = self.base.OnNotificationActionTopic(self._on_action, api.Base_pb2.NotificationOptions())
-
-    @property
-    def connected(self) -> bool:
-        return self._session is not None
-
-    def _disconnect(self) -> None:
-        transport, self._transport = self._transport, None
-        if transport is not None:
-            try:
-                transport.disconnect()
-            except Exception:  # nothing more to do with a transport that will not close
-                log.exception("kinova: disconnecting the transport failed")
-
-    def close(self) -> None:
-        """Stop the arm, unsubscribe, close the session and the transport. Idempotent, never raises."""
-        if self._session is not None:
-            self.stop_motion()
-            try:
-                if self._notification is not None:
-                    self.base.Unsubscribe(self._notification)
-            except Exception:
-                log.exception("kinova: unsubscribing from action notifications failed")
-            self._notification = None
-            try:
-                options = self.api.RouterClientSendOptions()
-                options.timeout_ms = 1000
-                self._session.CloseSession(options)
-            except Exception:
-                log.exception("kinova: closing the session failed")
-            self._session = None
-        self._disconnect()
-
-    # -- information ------------------------------------------------------------------------------------
-    def arm_state(self) -> str:
-        state = self.base.GetArmState().active_state
-        return str(self.api.Common_pb2.ArmState.Name(state))
-
-    def device_info(self) -> dict[str, str]:
-        """Serial number, firmware version, model and arm state, for ``check`` and the session log."""
-        serial = self.device_config.GetSerialNumber().serial_number
-        raw = int(self.device_config.GetFirmwareVersion().firmware_version)
-        model = self.device_config.GetModelNumber().model_number
-        firmware = f"{(raw >> 16) & 0xFF}.{(raw >> 8) & 0xFF}.{raw & 0xFF} (0x{raw:08X})"
-        return {"serial": str(serial), "firmware": firmware, "model": str(model), "state": self.arm_state()}
-
-    def flange_T_tool(self) -> np.ndarray:
-        """The tool transform configured on the arm (Kinova's web app, Configurations > Robot > Arm > Tool)."""
-        t = self.control_config.GetToolConfiguration().tool_transform
-        return kortex_pose_matrix(t.x, t.y, t.z, t.theta_x, t.theta_y, t.theta_z)
-
-    def feedback(self) -> ArmFeedback:
-        fb = self.base_cyclic.RefreshFeedback()
-        b = fb.base
-        pose = kortex_pose_matrix(b.tool_pose_x, b.tool_pose_y, b.tool_pose_z,
-                                  b.tool_pose_theta_x, b.tool_pose_theta_y, b.tool_pose_theta_z)
-        q = _wrap(np.radians(np.array([a.position for a in fb.actuators], dtype=float)))
-        motors = fb.interconnect.gripper_feedback.motor
-        gripper = float(motors[0].position) / 100.0 if len(motors) else None
-        state = self.api.Common_pb2.ArmState.Name(b.active_state)
-        return ArmFeedback(base_T_tool=pose, joint_positions=q, gripper=gripper, arm_state=state)
-
-    # -- commands ---------------------------------------------------------------------------------------
-    def clear_faults(self) -> None:
-        with self._lock:
-            self.base.ClearFaults()
-
-    def set_single_level_servoing(self) -> None:
-        b = self.api.Base_pb2
-        mode = b.ServoingModeInformation()
-        mode.servoing_mode = b.SINGLE_LEVEL_SERVOING
-        with self._lock:
-            self.base.SetServoingMode(mode)
-
-    def send_twist(self, linear_m_s: np.ndarray, angular_deg_s: np.ndarray | None = None) -> None:
-        """A twist of the tool frame in the base frame: linear m/s, angular deg/s (Kortex's units)."""
-        b = self.api.Base_pb2
-        command = b.TwistCommand()
-        command.reference_frame = b.CARTESIAN_REFERENCE_FRAME_BASE
-        command.duration = 0  # until the next command; our watchdog guards against a silent loop
-        w = np.zeros(3) if angular_deg_s is None else angular_deg_s
-        twist = command.twist
-        twist.linear_x, twist.linear_y, twist.linear_z = (float(v) for v in linear_m_s)
-        twist.angular_x, twist.angular_y, twist.angular_z = (float(v) for v in w)
-        with self._lock:
-            self.base.SendTwistCommand(command)
-
-    def stop_motion(self) -> bool:
-        """Zero twist, then ``Stop``. Never raises (it runs on exit paths); False when a call failed."""
-        ok = True
-        with self._lock:
-            for what, call in (("zero twist", lambda: self.send_twist(np.zeros(3))), ("Stop", self.base.Stop)):
-                try:
-                    call()
-                except Exception:  # try the other stop, report, never mask the original error
-                    ok = False
-                    log.exception("kinova: sending %s failed", what)
-        return ok
-
-    def send_gripper(self, value: float) -> None:
-        """Gripper position command: 0 open .. 1 closed (Robotiq 2F-85: stops on contact)."""
-        b = self.api.Base_pb2
-        command = b.GripperCommand()
-        command.mode = b.GRIPPER_POSITION
-        finger = command.gripper.finger.add()
-        finger.finger_identifier = 1
-        finger.value = float(min(1.0, max(0.0, value)))
-        with self._lock:
-            self.base.SendGripperCommand(command)
-
-    # -- named actions ----------------------------------------------------------------------------------
-    def _on_action(self, notification: Any) -> None:
-        """The arm's action notifications, on the router's thread, in the order the arm sent them.
-
-        Only the action we started counts: a notification for another handle is ignored, and so is the
-        end of an earlier run of the same action (a Home stopped, then started again: its late ACTION_ABORT
-        must not end the new run). Each run ends with exactly one of ACTION_END, ACTION_ABORT or
-        ACTION_PREPROCESS_ABORT (its preprocessing failed); the runs' ends arrive in the order of the runs, so
-        the ends still owed to earlier runs are skipped first. ACTION_POSTPROCESS_ABORT, after the run's end,
-        turns the latest run's result into an abort.
-        """
-        b = self.api.Base_pb2
-        try:
-            event = b.ActionEvent.Name(notification.action_event)
-        except ValueError:
-            return
-        detail = int(notification.abort_details)
-        with self._action_lock:
-            if self._action_handle is None or notification.handle.identifier != self._action_handle:
-                return
-            if event == "ACTION_POSTPROCESS_ABORT":
-                if self._action_stale == 0:
-                    self._finish_action(event, detail)
-                return
-            if event not in _ACTION_ENDS:
-                return
-            if self._action_stale > 0:
-                self._action_stale -= 1
-                return
-            if not self._action_done.is_set():
-                self._finish_action(event, detail)
-
-    def _finish_action(self, event: str, detail: int) -> None:
-        self._action_event = "ACTION_END" if event == "ACTION_END" else "ACTION_ABORT"
-        try:
-            self._action_detail = self.api.Errors_pb2.SubErrorCodes.Name(detail) if detail else ""
-        except ValueError:
-            self._action_detail = f"sub-error {detail}"
-        if event != self._action_event:
-            self._action_detail = f"{event}{': ' + self._action_detail if self._action_detail else ''}"
-        self._action_done.set()
-
-    def start_action(self, name: str) -> None:
-        """Start the arm's saved joint-angle action ``name`` (e.g. "Home"); ``action_result`` tells its end."""
-        b = self.api.Base_pb2
-        if name not in self._handles:
-            request = b.RequestedActionType()
-            request.action_type = b.REACH_JOINT_ANGLES
-            for action in self.base.ReadAllActions(request).action_list:
-                self._handles.setdefault(action.name, action.handle)
-            if name not in self._handles:
-                raise UserError(f"the arm has no saved action {name!r} (found: {', '.join(sorted(self._handles))})")
-        handle = self._handles[name]
-        with self._action_lock:
-            if self._action_handle == handle.identifier and not self._action_done.is_set():
-                self._action_stale += 1  # the earlier run's end is still on its way
-            elif self._action_handle != handle.identifier:
-                self._action_stale = 0
-            self._action_handle = handle.identifier
-            self._action_done.clear()
-            self._action_event = None
-            self._action_detail = ""
-        try:
-            with self._lock:
-                self.base.ExecuteActionFromReference(handle)
-        except BaseException:
-            with self._action_lock:
-                self._action_handle = None  # refused: no run of ours will end
-            raise
-
-    def action_result(self) -> str | None:
-        """How the last started action ended ("ACTION_END" or "ACTION_ABORT"), or None while it runs."""
-        return self._action_event if self._action_done.is_set() else None
-
-    @property
-    def action_detail(self) -> str:
-        return self._action_detail
+__all__ = ["ENV_IP", "ENV_PASSWORD", "ENV_SETTINGS", "ENV_USERNAME", "INSTALL_HINT", "TCP_PORT", "ArmFeedback",
+           "KinovaArm", "KinovaConfig", "KinovaConnection", "KinovaWorld", "load_kortex_api", "make_kinova_world"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -425,8 +81,14 @@ class KinovaConfig:
 
     control_rate_hz: ticks per second of the wall clock (the protocol's). speed_m_s: the cap on the commanded
     linear speed (the protocol's end-effector speed, 5 cm/s). watchdog_timeout_s: stop the arm when no tick
-    came for this long while it moves. home_action: the arm's saved action for the sensing pose. home_timeout_s:
-    give up waiting for it. gripper_open / gripper_closed: position commands (0 .. 1). camera_pose_source:
+    came for this long while it moves. home_action: None (default) to move to the scene's ``[sensing_pose]``
+    joint angles (the authors' reset), or the name of a saved joint-angle action on the arm to run instead.
+    backoff_velocity_m_s / backoff_s: the authors' back-off before that move (a twist toward -x and +z; the
+    speed is ours, their reset does not state it). still_deg_s: the arm counts as still when no joint turns
+    faster (Kortex refuses a joint move started earlier); settle_timeout_s: how long to wait for that.
+    start_retries: how often a move refused with CONTROL_WRONG_STARTING_SPEED is settled and started again.
+    home_timeout_s: give up waiting for the move. clear_faults_timeout_s: how long ``ClearFaults`` may take to
+    leave the fault state. gripper_open / gripper_closed: position commands (0 .. 1). camera_pose_source:
     "feedback" (the arm's tool pose, minus its configured tool transform) or "fk" (our Gen3 forward kinematics
     of the actuator angles). flange_T_camera: the hand-eye transform (camera optical frame in the flange frame).
     orientation_gain_per_s: proportional hold of the orientation at reset (0 = off, as the authors: linear
@@ -436,8 +98,14 @@ class KinovaConfig:
     control_rate_hz: float = 10.0
     speed_m_s: float = 0.05
     watchdog_timeout_s: float = 0.5
-    home_action: str = "Home"
+    home_action: str | None = None
+    backoff_velocity_m_s: tuple[float, float, float] = (-0.03, 0.0, 0.03)
+    backoff_s: float = 3.0
+    still_deg_s: float = 0.5
+    settle_timeout_s: float = 3.0
+    start_retries: int = 2
     home_timeout_s: float = 30.0
+    clear_faults_timeout_s: float = 5.0
     gripper_open: float = 0.0
     gripper_closed: float = 1.0
     camera_pose_source: str = "feedback"
@@ -455,6 +123,8 @@ class KinovaConfig:
             raise UserError(f"kinova: camera pose source must be 'feedback' or 'fk', got {self.camera_pose_source!r}")
         if np.asarray(self.flange_T_camera).shape != (4, 4):
             raise UserError("kinova: the hand-eye transform must be a 4x4 matrix")
+        if float(np.linalg.norm(self.backoff_velocity_m_s)) > 0.5 or self.backoff_s < 0:
+            raise UserError("kinova: the back-off twist must stay under the Gen3's 0.5 m/s and last >= 0 s")
 
 
 class KinovaWorld(World):
@@ -462,7 +132,10 @@ class KinovaWorld(World):
 
     Construction connects: the arm (``KinovaArm.connect``), reads its tool transform, starts the watchdog and
     opens the camera; if any step fails, what was opened is closed and the ``UserError`` propagates.
-    ``reset`` clears faults, opens the gripper and runs the Home action to its end. The experimenter confirms a
+    ``reset`` clears faults (waiting until the arm is ready), opens the gripper, backs off and moves to the
+    scene's sensing pose (``study.worlds.kinova_motion``). Every tick reads the arm's state: a fault, the
+    emergency stop, another session taking control, a lost link or a lost camera stops the arm and raises
+    ``WorldInterrupted`` (the trial loop keeps the attempt as interrupted). The experimenter confirms a
     success with ``s`` and marks a failure with ``f`` (``task_keys``, polled by ``status`` during attempts), or
     the caller calls ``confirm_success`` / ``mark_failure``. ``last_release_time`` is the world time (s) of the
     last gripper opening after a close, the authors' end-of-task time. ``ground_truth()`` is the base class's
@@ -495,8 +168,10 @@ class KinovaWorld(World):
 
             self._fk = gen3_forward_kinematics
         self._closed = False
-        self._homing = False
-        self._home_started = 0.0
+        self._move: SensingPoseMove | None = None
+        self._scene: Scene | None = None
+        # The feedback of the last ticks, stamped on the world's clock: the camera pose at a frame's capture time.
+        self._history: deque[ArmFeedback] = deque(maxlen=16)
         self._gripper_closed = False
         self._t0 = clock()
         self._next_tick = self._t0
@@ -548,7 +223,7 @@ class KinovaWorld(World):
         quat = Rotation.from_matrix(fb.base_T_tool[:3, :3]).as_quat()  # x, y, z, w
         return Observation(
             time=self._now(), ee_position=fb.base_T_tool[:3, 3].copy(), ee_orientation=quat,
-            gripper_closed=self._gripper_closed, homing=self._homing, frame=frame,
+            gripper_closed=self._gripper_closed, homing=self._move is not None, frame=frame,
             joint_positions=fb.joint_positions.copy(),
         )
 
@@ -561,11 +236,37 @@ class KinovaWorld(World):
             return np.asarray(self._fk(fb.joint_positions))
         return fb.base_T_tool @ self._tool_T_flange
 
+    def flange_at(self, t: float) -> np.ndarray:
+        """The flange pose (4x4, base frame) at time ``t`` (seconds on the world's clock, not since reset),
+        interpolated between the feedback samples of the last ticks: the joint angles (``"fk"``) or the tool pose
+        (``"feedback"``: position linearly, orientation by slerp) at a frame's capture time, not at the tick's end.
+        Outside the samples kept, the nearest one."""
+        samples = list(self._history)
+        if not samples:
+            return self.base_T_flange()
+        before = [f for f in samples if f.time <= t]
+        after = [f for f in samples if f.time >= t]
+        a = before[-1] if before else samples[0]
+        b = after[0] if after else samples[-1]
+        w = 0.0 if b.time - a.time <= 1e-9 else (t - a.time) / (b.time - a.time)
+        if self.config.camera_pose_source == "fk":
+            assert self._fk is not None
+            step = (b.joint_positions - a.joint_positions + np.pi) % (2 * np.pi) - np.pi
+            return np.asarray(self._fk(a.joint_positions + w * step))
+        rotation = Slerp([0.0, 1.0], Rotation.from_matrix([a.base_T_tool[:3, :3], b.base_T_tool[:3, :3]]))([w])
+        tool = np.eye(4)
+        tool[:3, :3] = rotation.as_matrix()[0]
+        tool[:3, 3] = (1.0 - w) * a.base_T_tool[:3, 3] + w * b.base_T_tool[:3, 3]
+        return tool @ self._tool_T_flange
+
     def _frame(self) -> RGBDFrame | None:
         if self.camera is None:
             return None
-        capture = self.camera.latest()
-        base_T_camera = self.base_T_flange() @ np.asarray(self.config.flange_T_camera)
+        try:
+            capture = self.camera.latest()
+        except WorldInterrupted as exc:
+            raise self._interrupt(exc) from exc
+        base_T_camera = self.flange_at(capture.capture_time_s) @ np.asarray(self.config.flange_T_camera)
         return RGBDFrame(rgb=capture.rgb, depth=capture.depth, intrinsics=capture.intrinsics,
                          base_T_camera=base_T_camera, time=capture.capture_time_s - self._t0)
 
@@ -582,54 +283,119 @@ class KinovaWorld(World):
         if self._closed:
             raise RuntimeError("KinovaWorld used after close()")
 
-    def _wait_home(self) -> None:
-        deadline = self._clock() + self.config.home_timeout_s
-        while (result := self.arm.action_result()) is None:
-            if self._clock() > deadline:
-                self.stop()
-                raise UserError(f"the arm did not reach {self.config.home_action!r} within "
-                                f"{self.config.home_timeout_s:g} s; check it in Kinova's web app")
-            self._feedback = self.arm.feedback()
-            self._sleep(0.05)
-        self._homing = False
-        if result != "ACTION_END":
-            self.stop()
-            raise UserError(f"the arm aborted {self.config.home_action!r} ({self.arm.action_detail or result}); "
-                            f"clear the fault or the obstacle and start the attempt again")
+    # -- interruptions ----------------------------------------------------------------------------------
+    def _interrupt(self, exc: WorldInterrupted) -> WorldInterrupted:
+        """Stop the arm and note why, before ``exc`` ends the attempt."""
+        self.stop()
+        self._note(f"interrupted: {exc}")
+        return exc
+
+    def _command(self, doing: str, call: Callable[[], object]) -> None:
+        """One command to the arm; a refusal or a lost link interrupts the attempt (``doing`` names it)."""
+        try:
+            call()
+        except kortex_errors(self.arm) as exc:
+            raise self._interrupt(interruption(self.arm, exc, doing)) from exc
+
+    def _read(self) -> ArmFeedback:
+        """The arm's cyclic feedback, stamped on the world's clock and kept for the camera pose. A fault, the
+        emergency stop or a lost link interrupts the attempt: the arm may ignore twists while faulted, and
+        the attempt must not run on to its time limit as the participant's failure."""
+        try:
+            fb = replace(self.arm.feedback(), time=self._clock())
+        except kortex_errors(self.arm) as exc:
+            raise self._interrupt(interruption(self.arm, exc, "reading the arm's feedback")) from exc
+        self._feedback = fb
+        self._history.append(fb)
+        if fb.in_fault:
+            raise self._interrupt(WorldInterrupted(fault_line(fb)))
+        return fb
+
+    # -- the sensing pose -------------------------------------------------------------------------------
+    def _sensing_move(self) -> SensingPoseMove:
+        action = self.config.home_action
+        target = None
+        if not action:
+            joints = AUTHORS_SENSING_JOINTS_DEG if self._scene is None else np.degrees(self._scene.sensing_joints)
+            target = np.asarray(joints, dtype=float)
+        return SensingPoseMove(self.arm, self.config, target, action or "", self._now(), self._note)
+
+    def _advance_move(self, fb: ArmFeedback) -> None:
+        move = self._move
+        assert move is not None
+        try:
+            done = move.tick(self._now(), fb)
+        except kortex_errors(self.arm) as exc:
+            raise self._interrupt(interruption(self.arm, exc, move.phase.value)) from exc
+        except WorldInterrupted as exc:
+            raise self._interrupt(exc) from exc
+        if move.commands_twists:
+            self.watchdog.kick()
+        else:
+            self.watchdog.disarm()
+        if done:
+            self._move = None
+            self._note(f"at {move.name}")
+
+    def go_to_sensing_pose(self, scene: Scene | None = None) -> ArmFeedback:
+        """Back off, wait for the arm to be still, move to ``scene``'s sensing pose (the authors' angles when
+        None, or the saved ``home_action``), tick by tick on the wall clock; the feedback there."""
+        self._check_open()
+        self._scene = scene
+        self._next_tick = self._clock()
+        self._move = self._sensing_move()
+        fb = self._read()
+        while self._moving():
+            self._advance_move(fb)
+            if self._moving():
+                self._wait_tick()
+                fb = self._read()
+        return fb
+
+    def _moving(self) -> bool:
+        return self._move is not None
+
+    def _get_ready(self) -> None:
+        """Clear a fault (waiting until the arm reports ready), single-level servoing, gripper open."""
+        try:
+            if self.arm.arm_state() == "ARMSTATE_IN_FAULT":
+                if not self.config.clear_faults_on_reset:
+                    raise WorldInterrupted(fault_line(self.arm.feedback()))
+                if not self.arm.clear_faults(self.config.clear_faults_timeout_s, self._clock, self._sleep):
+                    waited = self.config.clear_faults_timeout_s
+                    raise WorldInterrupted(f"the arm's fault did not clear within {waited:g} s: "
+                                           f"{fault_line(self.arm.feedback())}")
+                self._note("fault cleared before the attempt")
+        except kortex_errors(self.arm) as exc:
+            raise self._interrupt(interruption(self.arm, exc, "clearing its faults")) from exc
+        except WorldInterrupted as exc:
+            raise self._interrupt(exc) from exc
+        self._command("setting single-level servoing", self.arm.set_single_level_servoing)
+        self._command("opening the gripper", lambda: self.arm.send_gripper(self.config.gripper_open))
+        self._gripper_closed = False
 
     # -- World ------------------------------------------------------------------------------------------
     def reset(
         self, scene: Scene | None, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> Observation:
-        """Make the arm ready (faults cleared, single-level servoing), open the gripper, run Home to its end,
-        restart the clock. The experimenter lays out ``scene`` by hand: the arm never reads it, so None is
-        accepted (a bench run with no task). ``seed`` is unused on hardware, and so is ``time_limit_s``: the
-        trial loop ends an attempt at its limit (seconds on this world's clock); the arm judges no task."""
+        """Make the arm ready (faults cleared and the arm ready again, single-level servoing), open the gripper,
+        back off and move to ``scene``'s ``[sensing_pose]`` (``go_to_sensing_pose``), restart the clock. The
+        experimenter lays out ``scene`` by hand: the arm reads only its sensing pose, and None (a bench run with
+        no task) moves to the authors' angles. ``seed`` is unused on hardware, and so is ``time_limit_s``: the
+        trial loop ends an attempt at its limit (seconds on this world's clock); the arm judges no task.
+        Raises ``WorldInterrupted`` (the arm stopped) when the arm cannot get ready or reach the pose."""
         self._check_open()
         self.stop()
-        try:
-            if self.config.clear_faults_on_reset and self.arm.arm_state() == "ARMSTATE_IN_FAULT":
-                self.arm.clear_faults()
-                self._note("fault cleared before the attempt")
-            self.arm.set_single_level_servoing()
-            self.arm.send_gripper(self.config.gripper_open)
-            self._gripper_closed = False
-            self._homing = True
-            self.arm.start_action(self.config.home_action)
-        except self.arm.api.KServerException as exc:
-            # Between attempts the experimenter can act on it (a fault, the e-stop): one line, not a traceback.
-            self.stop()
-            raise UserError(f"the arm refused to get ready for the attempt ({_one_line(exc)}); check it in Kinova's "
-                            f"web app, clear the fault or release the emergency stop, then start the attempt again"
-                            ) from exc
-        self._wait_home()
+        self._history.clear()
+        self._get_ready()
+        self.go_to_sensing_pose(scene)
         self._state = TaskStatus(TaskState.RUNNING)
         self.last_release_time = None
         self.success_time = None
         self._t0 = self._clock()
         self._next_tick = self._t0
-        self._feedback = self.arm.feedback()
-        self._reference_rotation = self._feedback.base_T_tool[:3, :3].copy()
+        fb = self._read()
+        self._reference_rotation = fb.base_T_tool[:3, :3].copy()
         if self._task_keys_source is not None:
             src = self._task_keys_source
             # An instance is shared across attempts; a class or factory gives a fresh one per attempt (a terminal
@@ -646,45 +412,34 @@ class KinovaWorld(World):
             self.stop()
             raise ValueError(f"non-finite velocity command {velocity}")
         # A command issued while the last observation said "homing" keeps its velocity ignored (the contract),
-        # even when the action ended meanwhile.
-        was_homing = self._homing
-        if self._homing:
-            result = self.arm.action_result()
-            if result is not None:
-                self._homing = False
-                if result != "ACTION_END":
-                    self._note(f"{self.config.home_action} aborted ({self.arm.action_detail or result})")
-            elif self._clock() - self._home_started > self.config.home_timeout_s:
-                # Stop the arm but keep the attempt (and the experimenter's keys) going.
-                self.arm.stop_motion()
-                self._homing = False
-                self._note(f"{self.config.home_action} timed out after {self.config.home_timeout_s:g} s; arm stopped")
+        # even when the move ended meanwhile.
+        was_homing = self._move is not None
         if command.gripper is GripperAction.CLOSE:
-            self.arm.send_gripper(self.config.gripper_closed)
+            self._command("closing the gripper", lambda: self.arm.send_gripper(self.config.gripper_closed))
             self._gripper_closed = True
         elif command.gripper is GripperAction.OPEN:
-            self.arm.send_gripper(self.config.gripper_open)
+            self._command("opening the gripper", lambda: self.arm.send_gripper(self.config.gripper_open))
             if self._gripper_closed:
                 self.last_release_time = self._now()
             self._gripper_closed = False
-        if command.go_home and not self._homing:
+        if command.go_home and self._move is None:
             self.arm.stop_motion()
             self.watchdog.disarm()
-            self._homing = True
-            self._home_started = self._clock()
-            self.arm.start_action(self.config.home_action)
-        if not self._homing and not was_homing:
+            self._move = self._sensing_move()
+        if self._move is None and not was_homing:
             speed = float(np.linalg.norm(velocity))
             if speed > self.config.speed_m_s:
                 velocity = velocity * (self.config.speed_m_s / speed)
             angular = self._angular_hold()
-            self.arm.send_twist(velocity, angular)
+            self._command("sending a twist", lambda: self.arm.send_twist(velocity, angular))
             if speed > 0 or np.any(angular):
                 self.watchdog.kick()
             else:
                 self.watchdog.disarm()
         self._wait_tick()
-        self._feedback = self.arm.feedback()
+        fb = self._read()
+        if self._move is not None:
+            self._advance_move(fb)
         return self._observe(self._frame() if want_frame else None)
 
     def _wait_tick(self) -> None:
@@ -722,9 +477,9 @@ class KinovaWorld(World):
             self._state = TaskStatus(TaskState.FAILURE, reason)
 
     def stop(self) -> None:
-        """Zero twist and ``Stop`` now (also aborts a running Home). Idempotent; never raises."""
+        """Zero twist and ``Stop`` now (also aborts a move to the sensing pose). Idempotent; never raises."""
         self.watchdog.disarm()
-        self._homing = False
+        self._move = None
         if self.arm.connected:
             self.arm.stop_motion()
         keys, self._task_keys = self._task_keys, None
@@ -791,9 +546,10 @@ def make_kinova_world(protocol_or_params: Protocol | KinovaConfig, args: Mapping
     protocol_or_params: a ``study.protocol.Protocol`` (its control_rate_hz, speed_m_s and camera width/height
     are used), or a ``KinovaConfig``. args: a mapping or namespace with any of kinova_ip, kinova_username,
     kinova_password, camera ("realsense" | "none", default "realsense"), camera_serial, camera_fps,
-    spatial_filter, hole_filling, hand_eye (a 4x4 array), camera_pose_source, watchdog_s, home_action,
-    experimenter_keys (default True: ``s`` / ``f`` on the terminal during attempts; pass False when the caller
-    routes keys to ``confirm_success`` / ``mark_failure`` itself). hand_eye, camera_serial, home_action and
+    spatial_filter, hole_filling, hand_eye (a 4x4 array), camera_pose_source, watchdog_s, home_action (a saved
+    joint-angle action to run instead of the move to the scene's sensing-pose angles), experimenter_keys
+    (default True: ``s`` / ``f`` on the terminal during attempts; pass False when the caller routes keys to
+    ``confirm_success`` / ``mark_failure`` itself). hand_eye, camera_serial, home_action and
     camera_pose_source fall back to the environment (``ENV_SETTINGS``: VOSA_HAND_EYE as "x y z rx ry rz" in
     metres and degrees or 16 numbers, VOSA_CAMERA_SERIAL, VOSA_KINOVA_HOME_ACTION, VOSA_CAMERA_POSE_SOURCE), so
     a lab sets them once per machine. inject: passed to ``KinovaWorld`` (clock, sleep, task_keys, fk, api).
