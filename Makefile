@@ -9,7 +9,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	# torch's CPU build, pinned: an unpinned torch pulls a multi-GB CUDA build.
 	$(PY) -m pip install -q 'torch==2.13.0'
-	$(PY) -m pip install -q -e '.[dev,yolo,scale]'
+	$(PY) -m pip install -q -e '.[dev,yolo,scale,calibrate]'
 	touch $(STAMP)
 
 .PHONY: pilot demo test lint bench

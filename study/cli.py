@@ -31,6 +31,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "study.commands.power",
     "study.commands.backup",
     "study.commands.sweep",
+    "study.commands.calibrate",
 )
 
 app = typer.Typer(

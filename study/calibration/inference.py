@@ -1,0 +1,116 @@
+"""Neural posterior estimation (``sbi``'s NPE) of the free parameters given the paper's statistics.
+
+Why ``sbi``: a simulated pilot of 18 takes minutes of CPU, so a calibration affords hundreds of simulations, not
+the tens of thousands an ABC sampler spends on rejected ones; NPE learns the posterior from every simulation
+(a conditional normalising flow, ``maf``, trained on (parameters, statistics) pairs) and runs on the torch the
+project already pins. Rounds are truncated sequential NPE (TSNPE, Deistler et al. 2022): round 1 draws from the
+prior, each later round from the prior restricted to where the last round's posterior at the paper's
+statistics has mass (``RestrictedPrior`` with ``get_density_thresholder``), and every round trains on all the
+simulations so far with the plain NPE loss, which that truncation keeps valid.
+
+The prior is uniform on each parameter's [low, high]. The statistics are given to the network as
+``study.calibration.statistics.transformed`` makes them (the logarithm of F and p values), z-scored by sbi; a
+simulation whose statistics are not all finite is left out of the training.
+
+Every random step is seeded (the draws of a round, the network's initialisation and batches, the posterior's
+samples) and runs on one torch thread, so the same simulations give the same posterior: a resumed run ends where
+an uninterrupted one does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import warnings
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import numpy as np
+
+from study.calibration.spec import Parameter
+from study.errors import UserError
+
+HIDDEN_FEATURES = 32
+TRANSFORMS = 3
+BATCH_SIZE = 50
+SUPPORT_SAMPLES = 20_000
+TRUNCATION_QUANTILE = 1e-4
+
+
+@contextlib.contextmanager
+def _deterministic(seed: int) -> Iterator[None]:
+    """Seed torch and run on one thread (a thread count changes the sums' order) for the block."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _prior(parameters: Sequence[Parameter]) -> Any:
+    import torch
+    from sbi.utils import BoxUniform
+
+    return BoxUniform(low=torch.tensor([p.low for p in parameters], dtype=torch.float32),
+                      high=torch.tensor([p.high for p in parameters], dtype=torch.float32))
+
+
+def draw_prior(parameters: Sequence[Parameter], n: int, seed: int) -> np.ndarray:
+    """n parameter vectors (rows, in the parameters' order) from the uniform prior."""
+    rng = np.random.default_rng(seed)
+    low = np.array([p.low for p in parameters])
+    high = np.array([p.high for p in parameters])
+    return np.asarray(low + (high - low) * rng.random((n, len(parameters))))
+
+
+class Posterior:
+    """The posterior of the parameters at the paper's statistics ``observed`` (transformed), trained on the
+    simulations (theta: rows of parameters; x: rows of transformed statistics)."""
+
+    def __init__(self, parameters: Sequence[Parameter], theta: np.ndarray, x: np.ndarray, observed: Sequence[float],
+                 seed: int, max_epochs: int) -> None:
+        import torch
+        from sbi.inference import NPE
+        from sbi.neural_nets import posterior_nn
+
+        self.parameters = tuple(parameters)
+        valid = np.all(np.isfinite(x), axis=1)
+        if valid.sum() < max(4, 2 * len(parameters)):
+            raise UserError(f"only {int(valid.sum())} of {len(x)} simulations gave every target's statistic; too "
+                            "few to fit (a target the simulated pilots cannot compute?)")
+        self.prior = _prior(parameters)
+        self.observed = torch.tensor(np.asarray(observed, dtype=np.float32)).reshape(1, -1)
+        with _deterministic(seed):
+            builder = posterior_nn(model="maf", hidden_features=HIDDEN_FEATURES, num_transforms=TRANSFORMS)
+            inference = NPE(self.prior, density_estimator=builder, show_progress_bars=False)
+            inference.append_simulations(torch.tensor(theta[valid], dtype=torch.float32),
+                                         torch.tensor(x[valid], dtype=torch.float32))
+            estimator = inference.train(force_first_round_loss=True, max_num_epochs=max_epochs,
+                                        training_batch_size=min(BATCH_SIZE, max(2, int(valid.sum()) // 4)))
+            self.posterior = inference.build_posterior(estimator).set_default_x(self.observed)
+        self.simulations_used = int(valid.sum())
+
+    def sample(self, n: int, seed: int) -> np.ndarray:
+        """n draws from the posterior (rows, in the parameters' order)."""
+        with _deterministic(seed):
+            draws = self.posterior.sample((n,), show_progress_bars=False)
+        return np.asarray(draws.numpy(), dtype=float)
+
+    def truncated_draws(self, n: int, seed: int) -> np.ndarray:
+        """n draws from the prior restricted to the posterior's highest-density region (all but its
+        ``TRUNCATION_QUANTILE`` tail): the next round's parameters."""
+        from sbi.utils import RestrictedPrior, get_density_thresholder
+
+        with _deterministic(seed):
+            accept = get_density_thresholder(self.posterior, quantile=TRUNCATION_QUANTILE,
+                                             num_samples_to_estimate_support=SUPPORT_SAMPLES)
+            proposal = RestrictedPrior(self.prior, accept, sample_with="rejection")
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                draws = proposal.sample((n,), show_progress_bars=False)
+        return np.asarray(draws.numpy(), dtype=float)

@@ -1,0 +1,194 @@
+"""``calibration.md`` and its figure: every target against the pilots at the fitted parameters.
+
+For each target (fit and held out): the paper's value (with its standard error where given), the median and the
+90 % interval (5th to 95th percentile) of the statistic over the check pilots (pilots at the fitted parameters
+with different seeds), whether the paper's value lies inside that interval, and what the target was used for
+(the population fit, the response fit, or held out: never used by the fit, computed only here). Then the free
+parameters (prior, posterior median and 90 % interval) and, where the run has Likert targets and simulated
+answers, the response-model fit (``study.calibration.responses``). The figure ``calibration.png`` (and .pdf)
+shows each target's interval and median on a common scale: (statistic - paper's value) / scale, the scale
+being the paper's standard error where given, else the check pilots' SD (1 where that is 0).
+
+Written with the fitted population's ``fitted.toml``, the posterior's samples ``posterior.csv`` and, with a
+response fit, ``responses.toml``; every file through a temporary file and a rename.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.io import write_atomic
+from study.calibration.spec import CalibrationSpec, Target
+
+REPORT_FILE = "calibration.md"
+FIGURE_STEM = "calibration"
+RESPONSES_FILE = "responses.toml"
+USES = {"population": "fitted (population)", "responses": "fitted (responses)", "held_out": "held out"}
+
+
+@dataclass(frozen=True)
+class TargetRow:
+    """A target's line of the report: the target, the check pilots' median and 5th / 95th percentiles (NaN
+    when no pilot gave the statistic), how many pilots gave it, and whether the paper's value lies inside."""
+
+    target: Target
+    median: float
+    low: float
+    high: float
+    pilots: int
+
+    @property
+    def inside(self) -> bool | None:
+        if not math.isfinite(self.low):
+            return None
+        return self.low <= self.target.value <= self.high
+
+
+@dataclass(frozen=True)
+class ReportFiles:
+    paths: tuple[Path, ...]
+    responses: Any
+
+
+def target_rows(spec: CalibrationSpec, checks: np.ndarray) -> list[TargetRow]:
+    """One row per target of ``spec.all_targets`` from the check pilots' statistics (rows: pilots)."""
+    rows = []
+    for j, target in enumerate(spec.all_targets):
+        values = checks[:, j][np.isfinite(checks[:, j])] if checks.size else np.empty(0)
+        if len(values):
+            low, median, high = (float(v) for v in np.quantile(values, [0.05, 0.5, 0.95]))
+        else:
+            low = median = high = math.nan
+        rows.append(TargetRow(target, median, low, high, len(values)))
+    return rows
+
+
+def _num(v: float) -> str:
+    if not math.isfinite(v):
+        return "n/a"
+    return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+
+
+def _table(rows: Sequence[TargetRow]) -> list[str]:
+    out = ["| target | statistic | paper | simulated median | 90 % interval | paper inside | use |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        t = r.target
+        paper = _num(t.value) + (f" ± {_num(t.se)}" if t.se is not None else "")
+        inside = {True: "yes", False: "**no**", None: "n/a"}[r.inside]
+        out.append(f"| `{t.id}` | {t.describe()} | {paper} | {_num(r.median)} | [{_num(r.low)}, {_num(r.high)}] | "
+                   f"{inside} | {USES[t.fitted_by]} |")
+    return out
+
+
+def figure(rows: Sequence[TargetRow], checks: np.ndarray) -> Any:
+    """The forest plot of the module docstring (a matplotlib Figure)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8.0, 1.2 + 0.28 * len(rows)))
+    ax = fig.add_subplot()
+    colours = {"population": "tab:blue", "responses": "tab:green", "held_out": "tab:orange"}
+    for i, r in enumerate(rows):
+        j = i
+        values = checks[:, j][np.isfinite(checks[:, j])] if checks.size else np.empty(0)
+        scale = r.target.se if r.target.se is not None else (float(np.std(values)) if len(values) > 1 else 1.0)
+        scale = scale if scale > 0 else 1.0
+        y = len(rows) - 1 - i
+        if math.isfinite(r.low):
+            ax.plot([(r.low - r.target.value) / scale, (r.high - r.target.value) / scale], [y, y],
+                    color=colours[r.target.fitted_by], linewidth=2.5)
+            ax.plot([(r.median - r.target.value) / scale], [y], "o", color="black", markersize=3.5)
+    ax.axvline(0.0, color="grey", linewidth=0.8)
+    ax.set_yticks(range(len(rows)), [r.target.id for r in reversed(rows)], fontsize=7)
+    ax.set_xlabel("(simulated - paper) / scale: the paper's SE where given, else the pilots' SD")
+    ax.set_title("90 % interval over the check pilots (blue: population fit, green: response fit, "
+                 "orange: held out); dot: median", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: dict[str, float],
+                 checks: np.ndarray, simulations: int, wall_s: float) -> ReportFiles:
+    """Write calibration.md, its figure, fitted.toml, posterior.csv and (with Likert targets and simulated
+    answers) responses.toml into ``out``."""
+    from analysis.figures import render
+    from study.calibration.runner import check_folder, write_fitted
+
+    written = write_fitted(spec, out, fitted, samples)
+    rows = target_rows(spec, checks)
+    fig = figure(rows, checks)
+    for fmt, content in render(fig).items():
+        written.append(write_atomic(out / f"{FIGURE_STEM}.{fmt}", content))
+    fits = None
+    response_lines: list[str] = []
+    if spec.response_targets:
+        dbs = [check_folder(out, i) / "pilot.db" for i in range(spec.budget.check_pilots)]
+        if all(db.is_file() for db in dbs):
+            fits, response_lines = _response_fit(spec, dbs, out, written)
+        else:
+            response_lines = ["The response model was not fitted: the simulator stores no simulated answers "
+                              "(only the pilot simulator does)."]
+    fit_rows = [r for r in rows if r.target.fitted_by != "held_out"]
+    held = [r for r in rows if r.target.fitted_by == "held_out"]
+    inside = [r for r in fit_rows if r.inside]
+    sim = spec.simulator
+    lines = [
+        f"# Calibration: {spec.title or spec.path.name}", "",
+        f"**These data are simulated.** Written by `vosa-study calibrate {spec.source}` on "
+        f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC; simulator `{sim.kind}`"
+        + (f" (protocol `{sim.protocol.name}`)" if sim.protocol is not None else "")
+        + f", {sim.participants} participants per simulated pilot; {spec.budget.rounds} round(s) of "
+        f"{spec.budget.simulations} simulated pilots ({simulations} run in all), fit seed {spec.fit_seed}; "
+        f"{spec.budget.check_pilots} check pilots at the fitted parameters with seeds {spec.check_seed} to "
+        f"{spec.check_seed + spec.budget.check_pilots - 1}; {wall_s / 60:.1f} min of wall time in the last run.",
+        "",
+        f"For {len(inside)} of {len(fit_rows)} fit targets the paper's value lies inside the simulated 90 % "
+        "interval (the 5th to 95th percentile over the check pilots).", "",
+        "## Fit targets", "", *_table(fit_rows), "",
+    ]
+    if held:
+        lines += ["## Held-out targets", "",
+                  "Never used by the fit: computed once, on the check pilots, and reported as they came out.", "",
+                  *_table(held), ""]
+    lines += [f"![targets]({FIGURE_STEM}.png)", "", "## Free parameters", "",
+              "| parameter | prior | posterior median | 90 % interval |", "|---|---|---|---|"]
+    for j, p in enumerate(spec.parameters):
+        low, high = np.quantile(samples[:, j], [0.05, 0.95])
+        lines.append(f"| `{p.name}` | uniform [{p.low:g}, {p.high:g}] | {fitted[p.name]:.4g} | "
+                     f"[{low:.4g}, {high:.4g}] |")
+    lines += ["", f"The fitted population (the posterior medians) is `fitted.toml`; the posterior's "
+                  f"{len(samples)} samples are `posterior.csv`.", ""]
+    if response_lines:
+        lines += ["## Response model", "", *response_lines, ""]
+    written.append(write_atomic(out / REPORT_FILE, "\n".join(lines)))
+    return ReportFiles(tuple(written), fits)
+
+
+def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], out: Path,
+                  written: list[Path]) -> tuple[Any, list[str]]:
+    from study.calibration.responses import LikertCell, fit_responses, fits_toml, read_answers
+
+    cells = [LikertCell(str(t.keys["task"]), str(t.keys["treatment"]), str(t.keys["measure"]), t.value, t.se)
+             for t in spec.response_targets]
+    fits = fit_responses(read_answers(dbs), cells)
+    header = (f"Fitted by vosa-study calibrate from {spec.path.name}: ordered probit per item on the features of "
+              f"the {len(dbs)} check pilots' simulated answers,\nagainst the Likert targets' cell means and "
+              "standard errors (study.calibration.responses).")
+    written.append(write_atomic(out / RESPONSES_FILE, fits_toml(fits, header)))
+    lines = [f"An ordered probit per item on the stored features of the check pilots' simulated answers, fitted "
+             f"to the Likert targets (`{RESPONSES_FILE}`). The model's mean answer per cell against the paper's:",
+             "", "| item | task | treatment | paper | fitted model |", "|---|---|---|---|---|"]
+    for f in fits:
+        for task, treatment, paper, model in f.cells:
+            lines.append(f"| {f.item} | {task} | {treatment} | {paper:.2f} | {model:.2f} |")
+        if f.fixed:
+            lines.append(f"| {f.item} | (left at the hand-set prior: {', '.join(f.fixed)}, constant in the data) "
+                         "| | | |")
+    return fits, lines

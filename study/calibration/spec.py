@@ -1,0 +1,320 @@
+"""The calibration file: what to simulate, what to fit it to, which parameters are free, the budget, the seeds.
+
+A calibration file is TOML (``protocols/calibrations/paper.toml`` is the paper's)::
+
+    title = "The paper's 18 participants"
+
+    [simulator]
+    kind = "pilot"                      # "pilot": study.pilot's sessions; "toy": the cheap stand-in (tests)
+    protocol = "../paper.toml"          # pilot only: the protocol each simulated pilot runs, relative to this file
+    participants = 18                   # simulated participants in each simulated pilot
+
+    [parameters."population.skill_mean"]   # a free parameter: a population field by its dotted name
+    low = 0.4                           # its prior: uniform on [low, high], inside the field's allowed range
+    high = 0.9
+
+    [targets.pp_time_f]                 # a fit target, by its id
+    statistic = "between_f"             # a kind of study.calibration.statistics.STATISTICS
+    task = "pick_and_place"             # the keys that kind needs (task, treatment, reference, measure, ...)
+    measure = "time_s"
+    value = 5.14                        # the paper's value
+    se = 0.5                            # optional: its standard error where the paper gives one
+    source = "Sec. VI-A, H1"            # optional: where the paper says it
+
+    [held_out.dg_time_f]                # a held-out target: never fitted, computed once for the report
+    statistic = "between_f"
+    ...
+
+    [budget]
+    rounds = 2                          # rounds of sequential (truncated) neural posterior estimation
+    simulations = 40                    # simulated pilots per round
+    posterior_samples = 2000            # drawn from the final posterior
+    check_pilots = 10                   # pilots at the fitted parameters, different seeds, for the report
+    max_epochs = 300                    # training epochs at most per round
+
+    [seeds]
+    fit = 0                             # parameter draws, simulated pilots' seeds, the network's training
+    check = 1000                        # the check pilots' seeds: check, check + 1, ...
+
+Every key is checked before anything runs; a mistake is one ``ConfigError`` line naming the file and the key,
+with "did you mean" for a misspelt key, statistic, task, treatment or measure. A target whose statistic is the
+``mean`` of a Likert item is fitted by the response-model fit (``study.calibration.responses``), every other fit
+target by the population's fit (``study.calibration.inference``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from study.calibration.statistics import STATISTICS
+from study.config_file import NAME, NAME_EXPECTED, ConfigTable, parse_toml, read_toml
+from study.errors import ConfigError
+
+SIMULATOR_KINDS: tuple[str, ...] = ("pilot", "toy")
+TARGET_TABLES: tuple[str, ...] = ("targets", "held_out")
+# Keys of a target that name a task, a treatment or a measure (checked against the simulator's names).
+NAME_KEYS: dict[str, str] = {"task": "tasks", "treatment": "treatments", "reference": "treatments",
+                             "preferred": "treatments", "measure": "measures"}
+MAX_SIMULATIONS = 100_000
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A free parameter: its dotted name (``population.skill_mean``) and its uniform prior's bounds."""
+
+    name: str
+    low: float
+    high: float
+
+    @property
+    def field(self) -> str:
+        """The population field (the name without ``population.``)."""
+        return self.name.split(".", 1)[1]
+
+
+@dataclass(frozen=True)
+class Target:
+    """A statistic the simulated pilots are compared with: its id, the statistic's kind and keys (task,
+    treatment, ...), the paper's value, its standard error (None where the paper gives none), where the paper
+    says it, and whether it is held out (never fitted). ``fitted_by``: "population" or "responses"."""
+
+    id: str
+    statistic: str
+    keys: Mapping[str, Any]
+    value: float
+    se: float | None
+    source: str
+    held_out: bool
+    fitted_by: str = "population"
+
+    def mapping(self) -> dict[str, Any]:
+        """The statistic and its keys, as ``study.calibration.statistics.compute`` takes them."""
+        return {"statistic": self.statistic, **self.keys}
+
+    def describe(self) -> str:
+        """The statistic in words: "between-subjects F of time_s in pick_and_place"."""
+        return STATISTICS[self.statistic].describe.format(**{k: str(v) for k, v in self.keys.items()})
+
+
+@dataclass(frozen=True)
+class SimulatorSpec:
+    """Which simulator: its kind, its protocol (pilot only; absolute), participants per pilot, and for the toy
+    its pause per simulation (s: a test's way to kill a run mid-way)."""
+
+    kind: str
+    participants: int
+    protocol: Path | None = None
+    delay_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much to simulate: rounds of NPE, simulated pilots per round, posterior samples, check pilots, and
+    training epochs at most per round."""
+
+    rounds: int
+    simulations: int
+    posterior_samples: int
+    check_pilots: int
+    max_epochs: int
+
+
+@dataclass(frozen=True)
+class CalibrationSpec:
+    """A validated calibration file (see the module docstring). path: the file (absolute)."""
+
+    path: Path
+    title: str
+    simulator: SimulatorSpec
+    parameters: tuple[Parameter, ...]
+    targets: tuple[Target, ...]
+    held_out: tuple[Target, ...]
+    budget: Budget
+    fit_seed: int
+    check_seed: int
+    likert: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def source(self) -> str:
+        """The file as errors name it."""
+        return display(self.path)
+
+    @property
+    def population_targets(self) -> tuple[Target, ...]:
+        """The fit targets the population's fit uses (all but the Likert cell means)."""
+        return tuple(t for t in self.targets if t.fitted_by == "population")
+
+    @property
+    def response_targets(self) -> tuple[Target, ...]:
+        """The fit targets the response-model fit uses: the Likert items' cell means."""
+        return tuple(t for t in self.targets if t.fitted_by == "responses")
+
+    @property
+    def all_targets(self) -> tuple[Target, ...]:
+        return self.targets + self.held_out
+
+    def fingerprint(self) -> str:
+        """A hash of everything that decides the run's results (not the file's comments or layout): a run
+        folder holds one calibration, and a different one into it is refused."""
+        content = {"simulator": {**asdict(self.simulator), "protocol": str(self.simulator.protocol)},
+                   "parameters": [asdict(p) for p in self.parameters],
+                   "targets": [{**asdict(t), "keys": dict(t.keys)} for t in self.all_targets],
+                   "budget": asdict(self.budget), "seeds": [self.fit_seed, self.check_seed]}
+        if self.simulator.protocol is not None:
+            content["protocol_text"] = self.simulator.protocol.read_text(encoding="utf-8")
+        return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def display(path: Path) -> str:
+    """A path as errors name it: relative to the working folder when inside it."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _choice(table: ConfigTable, name: str, known: Sequence[str], what: str) -> str:
+    """A string that must be one of ``known``; a near miss gets "did you mean"."""
+    value = table.string(name)
+    if value not in known:
+        near = difflib.get_close_matches(value, list(known), n=1, cutoff=0.6)
+        hint = f"did you mean {near[0]}? " if near else ""
+        raise table.error(name, f"{what} ({hint}one of {', '.join(known)})", value)
+    return value
+
+
+def _simulator(top: ConfigTable, path: Path) -> SimulatorSpec:
+    table = top.table("simulator")
+    kind = _choice(table, "kind", SIMULATOR_KINDS, "a simulator kind")
+    participants = table.integer("participants", low=2, high=10_000)
+    protocol = None
+    delay = 0.0
+    if kind == "pilot":
+        rel = table.string("protocol")
+        protocol = (path.parent / rel).resolve()
+        if not protocol.is_file():
+            raise table.error("protocol", f"an existing protocol file; no file at {protocol}", rel)
+        table.refuse("delay_s", "a key of the toy simulator only")
+    else:
+        table.refuse("protocol", "a key of the pilot simulator only (the toy simulates no protocol)")
+        delay = table.number("delay_s", 0.0, low=0.0, high=60.0)
+    table.done()
+    return SimulatorSpec(kind, participants, protocol, delay)
+
+
+def _parameters(top: ConfigTable, ranges: Mapping[str, tuple[float, float]]) -> tuple[Parameter, ...]:
+    outer = top.table("parameters")
+    params = []
+    known = list(ranges)
+    for name in outer.data:
+        key = outer.key(name)
+        if name not in ranges:
+            near = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+            hint = f"did you mean {near[0]}? " if near else ""
+            raise ConfigError(outer.file, key, f"a free parameter of the simulator ({hint}one of "
+                                               f"{', '.join(known)})", name)
+        table = outer.table(name)
+        lowest, highest = ranges[name]
+        low = table.number("low", expected=f"a number inside {name}'s range ({lowest:g}, {highest:g})")
+        high = table.number("high", expected=f"a number inside {name}'s range ({lowest:g}, {highest:g})")
+        for which, v in (("low", low), ("high", high)):
+            if not lowest < v < highest:
+                raise table.error(which, f"a number inside {name}'s range ({lowest:g}, {highest:g})", v)
+        if not high > low:
+            raise table.error("high", f"a number above low ({low:g})", high)
+        table.string("prior", "uniform", choices=("uniform",))
+        table.done()
+        params.append(Parameter(name, low, high))
+    if not params:
+        raise outer.error("(table)", "at least one free parameter ([parameters.\"population.<field>\"])")
+    return tuple(params)
+
+
+def _targets(top: ConfigTable, table_name: str, names: Mapping[str, Sequence[str]],
+             likert: Sequence[str]) -> list[Target]:
+    held_out = table_name == "held_out"
+    out = []
+    for target_id, table in top.named_tables(table_name, required=not held_out):
+        statistic = _choice(table, "statistic", list(STATISTICS), "a statistic")
+        kind = STATISTICS[statistic]
+        keys: dict[str, Any] = {}
+        for key in kind.needs:
+            known = names[NAME_KEYS[key]]
+            keys[key] = _choice(table, key, known, f"a {NAME_KEYS[key][:-1]} of the simulator")
+        for key, default in kind.optional.items():
+            keys[key] = table.number(key, default, low=0.0, high=1.0, low_open=True)
+        if "reference" in keys and keys["reference"] == keys["treatment"]:
+            raise table.error("reference", f"a treatment other than {keys['treatment']}", keys["reference"])
+        value = table.number("value")
+        se_raw = table.raw("se", None)
+        se = None if se_raw is None else table.number("se", low=0.0, low_open=True)
+        source = table.text("source")
+        for other in ("task", "treatment", "reference", "measure", "preferred", "alpha"):
+            if other not in keys:
+                table.refuse(other, f"no key of the statistic {statistic} (it takes {', '.join(keys)})")
+        table.done()
+        fitted_by = "responses" if statistic == "mean" and keys["measure"] in likert else "population"
+        out.append(Target(target_id, statistic, keys, value, se, source, held_out,
+                          "held_out" if held_out else fitted_by))
+    if not held_out and not out:
+        raise top.error(table_name, "at least one fit target ([targets.<id>])")
+    return out
+
+
+def _budget(top: ConfigTable) -> Budget:
+    table = top.table("budget")
+    budget = Budget(
+        rounds=table.integer("rounds", 1, low=1, high=20),
+        simulations=table.integer("simulations", low=2, high=MAX_SIMULATIONS),
+        posterior_samples=table.integer("posterior_samples", 2000, low=100, high=1_000_000),
+        check_pilots=table.integer("check_pilots", 10, low=2, high=1000),
+        max_epochs=table.integer("max_epochs", 300, low=1, high=100_000),
+    )
+    table.done()
+    return budget
+
+
+def load_calibration(path: Path | str) -> CalibrationSpec:
+    """Read and check the calibration file at ``path`` (see the module docstring); ConfigError on any mistake,
+    before anything runs."""
+    from study.calibration.simulators import simulator_names
+
+    path = Path(path).resolve()
+    source = display(path)
+    top = ConfigTable(source, parse_toml(read_toml(path, source, "calibration TOML"), source))
+    title = top.text("title")
+    simulator = _simulator(top, path)
+    names, ranges = simulator_names(simulator, source)
+    parameters = _parameters(top, ranges)
+    likert = tuple(names["likert"])
+    targets = _targets(top, "targets", names, likert)
+    held = _targets(top, "held_out", names, likert)
+    ids = [t.id for t in targets]
+    for t in held:
+        if t.id in ids:
+            raise ConfigError(source, f"held_out.{t.id}", "an id not used by a fit target", t.id)
+    for t in (*targets, *held):
+        if not NAME.fullmatch(t.id):
+            raise ConfigError(source, f"targets.{t.id}", NAME_EXPECTED, t.id)
+    budget = _budget(top)
+    seeds = top.table("seeds", required=False)
+    fit_seed = seeds.integer("fit", 0, low=0, high=2**31 - 1)
+    check_seed = seeds.integer("check", 1000, low=0, high=2**31 - 1)
+    seeds.done()
+    top.done()
+    if check_seed <= fit_seed < check_seed + budget.check_pilots:
+        raise seeds.error("check", f"seeds that do not include the fit seed {fit_seed}", check_seed)
+    return CalibrationSpec(path, title, simulator, parameters, tuple(targets), tuple(held), budget, fit_seed,
+                           check_seed, likert)
+
+
+def finite(values: Sequence[float]) -> bool:
+    """Every value is a finite number."""
+    return all(isinstance(v, float | int) and math.isfinite(v) for v in values)

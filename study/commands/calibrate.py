@@ -1,0 +1,115 @@
+"""``vosa-study calibrate``: fit the simulated participants to a study's published results; ``fit-responses``:
+the response model alone, on pilots already run.
+
+    vosa-study calibrate CALIBRATION.toml --out DIR [--workers N | --scheduler ADDRESS] [--local-pool]
+    vosa-study fit-responses CALIBRATION.toml PILOT.db [PILOT.db ...] --out responses.toml
+
+The calibration file names the simulator, the free parameters and their priors, the targets (and the held-out
+ones), the budget and the seeds (docs/calibration.md). Simulated pilots run on the sweep engine's backends (Dask
+distributed on a local cluster or an existing scheduler, or the local process pool). Interrupted, the same
+command continues where it stopped. Heavy imports happen when the command runs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from study.errors import UserError
+
+
+def register(app: typer.Typer) -> None:
+    app.command("calibrate")(calibrate)
+    app.command("fit-responses")(fit_responses_command)
+
+
+def calibrate(
+    calibration_file: Annotated[Path, typer.Argument(help="The calibration file (TOML): simulator, parameters, "
+                                                          "targets, budget, seeds.")],
+    out: Annotated[Path, typer.Option("--out", help="The run's folder: calibration.db, calibration.md, "
+                                                    "fitted.toml, posterior.csv.")],
+    workers: Annotated[int | None, typer.Option("--workers", "-n", help="Local worker processes (default: all "
+                                                                         "cores).")] = None,
+    scheduler: Annotated[str | None, typer.Option("--scheduler", help="An existing Dask scheduler's address, "
+                                                                       "e.g. tcp://10.0.0.5:8786.")] = None,
+    local_pool: Annotated[bool, typer.Option("--local-pool", help="The local process pool even where Dask is "
+                                                                   "installed.")] = False,
+) -> None:
+    """Fit the simulated population to the file's targets, then report every target (calibration.md)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+
+    from study.calibration.runner import CalibrationProgress, run_calibration
+    from study.calibration.spec import load_calibration
+    from study.sweeps.backends import Backend
+
+    if workers is not None and workers < 1:
+        raise UserError(f"--workers: expected a whole number >= 1, got {workers}")
+    if scheduler is not None and (workers is not None or local_pool):
+        raise UserError("--scheduler: the scheduler's workers run the calibration; give --workers / --local-pool "
+                        "only without it")
+    spec = load_calibration(calibration_file)  # every mistake refused before anything runs
+    console = Console(stderr=True)
+    console.print(f"Calibration {spec.source}: {len(spec.parameters)} parameter(s), {len(spec.targets)} fit "
+                  f"target(s), {len(spec.held_out)} held out; {spec.budget.rounds} round(s) of "
+                  f"{spec.budget.simulations} simulated pilots, then {spec.budget.check_pilots} check pilots, "
+                  f"into {out}/", highlight=False)
+    columns = (TextColumn("{task.description:<28}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=False) as bar:
+        tasks: dict[str, TaskID] = {}
+
+        def show(p: CalibrationProgress) -> None:
+            if p.phase not in tasks:
+                tasks[p.phase] = bar.add_task(p.phase, total=p.total)
+            bar.update(tasks[p.phase], completed=p.done, total=p.total)
+
+        def announce(backend: Backend) -> None:
+            console.print(f"Running on {backend.description}.", highlight=False)
+            if backend.dashboard:
+                console.print(f"Dask dashboard: {backend.dashboard}", highlight=False)
+
+        try:
+            result = run_calibration(calibration_file, out, workers=workers, scheduler=scheduler,
+                                     local_pool=local_pool, progress=show, announce=announce)
+        except KeyboardInterrupt:
+            console.print("\nCalibration interrupted: what ran is kept; run the same command again to continue.")
+            raise typer.Exit(130) from None
+    fitted = ", ".join(f"{k} = {v:.4g}" for k, v in result.fitted.items())
+    console.print(f"{result.simulations_run} simulation(s) run now, in {result.wall_s / 60:.1f} min. Fitted: "
+                  f"{fitted}. Simulated data.", highlight=False)
+    console.print(f"Report: {out / 'calibration.md'}; fitted population: {out / 'fitted.toml'}", highlight=False)
+
+
+def fit_responses_command(
+    calibration_file: Annotated[Path, typer.Argument(help="The calibration file whose Likert targets to fit.")],
+    databases: Annotated[list[Path], typer.Argument(help="Pilot databases whose simulated answers (and their "
+                                                         "features) to fit on.")],
+    out: Annotated[Path, typer.Option("--out", help="The fitted response model (TOML) to write.")],
+) -> None:
+    """Fit the response model (an ordered probit per item) to the file's Likert targets, offline."""
+    from analysis.io import write_atomic
+    from study.calibration.responses import LikertCell, fit_responses, fits_toml, read_answers
+    from study.calibration.spec import load_calibration
+
+    spec = load_calibration(calibration_file)
+    if not spec.response_targets:
+        raise UserError(f"{spec.source}: has no Likert targets (a mean of a questionnaire item) to fit the "
+                        "response model to")
+    if out.exists() and out.is_dir():
+        raise UserError(f"--out {out}: is a folder; expected the path of a TOML file to write")
+    records = read_answers(databases)
+    if not records:
+        raise UserError(f"{databases[0]}: holds no simulated answers (a pilot database has them)")
+    cells = [LikertCell(str(t.keys["task"]), str(t.keys["treatment"]), str(t.keys["measure"]), t.value, t.se)
+             for t in spec.response_targets]
+    fits = fit_responses(records, cells)
+    header = (f"Fitted by vosa-study fit-responses from {spec.path.name} on {len(databases)} pilot database(s), "
+              f"{len(records)} simulated answers.")
+    write_atomic(out, fits_toml(fits, header))
+    for f in fits:
+        worst = max(abs(paper - model) for _, _, paper, model in f.cells)
+        typer.echo(f"{f.item}: {len(f.cells)} cell(s), largest |paper - model| {worst:.2f} scale points"
+                   + ("" if f.converged else " (did not converge)"))
+    typer.echo(f"Wrote {out}")
