@@ -53,6 +53,27 @@ def _deterministic(seed: int) -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
+class _NoTracker:
+    """sbi's training tracker that keeps nothing: its default writes TensorBoard logs into ./sbi-logs."""
+
+    log_dir: str | None = None
+
+    def log_metric(self, name: str, value: float, step: int | None = None) -> None:
+        pass
+
+    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
+        pass
+
+    def log_params(self, params: dict[str, Any]) -> None:
+        pass
+
+    def add_figure(self, name: str, figure: Any, step: int | None = None) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+
 def _prior(parameters: Sequence[Parameter]) -> Any:
     import torch
     from sbi.utils import BoxUniform
@@ -88,11 +109,12 @@ class Posterior:
         self.observed = torch.tensor(np.asarray(observed, dtype=np.float32)).reshape(1, -1)
         with _deterministic(seed):
             builder = posterior_nn(model="maf", hidden_features=HIDDEN_FEATURES, num_transforms=TRANSFORMS)
-            inference = NPE(self.prior, density_estimator=builder, show_progress_bars=False)
+            inference = NPE(self.prior, density_estimator=builder, show_progress_bars=False, tracker=_NoTracker())
             inference.append_simulations(torch.tensor(theta[valid], dtype=torch.float32),
                                          torch.tensor(x[valid], dtype=torch.float32))
-            estimator = inference.train(force_first_round_loss=True, max_num_epochs=max_epochs,
-                                        training_batch_size=min(BATCH_SIZE, max(2, int(valid.sum()) // 4)))
+            with contextlib.redirect_stdout(io.StringIO()):  # "Neural network successfully converged ..."
+                estimator = inference.train(force_first_round_loss=True, max_num_epochs=max_epochs,
+                                            training_batch_size=min(BATCH_SIZE, max(2, int(valid.sum()) // 4)))
             self.posterior = inference.build_posterior(estimator).set_default_x(self.observed)
         self.simulations_used = int(valid.sum())
 

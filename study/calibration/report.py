@@ -189,6 +189,6 @@ def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], out: Path,
         for task, treatment, paper, model in f.cells:
             lines.append(f"| {f.item} | {task} | {treatment} | {paper:.2f} | {model:.2f} |")
         if f.fixed:
-            lines.append(f"| {f.item} | (left at the hand-set prior: {', '.join(f.fixed)}, constant in the data) "
+            lines.append(f"| {f.item} | (left at the hand-set prior: {', '.join(f.fixed)}, not identified by the data) "
                          "| | | |")
     return fits, lines

@@ -20,7 +20,8 @@ tau0_k = (k + 0.5 - 4) / sd. ``OrderedModel`` gives the model (its probabilities
 parameterisation) and its maximum-likelihood fit; this module only replaces the likelihood by the aggregate one.
 With individual answers (a real study's), ``fit_individual`` is OrderedModel's own fit.
 
-Features that do not vary in the data cannot be fitted and keep their prior (they are listed as such).
+Features the data cannot fit (constant, or made up of the others and a constant: with few participants) keep
+their prior and are listed as such.
 """
 
 from __future__ import annotations
@@ -61,8 +62,9 @@ class AnswerRecord:
 @dataclass(frozen=True)
 class ItemFit:
     """The fitted ordered probit of one item: its features, their coefficients (probit units per unit of the
-    feature) and standard errors (NaN where the fit gives none), those left at the prior (constant in the data),
-    the K - 1 thresholds, and per cell (task, treatment) the paper's mean and the fitted model's mean."""
+    feature) and standard errors (NaN where the fit gives none), those left at the prior (constant
+    or collinear in the data), the K - 1 thresholds, and per cell (task, treatment) the paper's mean and the
+    fitted model's mean."""
 
     item: str
     features: tuple[str, ...]
@@ -262,7 +264,7 @@ def fit_responses(records: Sequence[AnswerRecord], cells: Sequence[LikertCell], 
         if not rows:
             raise UserError(f"no simulated answers for item {item} in the targets' tasks and treatments")
         x = np.array(rows)
-        varies = [j for j in range(x.shape[1]) if np.ptp(x[:, j]) > 1e-9]
+        varies = _identified(x)
         used = tuple(wanted[j] for j in varies)
         fixed = tuple(f for f in wanted if f not in used)
         beta0_all, tau0 = hand_set_prior(item, wanted, levels)
@@ -282,6 +284,18 @@ def fit_responses(records: Sequence[AnswerRecord], cells: Sequence[LikertCell], 
                             fixed, tuple((c.task, c.treatment, c.mean, float(p)) for c, p in
                                          zip(mine, predicted, strict=True)), converged))
     return fits
+
+
+def _identified(x: np.ndarray) -> list[int]:
+    """The columns of ``x`` that the data can fit: each one added in order while it raises the rank of [1, kept
+    columns] (a constant column, or one the others and a constant make up, is left at its prior; OrderedModel
+    refuses a constant in the model)."""
+    kept: list[int] = []
+    for j in range(x.shape[1]):
+        trial = np.column_stack([np.ones(len(x)), x[:, [*kept, j]]])
+        if np.linalg.matrix_rank(trial, tol=1e-9) == len(kept) + 2:
+            kept.append(j)
+    return kept
 
 
 def _cell_means(x: np.ndarray, cells: np.ndarray, beta: np.ndarray, tau: np.ndarray, count: int,

@@ -128,8 +128,18 @@ def run_calibration(
     started = time.perf_counter()
     out = Path(out_dir)
     spec = load_calibration(calibration_path)
-    state = CalibrationState.open(out, spec.fingerprint(), spec.source)
     active: list[Backend] = [] if backend is None else [backend]
+    if backend is None and scheduler is not None:
+        # Connected first: a scheduler that cannot be reached is refused before the folder is written.
+        active.append(make_backend(workers, scheduler, out / LOG_FILE, local_pool))
+        if announce is not None:
+            announce(active[0])
+    try:
+        state = CalibrationState.open(out, spec.fingerprint(), spec.source)
+    except BaseException:
+        if backend is None and active:
+            active[0].close()
+        raise
     ran = [0]
 
     def on(phase: str, done: int, total: int) -> None:

@@ -47,7 +47,6 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -83,7 +82,8 @@ class Parameter:
 class Target:
     """A statistic the simulated pilots are compared with: its id, the statistic's kind and keys (task,
     treatment, ...), the paper's value, its standard error (None where the paper gives none), where the paper
-    says it, and whether it is held out (never fitted). ``fitted_by``: "population" or "responses"."""
+    says it, and whether it is held out (never fitted). ``fitted_by``: "population" (the population's fit),
+    "responses" (the response-model fit: a Likert item's cell mean) or "held_out"."""
 
     id: str
     statistic: str
@@ -314,7 +314,3 @@ def load_calibration(path: Path | str) -> CalibrationSpec:
     return CalibrationSpec(path, title, simulator, parameters, tuple(targets), tuple(held), budget, fit_seed,
                            check_seed, likert)
 
-
-def finite(values: Sequence[float]) -> bool:
-    """Every value is a finite number."""
-    return all(isinstance(v, float | int) and math.isfinite(v) for v in values)

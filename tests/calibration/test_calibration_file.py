@@ -1,0 +1,120 @@
+"""The calibration file: the paper's file loads with its fit and held-out targets apart; every mistake is one
+ConfigError line naming the file and key (with "did you mean" for a near miss), before anything runs; a run's
+folder takes only its own calibration."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from study.calibration.spec import load_calibration
+from study.calibration.state import CalibrationState
+from study.errors import ConfigError, UserError
+
+REPO = Path(__file__).resolve().parents[2]
+TOY = Path(__file__).parent / "files" / "toy.toml"
+PAPER = REPO / "protocols" / "calibrations" / "paper.toml"
+
+
+def _variant(tmp_path: Path, old: str, new: str) -> Path:
+    text = TOY.read_text()
+    assert old in text
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def test_the_paper_file_holds_the_fit_targets_and_keeps_deceptive_grasping_held_out() -> None:
+    spec = load_calibration(PAPER)
+    fit_tasks = {t.keys.get("task") for t in spec.targets}
+    assert "deceptive_grasping" not in fit_tasks and {"pick_and_place", "shelving"} <= fit_tasks
+    assert spec.held_out and all(t.fitted_by == "held_out" for t in spec.held_out)
+    assert {t.keys.get("task") for t in spec.held_out} - {None} == {"deceptive_grasping"}
+    assert any(t.statistic == "always_preferred_mean" for t in spec.held_out)  # the three who kept Teleop
+    # Table I's shelving rows with their standard errors go to the response fit; the rest to the population's.
+    likert = spec.response_targets
+    assert len(likert) == 21 and all(t.se is not None and t.keys["task"] == "shelving" for t in likert)
+    values = {t.id: t.value for t in spec.targets}
+    assert values["pp_time_f"] == 5.14 and values["sh_input_f"] == 106.36 and values["mode_switch"] == 0.174
+    assert all(p.name.startswith("population.") for p in spec.parameters)
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ('statistic = "between_f"', 'statistic = "between_ff"', "targets.pp_time_f.statistic: expected a statistic "
+                                                             "(did you mean between_f?"),
+    ('task = "pick_and_place"', 'task = "pick_and_plase"', "targets.pp_time_f.task: expected a task of the "
+                                                            "simulator (did you mean pick_and_place?"),
+    ('treatment = "sag"', 'treatment = "sga"', "targets.sag_time.treatment: expected a treatment"),
+    ('measure = "time_s"', 'measure = "time"', "targets.pp_time_f.measure: expected a measure"),
+    ("value = 9.3708", 'value = "high"', "targets.pp_time_f.value: expected a number"),
+    ("value = 9.3708", "valeu = 9.3708",
+     "targets.pp_time_f.valeu: expected no such key (unknown key; did you mean value?)"),
+    ('reference = "teleop"', 'reference = "vosa"', "targets.vosa_vs_teleop_pct.reference: expected a treatment "
+                                                   "other than vosa"),
+    ('[held_out.vosa_preferred]\nstatistic = "preference_share"\ntask = "shelving"',
+     '[held_out.vosa_preferred]\nstatistic = "preference_share"\ntask = "shelving"\nmeasure = "time_s"',
+     "held_out.vosa_preferred.measure: expected no key of the statistic preference_share"),
+    ('[parameters."population.time_log_sd"]', '[parameters."population.time_logsd"]',
+     'parameters.population.time_logsd: expected a free parameter of the simulator (did you mean '
+     'population.time_log_sd?'),
+    ("high = 0.6", "high = 1.5", "parameters.population.assist_gain.high: expected a number inside "
+                                 "population.assist_gain's range (0, 1)"),
+    ("high = 0.6", "high = 0.005", "parameters.population.assist_gain.high: expected a number above low"),
+    ('kind = "toy"', 'kind = "pilott"', "simulator.kind: expected a simulator kind (did you mean pilot?"),
+    ("rounds = 1", "rounds = 0", "budget.rounds: expected an integer >= 1"),
+    ("simulations = 300", "simulation = 300", "budget.simulation: expected no such key"),
+    ("check = 1000", "check = 0", "seeds.check: expected seeds that do not include the fit seed 0"),
+    ("[held_out.vosa_preferred]", "[held_out.pp_time_f]", "held_out.pp_time_f: expected an id not used by a fit "
+                                                          "target"),
+])
+def test_a_mistake_is_one_line_naming_the_key(tmp_path: Path, old: str, new: str, message: str) -> None:
+    with pytest.raises(ConfigError) as caught:
+        load_calibration(_variant(tmp_path, old, new))
+    text = str(caught.value)
+    assert "\n" not in text and "bad.toml: " in text
+    assert message in text, text
+
+
+def test_a_pilot_protocol_must_exist_and_its_names_are_the_protocols(tmp_path: Path) -> None:
+    path = tmp_path / "pilot.toml"
+    body = PAPER.read_text().replace('protocol = "../paper.toml"', 'protocol = "missing.toml"')
+    path.write_text(body)
+    with pytest.raises(ConfigError, match=r"simulator\.protocol: expected an existing protocol file"):
+        load_calibration(path)
+    path.write_text(PAPER.read_text().replace('protocol = "../paper.toml"',
+                                              f'protocol = "{REPO / "protocols" / "pilot-short.toml"}"'))
+    with pytest.raises(ConfigError, match=r"targets\.sh_time_f\.task: expected a task of the simulator"):
+        load_calibration(path)  # pilot-short has no shelving task
+
+
+def test_the_command_refuses_a_bad_file_in_one_line_before_anything_is_written(tmp_path: Path) -> None:
+    bad = _variant(tmp_path, 'statistic = "between_f"', 'statistic = "between_ff"')
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "study", "calibrate", str(bad), "--out", str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "did you mean between_f?" in lines[0], proc.stderr
+    assert not out.exists()
+
+
+def test_a_run_folder_takes_only_its_own_calibration(tmp_path: Path) -> None:
+    spec = load_calibration(TOY)
+    out = tmp_path / "run"
+    CalibrationState.open(out, spec.fingerprint(), spec.source).close()
+    CalibrationState.open(out, spec.fingerprint(), spec.source).close()  # the same calibration: resumed
+    other = load_calibration(_variant(tmp_path, "simulations = 300", "simulations = 301"))
+    with pytest.raises(UserError, match="holds a run of another calibration"):
+        CalibrationState.open(out, other.fingerprint(), other.source)
+    # A comment or the layout changes nothing that decides the results: the same run.
+    commented = tmp_path / "commented.toml"
+    commented.write_text("# a note\n" + TOY.read_text())
+    assert load_calibration(commented).fingerprint() == spec.fingerprint()
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "notes.txt").write_text("mine")
+    with pytest.raises(UserError, match=r"holds files but no calibration\.db"):
+        CalibrationState.open(busy, spec.fingerprint(), spec.source)

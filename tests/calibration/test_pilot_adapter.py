@@ -1,0 +1,88 @@
+"""The simulator adapter for the real simulated participants, end to end once: a parameter vector and a seed
+run a pilot of protocols/pilot-short.toml (2 participants) exactly as a sweep cell of those values runs, and
+every target's statistic equals what the analysis (and study.mode_switching) compute from its database; the
+response fit reads the features stored with its answers."""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from analysis.pipeline import run_analysis
+from study.calibration.simulators import DB_FILE, run_simulation
+from study.calibration.spec import load_calibration
+from study.mode_switching import mode_switch_share
+from study.pilot import check_pilot_database, pilot_population
+from study.storage import StudyStore
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[2]
+FILE = Path(__file__).parent / "files" / "pilot_short.toml"
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[float]]:
+    spec = load_calibration(FILE)
+    folder = tmp_path_factory.mktemp("sim") / "r1-0000"
+    stats = run_simulation(spec.simulator, str(spec.path), {"population.skill_mean": 0.7}, 3, str(folder),
+                           [t.mapping() for t in spec.all_targets], True)
+    return folder, stats
+
+
+def test_a_simulation_is_a_sweep_cell_of_its_values_and_a_sound_pilot(simulated: tuple[Path, list[float]]) -> None:
+    folder, _ = simulated
+    db = folder / DB_FILE
+    assert check_pilot_database(db) == []
+    with StudyStore.open(db, verify=False) as store:
+        population = pilot_population(store)
+        assert population.skill_mean == 0.7 and len(store.participants()) == 2
+    cell = json.loads((folder / "cell.json").read_text())
+    assert cell["settings"] == {"population.skill_mean": 0.7} and cell["seed"] == 3
+    assert (folder / "protocol.toml").is_file() and (folder / "scenes").is_dir()
+
+
+def test_every_statistic_is_the_analysis_own(simulated: tuple[Path, list[float]], tmp_path: Path) -> None:
+    folder, stats = simulated
+    spec = load_calibration(FILE)
+    got = {t.id: v for t, v in zip(spec.all_targets, stats, strict=True)}
+    db = folder / DB_FILE
+    _, results, _ = run_analysis(db, tmp_path / "analysis")
+    time_entry = results.entry("pick_and_place", "time_s")
+    assert got["time_f"] == pytest.approx(time_entry.record["between_anova"]["F"])
+    sag = next(t for t in time_entry.record["treatments"] if t["treatment"] == "sag")
+    assert got["sag_time"] == pytest.approx(sag["mean"])
+    pair = time_entry.pair("vosa", "teleop")
+    assert pair is not None and got["vosa_vs_teleop_p"] == pytest.approx(pair["p"])
+    help_entry = results.entry("pick_and_place", "helpfulness")
+    help_sag = next(t for t in help_entry.record["treatments"] if t["treatment"] == "sag")
+    assert got["helpfulness_sag"] == pytest.approx(help_sag["mean"])
+    significant = sum(1 for item in ("helpfulness", "frustration")
+                      if (e := results.entry("pick_and_place", item)) is not None and e.record["rm_anova"]
+                      and e.record["rm_anova"]["p"] < 0.05)
+    assert got["items"] == significant
+    assert got["switching"] == pytest.approx(mode_switch_share(db).share) and got["switching"] > 0
+    conn = sqlite3.connect(db)
+    failures = conn.execute("SELECT count(*) FROM attempts WHERE block = 'task' AND task = 'pick_and_place' AND "
+                            "treatment = 'sag' AND outcome = 'failure'").fetchone()[0]
+    chose = [row[0] for row in conn.execute("SELECT treatment FROM preferences WHERE task = 'pick_and_place'")]
+    conn.close()
+    assert got["sag_failures"] == failures
+    assert got["vosa_preferred"] == pytest.approx(sum(c == "vosa" for c in chose) / len(chose))
+    assert math.isnan(got["loyal_help"]) or 1.0 <= got["loyal_help"] <= 7.0
+
+
+def test_the_response_fit_reads_the_answers_features(simulated: tuple[Path, list[float]], tmp_path: Path) -> None:
+    folder, _ = simulated
+    out = tmp_path / "responses.toml"
+    proc = subprocess.run([sys.executable, "-m", "study", "fit-responses", str(FILE), str(folder / DB_FILE),
+                           "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "helpfulness: 1 cell(s)" in proc.stdout
+    assert "[items.helpfulness" in out.read_text()

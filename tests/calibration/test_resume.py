@@ -1,0 +1,72 @@
+"""A calibration killed mid-run (SIGKILL of the real command, on a Dask local cluster) and run again ends with
+the same posterior, fitted values, check statistics and report table as an uninterrupted run."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from study.calibration.runner import run_calibration
+from tests.calibration.inline import InlineBackend
+
+pytest.importorskip("distributed")
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[2]
+SLOW = Path(__file__).parent / "files" / "slow_toy.toml"
+
+
+def _results(out: Path) -> int:
+    db = out / "calibration.db"
+    if not db.is_file():
+        return 0
+    conn = sqlite3.connect(db, timeout=5)
+    try:
+        return int(conn.execute("SELECT count(*) FROM simulations WHERE stats IS NOT NULL").fetchone()[0])
+    except sqlite3.Error:
+        return 0
+    finally:
+        conn.close()
+
+
+def _table(report: str) -> list[str]:
+    return [line for line in report.splitlines() if line.startswith("| `")]
+
+
+def test_a_killed_calibration_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
+    killed = tmp_path / "killed"
+    command = [sys.executable, "-m", "study", "calibrate", str(SLOW), "--out", str(killed), "--workers", "1"]
+    proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while _results(killed) < 10 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)  # the command and its Dask workers, with no chance to clean up
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    cut = _results(killed)
+    assert 10 <= cut < 120  # killed mid-run: the first round's results kept, the rest not run
+    assert not (killed / "calibration.md").exists()
+    resumed = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"{124 - cut} simulation(s) run now" in resumed.stderr.replace("\n", " ")
+
+    whole = run_calibration(SLOW, tmp_path / "whole", backend=InlineBackend())
+    assert np.array_equal(np.loadtxt(killed / "posterior.csv", delimiter=",", skiprows=1).reshape(-1, 1),
+                          np.loadtxt(tmp_path / "whole" / "posterior.csv", delimiter=",", skiprows=1).reshape(-1, 1))
+    assert (killed / "fitted.toml").read_text() == (tmp_path / "whole" / "fitted.toml").read_text()
+    report = _table((tmp_path / "whole" / "calibration.md").read_text())
+    assert _table((killed / "calibration.md").read_text()) == report and report
+    assert whole.simulations_run == 124
