@@ -25,6 +25,7 @@ same posterior and report as an uninterrupted run. Worker output goes to ``DIR/w
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import time
 from collections.abc import Callable, Sequence
@@ -191,6 +192,8 @@ def run_calibration(
                                   derived_seed(spec.fit_seed, "train", r), spec.budget.max_epochs)
             on(f"training ({phase})", 1, 1)
         assert posterior is not None
+        with contextlib.suppress(OSError):
+            (out / SIMULATIONS_DIR).rmdir()  # each fit simulation's folder went with its result; kept if any is left
         samples = posterior.sample(spec.budget.posterior_samples, derived_seed(spec.fit_seed, "sample"))
         fitted = {p.name: float(np.median(samples[:, j])) for j, p in enumerate(spec.parameters)}
 

@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import sqlite3
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from analysis.pipeline import run_analysis
@@ -86,3 +88,29 @@ def test_the_response_fit_reads_the_answers_features(simulated: tuple[Path, list
     assert proc.returncode == 0, proc.stderr
     assert "helpfulness: 1 cell(s)" in proc.stdout
     assert "[items.helpfulness" in out.read_text()
+
+
+def test_the_report_fits_the_response_model_on_the_check_pilots_answers(
+    simulated: tuple[Path, list[float]], tmp_path: Path,
+) -> None:
+    from study.calibration.report import write_report
+    from study.calibration.runner import check_folder
+
+    folder, stats = simulated
+    spec = load_calibration(FILE)
+    out = tmp_path / "run"
+    for i in range(spec.budget.check_pilots):  # the one simulated pilot stands in for each check pilot
+        check_folder(out, i).mkdir(parents=True)
+        shutil.copyfile(folder / DB_FILE, check_folder(out, i) / DB_FILE)
+    checks = np.array([stats] * spec.budget.check_pilots)
+    samples = np.full((100, 1), 0.7)
+    files = write_report(spec, out, samples, {"population.skill_mean": 0.7}, checks, 4, 60.0)
+    report = (out / "calibration.md").read_text()
+    assert "## Response model" in report
+    row = next(line for line in report.splitlines() if line.startswith("| helpfulness | pick_and_place | sag |"))
+    assert "| 5.00 |" in row
+    (fit,) = files.responses
+    assert fit.item == "helpfulness" and fit.cells[0][:3] == ("pick_and_place", "sag", 5.0)
+    assert "[items.helpfulness" in (out / "responses.toml").read_text()
+    line = next(line for line in report.splitlines() if line.startswith("| `helpfulness_sag` |"))
+    assert "fitted (responses)" in line
