@@ -41,7 +41,6 @@ import pandas as pd
 
 from study.errors import UserError
 
-ANSWER_EVENT = "simulated_answers"  # study.pilot.ANSWER_EVENT, read here without importing the simulator
 HAND_SET_NOISE = math.sqrt(0.5**2 + 0.3**2 + 0.6**2)  # study.responses' bias, item bias and noise SDs together
 DEFAULT_PRIOR_SD = 1.0  # probit units: a feature's full range moves the answer by about a scale point per unit
 PAPER_N = 18
@@ -212,6 +211,8 @@ def fit_individual(features: np.ndarray, answers: Sequence[int], levels: int) ->
 def read_answers(db_paths: Sequence[Path | str]) -> list[AnswerRecord]:
     """Every simulated answer stored in the pilot databases, with its features (participant codes prefixed by
     the database's index: P01 of two pilots are two people)."""
+    from study.pilot import ANSWER_EVENT
+
     records = []
     for index, db in enumerate(db_paths):
         if not Path(db).is_file():

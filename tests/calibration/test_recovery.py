@@ -3,7 +3,9 @@ values inside the posterior's 90 % intervals, and the run's report lists every t
 
 from __future__ import annotations
 
+import json
 import re
+import sqlite3
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +47,19 @@ def test_the_known_parameters_lie_inside_the_posterior_intervals(recovered: tupl
         if p.name == "population.assist_gain":
             assert high - low < 0.3 * (p.high - p.low)
     assert result.fitted["population.assist_gain"] == pytest.approx(0.3, abs=0.06)
+
+
+def test_the_held_out_target_never_enters_the_fit(recovered: tuple[Path, CalibrationResult]) -> None:
+    out, result = recovered
+    conn = sqlite3.connect(out / "calibration.db")
+    try:
+        fit_rows = [json.loads(s) for (s,) in conn.execute("SELECT stats FROM simulations")]
+        check_rows = [json.loads(s) for (s,) in conn.execute("SELECT stats FROM checks")]
+    finally:
+        conn.close()
+    assert len(fit_rows) == 250 and {len(r) for r in fit_rows} == {len(result.spec.population_targets)}
+    assert {len(r) for r in check_rows} == {len(result.spec.all_targets)}  # only the check pilots compute it
+    assert [t.id for t in result.spec.held_out] == ["vosa_preferred"]
 
 
 def test_the_report_lists_every_target_with_the_paper_value_and_the_simulated_interval(
