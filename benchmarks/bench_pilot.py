@@ -83,9 +83,9 @@ def bench_pilot(protocol: Path, participants: int, jobs: int, seed: int) -> None
 
 
 def bench_matrix(protocol_path: Path, codes: list[str], seed: int) -> None:
-    from study.operator import SimulatedOperator, draw_params, plan_from_scene, stable_seed
     from study.protocol import load_protocol
     from study.session import build_policy
+    from study.simulated import SimulatedOperator, draw_params, plan_from_scene, stable_seed
     from study.trial import run_attempt
     from study.worlds.pybullet_world import PyBulletWorld
 

@@ -8,7 +8,7 @@ writers), and then exports the data and runs the analysis into the output folder
 
 Who does what in a worker:
 
-* the input device is a ``PilotOperator`` (``study.operator.SimulatedOperator``), a fresh one per attempt,
+* the input device is a ``PilotOperator`` (``study.simulated.SimulatedOperator``), a fresh one per attempt,
   with the participant's parameters; when the attempt ends it stores what it experienced as a
   ``simulated_experience`` event;
 * the experimenter is ``study.session.AutoExperimenter`` (start every attempt, re-attempt failures while
@@ -38,14 +38,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from study.errors import UserError
-from study.operator import (
-    AttemptExperience,
-    Population,
-    SimulatedOperator,
-    draw_params,
-    plan_from_scene,
-    stable_seed,
-)
 from study.protocol import Questionnaire
 from study.responses import (
     TreatmentExperience,
@@ -56,6 +48,14 @@ from study.responses import (
     latent_scores,
     overall_score,
     reference_time,
+)
+from study.simulated import (
+    AttemptExperience,
+    Population,
+    SimulatedOperator,
+    draw_params,
+    plan_from_scene,
+    stable_seed,
 )
 
 if TYPE_CHECKING:

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from study.operator import AttemptExperience, stable_seed
 from study.protocol import LikertItem, Questionnaire
+from study.simulated import AttemptExperience, stable_seed
 
 TIE_MARGIN = 0.25  # scale points between the best two overall scores below which it states no preference
 FIGHT_SATURATION = 0.2  # fraction of ticks fighting that counts as the worst fight
@@ -134,7 +134,7 @@ class TreatmentExperience:
 
     total_time_s: s, the attempts' completion times summed. attempts: attempts made; failures: those that did
     not succeed; succeeded: one of them did. The fractions are over all the attempts' ticks (see
-    ``study.operator.AttemptExperience``). belief_end: [0, 1], its belief in the robot after the last attempt.
+    ``study.simulated.AttemptExperience``). belief_end: [0, 1], its belief in the robot after the last attempt.
     """
 
     total_time_s: float

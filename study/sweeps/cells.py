@@ -9,7 +9,7 @@ scenes, freezes exactly what ran):
 * ``scenes/<task>.toml``: a copy of each task's scene with the cell's ``scene.<task>.<name>.dx|dy`` shifts
   applied (an object moves, and the SAG oracle entry at its position with it, so SAG's knowledge stays what the
   scene says it is; a fixture moves with its placements);
-* the operator population (``study.operator.Population``) with the cell's ``population.*`` values, stored
+* the operator population (``study.simulated.Population``) with the cell's ``population.*`` values, stored
   with the pilot in its database (``study.pilot.prepare_pilot``) and in ``cell.json``.
 
 When a cell sets ``assistance.alpha_function`` to another function than the base protocol's, the base's
@@ -40,8 +40,8 @@ from typing import Any
 import tomli_w
 
 from study.errors import ConfigError, UserError
-from study.operator import Population
 from study.protocol import load_protocol
+from study.simulated import Population
 from study.sweeps.spec import Factor, SweepSpec
 from vosa.arbitration import ALPHA_FUNCTIONS, DEFAULT_ALPHA_FUNCTION
 

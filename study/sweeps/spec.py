@@ -7,7 +7,7 @@ A sweep file is TOML (``protocols/sweeps/*.toml`` are examples)::
     seed = 0                             # the pilot seed of every cell: the same people in every cell
 
     [factors]                            # each factor's values; the grid is every combination
-    "population.skill_mean" = [0.45, 0.625, 0.8]          # a field of study.operator.Population
+    "population.skill_mean" = [0.45, 0.625, 0.8]          # a field of study.simulated.Population
     "assistance.alpha_max" = [0.6, 0.8]                   # a key of the protocol's [assistance] table
     "counter.kind" = ["geometric"]                        # a key of the protocol's [counter] table
     "scene.pick_and_place.soup_can.dx" = [0.0, 0.03]      # m: shift an object (or fixture) of a task's scene
@@ -31,7 +31,7 @@ from typing import Any
 
 from study.config_file import ConfigTable, parse_toml, read_toml
 from study.errors import ConfigError
-from study.operator import Population
+from study.simulated import Population
 
 FACTOR_KINDS: tuple[str, ...] = ("population", "assistance", "counter", "scene")
 SCENE_SHIFTS: tuple[str, ...] = ("dx", "dy")

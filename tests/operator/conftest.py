@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from study.operator import AttemptExperience, SimulatedOperator, SubGoal, draw_params, stable_seed
+from study.simulated import AttemptExperience, SimulatedOperator, SubGoal, draw_params, stable_seed
 from study.trial import AttemptResult, run_attempt
 from tests.operator.kinematic_world import HALF_WIDTH_M, KinematicScene, KinematicWorld
 from vosa.assistance import make_policy

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from study.operator import SubGoal
+from study.simulated import SubGoal
 from study.worlds.base import GripperCommand, Observation, TaskState, TaskStatus, World, WorldCommand
 from study.worlds.task_judge import GroundTruth, ObjectState
 

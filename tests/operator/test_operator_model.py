@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from study.operator import (
+from study.simulated import (
     LET_GO_CONCENTRATION,
     LET_GO_MEAN,
     PARAMETER_DISTRIBUTIONS,
@@ -81,8 +81,8 @@ def test_derived_tolerances_shrink_with_skill_and_handover_widens_with_trust() -
 def _operator_state_for(direction: np.ndarray, mode: ControlMode) -> np.ndarray:
     """What the real mapper makes of the operator's stick for a wanted base-frame direction."""
     op = SimulatedOperator(OperatorParams(0.3, 1e-9, 0.5, 0.5, 0.5), seed=1)
-    op._noise_angle = 0.0
-    state = op._stick_for(direction, mode)
+    op.stick.noise_angle = 0.0
+    state = op.stick.push(direction, mode)
     mapper = JoystickMapper()
     mapper.reset(mode)
     return mapper.map(state).direction
@@ -120,7 +120,7 @@ def test_it_acts_on_observations_a_reaction_time_old() -> None:
     for k in range(10):
         obs = Observation(0.1 * k, np.array([0.4, 0.3, 0.3]), np.array([0, 0, 0, 1.0]), False)
         op.observe(obs, obj)
-    assert op._delayed().time == pytest.approx(0.4)
+    assert op.view.delayed(op.clock.now).time == pytest.approx(0.4)
 
 
 @pytest.mark.parametrize("treatment", ["teleop", "sag"])

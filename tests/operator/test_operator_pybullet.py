@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from study.operator import SimulatedOperator, draw_params, plan_from_scene, stable_seed
 from study.protocol import Protocol, load_protocol
 from study.session import build_policy
+from study.simulated import SimulatedOperator, draw_params, plan_from_scene, stable_seed
 from study.trial import AttemptResult, run_attempt
 
 REPO = Path(__file__).resolve().parents[2]

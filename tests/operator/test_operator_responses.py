@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from study.operator import AttemptExperience
 from study.protocol import LikertItem, Questionnaire, load_protocol
 from study.responses import (
     MODELLED_ITEMS,
@@ -22,6 +21,7 @@ from study.responses import (
     overall_score,
     reference_time,
 )
+from study.simulated import AttemptExperience
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = load_protocol(ROOT / "protocols" / "paper.toml").questionnaire

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from study.errors import ConfigError
-from study.operator import Population, draw_params
+from study.simulated import Population, draw_params
 
 # draw_params before populations existed (hard-coded lognormal(0.30, 0.25), lognormal(10 deg, 0.35), beta(4, 2),
 # beta(5, 3), lognormal(0.25, 0.40)): (reaction_time_s, direction_noise_rad, trust, skill, switch_pause_s).

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from study.errors import ConfigError
-from study.operator import Population
 from study.protocol import load_protocol
+from study.simulated import Population
 from study.sweeps.cells import materialise, plan_cells
 from study.sweeps.spec import load_sweep
 

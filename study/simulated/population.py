@@ -1,0 +1,196 @@
+"""Who the simulated participants are: the population, one participant's parameters, and the seeds.
+
+A participant is an ``OperatorParams`` drawn by ``draw_params(pilot_seed, code, population)`` from a
+``Population`` (the distributions), with ``numpy.random.default_rng`` seeded by ``stable_seed`` of (pilot seed,
+participant code): the same code and seed are the same person on every machine, different codes different
+people. The defaults are the population of docs/simulated-participants.md section 2; nothing is fitted to the
+paper's results.
+
+To vary the population (the calibration, a sweep): a field of ``Population`` (a sweep file's
+``population.<field>`` factor), the clip ranges below, or the derived quantities of ``OperatorParams`` (each
+formula is documented in docs/simulated-participants.md). A field added to ``Population`` is a new sweep
+factor and changes every sweep cell's id (the cell hashes the population).
+
+Units: seconds, radians (degrees where a name says so), metres.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+
+
+def stable_seed(*parts: object) -> int:
+    """A 64-bit seed from ``parts`` (their ``str``), the same on every machine and Python run.
+
+    Python's ``hash`` of a string is salted per process, so it cannot seed a participant reproducibly.
+    """
+    text = "\x1f".join(str(p) for p in parts)
+    return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
+
+
+@dataclass(frozen=True)
+class OperatorParams:
+    """One simulated participant's motor and judgement characteristics.
+
+    reaction_time_s: s, age of the observations it acts on (visuomotor delay). direction_noise_rad: rad,
+    standard deviation of the angular error of its stick direction. trust: [0, 1], dispositional trust in the
+    robot: the starting belief and how tolerant it is of the arm's heading. skill: [0, 1], precision: grasp /
+    placement tolerances, judgement error, anticipation of the arm's motion, overshoot rate.
+    switch_pause_s: s, the pause after pressing B before it moves in the new mode (at least its reaction time).
+    let_go_propensity: [0, 1], the chance that it starts an attempt with its hands off the stick to watch what
+    the robot does (what the familiarisation task "let go when it is on its way" teaches); drawn last.
+    """
+
+    reaction_time_s: float
+    direction_noise_rad: float
+    trust: float
+    skill: float
+    switch_pause_s: float
+    let_go_propensity: float = 0.0
+
+    # Derived quantities; each formula is documented in docs/simulated-participants.md.
+    @property
+    def tolerance_xy_m(self) -> float:
+        """m: horizontal error it accepts as "around the object" / "above the placement"."""
+        return 0.006 + 0.008 * (1.0 - self.skill)
+
+    @property
+    def tolerance_z_m(self) -> float:
+        """m: vertical error it accepts at the grasp height and at the placement."""
+        return 0.008 + 0.008 * (1.0 - self.skill)
+
+    @property
+    def judgement_sd_m(self) -> float:
+        """m: standard deviation of its per-approach error in judging where the target is (per axis)."""
+        return 0.001 + 0.003 * (1.0 - self.skill)
+
+    @property
+    def overshoot_probability(self) -> float:
+        """Chance, at each judged arrival, of holding the stick a little too long."""
+        return 0.35 * (1.0 - self.skill)
+
+    @property
+    def anticipation(self) -> float:
+        """Fraction of its reaction delay it extrapolates the arm's motion over (0: none, 1: all)."""
+        return self.skill
+
+    @property
+    def handover_cos(self) -> float:
+        """Cosine of the largest angle between the arm's motion and its target direction it accepts while
+        it lets the robot drive: 20 deg for trust 0, 70 deg for trust 1."""
+        return math.cos(math.radians(20.0 + 50.0 * self.trust))
+
+
+# The let-go propensity's beta (mean, concentration = a + b); docs/simulated-participants.md says why these.
+LET_GO_MEAN = 0.3
+LET_GO_CONCENTRATION = 4.0
+
+# Where the lognormal draws are clipped (no person is outside these), in the units of their names.
+REACTION_RANGE_S = (0.15, 0.80)
+NOISE_RANGE_DEG = (3.0, 30.0)
+SWITCH_EXTRA_RANGE_S = (0.05, 1.5)
+
+
+@dataclass(frozen=True)
+class Population:
+    """The distributions ``draw_params`` draws each participant's ``OperatorParams`` from.
+
+    Lognormals are given by their median and the standard deviation of the log (reaction_*: s; noise_*: deg;
+    switch_extra_*: s, the pause after B beyond the reaction time); the betas by their mean in (0, 1) and
+    concentration a + b > 0 (a = mean x concentration, b = (1 - mean) x concentration). The defaults are the
+    population of docs/simulated-participants.md; ``let_go_*`` is the beta of the let-go propensity (the chance
+    of starting an attempt hands off, to watch the robot). A field's name is the factor name a sweep file varies
+    (``population.<field>``), so a new field is a new factor.
+    """
+
+    reaction_median_s: float = 0.30
+    reaction_log_sd: float = 0.25
+    noise_median_deg: float = 10.0
+    noise_log_sd: float = 0.35
+    trust_mean: float = 4 / 6
+    trust_concentration: float = 6.0
+    skill_mean: float = 5 / 8
+    skill_concentration: float = 8.0
+    switch_extra_median_s: float = 0.25
+    switch_extra_log_sd: float = 0.40
+    let_go_mean: float = LET_GO_MEAN
+    let_go_concentration: float = LET_GO_CONCENTRATION
+
+    @staticmethod
+    def field_range(name: str) -> tuple[float, float, bool, bool]:
+        """(low, high, low_open, high_open) of a field's allowed values, from its name's suffix."""
+        if name.endswith("_mean"):
+            return 0.0, 1.0, True, True
+        if name.endswith("_log_sd"):
+            return 0.0, 5.0, False, False
+        return 0.0, math.inf, True, True  # medians and concentrations: positive
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], source: str) -> Population:
+        """A population with ``values`` replacing the defaults; ConfigError (file ``source``, the key, what is
+        expected) for an unknown name, a value that is not a number, or one out of its field's range."""
+        from study.errors import ConfigError
+
+        names = [f.name for f in fields(cls)]
+        for name, value in values.items():
+            if name not in names:
+                raise ConfigError(source, f"population.{name}", f"one of {', '.join(names)}", name)
+            low, high, low_open, high_open = cls.field_range(name)
+            expected = (f"a number {'>' if low_open else '>='} {low:g}"
+                        + (f" and {'<' if high_open else '<='} {high:g}" if math.isfinite(high) else ""))
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise ConfigError(source, f"population.{name}", expected, value)
+            if value < low or (low_open and value == low) or value > high or (high_open and value == high):
+                raise ConfigError(source, f"population.{name}", expected, value)
+        return replace(cls(), **{k: float(v) for k, v in values.items()})
+
+
+def _beta(rng: np.random.Generator, mean: float, concentration: float) -> float:
+    return float(rng.beta(mean * concentration, (1.0 - mean) * concentration))
+
+
+def _lognormal(rng: np.random.Generator, median: float, log_sd: float, clip: tuple[float, float]) -> float:
+    return float(np.clip(median * math.exp(log_sd * rng.standard_normal()), *clip))
+
+
+PARAMETER_DISTRIBUTIONS: dict[str, str] = {
+    "reaction_time_s": "lognormal, median 0.30 s, log-sd 0.25, clipped to [0.15, 0.80] s",
+    "direction_noise_rad": "lognormal, median 10 deg, log-sd 0.35, clipped to [3, 30] deg",
+    "trust": "beta(4, 2) (mean 0.67)",
+    "skill": "beta(5, 3) (mean 0.63)",
+    "switch_pause_s": "reaction_time_s + lognormal extra, median 0.25 s, log-sd 0.40, clipped to [0.05, 1.5] s",
+    "let_go_propensity": "beta with mean LET_GO_MEAN (0.3) and concentration LET_GO_CONCENTRATION (4): beta(1.2, 2.8)",
+}
+
+
+def draw_params(
+    pilot_seed: int, participant_code: str, population: Population = Population()
+) -> OperatorParams:
+    """The participant's parameters, drawn from ``population`` (the default is the distributions of
+    ``PARAMETER_DISTRIBUTIONS``) with a generator seeded by a stable hash of (pilot_seed,
+    participant_code): the same pair always gives the same person (under another population the lognormal
+    draws keep their standard-normal deviates, so a person's relative place in them is kept)."""
+    pop = population
+    rng = np.random.default_rng(stable_seed("operator-params", pilot_seed, participant_code))
+    # The order of the draws is part of who a person is: a new parameter is drawn after the others.
+    reaction = _lognormal(rng, pop.reaction_median_s, pop.reaction_log_sd, REACTION_RANGE_S)
+    noise_deg = _lognormal(rng, pop.noise_median_deg, pop.noise_log_sd, NOISE_RANGE_DEG)
+    trust = _beta(rng, pop.trust_mean, pop.trust_concentration)
+    skill = _beta(rng, pop.skill_mean, pop.skill_concentration)
+    extra = _lognormal(rng, pop.switch_extra_median_s, pop.switch_extra_log_sd, SWITCH_EXTRA_RANGE_S)
+    # Drawn after every other parameter, so adding it left everyone's other parameters as they were.
+    let_go = _beta(rng, pop.let_go_mean, pop.let_go_concentration)
+    return OperatorParams(
+        reaction_time_s=reaction,
+        direction_noise_rad=math.radians(noise_deg),
+        trust=trust,
+        skill=skill,
+        switch_pause_s=reaction + extra,
+        let_go_propensity=let_go,
+    )

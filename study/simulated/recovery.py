@@ -1,0 +1,155 @@
+"""How a simulated participant recovers when something goes wrong: every such rule, with its named constants.
+
+What it notices, and what it does then (docs/simulated-participants.md section 3):
+
+* its target object moved (the roommate) by more than ``REPLAN_DISTANCE_M``: it re-plans the approach
+  (``replan_if_moved``);
+* the open gripper's outer faces come within ``KEEP_OFF_M`` of something standing beside them: a sideways move
+  away from it, before anything else, taking the stick back if it had let the robot drive (``keep_off``,
+  ``move_off``);
+* a finger is against the object, not beside it (what it sees puts the object more than the room between the
+  pads + ``FINGER_ON_FACE_M`` off the pads' centre): it backs out along -x until its fingertips are
+  ``BACK_OUT_FRACTION`` of its line-up standoff in front of the face, and lines up again (``finger_against``,
+  ``back_out``);
+* the gripper is closed when it comes to grasp (closed on nothing): it opens first;
+* lifting, once the tool rose ``LIFT_CHECK_M``, the object rose less than ``CAME_ALONG_FRACTION`` of that: the
+  grasp failed, it opens and grasps again (``grasp_failed``);
+* carrying, the object is more than ``SLIP_M`` from where its hand holds it: it slipped, it opens and grasps
+  again (``slipped``);
+* the gripper opened while it carried (the robot's doing), or the object is gone: it starts the grasp over;
+* a press of the gripper did not take within ``GRIPPER_RETRY_S`` + its reaction time: it presses again
+  (``gripper_overdue``);
+* the robot's own return to the sensing pose does not start within ``RETURN_WAIT_S`` + its reaction time after
+  the release: it presses Y (``return_overdue``);
+* back at the sensing pose, the object is not within ``PLACED_FRACTION`` of its placement's radius and at its
+  height (within ``PLACED_Z_M``): it does the sub-goal again (``placed``).
+
+Units: metres in the robot's base frame; seconds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from study.simulated.plan import SubGoal
+from study.simulated.view import Snapshot
+from vosa.joystick import ControlMode, JoystickState
+
+if TYPE_CHECKING:
+    from study.simulated.operator import SimulatedOperator
+
+REPLAN_DISTANCE_M = 0.03  # its target moved this much: re-plan the approach
+KEEP_OFF_M = 0.008  # m: the gripper's outer face this close to something beside it: it moves away from it
+NEIGHBOUR_HALF_WIDTH_M = 0.04  # m: the half width it allows for another object (it sees it, not its size)
+FINGER_ON_FACE_M = 0.006  # m a pad overlaps an object's face before it sees a finger pushing on it, not past it
+BACK_OUT_FRACTION = 0.5  # of its line-up standoff: it backs out until its fingertips are this far before the face
+LIFT_CHECK_M = 0.03  # m the tool has risen when it checks that the object came along
+CAME_ALONG_FRACTION = 0.5  # of the tool's rise: the object rose less, the grasp failed
+SLIP_M = 0.05  # m: the held object this far from where its hand holds it has slipped out
+GRIPPER_RETRY_S = 1.5  # s (plus its reaction time) after a press of the gripper that did not take: press again
+RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return before pressing Y
+PLACED_FRACTION = 0.8  # of a placement's radius: a released object this close is placed; farther, it redoes it
+PLACED_Z_M = 0.025  # m: and at the placement's height within this (lower: it fell off)
+FINGER_THICKNESS_M = 0.012  # m: each finger's thickness outside the pads (what it sees of the gripper's width)
+
+
+def replan_if_moved(op: SimulatedOperator, pos: np.ndarray) -> None:
+    """Remember where its target object ``pos`` stands; when it moved by more than REPLAN_DISTANCE_M since it
+    planned, re-plan: hands back on the stick, the approach from the x-y stage with a fresh judgement."""
+    motion = op.motion
+    if motion.planned_object is None:
+        motion.planned_object = pos.copy()
+        return
+    if float(np.linalg.norm(pos - motion.planned_object)) > REPLAN_DISTANCE_M:
+        op.counts["replans"] += 1
+        motion.planned_object = pos.copy()
+        op.trust.released = False
+        op.trust.probe_open = False
+        motion.xy_stage = True
+        op.new_approach()
+
+
+def keep_off(objects: Mapping[str, np.ndarray], ee: np.ndarray, exclude: str, finger_gap_m: float,
+             finger_reach_m: float, table_height_m: float) -> float | None:
+    """The sign (+1: toward +y) of the sideways move that takes the open gripper's outer faces away from an
+    object (other than ``exclude``) they are within KEEP_OFF_M of, beside it along x; None when clear.
+    It sees the objects' positions and allows NEIGHBOUR_HALF_WIDTH_M for their size."""
+    outer = finger_gap_m / 2.0 + FINGER_THICKNESS_M
+    tips_x = float(ee[0]) + finger_reach_m
+    worst, sign = KEEP_OFF_M, None
+    for name, other in objects.items():
+        if name == exclude or not np.all(np.isfinite(other)):
+            continue
+        ox = float(other[0])
+        beside = tips_x > ox - NEIGHBOUR_HALF_WIDTH_M and float(ee[0]) < ox + NEIGHBOUR_HALF_WIDTH_M
+        below_top = float(ee[2]) < 2.0 * float(other[2]) - table_height_m
+        dy = float(ee[1] - other[1])
+        gap = abs(dy) - outer - NEIGHBOUR_HALF_WIDTH_M
+        if beside and below_top and abs(dy) > outer and gap < worst:
+            worst, sign = gap, (1.0 if dy >= 0.0 else -1.0)
+    return sign
+
+
+def move_off(op: SimulatedOperator, away: float, ee: np.ndarray, snap: Snapshot) -> JoystickState:
+    """The gripper is about to brush against something beside it: away from it first (``away``: the side,
+    +1 toward +y), whatever else, even toward an object the robot pulls to; it takes the stick back."""
+    if op.trust.released:
+        op.trust.take_over()
+    op.motion.lined_up = False
+    op.trust.evading = True
+    aside = np.array([0.0, away, 0.0])
+    return op.move(aside, ControlMode.XY, KEEP_OFF_M, ee + KEEP_OFF_M * aside, snap)
+
+
+def finger_against(inside: bool, backing: bool, seen_ey: float, room_m: float) -> bool:
+    """Whether a finger is against the object, not beside it: the fingertips past its face (``inside``) and
+    what it sees (``seen_ey``, m, the object's y off the pads' centre) beyond the room between the pads
+    (``room_m``) by FINGER_ON_FACE_M, or it is already backing out."""
+    return inside and (backing or abs(seen_ey) > room_m + FINGER_ON_FACE_M)
+
+
+def back_out(op: SimulatedOperator, ee: np.ndarray, face_x: float, tips_x: float, standoff_m: float,
+             snap: Snapshot) -> JoystickState:
+    """Back out along -x (the face at ``face_x``, its fingertips at ``tips_x``, m) until the fingertips are
+    BACK_OUT_FRACTION x ``standoff_m`` in front of the face, aiming for the line-up standoff; the robot pushing
+    a finger into the object while it let it drive: it takes the stick back."""
+    op.motion.backing = tips_x > face_x - standoff_m * BACK_OUT_FRACTION
+    if op.trust.released:
+        op.trust.take_over()  # the robot is pushing a finger into it: stop it
+    op.motion.lined_up = False
+    out = np.array([face_x - standoff_m - op.finger_reach_m, ee[1], ee[2]])
+    return op.move(np.array([-1.0, 0.0, 0.0]), ControlMode.XY, float(ee[0]) - out[0], out, snap)
+
+
+def grasp_failed(rise_m: float, came_along_m: float) -> bool:
+    """Lifting: the tool rose ``rise_m`` and the object ``came_along_m``; the grasp failed when, LIFT_CHECK_M
+    up, the object rose less than CAME_ALONG_FRACTION of the tool's rise."""
+    return rise_m > LIFT_CHECK_M and came_along_m < CAME_ALONG_FRACTION * rise_m
+
+
+def slipped(ee: np.ndarray, pos: np.ndarray, hold_offset: np.ndarray) -> bool:
+    """The held object at ``pos`` is more than SLIP_M from where the hand at ``ee`` holds it (``hold_offset``:
+    the tool's offset from the object when it lifted it)."""
+    return float(np.linalg.norm(ee - pos - hold_offset)) > SLIP_M
+
+
+def gripper_overdue(waited_s: float, reaction_time_s: float) -> bool:
+    """A press of the gripper ``waited_s`` ago did not take: time to press again."""
+    return waited_s > GRIPPER_RETRY_S + reaction_time_s
+
+
+def return_overdue(waited_s: float, reaction_time_s: float) -> bool:
+    """The robot's return has not started ``waited_s`` after the release (or the last Y): time to press Y."""
+    return waited_s > RETURN_WAIT_S + reaction_time_s
+
+
+def placed(goal: SubGoal, pos: np.ndarray) -> bool:
+    """Whether the released object rests where it wanted it: within PLACED_FRACTION of the placement's
+    radius horizontally (a margin: it judges by eye) and at its height (within PLACED_Z_M; a fallen
+    object is lower)."""
+    place = np.asarray(goal.place_at, dtype=float)
+    near = float(np.linalg.norm(pos[:2] - place[:2])) <= PLACED_FRACTION * goal.place_radius_m
+    return bool(near and abs(pos[2] - place[2]) <= PLACED_Z_M)

@@ -1,0 +1,312 @@
+"""Trust and fights: when the simulated participant lets the robot drive, and how it fights a robot that pulls.
+
+``Trust.move`` is how every motion toward a target is driven, under its belief in the robot:
+
+* hands off (a let-go probe, or from the start of the attempt: ``watching``) while the arm keeps moving toward
+  its target by itself (within its hand-over cone, ``OperatorParams.handover_cos``): the robot drives alone
+  (idle takeover under SAG / VOSA); when the arm stops or heads elsewhere it takes the stick back;
+* pushing, it now and then lets go to see what the robot does (a probe, at ``PROBE_RATE_HZ`` x its belief);
+  probes that worked raise its belief, failed ones lower it (``BELIEF_RATE``);
+* when the arm moves away from where it pushes and from its target (the robot pulling toward a wrong goal), it
+  fights (``start_fight``, docs/simulated-participants.md section 3.1): it feels the pull, its trust drops, it
+  keeps the stick deflected while wary, counter-steers and pushes away harder the longer it is dragged, leans
+  against a lasting sideways drag, and keeps its stick from pointing at the objects it saw the robot drawn to.
+
+Units: seconds on the world's clock; base-frame unit directions; the felt pull as a fraction of full speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from study.simulated.population import OperatorParams
+from study.simulated.stick import Stick, mode_axes, unit
+from study.simulated.view import VELOCITY_WINDOW_S, Clock, DelayedView, Snapshot
+from vosa.joystick import ControlMode, JoystickState
+
+# Fixed constants of the model (not per participant); each is documented in docs/simulated-participants.md.
+PROBE_RATE_HZ = 0.5  # let-go trials per second of pushing at belief 1
+BELIEF_RATE = 0.3  # how far one probe's outcome moves the belief toward 0 or 1
+PROBE_SUCCESS_S = 0.8  # s the robot must carry on alone toward the target for a probe to count as a success
+MOVING_FRACTION = 0.4  # the arm "moves" when faster than this fraction of the nominal speed
+FIGHT_COS = math.cos(math.radians(35.0))  # the arm deviates from its push by more than this: a pull
+FIGHT_MEMORY_S = 3.0  # s after a fight it keeps its hands on the stick (no let-go trials, no pause on B), at belief 1
+PULL_FELT = 0.25  # felt pull (unitless, fraction of full speed) it notices as the robot steering on its own
+PULL_BELIEF_DROP = 0.15  # fraction of its belief lost at the onset of each pull it has to fight
+COUNTER_GAIN_MIN = 0.5  # counter-steer gain against the felt pull at skill 0 ...
+COUNTER_GAIN_MAX = 1.5  # ... and at skill 1
+BACKOFF_S = 2.0  # s of being dragged after which it pushes away twice as hard (backing off to regain control)
+ATTRACTOR_COS = math.cos(math.radians(30.0))  # a pull this close to an object's direction: it pulls to that object
+AVOID_MIN = 0.1  # how far (cosine) its stick keeps from pointing at an object the robot was drawn to, skill 0 ...
+AVOID_MAX = 0.5  # ... and skill 1
+DRAG_S = 0.5  # s a sideways pull must last before it leans against it (shorter: the arm lagging a turn)
+WATCH_START_S = 3.0  # s it waits, hands off from the start of an attempt, for the robot to start moving
+RECENT_PUSH_S = 0.1  # s before the velocity window whose pushes still explain the arm's motion (the arm lags)
+
+
+class Trust:
+    """Its belief in the robot and what it does with its hands because of it, for one attempt.
+
+    params: the participant. speed_m_s: the arm's nominal speed it expects. clock, view, stick, counts, rng: the
+    attempt's clock, delayed view, controller, counters and noise stream. watching: it starts the attempt with
+    its hands off to watch the robot (its let-go propensity, drawn per attempt).
+
+    State: ``belief`` ([0, 1], starts at its trust), ``released`` (hands off by choice) since ``release_time``,
+    ``watching`` (hands off from the start), ``probe_open`` (a let-go probe not judged yet; it went well since
+    ``probe_good_since``), ``fighting`` (this fight began at ``fight_since``; the last fight tick was
+    ``last_fight``), ``pull`` (the felt pull, smoothed, last updated from the snapshot at ``pull_time``),
+    ``attractors`` (objects it saw the robot pull toward, in the order it noticed them), ``drag_since`` (a
+    sideways drag felt since then; inf: none), ``evading`` (this tick it moves away from something beside the
+    gripper, even toward an attractor).
+    """
+
+    def __init__(self, params: OperatorParams, speed_m_s: float, clock: Clock, view: DelayedView, stick: Stick,
+                 counts: dict[str, int], rng: np.random.Generator, watching: bool) -> None:
+        self.params = params
+        self.speed_m_s = speed_m_s
+        self.clock = clock
+        self.view = view
+        self.stick = stick
+        self.counts = counts
+        self.rng = rng
+        self.belief = params.trust
+        self.released = False
+        self.release_time = -math.inf  # set at the first observation when it starts hands off
+        self.watching = watching
+        self.probe_open = False
+        self.probe_good_since: float | None = None
+        self.fighting = False
+        self.fight_since = 0.0
+        self.last_fight = -math.inf
+        self.pull = np.zeros(3)  # felt pull, smoothed: the arm's motion / nominal speed minus its own push
+        self.pull_time = -math.inf  # time of the snapshot the felt pull was last updated from
+        # Objects it has seen the robot pull toward (this attempt), in the order it noticed them (a set would
+        # iterate in a per-process hash order, and the turning below depends on the order).
+        self.attractors: dict[str, None] = {}
+        self.drag_since = math.inf  # since when it has felt a sideways drag (inf: not now)
+        self.evading = False
+
+    def wary(self) -> bool:
+        """Whether it fought the robot recently: FIGHT_MEMORY_S x (2 - belief), longer the less it trusts it."""
+        return self.clock.now - self.last_fight < FIGHT_MEMORY_S * (2.0 - self.belief)
+
+    def let_go(self, t: float) -> None:
+        """It takes its hands off the stick at ``t`` (s) to see what the robot does: a probe."""
+        self.released, self.probe_open = True, True
+        self.release_time, self.probe_good_since = t, None
+
+    def start_watching(self, t: float) -> None:
+        """At the attempt's first observation (``t``, s): hands off from the start, when it watches."""
+        if self.watching:
+            self.counts["watch_starts"] += 1
+            self.let_go(t)
+
+    def start_fight(self) -> None:
+        """This tick it takes control back against the robot: a fight."""
+        self.counts["fight_ticks"] += 1
+        if not self.fighting:
+            self.counts["fight_episodes"] += 1
+            self.fight_since = self.clock.now
+            self.belief -= PULL_BELIEF_DROP * self.belief  # trust drops after a pull
+        self.fighting = True
+        self.last_fight = self.clock.now
+
+    def take_over(self) -> None:
+        """It had let the robot drive and now takes control back against it: a correction, counted as a fight."""
+        if self.probe_open:
+            self.belief -= BELIEF_RATE * self.belief
+            self.probe_open = False
+        self.released = False
+        self.watching = False
+        self.counts["fight_episodes"] += 1
+        self.counts["fight_ticks"] += 1
+        self.fighting = True
+        self.fight_since = self.clock.now
+        self.last_fight = self.clock.now
+
+    def felt_pull(self, snap: Snapshot, v: np.ndarray) -> np.ndarray:
+        """(3,) unitless: the pull it feels, the arm's motion (as a fraction of the nominal speed) minus what
+        its own stick asked for, smoothed over its reaction time.
+
+        Its push is the direction it gave at the observed tick or the one before (the arm lags a change of
+        direction by a tick), whichever explains the motion better; hands off, all the motion is the robot's.
+        """
+        if snap.time <= self.pull_time + 1e-9:
+            return self.pull
+        u = v / self.speed_m_s
+        residual = u - snap.command
+        earlier = self.view.before(snap.time - VELOCITY_WINDOW_S)
+        if earlier is not None:
+            other = u - earlier.command
+            if float(other @ other) < float(residual @ residual):
+                residual = other
+        dt = snap.time - self.pull_time if math.isfinite(self.pull_time) else 0.1
+        rho = math.exp(-max(dt, 1e-3) / max(self.params.reaction_time_s, 0.05))
+        self.pull = rho * self.pull + (1.0 - rho) * residual
+        self.pull_time = snap.time
+        return self.pull
+
+    def counter_steer(self, want: np.ndarray, pull: np.ndarray, mode: ControlMode) -> np.ndarray:
+        """The stick direction (base frame, in ``mode``'s axes) that makes the arm's motion head along ``want``
+        despite the felt ``pull``: want - k pull, k growing with skill and, to back off, with how long it has
+        been dragged (pushing away from where the robot pulls also lowers the robot's confidence, eq. 2)."""
+        mask = mode_axes(mode)
+        k = COUNTER_GAIN_MIN + (COUNTER_GAIN_MAX - COUNTER_GAIN_MIN) * self.params.skill
+        dragged = self.clock.now - self.fight_since if self.fighting else 0.0
+        k *= 1.0 + min(1.0, dragged / BACKOFF_S)
+        against = unit((want - k * pull) * mask)
+        return self.avoid_attractors(against if np.any(against) else want, mode)
+
+    def note_attractor(self, snap: Snapshot, pull: np.ndarray, own: str | None) -> None:
+        """Which object the robot pulls toward: the one (other than ``own``, its own target; None: no target
+        now) whose direction from the tool lies within ATTRACTOR_COS of the felt pull. A person sees the arm
+        veer toward that object."""
+        n = float(np.linalg.norm(pull))
+        if n < PULL_FELT or own is None:
+            return
+        best, best_cos = None, ATTRACTOR_COS
+        for name, pos in snap.objects.items():
+            if name == own or name in self.attractors:
+                continue
+            cos = float(unit(pos - snap.ee) @ pull) / n
+            if cos > best_cos:
+                best, best_cos = name, cos
+        if best is not None:
+            self.attractors[best] = None
+
+    def avoid_attractors(self, stick: np.ndarray, mode: ControlMode) -> np.ndarray:
+        """Its stick direction turned so that it does not point toward any object it has seen the robot drawn
+        to (pushing toward one raises the robot's confidence in it, eq. 2): the component along each such
+        object's direction (within the mode's axes) is kept at or below -avoid, avoid growing with skill.
+        Two passes over the (few) objects; when the objects surround it, the last direction stands."""
+        if not self.attractors or not self.view.history or self.evading:
+            return stick
+        snap = self.view.history[-1]
+        mask = mode_axes(mode)
+        avoid = AVOID_MIN + (AVOID_MAX - AVOID_MIN) * self.params.skill
+        out = stick
+        for _ in range(2):
+            for name in self.attractors:
+                pos = snap.objects.get(name)
+                if pos is None:
+                    continue
+                a = unit((pos - snap.ee) * mask)
+                excess = float(out @ a) + avoid
+                if np.any(a) and excess > 0.0:
+                    turned = unit(out - excess * a)
+                    if np.any(turned):
+                        out = turned
+        # Never turned so far that it pushes away from where it has to go.
+        return out if float(out @ stick) > 0.0 or not np.any(stick) else stick
+
+    def move(self, direction: np.ndarray, mode: ControlMode, remaining_m: float, target: np.ndarray,
+             snap: Snapshot, stage_since: float, own: str | None) -> JoystickState:
+        """Drive ``direction`` (base frame) in ``mode``, switching mode first if needed, under its trust
+        in the robot: hands off while the arm heads to ``target`` by itself, counter-steer when it is pulled away.
+        remaining_m: how far it believes it still has to go along ``direction``. stage_since: s, when the
+        current stage began (it settles into a stage before it probes). own: its target object (None: none).
+        """
+        stick, now = self.stick, self.clock.now
+        wary = self.wary()
+        if mode is not stick.mode:
+            stick.mode = mode
+            self.released = False
+            self.probe_open = False
+            if wary:
+                # Having just fought the robot, it keeps the stick deflected through the switch (letting go
+                # would hand the robot control): B and the stick in the new mode together, no pause.
+                return stick.push_and_press(self.counter_steer(unit(direction), self.pull, mode), mode,
+                                            stick.layout.button_b)
+            stick.hold_until = now + self.params.switch_pause_s
+            return stick.press(button=stick.layout.button_b)
+        want = unit(direction)
+        v = self.view.velocity(snap)
+        speed = float(np.linalg.norm(v))
+        to_target = unit(target - snap.ee)
+        moving = speed > MOVING_FRACTION * self.speed_m_s
+        heading_cos = float(v @ to_target) / speed if moving else -1.0
+        pull = self.felt_pull(snap, v)
+        if self.wary():
+            self.note_attractor(snap, pull, own)
+        if self.released:
+            return self._while_released(moving, heading_cos, want, mode, remaining_m)
+        if self._pulled(snap, v, speed, moving, heading_cos):
+            self.start_fight()
+            return stick.push(self.counter_steer(want, pull, mode), mode)
+        self.fighting = False
+        if wary and float(np.linalg.norm(pull)) > PULL_FELT and float(pull @ to_target) < 0.0:
+            # The arm goes where it pushes, but only because it keeps leaning against the pull it still feels.
+            return stick.push(self.counter_steer(want, pull, mode), mode)
+        sideways = (pull - float(pull @ want) * want) * mode_axes(mode)
+        if float(np.linalg.norm(sideways)) <= PULL_FELT:
+            self.drag_since = math.inf
+        elif not math.isfinite(self.drag_since):
+            self.drag_since = now
+        elif now - self.drag_since >= DRAG_S:
+            # Dragged sideways off its line for a while (the robot's pull, not the arm catching up with a turn
+            # of the stick): it leans against the drag.
+            return stick.push(self.counter_steer(want, sideways, mode), mode)
+        dt = self.view.tick_s()
+        settled = now - stage_since > self.params.reaction_time_s and not wary
+        if settled and self.rng.random() < 1.0 - math.exp(-PROBE_RATE_HZ * self.belief * dt):
+            self.counts["probes"] += 1
+            self.let_go(now)
+            return stick.neutral()
+        return self._approach(want, mode, remaining_m)
+
+    def _pulled(self, snap: Snapshot, v: np.ndarray, speed: float, moving: bool, heading_cos: float) -> bool:
+        """Whether the robot pulls: the arm goes elsewhere than it pushed (then, or just before: the arm lags a
+        change of direction), and not toward its target."""
+        if not (moving and np.any(snap.command)):
+            return False
+        # What it pushed over the window the velocity is judged on (and the tick before it): a motion that
+        # blends a turn of its own stick is not a pull.
+        recent = [h.command for h in self.view.history
+                  if snap.time - VELOCITY_WINDOW_S - RECENT_PUSH_S - 1e-9 <= h.time <= snap.time + 1e-9]
+        pushed = [snap.command, *recent, unit(np.sum(recent, axis=0)) if recent else snap.command]
+        off = all(float(v @ c) / speed < FIGHT_COS for c in pushed if np.any(c))
+        return off and heading_cos < self.params.handover_cos
+
+    def _while_released(self, moving: bool, heading_cos: float, want: np.ndarray, mode: ControlMode,
+                        remaining_m: float) -> JoystickState:
+        now = self.clock.now
+        # Until the delayed view shows the time since letting go, it cannot judge the robot alone yet.
+        if now - self.release_time < self.params.reaction_time_s + VELOCITY_WINDOW_S:
+            return self.stick.neutral()
+        if self.watching and not moving and now - self.release_time < WATCH_START_S:
+            return self.stick.neutral()  # hands off from the start: it gives the robot a moment to get going
+        self.watching = False
+        if moving and heading_cos >= self.params.handover_cos:
+            self.counts["handover_ticks"] += 1
+            if self.probe_open:
+                if self.probe_good_since is None:
+                    self.probe_good_since = now
+                elif now - self.probe_good_since >= PROBE_SUCCESS_S:
+                    self.counts["probe_successes"] += 1
+                    self.belief += BELIEF_RATE * (1.0 - self.belief)
+                    self.probe_open = False
+            return self.stick.neutral()
+        if self.probe_open:
+            self.belief -= BELIEF_RATE * self.belief
+            self.probe_open = False
+        self.released = False
+        if moving:
+            # The robot drove off the wrong way while it trusted it: that is a fight too.
+            self.counts["fight_ticks"] += 1
+            self.counts["fight_episodes"] += 1
+            self.fighting = True
+            self.fight_since = now
+            self.last_fight = now
+        return self._approach(want, mode, remaining_m)
+
+    def _approach(self, want: np.ndarray, mode: ControlMode, remaining_m: float) -> JoystickState:
+        """Push toward the target; near it, tap the stick and look."""
+        reach_per_delay = self.speed_m_s * self.params.reaction_time_s
+        wary = self.wary()
+        if remaining_m < reach_per_delay and not wary:
+            # Fine positioning: one tap, then a reaction time's look at where it went (not while the robot pulls:
+            # a hand off the stick would give it control).
+            self.stick.hold_until = self.clock.now + self.params.reaction_time_s
+        return self.stick.push(self.avoid_attractors(want, mode), mode)
