@@ -8,9 +8,10 @@
 * pushing, it now and then lets go to see what the robot does (a probe, at ``PROBE_RATE_HZ`` x its belief);
   probes that worked raise its belief, failed ones lower it (``BELIEF_RATE``);
 * when the arm moves away from where it pushes and from its target (the robot pulling toward a wrong goal), it
-  fights (``start_fight``, docs/simulated-participants.md section 3.1): it feels the pull, its trust drops, it
-  keeps the stick deflected while wary, counter-steers and pushes away harder the longer it is dragged, leans
-  against a lasting sideways drag, and keeps its stick from pointing at the objects it saw the robot drawn to.
+  fights (docs/simulated-participants.md section 3.1): it feels the pull, its trust drops, it keeps the stick
+  deflected while wary, counter-steers and pushes away harder the longer it is dragged, leans against a
+  lasting sideways drag, and keeps its stick from pointing at the objects it saw the robot drawn to. Taking the
+  stick back from a robot it had let drive the wrong way is a fight too; every fight starts in ``start_fight``.
 
 Units: seconds on the world's clock; base-frame unit directions; the felt pull as a fraction of full speed.
 """
@@ -103,28 +104,31 @@ class Trust:
             self.counts["watch_starts"] += 1
             self.let_go(t)
 
-    def start_fight(self) -> None:
-        """This tick it takes control back against the robot: a fight."""
+    def start_fight(self, *, pulled: bool) -> None:
+        """This tick it fights the robot: a fight tick, and at the onset of a fight an episode (the fight runs
+        from now). pulled: it felt the robot pull against its push, and its trust drops at the onset
+        (PULL_BELIEF_DROP); False: it takes the stick back from a robot it had let drive (a failed probe has
+        lowered its belief already)."""
         self.counts["fight_ticks"] += 1
         if not self.fighting:
             self.counts["fight_episodes"] += 1
             self.fight_since = self.clock.now
-            self.belief -= PULL_BELIEF_DROP * self.belief  # trust drops after a pull
+            if pulled:
+                self.belief -= PULL_BELIEF_DROP * self.belief  # trust drops after a pull
         self.fighting = True
         self.last_fight = self.clock.now
 
-    def take_over(self) -> None:
-        """It had let the robot drive and now takes control back against it: a correction, counted as a fight."""
+    def take_over(self, *, fight: bool = True) -> None:
+        """It had let the robot drive and takes the stick back: a probe still open failed (its belief moves
+        BELIEF_RATE toward 0). fight: against the robot's motion (the arm heading elsewhere, or about to hit
+        something), counted as a fight."""
         if self.probe_open:
             self.belief -= BELIEF_RATE * self.belief
             self.probe_open = False
         self.released = False
         self.watching = False
-        self.counts["fight_episodes"] += 1
-        self.counts["fight_ticks"] += 1
-        self.fighting = True
-        self.fight_since = self.clock.now
-        self.last_fight = self.clock.now
+        if fight:
+            self.start_fight(pulled=False)
 
     def felt_pull(self, snap: Snapshot, v: np.ndarray) -> np.ndarray:
         """(3,) unitless: the pull it feels, the arm's motion (as a fraction of the nominal speed) minus what
@@ -233,7 +237,7 @@ class Trust:
         if self.released:
             return self._while_released(moving, heading_cos, want, mode, remaining_m)
         if self._pulled(snap, v, speed, moving, heading_cos):
-            self.start_fight()
+            self.start_fight(pulled=True)
             return stick.push(self.counter_steer(want, pull, mode), mode)
         self.fighting = False
         if wary and float(np.linalg.norm(pull)) > PULL_FELT and float(pull @ to_target) < 0.0:
@@ -288,17 +292,8 @@ class Trust:
                     self.belief += BELIEF_RATE * (1.0 - self.belief)
                     self.probe_open = False
             return self.stick.neutral()
-        if self.probe_open:
-            self.belief -= BELIEF_RATE * self.belief
-            self.probe_open = False
-        self.released = False
-        if moving:
-            # The robot drove off the wrong way while it trusted it: that is a fight too.
-            self.counts["fight_ticks"] += 1
-            self.counts["fight_episodes"] += 1
-            self.fighting = True
-            self.fight_since = now
-            self.last_fight = now
+        # The arm stopped, or drove off the wrong way while it trusted it (that is a fight too).
+        self.take_over(fight=moving)
         return self._approach(want, mode, remaining_m)
 
     def _approach(self, want: np.ndarray, mode: ControlMode, remaining_m: float) -> JoystickState:
