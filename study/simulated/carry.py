@@ -21,7 +21,7 @@ import numpy as np
 from study.simulated import recovery
 from study.simulated.grasp import ALIGN_M, DRIFT_LIMIT
 from study.simulated.plan import SubGoal
-from study.simulated.stages import Stage, finish_subgoal, set_stage, tolerances
+from study.simulated.stages import Stage, change_stage, finish_subgoal, tolerances
 from study.simulated.view import Snapshot
 from vosa.joystick import ControlMode, JoystickState
 
@@ -46,13 +46,12 @@ def lift(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     hold = op.hold
     pos = snap.objects.get(goal.object_name)
     if not snap.gripper_closed:
-        set_stage(op, Stage.GRASP)  # the gripper opened (the robot's doing): start over
+        change_stage(op, Stage.GRASP)  # the gripper opened (the robot's doing): start over
         return op.stick.neutral()
     rise = float(snap.ee[2]) - hold.grasp_ee_z
     if pos is not None and recovery.grasp_failed(rise, float(pos[2]) - hold.grasp_object_z):
         op.counts["regrasps"] += 1
-        op.progress.stage = Stage.OPENING_RETRY
-        op.progress.since = op.clock.now
+        change_stage(op, Stage.OPENING_RETRY)
         return op.stick.press(rt=True)
     if pos is not None:
         hold.hold_offset = snap.ee - pos
@@ -66,7 +65,7 @@ def lift(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     clear = _clear_height(op, snap, snap.ee, place_ee, exclude=goal.object_name, below_tool=_below_tool(op))
     carry_z = max(hold.grasp_ee_z + goal.lift_m, float(place_ee[2]) + CLEARANCE_M, clear)
     if float(snap.ee[2]) >= carry_z - op.params.tolerance_z_m:
-        set_stage(op, Stage.PLACE)
+        change_stage(op, Stage.PLACE)
         return op.stick.neutral()
     ee = op.perceived_ee(snap)
     return op.move(np.array([0.0, 0.0, 1.0]), ControlMode.Z, carry_z - ee[2], place_ee, snap)
@@ -77,13 +76,12 @@ def place(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     hold = op.hold
     pos = snap.objects.get(goal.object_name)
     if not snap.gripper_closed or pos is None:
-        set_stage(op, Stage.GRASP)
+        change_stage(op, Stage.GRASP)
         return op.stick.neutral()
     if recovery.slipped(snap.ee, pos, hold.hold_offset):
         # It slipped out of the hand: open and pick it up again.
         op.counts["regrasps"] += 1
-        op.progress.stage = Stage.OPENING_RETRY
-        op.progress.since = op.clock.now
+        change_stage(op, Stage.OPENING_RETRY)
         return op.stick.press(rt=True)
     target = np.asarray(goal.place_at, dtype=float) + op.motion.judgement
     ee = op.perceived_ee(snap)
@@ -93,8 +91,7 @@ def place(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     tol_xy, tol_z = tolerances(op)
     resting = _resting(op, pos, exy < 2.0 * tol_xy and ez < NEAR_HEIGHT_M)
     if exy < tol_xy and (abs(ez) < tol_z or resting):
-        op.progress.stage = Stage.OPENING
-        op.progress.since = op.clock.now
+        change_stage(op, Stage.OPENING)
         return op.stick.press(rt=True)
     _update_xy_stage(op, exy, tol_xy, abs(ez) < tol_z)
     tool_target = target + hold.hold_offset
@@ -190,7 +187,7 @@ def _resting(op: SimulatedOperator, pos: np.ndarray, near: bool) -> bool:
 def opening(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     """Wait for the gripper to open, then for the robot's return."""
     if not snap.gripper_closed and snap.time >= op.progress.since - 1e-9:
-        set_stage(op, Stage.RETURN)
+        change_stage(op, Stage.RETURN)
         op.hold.open_time = op.clock.now
         op.hold.return_seen = False
         return op.stick.neutral()
@@ -212,7 +209,7 @@ def return_home(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> Joystic
         if goal.place_at is not None and pos is not None and not recovery.placed(goal, pos):
             # Back at the sensing pose it sees the object did not end up where it should: do it again.
             op.counts["regrasps"] += 1
-            set_stage(op, Stage.GRASP)
+            change_stage(op, Stage.GRASP)
             return op.stick.neutral()
         finish_subgoal(op)
         return op.stick.neutral()

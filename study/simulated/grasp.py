@@ -19,7 +19,7 @@ import numpy as np
 
 from study.simulated import recovery
 from study.simulated.plan import SubGoal
-from study.simulated.stages import Stage, set_stage, tolerances
+from study.simulated.stages import Stage, change_stage, tolerances
 from study.simulated.view import Snapshot
 from vosa.joystick import ControlMode, JoystickState
 
@@ -49,8 +49,7 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     motion = op.motion
     if snap.gripper_closed:
         # Closed on nothing from an earlier try or a leftover: open before approaching.
-        op.progress.stage = Stage.OPENING_RETRY
-        op.progress.since = op.clock.now
+        change_stage(op, Stage.OPENING_RETRY)
         return op.stick.press(rt=True)
     target = pos + goal.grasp_offset + motion.judgement
     ee = op.perceived_ee(snap)
@@ -75,8 +74,7 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     motion.backing = False
     if inside:
         if abs(ex) < min(tol_xy, GRASP_DEPTH_TOL_M) and abs(ey) < room and abs(ez) < tol_z:
-            op.progress.stage = Stage.CLOSING
-            op.progress.since = op.clock.now
+            change_stage(op, Stage.CLOSING)
             op.hold.grasp_ee_z = float(snap.ee[2])
             op.hold.grasp_object_z = float(pos[2])
             return op.stick.press(lt=True, keep_stick=op.trust.wary())
@@ -153,7 +151,7 @@ def _line_up_x(op: SimulatedOperator, snap: Snapshot, goal: SubGoal, pos: np.nda
 def closing(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     """Wait for the gripper to close, then lift (remembering how it holds the object)."""
     if snap.gripper_closed and snap.time >= op.progress.since - 1e-9:
-        set_stage(op, Stage.LIFT)
+        change_stage(op, Stage.LIFT)
         op.hold.grasp_ee_z = float(snap.ee[2])
         pos = snap.objects.get(goal.object_name)
         if pos is not None:
@@ -168,7 +166,7 @@ def closing(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickSta
 def opening_retry(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     """Wait for the gripper to open, then grasp again."""
     if not snap.gripper_closed and snap.time >= op.progress.since - 1e-9:
-        set_stage(op, Stage.GRASP)
+        change_stage(op, Stage.GRASP)
         return op.stick.neutral()
     if recovery.gripper_overdue(op.clock.now - op.progress.since, op.params.reaction_time_s):
         op.progress.since = op.clock.now

@@ -6,8 +6,9 @@ robot's return to the sensing pose), then the next sub-goal's GRASP, or DONE; OP
 to grasp again (study.simulated.recovery says when). ``Progress`` is where it is, ``Motion`` the state of the
 motion it is making in the stage, ``Hold`` what it knows of the object in its hand.
 
-A new stage: a member of ``Stage``, its handler (``handler(op, goal, snap) -> JoystickState``) in
-``SimulatedOperator``'s table of handlers, and the stage changes into it.
+Every stage change goes through ``change_stage``. A new stage: a member of ``Stage`` (in
+``Stage.waits_for_gripper`` when it begins with a press of the gripper), its handler (``handler(op, goal, snap)
+-> JoystickState``) in ``study.simulated.operator.HANDLERS``, and the ``change_stage`` calls into it.
 
 Units: seconds on the world's clock; metres, base frame.
 """
@@ -39,6 +40,11 @@ class Stage(enum.Enum):
     OPENING = "opening"
     RETURN = "return"
     DONE = "done"
+
+    @property
+    def waits_for_gripper(self) -> bool:
+        """The stage begins with a press of the gripper and waits for it to close or open."""
+        return self in (Stage.CLOSING, Stage.OPENING_RETRY, Stage.OPENING)
 
 
 @dataclass
@@ -95,9 +101,18 @@ class Hold:
     last_home_press: float = -math.inf
 
 
-def set_stage(op: SimulatedOperator, stage: Stage) -> None:
+def change_stage(op: SimulatedOperator, stage: Stage) -> None:
+    """Go on to ``stage`` now: the one way the stage changes.
+
+    A stage that waits for the gripper (``Stage.waits_for_gripper``) keeps everything else as it was: its
+    hands stay where they were through the press, its judgement of the target stands. Any other stage is a new
+    motion: hands back on the stick (no let-go, no watching, no open probe, no fight), the x-y stage first,
+    not lined up, not backing out, no stall seen, and a fresh judgement of where the target is.
+    """
     op.progress.stage = stage
     op.progress.since = op.clock.now
+    if stage.waits_for_gripper:
+        return
     op.trust.released = False
     op.trust.watching = False
     op.trust.probe_open = False
@@ -126,6 +141,6 @@ def finish_subgoal(op: SimulatedOperator) -> None:
     progress.subgoal_since = None
     op.motion.planned_object = None
     if progress.index >= len(progress.plan):
-        set_stage(op, Stage.DONE)
+        change_stage(op, Stage.DONE)
     else:
-        set_stage(op, Stage.GRASP)
+        change_stage(op, Stage.GRASP)
