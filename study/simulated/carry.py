@@ -50,9 +50,7 @@ def lift(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
         return op.stick.neutral()
     rise = float(snap.ee[2]) - hold.grasp_ee_z
     if pos is not None and recovery.grasp_failed(rise, float(pos[2]) - hold.grasp_object_z):
-        op.counts["regrasps"] += 1
-        change_stage(op, Stage.OPENING_RETRY)
-        return op.stick.press(rt=True)
+        return recovery.open_to_grasp_again(op, failed=True)
     if pos is not None:
         hold.hold_offset = snap.ee - pos
     if goal.place_at is None:
@@ -79,10 +77,7 @@ def place(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
         change_stage(op, Stage.GRASP)
         return op.stick.neutral()
     if recovery.slipped(snap.ee, pos, hold.hold_offset):
-        # It slipped out of the hand: open and pick it up again.
-        op.counts["regrasps"] += 1
-        change_stage(op, Stage.OPENING_RETRY)
-        return op.stick.press(rt=True)
+        return recovery.open_to_grasp_again(op, failed=True)  # it slipped out of the hand
     target = np.asarray(goal.place_at, dtype=float) + op.motion.judgement
     ee = op.perceived_ee(snap)
     obj = ee - hold.hold_offset  # where it believes the object is now
@@ -186,14 +181,12 @@ def _resting(op: SimulatedOperator, pos: np.ndarray, near: bool) -> bool:
 
 def opening(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     """Wait for the gripper to open, then for the robot's return."""
-    if not snap.gripper_closed and snap.time >= op.progress.since - 1e-9:
-        change_stage(op, Stage.RETURN)
-        op.hold.open_time = op.clock.now
-        op.hold.return_seen = False
-        return op.stick.neutral()
-    if recovery.gripper_overdue(op.clock.now - op.progress.since, op.params.reaction_time_s):
-        op.progress.since = op.clock.now
-        return op.stick.press(rt=True)
+    waiting = recovery.wait_for_gripper(op, snap, closed=False)
+    if waiting is not None:
+        return waiting
+    change_stage(op, Stage.RETURN)
+    op.hold.open_time = op.clock.now
+    op.hold.return_seen = False
     return op.stick.neutral()
 
 

@@ -49,8 +49,7 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     motion = op.motion
     if snap.gripper_closed:
         # Closed on nothing from an earlier try or a leftover: open before approaching.
-        change_stage(op, Stage.OPENING_RETRY)
-        return op.stick.press(rt=True)
+        return recovery.open_to_grasp_again(op, failed=False)
     target = pos + goal.grasp_offset + motion.judgement
     ee = op.perceived_ee(snap)
     err = target - ee
@@ -150,25 +149,22 @@ def _line_up_x(op: SimulatedOperator, snap: Snapshot, goal: SubGoal, pos: np.nda
 
 def closing(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     """Wait for the gripper to close, then lift (remembering how it holds the object)."""
-    if snap.gripper_closed and snap.time >= op.progress.since - 1e-9:
-        change_stage(op, Stage.LIFT)
-        op.hold.grasp_ee_z = float(snap.ee[2])
-        pos = snap.objects.get(goal.object_name)
-        if pos is not None:
-            op.hold.grasp_object_z = float(pos[2])
-            op.hold.hold_offset = snap.ee - pos
-        return op.stick.neutral()
-    if recovery.gripper_overdue(op.clock.now - op.progress.since, op.params.reaction_time_s):
-        return op.stick.press(lt=True, keep_stick=op.trust.wary())  # the close did not take: press again
+    waiting = recovery.wait_for_gripper(op, snap, closed=True)
+    if waiting is not None:
+        return waiting
+    change_stage(op, Stage.LIFT)
+    op.hold.grasp_ee_z = float(snap.ee[2])
+    pos = snap.objects.get(goal.object_name)
+    if pos is not None:
+        op.hold.grasp_object_z = float(pos[2])
+        op.hold.hold_offset = snap.ee - pos
     return op.stick.neutral()
 
 
 def opening_retry(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     """Wait for the gripper to open, then grasp again."""
-    if not snap.gripper_closed and snap.time >= op.progress.since - 1e-9:
-        change_stage(op, Stage.GRASP)
-        return op.stick.neutral()
-    if recovery.gripper_overdue(op.clock.now - op.progress.since, op.params.reaction_time_s):
-        op.progress.since = op.clock.now
-        return op.stick.press(rt=True)
+    waiting = recovery.wait_for_gripper(op, snap, closed=False)
+    if waiting is not None:
+        return waiting
+    change_stage(op, Stage.GRASP)
     return op.stick.neutral()

@@ -11,14 +11,14 @@ What it notices, and what it does then (docs/simulated-participants.md section 3
   pads + ``FINGER_ON_FACE_M`` off the pads' centre): it backs out along -x until its fingertips are
   ``BACK_OUT_FRACTION`` of its line-up standoff in front of the face, and lines up again (``finger_against``,
   ``back_out``);
-* the gripper is closed when it comes to grasp (closed on nothing): it opens first;
+* the gripper is closed when it comes to grasp (closed on nothing): it opens first (``open_to_grasp_again``);
 * lifting, once the tool rose ``LIFT_CHECK_M``, the object rose less than ``CAME_ALONG_FRACTION`` of that: the
-  grasp failed, it opens and grasps again (``grasp_failed``);
+  grasp failed, it opens and grasps again (``grasp_failed``, ``open_to_grasp_again``);
 * carrying, the object is more than ``SLIP_M`` from where its hand holds it: it slipped, it opens and grasps
-  again (``slipped``);
+  again (``slipped``, ``open_to_grasp_again``);
 * the gripper opened while it carried (the robot's doing), or the object is gone: it starts the grasp over;
 * a press of the gripper did not take within ``GRIPPER_RETRY_S`` + its reaction time: it presses again
-  (``gripper_overdue``);
+  (``wait_for_gripper``, the one wait of the stages that begin with a press of the gripper);
 * the robot's own return to the sensing pose does not start within ``RETURN_WAIT_S`` + its reaction time after
   the release: it presses Y (``return_overdue``);
 * back at the sensing pose, the object is not within ``PLACED_FRACTION`` of its placement's radius and at its
@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from study.simulated.plan import SubGoal
+from study.simulated.stages import Stage, change_stage
 from study.simulated.view import Snapshot
 from vosa.joystick import ControlMode, JoystickState
 
@@ -136,9 +137,27 @@ def slipped(ee: np.ndarray, pos: np.ndarray, hold_offset: np.ndarray) -> bool:
     return float(np.linalg.norm(ee - pos - hold_offset)) > SLIP_M
 
 
-def gripper_overdue(waited_s: float, reaction_time_s: float) -> bool:
-    """A press of the gripper ``waited_s`` ago did not take: time to press again."""
-    return waited_s > GRIPPER_RETRY_S + reaction_time_s
+def open_to_grasp_again(op: SimulatedOperator, *, failed: bool) -> JoystickState:
+    """Open the gripper (RT) and, once it is open, grasp again (OPENING_RETRY). failed: the grasp failed or
+    the object slipped (a regrasp); False: the gripper was closed on nothing when it came to grasp."""
+    if failed:
+        op.counts["regrasps"] += 1
+    change_stage(op, Stage.OPENING_RETRY)
+    return op.stick.press(rt=True)
+
+
+def wait_for_gripper(op: SimulatedOperator, snap: Snapshot, *, closed: bool) -> JoystickState | None:
+    """The one wait for the gripper, in a stage that began with a press of it: None once the delayed view
+    ``snap`` shows it ``closed`` (or open) since the press; until then hands off, and when the press did not
+    take within GRIPPER_RETRY_S + its reaction time, it presses again (LT to close, RT to open; the wait runs
+    from the new press). Closing while wary, the thumb stays on the stick."""
+    progress, now = op.progress, op.clock.now
+    if snap.gripper_closed == closed and snap.time >= progress.since - 1e-9:
+        return None
+    if now - progress.since > GRIPPER_RETRY_S + op.params.reaction_time_s:
+        progress.since = now
+        return op.stick.press(lt=closed, rt=not closed, keep_stick=closed and op.trust.wary())
+    return op.stick.neutral()
 
 
 def return_overdue(waited_s: float, reaction_time_s: float) -> bool:
