@@ -101,7 +101,7 @@ def bench_matrix(protocol_path: Path, codes: list[str], seed: int) -> None:
             for treatment in protocol.treatment_names:
                 for code in codes:
                     op = SimulatedOperator(draw_params(seed, code), stable_seed("operator", seed, code),
-                                           speed_m_s=protocol.speed_m_s)
+                                           world.gripper, speed_m_s=protocol.speed_m_s)
                     op.begin_attempt(plan_from_scene(scene), f"task/{task.name}/{treatment}/attempt/1",
                                      table_height_m=scene.table.height)
                     policy = build_policy(protocol, treatment, scene)

@@ -63,6 +63,7 @@ if TYPE_CHECKING:
     from study.session import AttemptContext, Step
     from study.storage import StudyStore
     from study.survey import PreferenceAnswer, TerminalIO
+    from study.worlds.gripper import GripperGeometry
 
 T = TypeVar("T")
 
@@ -124,16 +125,18 @@ class PilotOperator(SimulatedOperator):
 
 
 def operator_factory(
-    store: StudyStore, code: str, pilot_seed: int, speed_m_s: float, population: Population | None = None
+    store: StudyStore, code: str, pilot_seed: int, speed_m_s: float, gripper: GripperGeometry,
+    population: Population | None = None,
 ) -> Callable[[AttemptContext], PilotOperator]:
     """The runner's device factory for participant ``code``: a fresh ``PilotOperator`` per attempt, the same
     person (parameters from (pilot seed, code) under ``population``) every time, with noise keyed by the step
-    and the try (an interrupted attempt's repeat gets the noise of the attempt it repeats)."""
+    and the try (an interrupted attempt's repeat gets the noise of the attempt it repeats); ``gripper``: the
+    world's gripper, the one the participant sees."""
     params = draw_params(pilot_seed, code, population or Population())
     seed = stable_seed("operator", pilot_seed, code)
 
     def factory(context: AttemptContext) -> PilotOperator:
-        device = PilotOperator(store, code, context, params=params, seed=seed, speed_m_s=speed_m_s)
+        device = PilotOperator(store, code, context, params=params, seed=seed, gripper=gripper, speed_m_s=speed_m_s)
         scene = context.scene
         device.begin_attempt(plan_from_scene(scene), f"{context.step.key}/{context.try_number}",
                              table_height_m=float(scene.table.height))
@@ -267,7 +270,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
             try:
                 outcome = run_session(
                     store, code, world_factory,
-                    operator_factory(store, code, pilot_seed, protocol.speed_m_s, population),
+                    operator_factory(store, code, pilot_seed, protocol.speed_m_s, PyBulletWorld.gripper, population),
                     terminal, experimenter=AutoExperimenter(),
                     participant=SimulatedParticipant(store, code, pilot_seed),
                 )  # fmt: skip

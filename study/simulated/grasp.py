@@ -59,12 +59,12 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
         # Fighting the robot, it settles for the pads anywhere across the middle part of the object.
         tol_z = max(tol_z, FIGHT_HEIGHT_FRACTION * goal.half_height_m)
     half = goal.half_width_m
-    room = max(MIN_ROOM_M, op.finger_gap_m / 2.0 - half)  # m either side of the object between the pads
+    room = max(MIN_ROOM_M, op.gripper.half_opening_m - half)  # m either side of the object between the pads
     tol_y = max(MIN_ROOM_M, min(tol_xy, room))
     face_x = float(pos[0]) - half
-    tips_x = float(ee[0]) + op.finger_reach_m
+    tips_x = float(ee[0]) + op.gripper.fingertip_reach_m
     inside = tips_x > face_x - ENTRY_M and float(ee[0]) < float(pos[0]) + half
-    away = recovery.keep_off(snap.objects, ee, goal.object_name, op.finger_gap_m, op.finger_reach_m, op.table_h)
+    away = recovery.keep_off(snap.objects, ee, goal.object_name, op.gripper, op.table_h)
     if away is not None:
         return recovery.move_off(op, away, ee, snap)
     seen_ey = float(target[1] - snap.ee[1])  # what it sees now, not where it expects the tool to be
@@ -109,7 +109,7 @@ def _line_up(op: SimulatedOperator, goal: SubGoal, snap: Snapshot, pos: np.ndarr
     y_off = abs(ey) >= (0.5 * tol_y if mode is ControlMode.XY else tol_y)
     z_off = abs(ez) >= (0.5 * tol_z if mode is ControlMode.Z else tol_z)
     if y_off and (not z_off or mode is ControlMode.XY or abs(ey) > DRIFT_LIMIT * tol_y):
-        back_to_line = abs(ey) > LANE_SLACK_M and line_x < face_x - STANDOFF_M - op.finger_reach_m - 1e-9
+        back_to_line = abs(ey) > LANE_SLACK_M and line_x < face_x - STANDOFF_M - op.gripper.fingertip_reach_m - 1e-9
         if float(ee[0]) <= line_x + tol_xy or back_to_line:
             # Before the line-up point, or far off its lane and level with what stands beside it: to the
             # line-up point.
@@ -136,7 +136,7 @@ def _forward(op: SimulatedOperator, ex: float, ey: float, tol_y: float, target: 
 def _line_up_x(op: SimulatedOperator, snap: Snapshot, goal: SubGoal, pos: np.ndarray) -> float:
     """m, base x: where it lines its fingertips up, STANDOFF_M in front of the nearest front face of the object
     and of anything standing beside the lane the open gripper sweeps to it (within LANE_MARGIN_M of it)."""
-    lane = op.finger_gap_m / 2.0 + recovery.FINGER_THICKNESS_M + LANE_MARGIN_M
+    lane = op.gripper.outer_half_width_m + LANE_MARGIN_M
     front = float(pos[0]) - goal.half_width_m
     for name, other in snap.objects.items():
         if name == goal.object_name or not np.all(np.isfinite(other)):
@@ -144,7 +144,7 @@ def _line_up_x(op: SimulatedOperator, snap: Snapshot, goal: SubGoal, pos: np.nda
         if (abs(float(other[1] - pos[1])) < lane + recovery.NEIGHBOUR_HALF_WIDTH_M
                 and float(other[0]) < float(pos[0])):
             front = min(front, float(other[0]) - recovery.NEIGHBOUR_HALF_WIDTH_M)
-    return front - STANDOFF_M - op.finger_reach_m
+    return front - STANDOFF_M - op.gripper.fingertip_reach_m
 
 
 def closing(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:

@@ -25,8 +25,8 @@ It composes the parts of the package, each the one place for its question:
 * what it does when something goes wrong: ``study.simulated.recovery``;
 * what the attempt felt like: ``study.simulated.experience``.
 
-The gripper is held level and points forward along base +x (the authors' orientation; its fingers close along y,
-the fingertips 2 cm beyond the tool point). Behaviour and constants: docs/simulated-participants.md.
+The gripper is held level and points forward along base +x (the authors' orientation; its fingers close along y);
+its geometry is the world's, given to the operator. Behaviour and constants: docs/simulated-participants.md.
 
 Units: metres, seconds, m/s, radians; positions in the robot's base frame (x forward, y left, z up).
 """
@@ -47,6 +47,7 @@ from study.simulated.stick import Stick
 from study.simulated.trust import Trust
 from study.simulated.view import Clock, DelayedView, Snapshot
 from study.worlds.base import Observation
+from study.worlds.gripper import GripperGeometry
 from vosa.assistance import Diagnostics
 from vosa.joystick import XBOX360_LAYOUT, ControlMode, JoystickLayout, JoystickState
 
@@ -70,10 +71,11 @@ class SimulatedOperator(InputDevice):
     params: the participant (``draw_params``). seed: the participant's noise stream base (any int; combine
     it with the attempt's key in ``begin_attempt``). layout: the controller layout whose stick frame it
     inverts (SDL axes, signs). speed_m_s: the arm's nominal end-effector speed it has learned to expect (the
-    protocol's, 5 cm/s by default). finger_reach_m: how far the fingertips reach beyond the tool point along the
-    tool axis (base +x, the held orientation; m): what it keeps in front of an object's face while it lines up.
-    finger_gap_m: the open gripper's gap between the
-    pads (m; 0.085 for the 2F-85-like gripper): with an object's half width, the room either side of it.
+    protocol's, 5 cm/s by default). gripper: the world's gripper (``study.worlds.gripper``; no default, so a
+    new gripper cannot leave it with the old one): its open gap between the pads (with an object's half width,
+    the room either side of it), its fingers' outer faces (what it keeps off its neighbours) and how far the
+    fingertips reach beyond the tool point along the tool axis (base +x, the held orientation: what it keeps
+    in front of an object's face while it lines up).
 
     Per attempt: ``begin_attempt(plan, key)``, then each tick ``observe(...)`` and ``read(now)``; at the end
     ``experience()``. ``open`` / ``close`` follow the InputDevice contract and keep the plan.
@@ -85,14 +87,12 @@ class SimulatedOperator(InputDevice):
         self,
         params: OperatorParams,
         seed: int,
+        gripper: GripperGeometry,
         layout: JoystickLayout = XBOX360_LAYOUT,
         speed_m_s: float = 0.05,
-        finger_reach_m: float = 0.02,
-        finger_gap_m: float = 0.085,
     ) -> None:
         self.params = params
-        self.finger_reach_m = float(finger_reach_m)
-        self.finger_gap_m = float(finger_gap_m)
+        self.gripper = gripper
         self.seed = int(seed)
         self.layout = layout
         self.speed_m_s = float(speed_m_s)

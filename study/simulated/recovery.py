@@ -37,6 +37,7 @@ import numpy as np
 from study.simulated.plan import SubGoal
 from study.simulated.stages import Stage, change_stage
 from study.simulated.view import Snapshot
+from study.worlds.gripper import GripperGeometry
 from vosa.joystick import ControlMode, JoystickState
 
 if TYPE_CHECKING:
@@ -54,7 +55,6 @@ GRIPPER_RETRY_S = 1.5  # s (plus its reaction time) after a press of the gripper
 RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return before pressing Y
 PLACED_FRACTION = 0.8  # of a placement's radius: a released object this close is placed; farther, it redoes it
 PLACED_Z_M = 0.025  # m: and at the placement's height within this (lower: it fell off)
-FINGER_THICKNESS_M = 0.012  # m: each finger's thickness outside the pads (what it sees of the gripper's width)
 
 
 def replan_if_moved(op: SimulatedOperator, pos: np.ndarray) -> None:
@@ -73,13 +73,14 @@ def replan_if_moved(op: SimulatedOperator, pos: np.ndarray) -> None:
         op.new_approach()
 
 
-def keep_off(objects: Mapping[str, np.ndarray], ee: np.ndarray, exclude: str, finger_gap_m: float,
-             finger_reach_m: float, table_height_m: float) -> float | None:
+def keep_off(objects: Mapping[str, np.ndarray], ee: np.ndarray, exclude: str, gripper: GripperGeometry,
+             table_height_m: float) -> float | None:
     """The sign (+1: toward +y) of the sideways move that takes the open gripper's outer faces away from an
     object (other than ``exclude``) they are within KEEP_OFF_M of, beside it along x; None when clear.
-    It sees the objects' positions and allows NEIGHBOUR_HALF_WIDTH_M for their size."""
-    outer = finger_gap_m / 2.0 + FINGER_THICKNESS_M
-    tips_x = float(ee[0]) + finger_reach_m
+    It sees the objects' positions and allows NEIGHBOUR_HALF_WIDTH_M for their size; of the ``gripper``, the
+    outer faces of its open fingers and the fingertips (the tool point at ``ee``, m)."""
+    outer = gripper.outer_half_width_m
+    tips_x = float(ee[0]) + gripper.fingertip_reach_m
     worst, sign = KEEP_OFF_M, None
     for name, other in objects.items():
         if name == exclude or not np.all(np.isfinite(other)):
@@ -121,7 +122,7 @@ def back_out(op: SimulatedOperator, ee: np.ndarray, face_x: float, tips_x: float
     if op.trust.released:
         op.trust.take_over()  # the robot is pushing a finger into it: stop it
     op.motion.lined_up = False
-    out = np.array([face_x - standoff_m - op.finger_reach_m, ee[1], ee[2]])
+    out = np.array([face_x - standoff_m - op.gripper.fingertip_reach_m, ee[1], ee[2]])
     return op.move(np.array([-1.0, 0.0, 0.0]), ControlMode.XY, float(ee[0]) - out[0], out, snap)
 
 

@@ -25,6 +25,8 @@ from typing import TypedDict, Unpack
 
 import numpy as np
 
+from study.worlds.gripper import GEN3_GRIPPER
+
 PI = math.pi
 
 
@@ -81,16 +83,17 @@ def wrap_joint_angles(q_deg: tuple[float, ...] | np.ndarray) -> np.ndarray:
     wrapped: np.ndarray = np.pi - np.mod(np.pi - q, 2.0 * np.pi)
     return wrapped
 
-# Gripper geometry (flange frame): body from the flange to GRIPPER_BODY_LENGTH, fingers below it.
-GRIPPER_BODY_SIZE = (0.09, 0.055, 0.075)  # x (closing axis), y, z in metres
-GRIPPER_FINGER_LENGTH = 0.075  # along the flange z, from the body's end
-GRIPPER_FINGER_THICKNESS = 0.012  # along the closing axis
-GRIPPER_FINGER_WIDTH = 0.022  # across the closing axis
-GRIPPER_MAX_HALF_OPENING = 0.0425  # m: each finger's stroke, 0.085 m between the pads when open
-GRIPPER_MASS = 0.9
-FINGER_MASS = 0.05
-# TCP: between the finger pads, 2 cm above the fingertips.
-GEN3_TCP_OFFSET = GRIPPER_BODY_SIZE[2] + GRIPPER_FINGER_LENGTH - 0.02
+# Gripper geometry (flange frame: x the closing axis, z the tool axis), from study.worlds.gripper: the body from
+# the flange, the fingers beyond it; the TCP between the finger pads, fingertip_reach_m short of the tips.
+GRIPPER = GEN3_GRIPPER
+GRIPPER_BODY_SIZE = GRIPPER.body_size_m  # x (closing axis), y, z in metres
+GRIPPER_FINGER_LENGTH = GRIPPER.finger_length_m  # along the flange z, from the body's end
+GRIPPER_FINGER_THICKNESS = GRIPPER.finger_thickness_m  # along the closing axis
+GRIPPER_FINGER_WIDTH = GRIPPER.finger_width_m  # across the closing axis
+GRIPPER_MAX_HALF_OPENING = GRIPPER.half_opening_m  # m: each finger's stroke
+GRIPPER_MASS = GRIPPER.body_mass_kg
+FINGER_MASS = GRIPPER.finger_mass_kg
+GEN3_TCP_OFFSET = GRIPPER.tcp_offset_m
 
 # The authors' camera mount on the tool (flange) frame: rotation diag(-1, -1, 1), translation in metres.
 # The eye sits 5.6 cm beside the gripper body (half-width 2.75 cm), so no robot geometry encloses it.

@@ -62,9 +62,9 @@ PHYSICS_HZ = 240.0
 DEFAULT_TIME_LIMIT_S = 300.0
 FINGER_FORCE = 40.0  # N
 # Grasp: the object's extent along the closing axis may pass the pads' inner faces by this much (m), and
-# the pads must reach this far (m) into it along the tool axis.
-GRASP_TOLERANCE_M = 0.002
-GRASP_MIN_OVERLAP_M = 0.005
+# the pads must reach this far (m) into it along the tool axis (the gripper's, study.worlds.gripper).
+GRASP_TOLERANCE_M = gen3.GRIPPER.grasp_tolerance_m
+GRASP_MIN_OVERLAP_M = gen3.GRIPPER.grasp_min_overlap_m
 QUIET_FIRST_RENDERS = 4  # renders silenced at first (the EGL renderer prints "ven = ..." on the first two)
 
 
@@ -98,7 +98,12 @@ class PyBulletWorld(World):
     shelving drink (0.86 m from the base) could not lift the 0.45 kg bottle, and with 30 it sagged at the top
     of its reach; 50 hold it within 1 cm. Free motion does with 10, so the 50 cost only while holding
     (``benchmarks/bench_sim.py`` prints the figures).
+
+    ``gripper``: the gripper's geometry (``study.worlds.gripper``, the one gen3 builds the fingers from); whoever
+    builds this world gives it to the simulated participant.
     """
+
+    gripper = gen3.GRIPPER
 
     def __init__(
         self,
@@ -386,8 +391,7 @@ class PyBulletWorld(World):
         closing, across, back = r[:, 0], r[:, 1], -r[:, 2]  # back: from the fingertips toward the palm
         left, right = self._pad_positions()
         # The pads span from the fingertips (2 cm beyond the TCP) back along the fingers' length.
-        tip = gen3.GRIPPER_BODY_SIZE[2] + gen3.GRIPPER_FINGER_LENGTH - gen3.GEN3_TCP_OFFSET
-        pad_near, pad_far = -tip, gen3.GRIPPER_FINGER_LENGTH - tip
+        pad_near, pad_far = self.gripper.pad_span_m
         best, best_d = None, math.inf
         for name, body in self._bodies.items():
             if body.uid < 0:

@@ -38,7 +38,8 @@ class RecordingOperator(SimulatedOperator):
 def run_double(scene: KinematicScene, treatment: str, code: str = "P01", pilot_seed: int = 1,
                oracle: np.ndarray | None = None, time_limit_s: float = 240.0, key: str = "attempt") -> Run:
     """One attempt of ``scene`` in the kinematic double under ``treatment`` (the real policy and trial loop)."""
-    operator = RecordingOperator(draw_params(pilot_seed, code), stable_seed(pilot_seed, code))
+    world = KinematicWorld()
+    operator = RecordingOperator(draw_params(pilot_seed, code), stable_seed(pilot_seed, code), world.gripper)
     operator.begin_attempt(scene.plan, key)
     policy = make_policy(
         treatment,
@@ -46,7 +47,6 @@ def run_double(scene: KinematicScene, treatment: str, code: str = "P01", pilot_s
         placement_intents=scene.placement_intents,
         has_placing=scene.has_placing,
     )
-    world = KinematicWorld()
     with operator:
         result = run_attempt(world, operator, policy, scene, control_rate_hz=10.0, perception_rate_hz=2.0,
                              time_limit_s=time_limit_s, on_sample=lambda row: None, on_intents=lambda t, s: None)

@@ -2,10 +2,11 @@
 
 The end effector is a point that integrates the commanded velocity (capped at the speed limit) at the control
 rate; the gripper is held level, pointing along +x, its fingers closing along y, as in the PyBullet world.
-Closing holds the object standing between the open pads (0.085 m apart; every object is HALF_WIDTH_M wide
-either side of its centre, its height twice its centre's: objects stand on the table at z = 0): its whole
-width inside the pads (within 2 mm), the tool's height within its height, and the pads (from the fingertips,
-2 cm beyond the tool point, 7.5 cm back) reaching at least 5 mm into it. A finger that comes more than
+Closing holds the object standing between the open pads (the world's ``gripper``, study.worlds.gripper: 0.085 m
+apart; every object is HALF_WIDTH_M wide either side of its centre, its height twice its centre's: objects stand
+on the table at z = 0): its whole width inside the pads (within the gripper's grasp tolerance, 2 mm), the tool's
+height within its height, and the pads (from the fingertips, 2 cm beyond the tool point, back along the
+fingers' 7.5 cm) reaching at least the gripper's minimum overlap (5 mm) into it. A finger that comes more than
 ``KNOCK_OVERLAP_M`` into an object's width without it being between the pads knocks it (``knocked``: the PyBullet
 world would push it over or away; a finger brushing its side only slides it, there as here). A held object
 keeps its offset to the tool; released over a placement it rests there, elsewhere it drops to the table. A
@@ -26,15 +27,10 @@ import numpy as np
 
 from study.simulated import SubGoal
 from study.worlds.base import GripperCommand, Observation, TaskState, TaskStatus, World, WorldCommand
+from study.worlds.gripper import GEN3_GRIPPER, GripperGeometry
 from study.worlds.task_judge import GroundTruth, ObjectState
 
 HALF_WIDTH_M = 0.033
-PAD_GAP_M = 0.085
-FINGER_THICKNESS_M = 0.012
-FINGER_REACH_M = 0.02
-PAD_LENGTH_M = 0.075
-GRASP_TOLERANCE_M = 0.002
-MIN_OVERLAP_M = 0.005
 KNOCK_OVERLAP_M = 0.006
 PLACE_RADIUS_M = 0.03
 HOME_SPEED_M_S = 0.10
@@ -67,8 +63,10 @@ class KinematicScene:
 class KinematicWorld(World):
     """The double (see the module docstring); ``ground_truth()`` gives the objects on the table."""
 
-    def __init__(self, control_rate_hz: float = 10.0, speed_limit_m_s: float = 0.05) -> None:
+    def __init__(self, control_rate_hz: float = 10.0, speed_limit_m_s: float = 0.05,
+                 gripper: GripperGeometry = GEN3_GRIPPER) -> None:
         self.control_rate_hz = control_rate_hz
+        self.gripper = gripper
         self.speed_limit = speed_limit_m_s
         self.stops = 0
         self.knocked: set[str] = set()
@@ -157,20 +155,22 @@ class KinematicWorld(World):
         return self._observe()
 
     def _between(self, pos: np.ndarray) -> bool:
-        tips = self.ee[0] + FINGER_REACH_M
-        inside_pads = abs(pos[1] - self.ee[1]) + HALF_WIDTH_M <= PAD_GAP_M / 2.0 + GRASP_TOLERANCE_M
-        overlap = min(tips, pos[0] + HALF_WIDTH_M) - max(tips - PAD_LENGTH_M, pos[0] - HALF_WIDTH_M)
-        return bool(inside_pads and 0.0 <= self.ee[2] <= 2.0 * pos[2] and overlap >= MIN_OVERLAP_M)
+        g = self.gripper
+        tips = self.ee[0] + g.fingertip_reach_m
+        inside_pads = abs(pos[1] - self.ee[1]) + HALF_WIDTH_M <= g.half_opening_m + g.grasp_tolerance_m
+        overlap = min(tips, pos[0] + HALF_WIDTH_M) - max(tips - g.finger_length_m, pos[0] - HALF_WIDTH_M)
+        return bool(inside_pads and 0.0 <= self.ee[2] <= 2.0 * pos[2] and overlap >= g.grasp_min_overlap_m)
 
     def _knock(self) -> None:
         """Objects a finger has come into (from the front or the side) without standing between the pads."""
-        tips = self.ee[0] + FINGER_REACH_M
+        g = self.gripper
+        tips = self.ee[0] + g.fingertip_reach_m
         for name, pos in self.objects.items():
             if name == self.held or name in self.knocked or self.ee[2] > 2.0 * pos[2]:
                 continue
-            along = tips > pos[0] - HALF_WIDTH_M and tips - PAD_LENGTH_M < pos[0] + HALF_WIDTH_M
+            along = tips > pos[0] - HALF_WIDTH_M and tips - g.finger_length_m < pos[0] + HALF_WIDTH_M
             dy = abs(pos[1] - self.ee[1])
-            pad, outer = PAD_GAP_M / 2.0 + GRASP_TOLERANCE_M, PAD_GAP_M / 2.0 + FINGER_THICKNESS_M
+            pad, outer = g.half_opening_m + g.grasp_tolerance_m, g.outer_half_width_m
             finger = dy + HALF_WIDTH_M > pad + KNOCK_OVERLAP_M and dy - HALF_WIDTH_M < outer - KNOCK_OVERLAP_M
             if along and finger:
                 self.knocked.add(name)

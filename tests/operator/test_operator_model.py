@@ -19,6 +19,7 @@ from study.simulated import (
     stable_seed,
 )
 from study.worlds.base import Observation
+from study.worlds.gripper import GEN3_GRIPPER
 from study.worlds.task_judge import GroundTruth, ObjectState
 from tests.operator.conftest import goal, run_double
 from tests.operator.kinematic_world import KinematicScene
@@ -80,7 +81,7 @@ def test_derived_tolerances_shrink_with_skill_and_handover_widens_with_trust() -
 
 def _operator_state_for(direction: np.ndarray, mode: ControlMode) -> np.ndarray:
     """What the real mapper makes of the operator's stick for a wanted base-frame direction."""
-    op = SimulatedOperator(OperatorParams(0.3, 1e-9, 0.5, 0.5, 0.5), seed=1)
+    op = SimulatedOperator(OperatorParams(0.3, 1e-9, 0.5, 0.5, 0.5), seed=1, gripper=GEN3_GRIPPER)
     op.stick.noise_angle = 0.0
     state = op.stick.push(direction, mode)
     mapper = JoystickMapper()
@@ -114,7 +115,7 @@ def test_object_positions_reads_mappings_and_skips_absent_objects() -> None:
 
 def test_it_acts_on_observations_a_reaction_time_old() -> None:
     params = OperatorParams(reaction_time_s=0.5, direction_noise_rad=1e-9, trust=0.0, skill=0.0, switch_pause_s=0.6)
-    op = SimulatedOperator(params, seed=1)
+    op = SimulatedOperator(params, seed=1, gripper=GEN3_GRIPPER)
     op.begin_attempt([SubGoal("obj")], "k")
     obj = {"obj": np.array([0.6, 0.3, 0.05])}
     for k in range(10):

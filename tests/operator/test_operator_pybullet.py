@@ -20,6 +20,7 @@ from study.protocol import Protocol, load_protocol
 from study.session import build_policy
 from study.simulated import SimulatedOperator, draw_params, plan_from_scene, stable_seed
 from study.trial import AttemptResult, run_attempt
+from study.worlds.gripper import GEN3_GRIPPER
 
 REPO = Path(__file__).resolve().parents[2]
 PROTOCOL = load_protocol(REPO / "protocols" / "paper.toml")
@@ -63,7 +64,8 @@ def protocol() -> Protocol:
 @pytest.mark.parametrize(("task", "treatment", "code"), CASES)
 def test_operator_completes_the_task_in_pybullet(protocol: Protocol, task: str, treatment: str, code: str) -> None:
     # The seeds the pilot and the benchmark use for this participant (pilot seed 0).
-    operator = SimulatedOperator(draw_params(0, code), stable_seed("operator", 0, code), speed_m_s=protocol.speed_m_s)
+    operator = SimulatedOperator(draw_params(0, code), stable_seed("operator", 0, code), GEN3_GRIPPER,
+                                 speed_m_s=protocol.speed_m_s)
     rows: list[dict] = []
     result, events, _ = _attempt(protocol, task, treatment, operator, rows)
     scene = (protocol.task(task) if task in protocol.task_names
@@ -88,7 +90,8 @@ def test_operator_completes_the_task_in_pybullet(protocol: Protocol, task: str, 
 def test_letting_go_at_the_start_under_sag_the_robot_carries_on_and_tips_nothing(protocol: Protocol) -> None:
     # P01 as a participant who always lets go at the start of an attempt to watch the robot.
     params = dataclasses.replace(draw_params(0, "P01"), let_go_propensity=1.0)
-    operator = SimulatedOperator(params, stable_seed("operator", 0, "P01"), speed_m_s=protocol.speed_m_s)
+    operator = SimulatedOperator(params, stable_seed("operator", 0, "P01"), GEN3_GRIPPER,
+                                 speed_m_s=protocol.speed_m_s)
     rows: list[dict] = []
     result, events, objects = _attempt(protocol, "pick_and_place", "sag", operator, rows)
     exp = operator.experience()
