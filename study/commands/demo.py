@@ -1,10 +1,12 @@
 """``vosa-study demo``: the VOSA method end to end on generated scenes, without a simulator.
 
 For each of N random tabletop scenes (``vosa.synthetic``: 2-4 boxes and cylinders, ray-cast RGB-D at 320x240
-with D435i-like depth noise and dropouts), one object is the user's target. Under each treatment a scripted
-user drives a kinematic end effector from the sensing pose to the target through the real joystick mapping
-(``vosa.joystick``) and the real policy (``vosa.assistance``); the end effector integrates the commanded
-velocity at 10 Hz (this is not the PyBullet world: no arm, no contact, no grasp). VOSA perceives at 2 Hz from
+with D435i-like depth noise and dropouts), one object is the user's target. Under each treatment the scripted
+user (``study.simulated.scripted.ScriptedUser``) drives the kinematic world's end effector
+(``study.worlds.kinematic``) from the sensing pose to the target through the study's trial loop
+(``study.trial.run_attempt``: the real joystick mapping, ``vosa.joystick``, and the real policy,
+``vosa.assistance``); the end effector integrates the commanded velocity at 10 Hz (this is not the PyBullet
+world: no arm, no contact, no grasp). VOSA perceives at 2 Hz from
 a wrist camera that moves with the end effector, and holds its intents once the end effector is
 ``SENSING_RADIUS_M`` from the sensing pose (the authors' rule: nearer, the camera sees the objects only in
 part); SAG gets the true object centres (a complete, exact oracle); Teleop gets nothing. The frames are
@@ -26,9 +28,8 @@ grasp zone sooner than SAG's, which aims at the true centre: a property of this 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import typer
@@ -36,7 +37,7 @@ import typer
 from study.errors import UserError
 
 if TYPE_CHECKING:
-    from vosa.joystick import JoystickState
+    from study.worlds.kinematic import ReachZone
     from vosa.synthetic import TableScene
 
 CONTROL_RATE_HZ = 10.0
@@ -66,7 +67,7 @@ class DemoAttempt:
     for vosa, the oracle for sag, None for teleop). centroid_error_m: mean horizontal distance, metres,
     between each true object and its matched goal (None without goals). reached: within the tolerance before
     the time limit; time_s: seconds to reach (or the limit). input_magnitude: sum of ||u_h|| over 10 Hz
-    ticks. mean_alpha: alpha averaged over the ticks. frozen_frames: VOSA frames perceived as too close.
+    ticks. mean_alpha: alpha averaged over the ticks.
     """
 
     treatment: str
@@ -78,72 +79,6 @@ class DemoAttempt:
     time_s: float
     input_magnitude: float
     mean_alpha: float
-    frozen_frames: int = 0
-
-
-class ScriptedUser:
-    """A deterministic user at the Xbox 360 stick (SDL axes) who knows the true target.
-
-    target: (3,) metres, base frame. speed_m_s: the arm's speed, to judge whether it moves by itself.
-    trust_cos: the user lets go while the arm's velocity points within acos(trust_cos) of the target.
-    reaction_ticks: ticks of own input before the user may let go. retry_ticks: after letting go and seeing
-    the arm stop (no assistance, or the robot unsure), the user pushes this many ticks before letting go
-    again. xy_tolerance_m: horizontal error under
-    which the user switches to the z mode; back_to_xy: it switches back when the horizontal error exceeds
-    this many times that (hysteresis: a user does not toggle modes on every centimetre of drift).
-    """
-
-    def __init__(
-        self,
-        target: np.ndarray,
-        speed_m_s: float,
-        trust_cos: float = 0.9,
-        reaction_ticks: int = 3,
-        retry_ticks: int = 30,
-        xy_tolerance_m: float = 0.015,
-        back_to_xy: float = 2.5,
-    ) -> None:
-        self.target = np.asarray(target, dtype=float)
-        self.speed_m_s = speed_m_s
-        self.trust_cos = trust_cos
-        self.reaction_ticks = reaction_ticks
-        self.retry_ticks = retry_ticks
-        self._idle = False
-        self.xy_tolerance_m = xy_tolerance_m
-        self.back_to_xy = back_to_xy
-        self._pushed = 0
-        self._b_down = False
-
-    def act(self, ee: np.ndarray, velocity: np.ndarray, mode_is_z: bool) -> JoystickState:
-        """This tick's raw controller state given the arm's position and last velocity (m/s)."""
-        from study.inputs.base import xbox_state
-
-        error = self.target - ee
-        distance = float(np.linalg.norm(error))
-        speed = float(np.linalg.norm(velocity))
-        moving = speed > 0.5 * self.speed_m_s and distance > 0
-        if self._idle and not moving:
-            # Let go and the arm stopped: it does not drive by itself here; push for a while before retrying.
-            self._pushed = self.reaction_ticks - self.retry_ticks
-        self._idle = False
-        going_right = moving and float(velocity @ error) / (speed * distance) > self.trust_cos
-        if going_right and self._pushed >= self.reaction_ticks:
-            self._b_down = False
-            self._idle = True
-            return xbox_state()
-        horizontal = float(np.hypot(error[0], error[1]))
-        want_z = horizontal <= (self.back_to_xy * self.xy_tolerance_m if mode_is_z else self.xy_tolerance_m)
-        if want_z != mode_is_z:
-            # A switch costs a tick with the stick at rest, and B must be released before the next press.
-            pressed = not self._b_down
-            self._b_down = pressed
-            return xbox_state(pressed={"B"} if pressed else set())
-        self._b_down = False
-        self._pushed += 1
-        if mode_is_z:
-            return xbox_state((0.0, -1.0 if error[2] > 0 else 1.0))
-        # SDL: stick up (y -1) drives +x, stick left (x -1) drives +y (vosa.joystick's default layout).
-        return xbox_state((-error[1] / horizontal, -error[0] / horizontal))
 
 
 def _scene_targets(scene: TableScene) -> np.ndarray:
@@ -153,13 +88,20 @@ def _scene_targets(scene: TableScene) -> np.ndarray:
     )
 
 
-def in_grasp_zone(ee: np.ndarray, scene: TableScene, index: int) -> bool:
-    """Whether the end effector (metres, base frame) is where a gripper could close on object ``index``."""
+def grasp_zone(scene: TableScene, index: int) -> ReachZone:
+    """Where a gripper could close on object ``index``: within REACH_TOLERANCE_M of its vertical axis, from
+    GRASP_MIN_HEIGHT_M above the table to GRASP_TOP_MARGIN_M under its top (metres, base frame)."""
+    from study.worlds.kinematic import ReachZone
+
     obj = scene.objects[index]
-    horizontal = math.hypot(ee[0] - obj.center_xy[0], ee[1] - obj.center_xy[1])
     low = scene.table_height + GRASP_MIN_HEIGHT_M
     high = max(low, scene.object_top(index) - GRASP_TOP_MARGIN_M)
-    return horizontal <= REACH_TOLERANCE_M and low <= ee[2] <= high
+    return ReachZone((float(obj.center_xy[0]), float(obj.center_xy[1])), REACH_TOLERANCE_M, low, high)
+
+
+def in_grasp_zone(ee: np.ndarray, scene: TableScene, index: int) -> bool:
+    """Whether the end effector (metres, base frame) is where a gripper could close on object ``index``."""
+    return grasp_zone(scene, index).contains(ee)
 
 
 def _match_error(truth: np.ndarray, goals: np.ndarray) -> float | None:
@@ -174,68 +116,51 @@ def _match_error(truth: np.ndarray, goals: np.ndarray) -> float | None:
 
 
 def run_attempt(treatment: str, scene: TableScene, target_index: int, scene_index: int, seed: int) -> DemoAttempt:
-    """One treatment on one scene: the scripted user, the policy and a kinematic end effector at 10 Hz."""
-    from vosa.assistance import AssistanceConfig, AssistanceInput, make_policy
+    """One treatment on one scene: the scripted user and the policy through the study's trial loop
+    (``study.trial.run_attempt``), on the kinematic world at 10 Hz with a wrist camera."""
+    from study.simulated.scripted import ScriptedUser
+    from study.trial import run_attempt as run_trial
+    from study.worlds.kinematic import KinematicScene, KinematicWorld, WristCamera
+    from vosa.assistance import AssistanceConfig, make_policy
     from vosa.camera import CameraIntrinsics
-    from vosa.joystick import ControlMode, JoystickMapper
+    from vosa.intents import IntentSet
     from vosa.perception import PerceptionConfig
-    from vosa.synthetic import look_at, render
+    from vosa.synthetic import look_at
 
     config = AssistanceConfig(sensing_radius_m=SENSING_RADIUS_M)
     truth = _scene_targets(scene)
     perception = PerceptionConfig(seed=seed, stride=PERCEPTION_STRIDE)
     policy = make_policy(treatment, config, oracle_goals=truth, has_placing=False, perception=perception)
-    intrinsics = CameraIntrinsics.d435i_color(*CAMERA_SIZE)
-    camera_pose = look_at(SENSING_EE, SENSING_LOOK_AT)
-    frame_rng = np.random.default_rng([seed, scene_index])
-    user = ScriptedUser(truth[target_index], config.speed_m_s)
-    mapper = JoystickMapper()
-    ee = np.array(SENSING_EE, dtype=float)
-    velocity = np.zeros(3)
-    dt = 1.0 / CONTROL_RATE_HZ
+    camera = WristCamera(scene, CameraIntrinsics.d435i_color(*CAMERA_SIZE), look_at(SENSING_EE, SENSING_LOOK_AT))
+    world_scene = KinematicScene(objects={f"object {i}": p for i, p in enumerate(truth)}, plan=[],
+                                 home=np.array(SENSING_EE, dtype=float), reach=grasp_zone(scene, target_index),
+                                 camera=camera)  # fmt: skip
     found: int | None = None
     error: float | None = None
     if treatment == "sag":
         found, error = len(truth), _match_error(truth, truth)
+    perceived: list[IntentSet] = []
     alphas: list[float] = []
-    magnitude = 0.0
-    frozen = 0
-    reached = False
-    ticks = round(TIME_LIMIT_S * CONTROL_RATE_HZ)
-    t = 0.0
-    for tick in range(ticks):
-        t = tick * dt
-        if in_grasp_zone(ee, scene, target_index):
-            reached = True
-            break
-        human = mapper.map(user.act(ee, velocity, mapper.mode is ControlMode.Z))
-        frame = None
-        if policy.needs_frames and policy.wants_frame(t, ee):
-            pose = camera_pose.copy()
-            pose[:3, 3] = ee  # the wrist camera moves with the end effector, its orientation held
-            frame = render(scene, intrinsics, pose, rng=frame_rng, time=t)
-        out = policy.step(AssistanceInput(t, ee.copy(), False, False, human, frame))
-        d = out.diagnostics
-        if frame is not None and d.intent_set is not None:
-            if found is None:  # the first frame, at the sensing pose
-                found = len(d.intent_set.intents)
-                error = _match_error(truth, d.intent_set.positions)
-            frozen += d.intent_set.frozen
-        alphas.append(d.alpha)
-        magnitude += human.magnitude
-        velocity = np.asarray(out.velocity, dtype=float)
-        ee = ee + velocity * dt
+    # The trial loop hands the scene to the world untouched; the kinematic world's scene is its own kind.
+    world_scene_any: Any = world_scene
+    with ScriptedUser(truth[target_index], config.speed_m_s) as user:
+        result = run_trial(KinematicWorld(CONTROL_RATE_HZ, config.speed_m_s), user, policy, world_scene_any,
+                           control_rate_hz=CONTROL_RATE_HZ, perception_rate_hz=config.perception_rate_hz,
+                           time_limit_s=TIME_LIMIT_S, on_sample=lambda row: alphas.append(row["alpha"]),
+                           on_intents=lambda t, intents: perceived.append(intents),
+                           seed=seed * MAX_SCENES + scene_index)  # fmt: skip
+    if perceived and found is None:  # the first perception, at the sensing pose
+        found, error = len(perceived[0].intents), _match_error(truth, perceived[0].positions)
     return DemoAttempt(
         treatment=treatment,
         scene=scene_index,
         objects_true=len(truth),
         objects_found=found,
         centroid_error_m=error,
-        reached=reached,
-        time_s=t if reached else TIME_LIMIT_S,
-        input_magnitude=magnitude,
+        reached=result.success,
+        time_s=result.completion_time_s if result.success else TIME_LIMIT_S,
+        input_magnitude=result.input_magnitude,
         mean_alpha=float(np.mean(alphas)) if alphas else 0.0,
-        frozen_frames=frozen,
     )
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from study.simulated import AttemptExperience, SimulatedOperator, SubGoal, draw_params, stable_seed
 from study.trial import AttemptResult, run_attempt
-from tests.operator.kinematic_world import HALF_WIDTH_M, KinematicScene, KinematicWorld
+from study.worlds.kinematic import HALF_WIDTH_M, KinematicScene, KinematicWorld
 from vosa.assistance import make_policy
 from vosa.joystick import JoystickState
 

@@ -10,8 +10,8 @@ import numpy as np
 from study.simulated import SimulatedOperator, draw_params, recovery
 from study.worlds import gen3
 from study.worlds.gripper import GEN3_GRIPPER
+from study.worlds.kinematic import KinematicWorld
 from study.worlds.pybullet_world import GRASP_MIN_OVERLAP_M, GRASP_TOLERANCE_M, PyBulletWorld
-from tests.operator.kinematic_world import KinematicWorld
 
 
 def test_the_arm_and_the_worlds_are_built_from_the_one_gripper() -> None:

@@ -20,9 +20,9 @@ from study.simulated import (
 )
 from study.worlds.base import Observation
 from study.worlds.gripper import GEN3_GRIPPER
+from study.worlds.kinematic import KinematicScene
 from study.worlds.task_judge import GroundTruth, ObjectState
 from tests.operator.conftest import goal, run_double
-from tests.operator.kinematic_world import KinematicScene
 from vosa.joystick import ControlMode, JoystickMapper
 
 

@@ -9,7 +9,8 @@ import numpy as np
 from typer.testing import CliRunner
 
 from study.cli import app
-from study.commands.demo import ScriptedUser, in_grasp_zone, run_demo, summarise
+from study.commands.demo import in_grasp_zone, run_demo, summarise
+from study.simulated.scripted import ScriptedUser
 from vosa.joystick import ControlMode, JoystickMapper
 from vosa.synthetic import Cylinder, TableScene
 
@@ -77,3 +78,21 @@ def test_bad_scene_count_is_one_line_and_exit_code_2() -> None:
     assert proc.returncode == 2
     assert proc.stderr.strip() == "error: --scenes: expected a whole number from 1 to 200, got 0"
     assert proc.stdout == ""
+
+
+def test_the_demo_runs_the_studys_trial_loop_on_the_kinematic_world(monkeypatch) -> None:
+    import study.trial
+
+    worlds: list[str] = []
+    users: list[str] = []
+    real = study.trial.run_attempt
+
+    def spy(world, device, *args, **kwargs):
+        worlds.append(type(world).__name__)
+        users.append(type(device).__name__)
+        return real(world, device, *args, **kwargs)
+
+    monkeypatch.setattr(study.trial, "run_attempt", spy)
+    attempts = run_demo(1, seed=2)
+    assert worlds == ["KinematicWorld"] * 3 and users == ["ScriptedUser"] * 3
+    assert all(a.reached for a in attempts)
