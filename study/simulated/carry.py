@@ -46,8 +46,7 @@ def lift(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState:
     hold = op.hold
     pos = snap.objects.get(goal.object_name)
     if not snap.gripper_closed:
-        change_stage(op, Stage.GRASP)  # the gripper opened (the robot's doing): start over
-        return op.stick.neutral()
+        return recovery.grasp_again(op, failed=False)  # the gripper opened (the robot's doing): start over
     rise = float(snap.ee[2]) - hold.grasp_ee_z
     if pos is not None and recovery.grasp_failed(rise, float(pos[2]) - hold.grasp_object_z):
         return recovery.open_to_grasp_again(op, failed=True)
@@ -74,8 +73,7 @@ def place(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     hold = op.hold
     pos = snap.objects.get(goal.object_name)
     if not snap.gripper_closed or pos is None:
-        change_stage(op, Stage.GRASP)
-        return op.stick.neutral()
+        return recovery.grasp_again(op, failed=False)  # the gripper opened, or the object is gone: start over
     if recovery.slipped(snap.ee, pos, hold.hold_offset):
         return recovery.open_to_grasp_again(op, failed=True)  # it slipped out of the hand
     target = np.asarray(goal.place_at, dtype=float) + op.motion.judgement
@@ -201,9 +199,7 @@ def return_home(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> Joystic
         pos = snap.objects.get(goal.object_name)
         if goal.place_at is not None and pos is not None and not recovery.placed(goal, pos):
             # Back at the sensing pose it sees the object did not end up where it should: do it again.
-            op.counts["regrasps"] += 1
-            change_stage(op, Stage.GRASP)
-            return op.stick.neutral()
+            return recovery.grasp_again(op, failed=True)
         finish_subgoal(op)
         return op.stick.neutral()
     if recovery.return_overdue(op.clock.now - max(hold.open_time, hold.last_home_press), op.params.reaction_time_s):

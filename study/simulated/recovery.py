@@ -16,13 +16,14 @@ What it notices, and what it does then (docs/simulated-participants.md section 3
   grasp failed, it opens and grasps again (``grasp_failed``, ``open_to_grasp_again``);
 * carrying, the object is more than ``SLIP_M`` from where its hand holds it: it slipped, it opens and grasps
   again (``slipped``, ``open_to_grasp_again``);
-* the gripper opened while it carried (the robot's doing), or the object is gone: it starts the grasp over;
+* the gripper opened while it carried (the robot's doing), or the object is gone: it starts the grasp over
+  (``grasp_again``);
 * a press of the gripper did not take within ``GRIPPER_RETRY_S`` + its reaction time: it presses again
   (``wait_for_gripper``, the one wait of the stages that begin with a press of the gripper);
 * the robot's own return to the sensing pose does not start within ``RETURN_WAIT_S`` + its reaction time after
   the release: it presses Y (``return_overdue``);
 * back at the sensing pose, the object is not within ``PLACED_FRACTION`` of its placement's radius and at its
-  height (within ``PLACED_Z_M``): it does the sub-goal again (``placed``).
+  height (within ``PLACED_Z_M``): it does the sub-goal again (``placed``, ``grasp_again``).
 
 Units: metres in the robot's base frame; seconds.
 """
@@ -145,6 +146,15 @@ def open_to_grasp_again(op: SimulatedOperator, *, failed: bool) -> JoystickState
         op.counts["regrasps"] += 1
     change_stage(op, Stage.OPENING_RETRY)
     return op.stick.press(rt=True)
+
+
+def grasp_again(op: SimulatedOperator, *, failed: bool) -> JoystickState:
+    """Start the sub-goal's grasp over (GRASP), hands off this tick. failed: the object was not placed (a
+    regrasp); False: the gripper opened while it held the object (the robot's doing), or the object is gone."""
+    if failed:
+        op.counts["regrasps"] += 1
+    change_stage(op, Stage.GRASP)
+    return op.stick.neutral()
 
 
 def wait_for_gripper(op: SimulatedOperator, snap: Snapshot, *, closed: bool) -> JoystickState | None:
