@@ -8,7 +8,7 @@ writers), and then exports the data and runs the analysis into the output folder
 
 Who does what in a worker:
 
-* the input device is a ``PilotOperator`` (``study.operator.SimulatedOperator``), a fresh one per attempt,
+* the input device is a ``PilotOperator`` (``study.simulated.SimulatedOperator``), a fresh one per attempt,
   with the participant's parameters; when the attempt ends it stores what it experienced as a
   ``simulated_experience`` event;
 * the experimenter is ``study.session.AutoExperimenter`` (start every attempt, re-attempt failures while
@@ -38,14 +38,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from study.errors import UserError
-from study.operator import (
-    AttemptExperience,
-    Population,
-    SimulatedOperator,
-    draw_params,
-    plan_from_scene,
-    stable_seed,
-)
 from study.protocol import Questionnaire
 from study.responses import (
     TreatmentExperience,
@@ -57,12 +49,21 @@ from study.responses import (
     overall_score,
     reference_time,
 )
+from study.simulated import (
+    AttemptExperience,
+    Population,
+    SimulatedOperator,
+    draw_params,
+    plan_from_scene,
+    stable_seed,
+)
 
 if TYPE_CHECKING:
     from study.protocol import Protocol
     from study.session import AttemptContext, Step
     from study.storage import StudyStore
     from study.survey import PreferenceAnswer, TerminalIO
+    from study.worlds.gripper import GripperGeometry
 
 T = TypeVar("T")
 
@@ -124,16 +125,18 @@ class PilotOperator(SimulatedOperator):
 
 
 def operator_factory(
-    store: StudyStore, code: str, pilot_seed: int, speed_m_s: float, population: Population | None = None
+    store: StudyStore, code: str, pilot_seed: int, speed_m_s: float, gripper: GripperGeometry,
+    population: Population | None = None,
 ) -> Callable[[AttemptContext], PilotOperator]:
     """The runner's device factory for participant ``code``: a fresh ``PilotOperator`` per attempt, the same
     person (parameters from (pilot seed, code) under ``population``) every time, with noise keyed by the step
-    and the try (an interrupted attempt's repeat gets the noise of the attempt it repeats)."""
+    and the try (an interrupted attempt's repeat gets the noise of the attempt it repeats); ``gripper``: the
+    world's gripper, the one the participant sees."""
     params = draw_params(pilot_seed, code, population or Population())
     seed = stable_seed("operator", pilot_seed, code)
 
     def factory(context: AttemptContext) -> PilotOperator:
-        device = PilotOperator(store, code, context, params=params, seed=seed, speed_m_s=speed_m_s)
+        device = PilotOperator(store, code, context, params=params, seed=seed, gripper=gripper, speed_m_s=speed_m_s)
         scene = context.scene
         device.begin_attempt(plan_from_scene(scene), f"{context.step.key}/{context.try_number}",
                              table_height_m=float(scene.table.height))
@@ -267,7 +270,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
             try:
                 outcome = run_session(
                     store, code, world_factory,
-                    operator_factory(store, code, pilot_seed, protocol.speed_m_s, population),
+                    operator_factory(store, code, pilot_seed, protocol.speed_m_s, PyBulletWorld.gripper, population),
                     terminal, experimenter=AutoExperimenter(),
                     participant=SimulatedParticipant(store, code, pilot_seed),
                 )  # fmt: skip

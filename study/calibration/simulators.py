@@ -106,7 +106,7 @@ class ToySimulator:
 def population_ranges() -> dict[str, tuple[float, float]]:
     """{``population.<field>``: (low, high)} of the real operator population's fields (the open range a prior's
     bounds must lie in)."""
-    from study.operator import Population  # the one import of the operator's module here
+    from study.simulated.population import Population  # the one import of the simulated participant here
 
     out = {}
     for f in fields(Population):

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from study.operator import (
+from study.simulated import (
     LET_GO_CONCENTRATION,
     LET_GO_MEAN,
     PARAMETER_DISTRIBUTIONS,
@@ -19,9 +19,10 @@ from study.operator import (
     stable_seed,
 )
 from study.worlds.base import Observation
+from study.worlds.gripper import GEN3_GRIPPER
+from study.worlds.kinematic import KinematicScene
 from study.worlds.task_judge import GroundTruth, ObjectState
 from tests.operator.conftest import goal, run_double
-from tests.operator.kinematic_world import KinematicScene
 from vosa.joystick import ControlMode, JoystickMapper
 
 
@@ -80,9 +81,9 @@ def test_derived_tolerances_shrink_with_skill_and_handover_widens_with_trust() -
 
 def _operator_state_for(direction: np.ndarray, mode: ControlMode) -> np.ndarray:
     """What the real mapper makes of the operator's stick for a wanted base-frame direction."""
-    op = SimulatedOperator(OperatorParams(0.3, 1e-9, 0.5, 0.5, 0.5), seed=1)
-    op._noise_angle = 0.0
-    state = op._stick_for(direction, mode)
+    op = SimulatedOperator(OperatorParams(0.3, 1e-9, 0.5, 0.5, 0.5), seed=1, gripper=GEN3_GRIPPER)
+    op.stick.noise_angle = 0.0
+    state = op.stick.push(direction, mode)
     mapper = JoystickMapper()
     mapper.reset(mode)
     return mapper.map(state).direction
@@ -114,13 +115,13 @@ def test_object_positions_reads_mappings_and_skips_absent_objects() -> None:
 
 def test_it_acts_on_observations_a_reaction_time_old() -> None:
     params = OperatorParams(reaction_time_s=0.5, direction_noise_rad=1e-9, trust=0.0, skill=0.0, switch_pause_s=0.6)
-    op = SimulatedOperator(params, seed=1)
+    op = SimulatedOperator(params, seed=1, gripper=GEN3_GRIPPER)
     op.begin_attempt([SubGoal("obj")], "k")
     obj = {"obj": np.array([0.6, 0.3, 0.05])}
     for k in range(10):
         obs = Observation(0.1 * k, np.array([0.4, 0.3, 0.3]), np.array([0, 0, 0, 1.0]), False)
         op.observe(obs, obj)
-    assert op._delayed().time == pytest.approx(0.4)
+    assert op.view.delayed(op.clock.now).time == pytest.approx(0.4)
 
 
 @pytest.mark.parametrize("treatment", ["teleop", "sag"])
