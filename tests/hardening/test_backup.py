@@ -6,6 +6,9 @@ from __future__ import annotations
 import sqlite3
 import threading
 import time
+from pathlib import Path
+
+import pytest
 
 from study.storage import StudyStore
 
@@ -91,3 +94,47 @@ def test_a_backup_removes_what_a_killed_backup_left_and_keeps_a_live_ones(study_
     assert not any(p.exists() for p in stale)
     assert live.read_bytes() == b"being written" and mine.read_text() == "the user's"
     assert _rows(tmp_path / "bk.db", "PRAGMA integrity_check") == [("ok",)]
+
+
+def _entries(root):
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*") if "protocols" not in p.parts)
+
+
+@pytest.mark.parametrize(
+    ("dest", "needle"),
+    [
+        ("usb/", "usb/: no such folder (is the disk mounted?)"),  # the stick not mounted: the folder is missing
+        ("usb", "usb: no such folder, and not a .db file name"),  # without the slash: never a file named usb
+        ("stick/day3.db", "the folder stick does not exist (is the disk mounted?)"),
+    ],
+)
+def test_a_missing_folder_is_refused_in_one_line_and_nothing_is_written(study_db, tmp_path, run_cli, dest, needle):
+    before = _entries(tmp_path)
+    code, out, err = run_cli("backup", dest, "--db", str(study_db))
+    assert code == 2 and needle in err and err.count("\n") == 1, err
+    assert "Backed up" not in out
+    assert _entries(tmp_path) == before
+
+
+def test_a_new_file_in_an_existing_folder_is_the_copy_and_the_hint_is_the_whole_restore(study_db, tmp_path, run_cli):
+    (tmp_path / "backups").mkdir()
+    code, out, err = run_cli("backup", "backups/vosapaper-day3.db", "--db", str(study_db))
+    assert code == 0, err
+    assert _rows(tmp_path / "backups" / "vosapaper-day3.db", "PRAGMA integrity_check") == [("ok",)]
+    assert f"Backed up {study_db} to backups/vosapaper-day3.db: 4 participants, 4 attempts." in out
+    # The guide's procedure: the -wal and -shm go away with the damaged .db, then the copy comes back.
+    assert f"move {study_db} together with {study_db}-wal and {study_db}-shm" in out
+    assert f"copy backups/vosapaper-day3.db to {study_db}" in out
+    assert out.index("-wal and") < out.index("copy backups")
+    assert "same disk" in err  # tmp/backups is on the study's own disk: said, since the guide asks for another
+
+
+def test_a_folder_on_another_disk_gets_no_warning(study_db, tmp_path, run_cli, monkeypatch):
+    from study.commands import backup as command
+
+    usb = tmp_path / "usb"
+    usb.mkdir()
+    real = command.disk_of
+    monkeypatch.setattr(command, "disk_of", lambda p: -1 if Path(p).resolve() == usb else real(p))  # a stick
+    code, out, err = run_cli("backup", "usb/", "--db", str(study_db))
+    assert code == 0 and "Backed up" in out and "same disk" not in err, err
