@@ -151,7 +151,9 @@ class DesignAudit:
 
     n: participants audited. n_rows: the design's rows (0 for random). next_block_n: the smallest multiple of
     n_rows >= n (None for random); missing: participants still needed to reach it. flags: every problem, in
-    words, task flags included.
+    words, task flags included. in_progress: when every allocation is the design's own and only the last block
+    is partial (its unequal counts are no problem: they even out when the block is complete), that in words;
+    else None.
     """
 
     kind: str
@@ -161,10 +163,12 @@ class DesignAudit:
     next_block_n: int | None
     missing: int
     flags: tuple[str, ...] = field(default=())
+    in_progress: str | None = None
 
     @property
     def balanced(self) -> bool:
-        return not self.flags
+        """Positions and neighbour pairs equal in every task now: no problem and no partial block."""
+        return not self.flags and self.in_progress is None
 
 
 def _all_equal(values: Sequence[int]) -> bool:
@@ -181,12 +185,21 @@ def audit(
 
     Flags: a task whose positions or neighbour pairs are not all equal; a participant whose order is not a
     permutation of the treatments; N not a multiple of the design's rows (saying how many more participants
-    complete the next balanced block); a random design (balance not guaranteed).
+    complete the next balanced block); a random design (balance not guaranteed). When every allocation is the
+    design's own (``allocate`` by enrollment index), a partial last block is no flag but ``in_progress``: its
+    unequal counts are what any block shows before it is complete.
     """
     names = tuple(treatments)
     t = len(names)
     rows = design_rows(spec, names)
     n = len(allocations)
+    # Allocations that are the design's own (by enrollment index) are balanced after every complete block, so
+    # a partial last block is work in progress, not a problem.
+    own = bool(rows) and all(
+        {task: tuple(alloc.get(task, ())) for task in tasks} == allocate(spec, names, tasks, i)
+        for i, alloc in enumerate(allocations)
+    )
+    partial = bool(rows) and n % len(rows) != 0
     flags: list[str] = []
     balances = []
     for task in tasks:
@@ -208,10 +221,10 @@ def audit(
         # Only a design whose rows balance carry-over can be expected to balance neighbour pairs.
         pairs_expected = spec.kind == "williams" and t > 1
         pairs_ok = _all_equal(list(pairs.values()))
-        if not positions_ok:
+        if not positions_ok and not (own and partial):
             spread = ", ".join(f"{name} {tuple(c)}" for name, c in positions.items())
             task_flags.append(f"{task}: positions unbalanced ({spread})")
-        if pairs_expected and not pairs_ok:
+        if pairs_expected and not pairs_ok and not (own and partial):
             lo, hi = min(pairs.values()), max(pairs.values())
             task_flags.append(f"{task}: neighbour pairs unbalanced (each pair occurs {lo} to {hi} times)")
         balances.append(
@@ -228,14 +241,18 @@ def audit(
         flags.extend(task_flags)
     next_block: int | None = None
     missing = 0
+    in_progress: str | None = None
     if rows:
         next_block = -(-n // len(rows)) * len(rows) if n else len(rows)
         missing = next_block - n
         if missing:
-            flags.append(
-                f"N = {n} is not a multiple of the design's {len(rows)} rows: {missing} more participant"
-                f"{'s' if missing != 1 else ''} complete the next balanced block (N = {next_block})"
-            )
+            more = (f"{missing} more participant{'s' if missing != 1 else ''} complete the next balanced block "
+                    f"(N = {next_block})")
+            if own:
+                in_progress = (f"N = {n}: {n % len(rows)} of the {len(rows)} rows of the current block are "
+                               f"allocated, as the design allocates them; {more}")
+            else:
+                flags.append(f"N = {n} is not a multiple of the design's {len(rows)} rows: {more}")
     else:
         flags.append("random design: balance is not guaranteed (use williams for a balanced study)")
     return DesignAudit(
@@ -246,4 +263,5 @@ def audit(
         next_block_n=next_block,
         missing=missing,
         flags=tuple(flags),
+        in_progress=in_progress,
     )

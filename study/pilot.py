@@ -57,6 +57,7 @@ from study.responses import (
     overall_score,
     reference_time,
 )
+from study.storage import PILOT_EVENT  # the pilot's mark, which the default database search skips
 
 if TYPE_CHECKING:
     from study.protocol import Protocol
@@ -66,7 +67,6 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
-PILOT_EVENT = "pilot_started"
 EXPERIENCE_EVENT = "simulated_experience"
 ANSWER_EVENT = "simulated_answers"
 LOCK_RETRY_S = 2.0

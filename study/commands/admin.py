@@ -2,7 +2,8 @@
 
 Which database a command uses (``--db``): ``init`` writes ``data/<study_id>.db`` (the protocol's study id)
 unless ``--db PATH`` is given; every other command uses ``--db PATH`` when given, else the only ``*.db`` file
-under ``data/`` (relative to the working directory), and refuses to guess when there are none or several.
+under ``data/`` (relative to the working directory) that is no simulated pilot's (``make pilot`` leaves
+``data/vosapaper_pilot.db`` there), and refuses to guess when there are none or several.
 Every mistake (a bad protocol, a missing or foreign database, a bad code) is one line and exit code 2, with
 nothing written.
 """
@@ -11,8 +12,9 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -20,7 +22,10 @@ from rich.table import Table
 
 from study.errors import UserError
 
-DB_HELP = "Study database (default: data/<study_id>.db for init, else the only *.db under data/)."
+if TYPE_CHECKING:
+    from study.protocol import Protocol
+
+DB_HELP = "Study database (default: data/<study_id>.db for init, else the only study *.db under data/, pilots skipped)."
 
 
 def _console() -> Console:
@@ -162,22 +167,37 @@ def enroll(
             console.print(table)
 
 
-def _blinded_step(step: str | None, allocation: dict[str, tuple[str, ...]]) -> str:
-    """A step key shown without treatment names: task/pick_and_place/sag/attempt -> pick_and_place II attempt."""
-    if step is None:
+def step_words(step_key: str | None, protocol: Protocol, allocation: Mapping[str, Sequence[str]]) -> str:
+    """A step key in the guide's words, never a treatment's name: ``practice/3`` -> "Practice 3 of 4
+    (practice_sag_grasp)", ``task/shelving/sag/attempt`` -> "shelving, Treatment II, attempts", then
+    "..., questionnaire" and "shelving, preference"; None (every step done) -> "done"."""
+    if step_key is None:
         return "done"
-    parts = step.split("/")
-    if parts[0] == "task" and len(parts) == 4 and parts[2] in allocation.get(parts[1], ()):
-        from study.design import roman
+    from study.session import StepKind, session_steps
 
-        return f"{parts[1]} {roman(allocation[parts[1]].index(parts[2]))} {parts[3]}"
-    return " ".join(parts[1:]) if parts[0] == "task" else step
+    step = next((s for s in session_steps(protocol, allocation) if s.key == step_key), None)
+    if step is None:  # a key of another protocol's steps: shown as stored, with no treatment name in it
+        return step_key.split("/")[0]
+    if step.phase == "practice":
+        return f"{step.label} ({step.task})"
+    if step.kind is StepKind.PREFERENCE:
+        return f"{step.task}, preference"
+    what = "questionnaire" if step.kind is StepKind.QUESTIONNAIRE else "attempts"
+    return f"{step.task}, {step.label}, {what}"
+
+
+ABORT_BALANCE = (
+    "an abort keeps the participant's data so far and their place in the design: the next enrollment takes the "
+    "next row, not theirs. The analysis uses complete cases, so every task they did not finish lacks their "
+    "order and is no longer balanced among the participants with data (vosa-study audit shows which orders)."
+)
 
 
 def status(db: DbOption = None) -> None:
     """Every participant's progress at a glance (steps done / total, current step, attempts, failures)."""
     console = _console()
     from study.protocol import load_protocol
+    from study.session import ABORTED_STEP
     from study.storage import StudyStore, resolve_db_path
 
     path = resolve_db_path(db)
@@ -190,15 +210,21 @@ def status(db: DbOption = None) -> None:
             table.add_column(name, justify="right" if name in ("steps", "attempts", "failures", "interrupted")
                              else "left")
         complete = 0
+        aborted: list[str] = []
         for participant in participants:
             prog = store.progress(participant.code)
-            complete += prog.current_step is None
+            where = step_words(prog.current_step, p, participant.allocation)
+            if ABORTED_STEP in store.completed_steps(participant.code):
+                aborted.append(participant.code)
+                where = f"ABORTED at {where}"
+            else:
+                complete += prog.current_step is None
             table.add_row(
                 participant.code,
                 "yes" if participant.simulated else "",
                 participant.enrolled_at[:16].replace("T", " "),
                 f"{prog.steps_done}/{prog.steps_total}",
-                _blinded_step(prog.current_step, participant.allocation),
+                where,
                 str(prog.attempts),
                 str(prog.failures),
                 str(prog.interrupted),
@@ -207,8 +233,11 @@ def status(db: DbOption = None) -> None:
         if participants:
             console.print(table)
         console.print(
-            f"{path}: {len(participants)} of {p.planned_n} planned participants enrolled, {complete} complete."
+            f"{path}: {len(participants)} of {p.planned_n} planned participants enrolled, {complete} complete"
+            + (f", {len(aborted)} aborted ({', '.join(aborted)})" if aborted else "") + "."
         )
+        if aborted:
+            console.print(f"[yellow]note:[/] {ABORT_BALANCE}")
         if p.path.is_file():
             try:
                 changes = store.protocol_changes(load_protocol(p.path))
@@ -225,12 +254,14 @@ def audit(db: DbOption = None) -> None:
     console = _console()
     from study.design import audit as audit_design
     from study.design import roman
+    from study.session import ABORTED_STEP
     from study.storage import StudyStore, resolve_db_path
 
     path = resolve_db_path(db)
     with StudyStore.open(path, verify=False) as store:
         p = store.protocol
-        allocations = [participant.allocation for participant in store.participants()]
+        participants = store.participants()
+        allocations = [participant.allocation for participant in participants]
         result = audit_design(p.design, p.treatment_names, p.task_names, allocations)
         rows = f", {result.n_rows} rows" if result.n_rows else ""
         console.print(f"{p.study_id}: {p.design.kind} design{rows}, {result.n} participants enrolled.")
@@ -247,11 +278,18 @@ def audit(db: DbOption = None) -> None:
                 console.print(f"  neighbour pairs: {pairs}")
             orders = ", ".join(f"{'-'.join(o)} {n}" for o, n in sorted(balance.order_counts.items()))
             console.print(f"  orders: {orders or 'none yet'}")
-        if result.flags:
-            for flag in result.flags:
-                console.print(f"[yellow]flag:[/] {flag}")
-        else:
+        for flag in result.flags:
+            console.print(f"[yellow]flag:[/] {flag}")
+        if result.in_progress is not None:
+            console.print(f"block in progress: {result.in_progress}. Every complete block is balanced; the "
+                          "counts above are equal again when this one is complete.")
+        elif not result.flags:
             console.print("[green]balanced:[/] positions and neighbour pairs are equal in every task.")
+        aborted = [x for x in participants if ABORTED_STEP in store.completed_steps(x.code)]
+        for participant in aborted:
+            orders = "; ".join(f"{task} {'-'.join(order)}" for task, order in participant.allocation.items())
+            console.print(f"aborted: {participant.code} ({orders}) is counted above but has no complete data for "
+                          "the tasks not finished; the analysis's complete cases lack that order there.")
 
 
 def export(

@@ -57,7 +57,7 @@ from study.storage.records import (
     validate_demographics,
 )
 from study.storage.schema import MIGRATIONS, SCHEMA_VERSION
-from study.storage.store import DATA_DIR, StudyStore, default_db_path, resolve_db_path
+from study.storage.store import DATA_DIR, PILOT_EVENT, StudyStore, default_db_path, is_pilot_db, resolve_db_path
 from study.storage.trajectory import TrajectoryWriter
 
 __all__ = [
@@ -69,6 +69,7 @@ __all__ = [
     "MIGRATIONS",
     "OUTCOMES",
     "PHASES",
+    "PILOT_EVENT",
     "SCHEMA_VERSION",
     "Answer",
     "Attempt",
@@ -81,6 +82,7 @@ __all__ = [
     "StudyStore",
     "TrajectoryWriter",
     "default_db_path",
+    "is_pilot_db",
     "resolve_db_path",
     "validate_code",
     "validate_demographics",

@@ -17,6 +17,7 @@ from study.design import ROMAN, allocate
 from study.errors import UserError, environment_error
 from study.protocol import Protocol, ProtocolFile, diff_keys, load_protocol, parse_protocol, sha256_hex
 from study.storage.gate import (
+    BUSY_TIMEOUT_MS,
     connect,
     open_checked,
     refusal,
@@ -57,19 +58,46 @@ def default_db_path(study_id: str, data_dir: Path = DATA_DIR) -> Path:
     return Path(data_dir) / f"{study_id}.db"
 
 
-def resolve_db_path(db: Path | str | None, data_dir: Path = DATA_DIR) -> Path:
-    """The database a command uses: ``--db`` when given, else the only ``*.db`` under ``data/``.
+PILOT_EVENT = "pilot_started"  # the event a pilot's database stores its seed and population in (study.pilot)
 
-    UserError when there is none (run ``vosa-study init``) or several (pass ``--db``).
+
+def is_pilot_db(path: Path) -> bool:
+    """Whether ``path`` is a simulated pilot's database (``vosa-study pilot``, which stores its seed and
+    population as a ``pilot_started`` event). Read only; a file that cannot be read as one is no pilot's."""
+    try:
+        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=BUSY_TIMEOUT_MS / 1000)
+    except (sqlite3.Error, ValueError):
+        return False
+    try:
+        return conn.execute("SELECT 1 FROM events WHERE kind = ? LIMIT 1", (PILOT_EVENT,)).fetchone() is not None
+    except sqlite3.Error:
+        return False
+    finally:
+        conn.close()
+
+
+def resolve_db_path(db: Path | str | None, data_dir: Path = DATA_DIR) -> Path:
+    """The database a command uses: ``--db`` when given, else the only study ``*.db`` under ``data/``.
+
+    Pilots' databases (``is_pilot_db``; ``make pilot`` leaves ``data/vosapaper_pilot.db``) are skipped, so a
+    pilot never makes the lab's own study ambiguous; pass ``--db`` to use one. UserError when there is no study
+    database (run ``vosa-study init``) or several (pass ``--db``).
     """
     if db is not None:
         return Path(db)
-    candidates = sorted(Path(data_dir).glob("*.db"))
+    found = sorted(Path(data_dir).glob("*.db"))
+    pilots = [c for c in found if is_pilot_db(c)]
+    candidates = [c for c in found if c not in pilots]
     if len(candidates) == 1:
         return candidates[0]
     if not candidates:
+        skipped = ""
+        if pilots:
+            names = ", ".join(str(c) for c in pilots)
+            skipped = f" ({names}: a simulated pilot's, which the default skips)"
         raise UserError(
-            f"no study database under {data_dir}/: create one with `vosa-study init PROTOCOL`, or pass --db PATH"
+            f"no study database under {data_dir}/{skipped}: create one with `vosa-study init PROTOCOL`, "
+            "or pass --db PATH"
         )
     names = ", ".join(str(c) for c in candidates)
     raise UserError(f"several study databases under {data_dir}/ ({names}): pass --db PATH to choose one")

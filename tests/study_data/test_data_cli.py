@@ -23,7 +23,7 @@ def test_init_enroll_status_audit_export(run_cli, proto_dir, tmp_path):
     code, out, _ = run_cli("status")
     assert code == 0
     assert "P01" in out and "P07" in out and "0/25" in out and "2 of 18 planned participants enrolled" in out
-    assert "practice 1" not in out and "practice/1" in out
+    assert "Practice 1 of 4 (teleop_grasp)" in out and "practice/1" not in out  # the step in the guide's words
     code, out, _ = run_cli("audit")
     assert code == 0
     assert "4 more participants complete the next balanced block (N = 6)" in out
@@ -41,7 +41,7 @@ def test_status_hides_treatment_names_in_the_current_step(run_cli, proto_dir, tm
         s.record_step_done("P01", "practice/1")
         first = s.allocation("P01")["pick_and_place"][0]
     code, out, _ = run_cli("status")
-    assert code == 0 and "1/8" in out and "pick_and_place I attempt" in out
+    assert code == 0 and "1/8" in out and "pick_and_place, Treatment I, attempts" in out
     assert f"pick_and_place/{first}" not in out
 
 
@@ -117,3 +117,51 @@ def test_enroll_ask_reasks_until_valid_on_a_pipe(run_cli, proto_dir, tmp_path):
     assert code == 2 and "input ended" in err
     with StudyStore.open(tmp_path / "data" / "vosapaper.db") as s:
         assert [p.code for p in s.participants()] == ["P05"]
+
+
+def test_the_default_database_skips_a_pilots(run_cli, proto_dir, tmp_path):
+    """After ``make pilot`` data/ holds the pilot's database: the lab's own study stays the default."""
+    from study.pilot import prepare_pilot
+    from study.storage import is_pilot_db
+
+    pilot = tmp_path / "data" / "vosapaper_pilot.db"
+    prepare_pilot(pilot, proto_dir / "paper.toml", participants=1, seed=0)
+    assert is_pilot_db(pilot)
+    code, _, err = run_cli("status")
+    assert code == 2 and "no study database under data/" in err
+    assert "data/vosapaper_pilot.db: a simulated pilot's" in err
+    assert run_cli("init", "protocols/paper.toml")[0] == 0
+    assert not is_pilot_db(tmp_path / "data" / "vosapaper.db")
+    code, out, err = run_cli("enroll")
+    assert code == 0 and "Enrolled P01" in out and "in data/vosapaper.db" in out, err
+    code, out, _ = run_cli("status")
+    assert code == 0 and "data/vosapaper.db: 1 of 18" in out
+    code, out, _ = run_cli("status", "--db", str(pilot))  # a pilot is still there for whoever names it
+    assert code == 0 and "vosapaper_pilot.db: 1 of 18" in out
+    assert run_cli("init", "protocols/pilot-short.toml")[0] == 0  # two studies: ambiguous, said so
+    code, _, err = run_cli("status")
+    assert code == 2 and "several study databases" in err and "vosapaper_pilot" not in err
+
+
+def test_status_and_audit_show_an_aborted_participant_as_aborted(run_cli, proto_dir, tmp_path):
+    from study.session import ABORTED_STEP
+    from study.storage import StudyStore
+
+    run_cli("init", "protocols/pilot-short.toml")
+    run_cli("enroll", "P01")
+    run_cli("enroll", "P02")
+    with StudyStore.open(tmp_path / "data" / "pilotshort.db") as s:
+        s.record_step_done("P01", "practice/1")
+        s.record_step_done("P01", ABORTED_STEP, {"step": "task/pick_and_place/x/attempt"})
+    code, out, _ = run_cli("status")
+    assert code == 0
+    p01 = next(line for line in out.splitlines() if "P01" in line)
+    assert "1/8" in p01 and "ABORTED at pick_and_place, Treatment I, attempts" in p01
+    p02 = next(line for line in out.splitlines() if "P02" in line)
+    assert "Practice 1 of 1 (teleop_grasp)" in p02 and "ABORTED" not in p02
+    assert "0 complete, 1 aborted (P01)." in out
+    assert "an abort keeps the participant's data so far and their place in the design" in out
+    code, out, _ = run_cli("audit")
+    assert code == 0 and "flag:" not in out
+    assert "block in progress: N = 2: 2 of the 6 rows" in out and "4 more participants" in out
+    assert "aborted: P01 (pick_and_place " in out

@@ -87,11 +87,23 @@ def test_a_participants_orders_differ_across_tasks():
     assert task_offset(6, 3) == 2
 
 
-def test_partial_n_is_flagged_with_participants_to_next_block():
+def test_a_partial_block_of_the_designs_own_allocations_is_in_progress_not_flagged():
     spec = DesignSpec("williams")
     result = audit(spec, TREATMENTS, TASKS, _allocations(spec, 7))
-    assert not result.balanced
+    assert not result.balanced and result.flags == ()  # not balanced yet, but nothing is wrong
     assert result.next_block_n == 12 and result.missing == 5
+    assert result.in_progress is not None
+    assert "5 more participants complete the next balanced block (N = 12)" in result.in_progress
+    assert "1 of the 6 rows" in result.in_progress
+    assert not result.tasks[0].positions_balanced  # the counts still say what they are
+
+
+def test_a_partial_block_that_is_not_the_designs_is_flagged_unbalanced():
+    spec = DesignSpec("williams")
+    allocs = _allocations(spec, 7)
+    allocs[5] = allocs[4]  # participant 6 given participant 5's orders: the first block itself is unbalanced
+    result = audit(spec, TREATMENTS, TASKS, allocs)
+    assert result.in_progress is None
     assert any("5 more participants complete the next balanced block (N = 12)" in f for f in result.flags)
     assert any("pick_and_place: positions unbalanced" in f for f in result.flags)
 
