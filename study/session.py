@@ -517,7 +517,8 @@ def _run_attempt_step(
             io.say(f"\nSuccess in {result.completion_time_s:.1f} s.")
             store.record_step_done(code, step.key, {"attempt_id": attempt_id, "outcome": "success"})
             return
-        io.say(f"\nAttempt {number} ended: {result.outcome} ({result.reason}).")
+        # Counted as the prompt counts: among the attempts against max_attempts, interrupted ones apart.
+        io.say(f"\nAttempt {finished} of {step.max_attempts} ended: {result.outcome} ({result.reason}).")
         decision = experimenter.after_failure(step, result, can_retry=finished < step.max_attempts)
         if decision is Decision.RETRY and finished >= step.max_attempts:
             decision = Decision.ACCEPT_FAILURE

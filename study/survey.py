@@ -19,8 +19,12 @@ taken for a finished one, and nothing is duplicated.
 from __future__ import annotations
 
 import io
+import os
 import re
+import select
 import sys
+import termios
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TextIO
@@ -30,6 +34,45 @@ from study.inputs.keyboard import discard_pending_input
 from study.protocol import LikertItem, Questionnaire
 
 INPUT_ENDED = "input ended before the session was finished; run the same command again to resume"
+# A held key repeats every 30-50 ms: this long without a byte means it was let go.
+KEYS_QUIET_S = 0.3
+# A key held longer than this still gets its prompt; its repeats are stripped from the answer.
+KEYS_SETTLE_MAX_S = 3.0
+# Escape sequences (arrow and function keys: ESC [ params final, ESC O x) and a lone ESC.
+_KEY_SEQUENCE = re.compile(r"\x1b(?:\[[0-?]*[ -/]*[@-~]|O.|)")
+
+
+def settle_keys(fd: int, quiet_s: float = KEYS_QUIET_S, max_s: float = KEYS_SETTLE_MAX_S) -> float:
+    """Throw away what was typed on terminal ``fd`` and, while keys keep coming (a held arrow key's repeats),
+    wait until none came for ``quiet_s`` seconds (at most ``max_s``), with echo off so they never show.
+
+    Returns the seconds it took (next to none when nothing was pending, the usual case); a pipe or a file is
+    left alone (0.0).
+    """
+    if not os.isatty(fd):
+        return 0.0
+    before = termios.tcgetattr(fd)
+    quiet = list(before)
+    # Non-canonical: select sees each byte, not only whole lines; no echo: the repeats are not drawn.
+    quiet[3] &= ~(termios.ICANON | termios.ECHO)
+    quiet[6] = list(before[6])
+    quiet[6][termios.VMIN], quiet[6][termios.VTIME] = 0, 0
+    start = time.monotonic()
+    termios.tcsetattr(fd, termios.TCSANOW, quiet)
+    try:
+        pending = bool(select.select([fd], [], [], 0)[0])
+        while pending and time.monotonic() - start < max_s:
+            termios.tcflush(fd, termios.TCIFLUSH)
+            pending = bool(select.select([fd], [], [], quiet_s)[0])
+        termios.tcflush(fd, termios.TCIFLUSH)
+    finally:
+        termios.tcsetattr(fd, termios.TCSANOW, before)
+    return time.monotonic() - start
+
+
+def strip_keys(line: str) -> str:
+    """``line`` without the escape sequences of arrow and function keys, which mean nothing at any prompt."""
+    return _KEY_SEQUENCE.sub("", line)
 BACK = ("b", "<")
 MAX_COMMENT = 2000
 
@@ -47,20 +90,25 @@ class TerminalIO:
         self.stdout.flush()
 
     def discard_pending(self) -> None:
-        """Throw away keys typed ahead on a terminal (a held arrow key's repeats after an attempt); a pipe's
-        or a file's lines are kept, since they are a script's answers."""
+        """Throw away keys typed ahead on a terminal (a held arrow key's repeats after an attempt), waiting
+        while they keep coming (``settle_keys``); a pipe's or a file's lines are kept, since they are a
+        script's answers."""
         try:
             fd = self.stdin.fileno()
         except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
             return
-        discard_pending_input(fd)
+        try:
+            settle_keys(fd)
+        except termios.error:  # a terminal whose settings cannot be changed (not ours): flush what is there
+            discard_pending_input(fd)
 
     def ask(self, prompt: str) -> str:
         """Show ``prompt`` and return the next line without its line ending.
 
-        Keys typed on a terminal before the prompt showed are discarded first. The end of a pipe's input is
-        a ``UserError`` (the session ends, resumable). On a terminal, Ctrl-D on an empty line only re-asks: a
-        stray key must not end a participant's session.
+        Keys typed on a terminal before the prompt showed are discarded first (a key still held is waited
+        out), and arrow keys pressed while it is asked are taken out of the answer. The end of a pipe's input
+        is a ``UserError`` (the session ends, resumable). On a terminal, Ctrl-D on an empty line only re-asks:
+        a stray key must not end a participant's session.
         """
         while True:
             self.discard_pending()
@@ -68,7 +116,7 @@ class TerminalIO:
             self.stdout.flush()
             line = self.stdin.readline()
             if line != "":
-                return line.rstrip("\r\n")
+                return strip_keys(line.rstrip("\r\n"))
             self.stdout.write("\n")
             if not self._is_terminal():
                 raise UserError(INPUT_ENDED)

@@ -71,7 +71,9 @@ def phase_words(phase: str) -> str:
 class LiveStatus:
     """One tick's live status. elapsed_s / time_limit_s: seconds on the world's clock; input_magnitude: the
     authors' units; alpha, predicted_goal ((3,) m, base frame, or None): the experimenter's diagnostics only.
-    mode: the joystick mode ("xy" or "z"); gripper_closed: the gripper's state; instructions: the task's."""
+    mode: the joystick mode ("xy" or "z"); gripper_closed: the gripper's state; instructions: the task's.
+    takeover: the idle-takeover rule set alpha (the stick at rest near a confident goal: alpha = 1, above
+    ``alpha_max``, the robot driving alone)."""
 
     label: str
     phase: str
@@ -84,6 +86,7 @@ class LiveStatus:
     mode: str = "xy"
     gripper_closed: bool = False
     instructions: str = ""
+    takeover: bool = False
 
 
 class StatusDisplay(Protocol):
@@ -296,7 +299,8 @@ def run_attempt(
             if display is not None:
                 display.update(
                     LiveStatus(label, phase, elapsed, time_limit_s, AUTHORS_RATE_HZ * integral, alpha, goal,
-                               mode=mode, gripper_closed=bool(obs.gripper_closed), instructions=instructions)
+                               mode=mode, gripper_closed=bool(obs.gripper_closed), instructions=instructions,
+                               takeover=bool(diagnostics.takeover))
                 )
             tick_wall.append(time.perf_counter() - tick_start)
             if outcome:
@@ -343,6 +347,10 @@ class DisplayGroup:
             display.close()
 
 
+# Why alpha reads 1.00 although alpha_max caps it below 1: the hands-off (idle) takeover (vosa.arbitration).
+TAKEOVER_WORDS = " (hands off: the robot drives alone)"
+
+
 class RichStatusDisplay:
     """The experimenter's live status line (rich Live): the phase in plain words, elapsed / limit, the mode, the
     gripper, the input so far, alpha and the predicted goal.
@@ -368,7 +376,7 @@ class RichStatusDisplay:
         return Text.from_markup(
             f"[bold]{s.label}[/]  {s.elapsed_s:5.1f} / {s.time_limit_s:g} s  mode {MODE_WORDS.get(s.mode, s.mode)}  "
             f"gripper {'closed' if s.gripper_closed else 'open'}  phase: {phase_words(s.phase)}  "
-            f"input {s.input_magnitude:6.1f}  alpha {s.alpha:.2f}  goal {goal}"
+            f"input {s.input_magnitude:6.1f}  alpha {s.alpha:.2f}{TAKEOVER_WORDS if s.takeover else ''}  goal {goal}"
         )
 
     def update(self, status: LiveStatus) -> None:

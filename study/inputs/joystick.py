@@ -15,7 +15,8 @@ from study.errors import UserError
 from study.inputs.base import N_AXES, N_BUTTONS, TRIGGER_RELEASED, InputDevice
 from vosa.joystick import JoystickState
 
-NO_CONTROLLER = "no game controller found; plug one in or use --input keyboard"
+# The real arm refuses --input keyboard (run.py), so the keyboard is offered for the simulation only.
+NO_CONTROLLER = "no game controller found; plug one in (in the simulation, --world sim, --input keyboard works too)"
 
 
 def _import_pygame() -> ModuleType:
@@ -25,7 +26,7 @@ def _import_pygame() -> ModuleType:
     try:
         import pygame
     except ImportError as exc:  # pragma: no cover - pygame is a dependency
-        raise UserError("pygame is not installed; install it (pip install pygame) or use --input keyboard") from exc
+        raise UserError("pygame is not installed; install it (pip install pygame) to use a controller") from exc
     return pygame
 
 

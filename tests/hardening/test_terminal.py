@@ -90,3 +90,64 @@ def test_help_shows_gui_as_a_flag(run_cli):
     code, out, _ = run_cli("run", "--help")
     [line] = [line for line in out.splitlines() if "--gui" in line]
     assert code == 0 and "<bool>" not in line
+
+
+def test_the_end_of_an_attempt_is_counted_as_its_prompt_counts(tmp_path):
+    from tests.study_run.helpers import NO_INPUT
+
+    db = make_store(tmp_path)
+    with StudyStore.open(db) as store:
+        store.begin_attempt("P01", "warmup", "teleop", phase="practice")  # cut off by a crash
+        t, out = terminal(["", "q"])
+        # The store numbers the repeat 2 (it is the step's second attempt row); it runs out of time.
+        outcome = run_session(store, "P01", io=t, **fake_session_kwargs({("practice/1", 2): NO_INPUT}))
+    assert outcome.end.value == "stopped"
+    text = out.getvalue()
+    assert "Practice 1 of 1, attempt 1 of 2, 1 interrupted: Enter/s" in text
+    assert "Attempt 1 of 2 ended: failure (time limit (25 s))." in text and "Attempt 2" not in text
+
+
+def test_a_key_held_past_the_end_of_an_attempt_never_reaches_the_next_prompt():
+    """The participant keeps an arrow key down after a success: its repeats go on arriving after the prompt's
+    flush. The prompt waits until they stop (echo off, thrown away), then reads only what is typed after."""
+    import os
+    import pty
+    import threading
+    import time
+
+    from study.survey import KEYS_QUIET_S
+
+    master, slave = pty.openpty()
+    stdin = os.fdopen(slave, "r", closefd=False)
+    out = io.StringIO()
+    held_s = 0.6
+
+    def participant():
+        os.write(master, b"\x1b[A" * 5)  # already pending when the prompt comes
+        end = time.monotonic() + held_s
+        while time.monotonic() < end:  # still held: a repeat every 30 ms
+            os.write(master, b"\x1b[A")
+            time.sleep(0.03)
+        while "answer" not in out.getvalue():  # let go; types the answer once the prompt shows
+            time.sleep(0.01)
+        os.write(master, b"s\n")
+
+    thread = threading.Thread(target=participant, daemon=True)
+    try:
+        started = time.monotonic()
+        thread.start()
+        time.sleep(0.05)
+        answer = TerminalIO(stdin, out).ask("answer: ")
+        waited = time.monotonic() - started
+        thread.join(5)
+    finally:
+        stdin.close()
+        os.close(master)
+        os.close(slave)
+    assert answer == "s"
+    assert waited >= held_s + KEYS_QUIET_S * 0.9
+
+
+def test_arrow_keys_pressed_at_a_prompt_are_no_part_of_the_answer():
+    t, _ = terminal(["\x1b[A\x1b[A6\x1bOB"])
+    assert t.ask("answer: ") == "6"

@@ -213,6 +213,8 @@ def test_no_controller_is_one_clear_line():
     with pytest.raises(UserError) as info:
         JoystickDevice(pygame_module=pg).open()
     assert str(info.value) == NO_CONTROLLER
+    # run --world kinova refuses the keyboard: the advice names the simulation only.
+    assert "in the simulation, --world sim, --input keyboard" in NO_CONTROLLER
 
 
 def test_real_pygame_without_a_controller(monkeypatch):
@@ -321,12 +323,15 @@ def test_every_prompt_discards_keys_typed_ahead_on_a_terminal():
     stdin = os.fdopen(slave, "r", closefd=False)
     answers = []
     try:
-        terminal = TerminalIO(stdin, io.StringIO())
+        shown = io.StringIO()
+        terminal = TerminalIO(stdin, shown)
         os.write(master, b"\x1b[A\x1b[A7\n")  # typed before the prompt: an arrow's repeats and a stray answer
         time.sleep(0.05)
-        asking = threading.Thread(target=lambda: answers.append(terminal.ask("your answer: ")))
+        asking = threading.Thread(target=lambda: answers.append(terminal.ask("your answer: ")), daemon=True)
         asking.start()
-        time.sleep(0.3)
+        deadline = time.monotonic() + 5
+        while "your answer" not in shown.getvalue() and time.monotonic() < deadline:
+            time.sleep(0.01)  # the prompt shows once the keys typed ahead are gone
         os.write(master, b"5\n")
         asking.join(5)
     finally:

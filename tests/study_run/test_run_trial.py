@@ -189,6 +189,50 @@ def test_rich_live_status_renders_phase_words_time_mode_gripper_input_alpha_and_
     assert "active_sensing" not in text and "_" not in text
 
 
+def test_the_live_line_says_why_alpha_is_above_alpha_max_in_the_hands_off_takeover():
+    import dataclasses
+    import io
+
+    from rich.console import Console
+
+    from study.trial import TAKEOVER_WORDS, LiveStatus, RichStatusDisplay
+
+    class TakeoverPolicy(TeleopPolicy):
+        """The arbitration's idle takeover: alpha 1 with the stick at rest (vosa.arbitration)."""
+
+        def step(self, inp):
+            out = super().step(inp)
+            hands_off = not np.any(inp.human.direction)
+            d = dataclasses.replace(out.diagnostics, alpha=1.0 if hands_off else 0.8, takeover=hands_off)
+            return dataclasses.replace(out, diagnostics=d)
+
+    class Recorder:
+        def __init__(self):
+            self.seen = []
+
+        def update(self, status):
+            self.seen.append(status)
+
+        def message(self, text):
+            pass
+
+        def close(self):
+            pass
+
+    recorder = Recorder()
+    attempt(KinematicWorld(), REACH, TakeoverPolicy(), display=recorder)
+    assert {(s.alpha, s.takeover) for s in recorder.seen} == {(0.8, False), (1.0, True)}
+    buffer = io.StringIO()
+    display = RichStatusDisplay(Console(file=buffer, force_terminal=True, color_system=None, width=250), refresh_hz=1e6)
+    hands_off = next(s for s in recorder.seen if s.takeover)
+    display.update(hands_off)
+    display.update(dataclasses.replace(hands_off, alpha=0.8, takeover=False))
+    display.close()
+    assert f"alpha 1.00{TAKEOVER_WORDS}" in buffer.getvalue() and "hands off" in TAKEOVER_WORDS
+    assert buffer.getvalue().count("hands off") == 1  # alpha 0.80 with the stick held says nothing more
+    assert LiveStatus("x", "grasping", 0.0, 1.0, 0.0, 0.5, None).takeover is False
+
+
 def test_the_protocols_time_limit_and_the_seed_reach_the_world():
     world = KinematicWorld()
     attempt(world, REACH, limit=7.5, seed=11)
