@@ -56,7 +56,9 @@ class StudyData:
     preference_key (a treatment key or "no preference"); None when the source has none.
     simulated: "all", "some", "none" or "unknown" (the data have no ``simulated`` column).
     attempt_rule: the rule asked for; attempt_summary: one sentence on how it applied; attempt_notes: the
-    cells it left out, one line each. ignored_measures: measures in the data that the analysis does not know.
+    cells it left out, one line each; unsuccessful: those cells as (participant, task_key, treatment_key), the
+    trials with no attempt that counts (under "successful": every attempt failed), whose time and input are
+    missing. ignored_measures: measures in the data that the analysis does not know.
     names: canonical key -> the data's spelling, for tasks, treatments and measures together.
     allocations: each participant's treatment order per task (columns participant, task_key, position (0-based),
     treatment_key), from an export or a database; None for a tidy CSV. protocol: (file name, text) of the
@@ -72,6 +74,7 @@ class StudyData:
     attempt_rule: str = "successful"
     attempt_summary: str = "each cell holds one attempt"
     attempt_notes: tuple[str, ...] = ()
+    unsuccessful: tuple[tuple[str, str, str], ...] = ()
     ignored_measures: tuple[str, ...] = ()
     names: dict[str, str] = field(default_factory=dict)
     allocations: pd.DataFrame | None = None
@@ -266,7 +269,7 @@ def tidy_from_frame(frame: pd.DataFrame, source: str, attempt: str = "successful
     ignored = tuple(sorted(set(df.loc[~known, "measure"])))
     df = df[known]
     _check_values(df, source, vocabulary)
-    df, summary, notes = _select_attempts(df, source, attempt, has_outcome="outcome" in frame.columns)
+    df, summary, notes, unsuccessful = _select_attempts(df, source, attempt, has_outcome="outcome" in frame.columns)
     if df.empty:
         raise UserError(f"{source}: no rows with a known measure; expected measures among "
                         f"{', '.join(vocabulary.keys)} (items from {vocabulary.source})")
@@ -280,6 +283,7 @@ def tidy_from_frame(frame: pd.DataFrame, source: str, attempt: str = "successful
         attempt_rule=attempt,
         attempt_summary=summary,
         attempt_notes=notes,
+        unsuccessful=unsuccessful,
         ignored_measures=ignored,
         names=names,
         vocabulary=vocabulary,
@@ -375,14 +379,15 @@ def _duplicate_error(df: pd.DataFrame, subset: list[str], source: str, what: str
 
 def _select_attempts(
     df: pd.DataFrame, source: str, rule: str, has_outcome: bool
-) -> tuple[pd.DataFrame, str, tuple[str, ...]]:
+) -> tuple[pd.DataFrame, str, tuple[str, ...], tuple[tuple[str, str, str], ...]]:
     """Keep one row per cell: the attempt that counts under ``rule``; rows without an attempt number (the
     questionnaire answers) are attempt-independent. Interrupted attempts (cut off by a crash and repeated)
-    never count."""
+    never count. Returns the rows kept, a summary, a note per trial left out and those trials as
+    (participant, task_key, treatment_key)."""
     one_per_cell = "participant x task x treatment x measure"
     if "attempt" not in df.columns:
         _duplicate_error(df, CELL, source, one_per_cell)
-        return df, "each cell holds one attempt", ()
+        return df, "each cell holds one attempt", (), ()
     plain = df[df["attempt"].isna()]
     tried = df[df["attempt"].notna()]
     _duplicate_error(plain, CELL, source, one_per_cell)
@@ -396,7 +401,7 @@ def _select_attempts(
             "expected one or the other"
         )
     if tried.empty:
-        return plain, "each cell holds one attempt", ()
+        return plain, "each cell holds one attempt", (), ()
     several = int((tried.groupby(CELL, sort=False).size() > 1).sum())
     counted = tried[~tried["outcome"].str.startswith("interrupt")]
     if rule == "successful":
@@ -413,9 +418,11 @@ def _select_attempts(
     lost = tried.merge(chosen[CELL], on=CELL, how="left", indicator=True)
     lost = lost[lost["_merge"] == "left_only"]
     notes: list[str] = []
+    unsuccessful: list[tuple[str, str, str]] = []
     trial = ["participant", "task_key", "treatment_key"]
     for _, group in lost.groupby(trial, sort=True):
         first = group.iloc[0]
+        unsuccessful.append((str(first["participant"]), str(first["task_key"]), str(first["treatment_key"])))
         outcomes = group.drop_duplicates("attempt").sort_values("attempt")["outcome"].replace("", "no outcome")
         why = "no successful attempt" if rule == "successful" else "no completed attempt"
         notes.append(
@@ -428,7 +435,7 @@ def _select_attempts(
         if several
         else f"each cell holds one attempt (rule: {rule})"
     )
-    return pd.concat([plain, chosen]).sort_values("line"), summary, tuple(notes)
+    return pd.concat([plain, chosen]).sort_values("line"), summary, tuple(notes), tuple(unsuccessful)
 
 
 def _measures_with_attempts(measures: pd.DataFrame, attempts: pd.DataFrame, source: str, rule: str,

@@ -117,6 +117,8 @@ def figure_measures(results: StudyResults, seed: int = 0) -> Figure:
     width = 0.8 / max(len(treatments), 1)
     for ax, measure in zip(axes, measures, strict=True):
         tasks = [t for t in data.tasks if results.entry(t, measure) is not None]
+        # Each treatment is named at its first bar: the first task may have none for it (every attempt failed).
+        labelled: set[str] = set()
         for ti, task in enumerate(tasks):
             entry = results.entry(task, measure)
             assert entry is not None
@@ -132,7 +134,8 @@ def figure_measures(results: StudyResults, seed: int = 0) -> Figure:
                            zorder=3)
                 if stats["mean"] is not None:
                     ax.bar(x, stats["mean"], width * 0.9, color=colour, alpha=0.55, zorder=2,
-                           label=short(stats["treatment"]) if ti == 0 else None)
+                           label=None if key in labelled else short(stats["treatment"]))
+                    labelled.add(key)
                     ax.errorbar(x, stats["mean"], yerr=stats["se"] or 0.0, fmt="_", color="black", markersize=12,
                                 capsize=3, linewidth=1.2, zorder=5)
         ax.set_xticks(range(len(tasks)))
@@ -142,7 +145,10 @@ def figure_measures(results: StudyResults, seed: int = 0) -> Figure:
                    and len(e.data)), default=1.0)
         ax.set_ylim(0, top * 1.25)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8, frameon=False, ncols=len(treatments), loc="upper left")
+    # The legend on the first panel with a bar (matplotlib warns about a legend with nothing to show).
+    with_bars = [ax for ax in axes if ax.get_legend_handles_labels()[0]]
+    if with_bars:
+        with_bars[0].legend(fontsize=8, frameon=False, ncols=len(treatments), loc="upper left")
     n = len({p for e in results.entries if e.measure_key in measures for p in e.data[SUBJECT]})
     fig.suptitle(f"Mean ± standard error and each participant (N = {n})", fontsize=10)
     fig.tight_layout()

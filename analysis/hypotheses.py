@@ -99,11 +99,22 @@ def _lookup(results: StudyResults, task: str, measure: str, *treatments: str) ->
     if task not in data.tasks:
         return None, f"the data have no task {task!r}"
     entry = results.entry(task, measure)
+    failed = [cell for cell in data.unsuccessful if cell[1] == task]
     if entry is None:
+        if failed:  # time and input come from the attempt that counts: without one there is no row at all
+            return None, (f"no attempt in {data.spell(task)} succeeded (all {len(failed)} participant x treatment "
+                          f"trials failed), and {data.spell(measure)} is measured on the successful attempt")
         return None, f"the data have no measure {measure!r} in {data.spell(task)}"
     for t in treatments:
         if entry.spelled(t) is None:
             return None, f"the data have no treatment {t!r} in {data.spell(task)}"
+        in_cell = data.measures[(data.measures["task_key"] == task) & (data.measures["treatment_key"] == t)
+                                & (data.measures["measure_key"] == measure)]
+        failed_here = [cell for cell in failed if cell[2] == t]
+        if failed_here and in_cell["value"].isna().all():
+            return None, (f"no attempt under {data.spell(t)} in {data.spell(task)} succeeded (all "
+                          f"{len(failed_here)} participants' attempts failed), and {data.spell(measure)} is "
+                          "measured on the successful attempt")
     return entry, ""
 
 

@@ -131,6 +131,7 @@ def test_which_attempt_counts(tmp_path: Path) -> None:
     successful = load_source(path)
     assert value(successful, "P1", "sag") == 120  # the successful one; the interrupted one never counts
     assert "P2, shelving, vosa: no successful attempt" in successful.attempt_notes[0]
+    assert successful.unsuccessful == (("P2", "shelving", "vosa"),)
     assert successful.measures.query("participant == 'P2' and treatment_key == 'vosa' and measure_key == 'time_s'"
                                      ).empty
     assert "1 of 9" in successful.attempt_summary

@@ -189,3 +189,39 @@ def test_an_output_path_that_is_a_file_is_refused(tmp_path: Path) -> None:
     with pytest.raises(UserError, match="a file, not a folder"):
         prepare_output(tmp_path / "taken")
     assert prepare_output(tmp_path / "new").path == tmp_path / "new"
+
+
+def _all_failed(task: str, treatment: str | None = None) -> pd.DataFrame:
+    """A generated study whose time and input attempts in ``task`` (under ``treatment``, or every one) all
+    failed: those cells have no attempt that counts."""
+    measures, _ = generate_study(18, 5)
+    measures = measures.astype(str)
+    failed = measures["measure"].isin(["time_s", "input_magnitude"]) & (measures["task"] == task)
+    if treatment is not None:
+        failed &= measures["treatment"] == treatment
+    measures.loc[failed, "outcome"] = "failure: time limit (420 s)"
+    return measures.reset_index(drop=True)
+
+
+def test_a_task_where_every_attempt_failed_is_reported_as_such():
+    results = analyze(tidy_from_frame(_all_failed("shelving"), "gen.csv"), AnalysisOptions())
+    h3 = evaluate(results)[2]
+    text = " ".join(c.text for c in h3.claims)
+    assert "no attempt in shelving succeeded (all 54 participant x treatment trials failed)" in text
+    assert "no measure" not in text
+
+
+def test_a_treatment_where_every_attempt_failed_is_reported_as_such_and_fig4_draws_without_a_warning():
+    import warnings
+
+    from analysis.figures import figure_measures
+
+    results = analyze(tidy_from_frame(_all_failed("pick_and_place", "VOSA"), "gen.csv"), AnalysisOptions())
+    h1 = evaluate(results)[0]
+    assert all("no attempt under VOSA in pick_and_place succeeded (all 18 participants' attempts failed)" in c.text
+               for c in h1.claims), [c.text for c in h1.claims]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib's "No artists with labels found to put in legend"
+        fig = figure_measures(results)
+    [legend] = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    assert sorted(t.get_text() for t in legend.get_texts()) == ["SAG", "Teleop", "VOSA"]
