@@ -146,6 +146,12 @@ def enroll(
     validate_demographics(demographics)  # refuse a bad option before asking anything else
     path = resolve_db_path(db)
     with StudyStore.open(path) as store:
+        if store.protocol_replaced:
+            from rich.markup import escape
+
+            changed = escape("; ".join(store.protocol_replaced))
+            console.print(f"[yellow]note:[/] {changed}: nobody was enrolled yet, so the study now uses the changed "
+                          f"file (logged in {path} as a protocol_updated event); from this enrollment on it is frozen.")
         if ask:
             demographics = _ask_demographics(demographics)
         participant = store.enroll(code, demographics)

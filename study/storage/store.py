@@ -136,6 +136,9 @@ class StudyStore:
         self.path = path
         self.connection = conn
         self.protocol = protocol
+        # What changed when ``open`` replaced the stored protocol by a file changed before the first enrollment
+        # (one phrase per file; empty when nothing was replaced), for the command to tell the experimenter.
+        self.protocol_replaced: tuple[str, ...] = ()
         self._writers: dict[int, TrajectoryWriter] = {}
 
     # -- creating and opening ------------------------------------------------------------------------------
@@ -250,7 +253,8 @@ class StudyStore:
                 f"{'; '.join(changes)}; {display_path(self.path)} has {n} enrolled participant{'s' if n != 1 else ''} "
                 "and its protocol is frozen: restore the file, or start a new study with a new study_id"
             )
-        self._replace_protocol(current)
+        self._replace_protocol(current, changes)
+        self.protocol_replaced = tuple(changes)
         return current
 
     def protocol_changes(self, current: Protocol) -> list[str]:
@@ -285,7 +289,7 @@ class StudyStore:
             "SELECT role, relpath, sha256, content FROM protocol_files ORDER BY position"
         ).fetchall()
 
-    def _replace_protocol(self, protocol: Protocol) -> None:
+    def _replace_protocol(self, protocol: Protocol, changes: list[str]) -> None:
         old_hash = self.protocol.hash
         with transaction(self.connection) as c:
             c.execute("DELETE FROM protocol_files")
@@ -304,7 +308,8 @@ class StudyStore:
             c.execute(
                 "INSERT INTO events (code, at, kind, payload) VALUES (NULL, ?, 'protocol_updated', ?)",
                 (now_iso(),
-                 to_json({"old_hash": old_hash, "new_hash": protocol.hash, "reason": "no participants yet"})),
+                 to_json({"old_hash": old_hash, "new_hash": protocol.hash, "reason": "no participants yet",
+                          "changes": changes})),
             )
 
     def backup(self, dest: Path | str, pages_per_step: int = 256) -> Path:

@@ -165,3 +165,15 @@ def test_status_and_audit_show_an_aborted_participant_as_aborted(run_cli, proto_
     assert code == 0 and "flag:" not in out
     assert "block in progress: N = 2: 2 of the 6 rows" in out and "4 more participants" in out
     assert "aborted: P01 (pick_and_place " in out
+
+
+def test_enroll_says_so_when_it_takes_over_a_protocol_changed_before_the_first_enrollment(run_cli, proto_dir):
+    assert run_cli("init", "protocols/paper.toml")[0] == 0
+    path = proto_dir / "paper.toml"
+    path.write_text(path.read_text().replace("time_limit_s = 420", "time_limit_s = 400"))
+    code, out, err = run_cli("enroll")
+    assert code == 0, err
+    assert "note: protocols/paper.toml changed since the study was created (tasks.shelving.time_limit_s: 420 -> 400)" \
+        in out and "protocol_updated event" in out and "Enrolled P01" in out
+    code, out, _ = run_cli("enroll")
+    assert code == 0 and "note:" not in out  # taken over once

@@ -83,7 +83,10 @@ def test_a_changed_protocol_before_enrollment_is_taken_over(store, proto_dir):
     with StudyStore.open(store.path) as again:
         assert again.protocol.task("shelving").time_limit_s == 400
         assert again.meta()["protocol_hash"] == load_protocol(path).hash
-        assert [e.kind for e in again.events()][-1] == "protocol_updated"
+        event = again.events()[-1]
+        assert event.kind == "protocol_updated"
+        assert "tasks.shelving.time_limit_s: 420 -> 400" in event.payload["changes"][0]
+        assert again.protocol_replaced == tuple(event.payload["changes"])
 
 
 def test_a_newer_schema_is_refused(store):
