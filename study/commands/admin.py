@@ -71,11 +71,27 @@ def init(
             + (f" ({rows} rows)" if rows else "")
             + f", planned N = {p.planned_n}; protocol sha256 {store.protocol.hash[:12]}."
         )
+        console.print(session_length(p))
         if rows and p.planned_n % rows:
             console.print(
                 f"[yellow]note:[/] planned N = {p.planned_n} is not a multiple of the design's {rows} rows: "
                 "the design is balanced only after complete blocks."
             )
+
+
+def session_length(protocol: Protocol) -> str:
+    """How long one session's attempts can run: the sum of the time limits of the first attempts (every
+    practice task, every task under every treatment), and with every attempt ``max_attempts`` allows; one
+    sentence. Questionnaires, preferences, instructions and resets come on top."""
+    tasks = [(t.time_limit_s, t.max_attempts, 1) for t in protocol.practice]
+    tasks += [(t.time_limit_s, t.max_attempts, len(protocol.treatments)) for t in protocol.tasks]
+    first = sum(limit * n for limit, _, n in tasks)
+    every = sum(limit * attempts * n for limit, attempts, n in tasks)
+    count = sum(n for _, _, n in tasks)
+    return (f"A session has {count} attempted steps ({len(protocol.practice)} practice, "
+            f"{count - len(protocol.practice)} task x treatment): their time limits add up to {first / 60:.0f} min "
+            f"on first attempts and {every / 60:.0f} min if every attempt allowed is used; the questionnaires, "
+            "preferences and resets come on top.")
 
 
 _DEMOGRAPHIC_PROMPTS = {

@@ -15,6 +15,9 @@ def test_init_enroll_status_audit_export(run_cli, proto_dir, tmp_path):
     code, out, err = run_cli("init", "protocols/paper.toml")
     assert code == 0, err
     assert "Created data/vosapaper.db for study 'vosapaper'" in out and "planned N = 18" in out
+    # 4 practice tasks of 180 s (2 attempts each), 3 treatments x (300 + 180 + 420) s (3 attempts each)
+    assert "13 attempted steps (4 practice, 9 task x treatment)" in out
+    assert "add up to 57 min on first attempts and 159 min if every attempt allowed is used" in out
     code, out, _ = run_cli("enroll", "--age", "24", "--handedness", "right")
     assert code == 0 and "Enrolled P01 (participant 1 of 18 planned)" in out
     assert "teleop" not in out  # blinded unless asked
