@@ -63,9 +63,11 @@ PILOT_EVENT = "pilot_started"  # the event a pilot's database stores its seed an
 
 def is_pilot_db(path: Path) -> bool:
     """Whether ``path`` is a simulated pilot's database (``vosa-study pilot``, which stores its seed and
-    population as a ``pilot_started`` event). Read only; a file that cannot be read as one is no pilot's."""
+    population as a ``pilot_started`` event). Only read; a file that cannot be read as one is no pilot's."""
     try:
-        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=BUSY_TIMEOUT_MS / 1000)
+        # Read-write but never created (mode=rw): a read-only connection to a WAL database leaves its -wal and
+        # -shm behind, where the last ordinary connection to close removes them.
+        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=rw", uri=True, timeout=BUSY_TIMEOUT_MS / 1000)
     except (sqlite3.Error, ValueError):
         return False
     try:
