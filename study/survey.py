@@ -34,6 +34,8 @@ from study.inputs.keyboard import discard_pending_input
 from study.protocol import LikertItem, Questionnaire
 
 INPUT_ENDED = "input ended before the session was finished; run the same command again to resume"
+BACK = ("b", "<")
+MAX_COMMENT = 2000
 # A held key repeats every 30-50 ms: this long without a byte means it was let go.
 KEYS_QUIET_S = 0.3
 # A key held longer than this still gets its prompt; its repeats are stripped from the answer.
@@ -73,8 +75,6 @@ def settle_keys(fd: int, quiet_s: float = KEYS_QUIET_S, max_s: float = KEYS_SETT
 def strip_keys(line: str) -> str:
     """``line`` without the escape sequences of arrow and function keys, which mean nothing at any prompt."""
     return _KEY_SEQUENCE.sub("", line)
-BACK = ("b", "<")
-MAX_COMMENT = 2000
 
 
 class TerminalIO:

@@ -191,7 +191,7 @@ def enroll(
 
 def step_words(step_key: str | None, protocol: Protocol, allocation: Mapping[str, Sequence[str]]) -> str:
     """A step key in the guide's words, never a treatment's name: ``practice/3`` -> "Practice 3 of 4
-    (practice_sag_grasp)", ``task/shelving/sag/attempt`` -> "shelving, Treatment II, attempts", then
+    (sag_wrong_oracle)", ``task/shelving/sag/attempt`` -> "shelving, Treatment II, attempts", then
     "..., questionnaire" and "shelving, preference"; None (every step done) -> "done"."""
     if step_key is None:
         return "done"
