@@ -17,6 +17,7 @@ from study.design import ROMAN, allocate
 from study.errors import UserError, environment_error
 from study.protocol import Protocol, ProtocolFile, diff_keys, load_protocol, parse_protocol, sha256_hex
 from study.storage.gate import (
+    BUSY_TIMEOUT_MS,
     connect,
     open_checked,
     refusal,
@@ -57,19 +58,48 @@ def default_db_path(study_id: str, data_dir: Path = DATA_DIR) -> Path:
     return Path(data_dir) / f"{study_id}.db"
 
 
-def resolve_db_path(db: Path | str | None, data_dir: Path = DATA_DIR) -> Path:
-    """The database a command uses: ``--db`` when given, else the only ``*.db`` under ``data/``.
+PILOT_EVENT = "pilot_started"  # the event a pilot's database stores its seed and population in (study.pilot)
 
-    UserError when there is none (run ``vosa-study init``) or several (pass ``--db``).
+
+def is_pilot_db(path: Path) -> bool:
+    """Whether ``path`` is a simulated pilot's database (``vosa-study pilot``, which stores its seed and
+    population as a ``pilot_started`` event). Only read; a file that cannot be read as one is no pilot's."""
+    try:
+        # Read-write but never created (mode=rw): a read-only connection to a WAL database leaves its -wal and
+        # -shm behind, where the last ordinary connection to close removes them.
+        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=rw", uri=True, timeout=BUSY_TIMEOUT_MS / 1000)
+    except (sqlite3.Error, ValueError):
+        return False
+    try:
+        return conn.execute("SELECT 1 FROM events WHERE kind = ? LIMIT 1", (PILOT_EVENT,)).fetchone() is not None
+    except sqlite3.Error:
+        return False
+    finally:
+        conn.close()
+
+
+def resolve_db_path(db: Path | str | None, data_dir: Path = DATA_DIR) -> Path:
+    """The database a command uses: ``--db`` when given, else the only study ``*.db`` under ``data/``.
+
+    Pilots' databases (``is_pilot_db``; ``make pilot`` leaves ``data/vosapaper_pilot.db``) are skipped, so a
+    pilot never makes the lab's own study ambiguous; pass ``--db`` to use one. UserError when there is no study
+    database (run ``vosa-study init``) or several (pass ``--db``).
     """
     if db is not None:
         return Path(db)
-    candidates = sorted(Path(data_dir).glob("*.db"))
+    found = sorted(Path(data_dir).glob("*.db"))
+    pilots = [c for c in found if is_pilot_db(c)]
+    candidates = [c for c in found if c not in pilots]
     if len(candidates) == 1:
         return candidates[0]
     if not candidates:
+        skipped = ""
+        if pilots:
+            names = ", ".join(str(c) for c in pilots)
+            skipped = f" ({names}: a simulated pilot's, which the default skips)"
         raise UserError(
-            f"no study database under {data_dir}/: create one with `vosa-study init PROTOCOL`, or pass --db PATH"
+            f"no study database under {data_dir}/{skipped}: create one with `vosa-study init PROTOCOL`, "
+            "or pass --db PATH"
         )
     names = ", ".join(str(c) for c in candidates)
     raise UserError(f"several study databases under {data_dir}/ ({names}): pass --db PATH to choose one")
@@ -108,6 +138,9 @@ class StudyStore:
         self.path = path
         self.connection = conn
         self.protocol = protocol
+        # What changed when ``open`` replaced the stored protocol by a file changed before the first enrollment
+        # (one phrase per file; empty when nothing was replaced), for the command to tell the experimenter.
+        self.protocol_replaced: tuple[str, ...] = ()
         self._writers: dict[int, TrajectoryWriter] = {}
 
     # -- creating and opening ------------------------------------------------------------------------------
@@ -222,7 +255,8 @@ class StudyStore:
                 f"{'; '.join(changes)}; {display_path(self.path)} has {n} enrolled participant{'s' if n != 1 else ''} "
                 "and its protocol is frozen: restore the file, or start a new study with a new study_id"
             )
-        self._replace_protocol(current)
+        self._replace_protocol(current, changes)
+        self.protocol_replaced = tuple(changes)
         return current
 
     def protocol_changes(self, current: Protocol) -> list[str]:
@@ -257,7 +291,7 @@ class StudyStore:
             "SELECT role, relpath, sha256, content FROM protocol_files ORDER BY position"
         ).fetchall()
 
-    def _replace_protocol(self, protocol: Protocol) -> None:
+    def _replace_protocol(self, protocol: Protocol, changes: list[str]) -> None:
         old_hash = self.protocol.hash
         with transaction(self.connection) as c:
             c.execute("DELETE FROM protocol_files")
@@ -276,7 +310,8 @@ class StudyStore:
             c.execute(
                 "INSERT INTO events (code, at, kind, payload) VALUES (NULL, ?, 'protocol_updated', ?)",
                 (now_iso(),
-                 to_json({"old_hash": old_hash, "new_hash": protocol.hash, "reason": "no participants yet"})),
+                 to_json({"old_hash": old_hash, "new_hash": protocol.hash, "reason": "no participants yet",
+                          "changes": changes})),
             )
 
     def backup(self, dest: Path | str, pages_per_step: int = 256) -> Path:
