@@ -79,7 +79,10 @@ def _scripted_factory(script: Path, protocol: Protocol) -> DeviceFactory:
     return lambda context: ScriptedDevice(events, name=f"script {script.name}")
 
 
-def _device_factory(kind: str, script: Path | None, protocol: Protocol) -> DeviceFactory:
+def _device_factory(
+    kind: str, script: Path | None, protocol: Protocol, screen: ParticipantScreen | None = None
+) -> DeviceFactory:
+    """Each attempt's input device; the keyboard reads ``screen``'s window while it is up, else the terminal."""
     if kind == "scripted":
         if script is None:
             raise UserError("--input scripted needs --script FILE (or a folder of per-task scripts)")
@@ -97,10 +100,17 @@ def _device_factory(kind: str, script: Path | None, protocol: Protocol) -> Devic
     if kind == "keyboard":
         from study.inputs.keyboard import KeyboardDevice
 
-        if not sys.stdin.isatty():
-            raise UserError("--input keyboard needs a terminal on standard input; use --input scripted for a pipe")
-        # The legend at every attempt's start: the keys are what the participant has in front of them.
-        return lambda context: KeyboardDevice(speed_m_s=protocol.speed_m_s, legend_to=sys.stdout)
+        if screen is None and not sys.stdin.isatty():
+            raise UserError("--input keyboard needs a terminal on standard input (or --gui, whose window takes "
+                            "the keys); use --input scripted for a pipe")  # fmt: skip
+
+        def keyboard(context: AttemptContext) -> KeyboardDevice:
+            # The participant's window takes the keys while it is up (exact key-down / key-up); a lost window
+            # leaves the terminal's keys. The legend at every attempt's start: the keys in front of them.
+            window = screen if screen is not None and screen.reads_keys else None
+            return KeyboardDevice(speed_m_s=protocol.speed_m_s, legend_to=sys.stdout, window=window)
+
+        return keyboard
     raise UserError(f"--input: expected joystick, keyboard or scripted, got {kind!r}")
 
 
@@ -184,7 +194,6 @@ def run(
     with StudyStore.open(db_path) as store:
         protocol = store.protocol
         store.participant(code)  # a UserError naming the code when it is not enrolled
-        devices = _device_factory(input_kind, script, protocol)
         credentials = {"kinova_ip": kinova_ip, "kinova_username": kinova_username, "kinova_password": kinova_password}
         io = TerminalIO()
         screen = None
@@ -195,7 +204,6 @@ def run(
             screen = ParticipantScreen(protocol.viewer, keys=KEY_LEGEND if input_kind == "keyboard" else "",
                                        hud_only=world == "kinova", notify=io.say)  # fmt: skip
             screen.open()
-        worlds = _world_factory(world, screen, credentials, realtime=pace == "realtime")
         console = Console() if sys.stdout.isatty() else None
 
         def display_factory() -> Any:
@@ -205,6 +213,8 @@ def run(
             return DisplayGroup(*displays) if displays else None
 
         try:
+            devices = _device_factory(input_kind, script, protocol, screen)
+            worlds = _world_factory(world, screen, credentials, realtime=pace == "realtime")
             outcome = run_session(store, code, worlds, devices, io, display_factory=display_factory)
         finally:
             if screen is not None:

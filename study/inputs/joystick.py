@@ -20,6 +20,9 @@ NO_CONTROLLER = "no game controller found; plug one in or use --input keyboard"
 
 def _import_pygame() -> ModuleType:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    # With --gui the focused window is the participant's, another process's: SDL must not drop the
+    # controller's events for want of focus.
+    os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     try:

@@ -1,20 +1,25 @@
 """A keyboard stand-in for the Xbox 360 controller, for desks without one.
 
+Two sources of keys: the participant's window (``run --gui``: its key-down and key-up events, passed back by
+``study.screen.screen.ParticipantScreen``, a ``KeySource``), or, without a window, the terminal.
+
 Keys (``KEY_LEGEND``; also in docs/experimenter-guide.md, "The keyboard instead of a controller"):
 
-- arrow keys or W A S D: the left stick (up / left / down / right). A terminal sends no key-up, only the
-  key's auto-repeat, so a key holds the stick for ``hold_s`` seconds after its last repeat; keep the key
-  down to keep moving. Up and down share one axis, left and right the other, so two keys make a diagonal.
+- arrow keys or W A S D: the left stick (up / left / down / right). In the window the stick is held exactly
+  from key-down to key-up (a tap between two control ticks still moves the arm for one tick). A terminal
+  sends no key-up, only the key's auto-repeat, so there a key holds the stick for ``hold_s`` seconds after its
+  last repeat; keep the key down to keep moving. Up and down share one axis, left and right the other, so two
+  keys make a diagonal.
 - I J K L or Shift + arrow: one fine step (up / left / down / right): the stick held for just long enough,
   on the world's clock, to move 1 cm at the protocol's speed (``FINE_STEP_M``; 0.2 s at 5 cm/s). Each press
   is one step; presses queue.
 - b: the B button (toggle x-y / z mode); c: the left trigger (close the gripper); o: the right trigger
   (open it); h: the Y button (home, with the gripper open).
 
-The terminal is put in cbreak mode (keys arrive unbuffered and unechoed; Ctrl-C still interrupts) while the
-device is open, and restored on close, also after an exception. Keys still waiting in the terminal when the
-device opens or closes are discarded (``discard_pending_input``), so a held arrow key never spills into the
-next prompt or a questionnaire answer.
+Without a window, the terminal is put in cbreak mode (keys arrive unbuffered and unechoed; Ctrl-C still
+interrupts) while the device is open, and restored on close, also after an exception. Keys still waiting in
+the terminal when the device opens or closes are discarded (``discard_pending_input``), so a held arrow key
+never spills into the next prompt or a questionnaire answer.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ import termios
 import time
 import tty
 from collections.abc import Callable
-from typing import Any, TextIO
+from dataclasses import dataclass
+from typing import Any, Protocol, TextIO
 
 from study.errors import UserError
 from study.inputs.base import InputDevice, xbox_state
@@ -60,6 +66,39 @@ _PRESS_KEYS: dict[bytes, str] = {
 }  # fmt: skip
 
 
+# The window's keys by pygame's key names (``pygame.key.name``); Shift turns an arrow into a fine step, as in
+# the terminal.
+_WINDOW_STICK_KEYS: dict[str, tuple[int, float]] = {
+    "up": _UP, "w": _UP, "down": _DOWN, "s": _DOWN, "left": _LEFT, "a": _LEFT, "right": _RIGHT, "d": _RIGHT,
+}  # fmt: skip
+_WINDOW_FINE_KEYS: dict[str, tuple[int, float]] = {"i": _UP, "k": _DOWN, "j": _LEFT, "l": _RIGHT}
+_WINDOW_ARROWS = ("up", "down", "left", "right")
+_WINDOW_PRESS_KEYS: dict[str, str] = {"b": "B", "h": "Y", "c": "close", "o": "open"}
+
+
+@dataclass(frozen=True)
+class KeyEvent:
+    """One key event of the participant's window. key: pygame's key name ("up", "w", "left shift"); down:
+    key-down (True) or key-up; shift: a Shift key was held; time: ``time.monotonic()`` seconds when the window
+    received it. An event with key "" (``FOCUS_LOST``) says the window lost the keyboard: every key counts as up."""
+
+    key: str
+    down: bool
+    shift: bool = False
+    time: float = 0.0
+
+
+FOCUS_LOST = ""
+
+
+class KeySource(Protocol):
+    """Where the window's key events come from (``study.screen.screen.ParticipantScreen``)."""
+
+    def key_events(self) -> list[KeyEvent]:
+        """The events received since the last call, oldest first (never blocks)."""
+        ...
+
+
 def discard_pending_input(fd: int) -> None:
     """Throw away what was typed on terminal ``fd`` and not read yet (nothing happens if it is no terminal)."""
     if os.isatty(fd):
@@ -81,13 +120,14 @@ def _escape_length(buf: bytes) -> int:
 
 
 class KeyboardDevice(InputDevice):
-    """Reads keys from a terminal without blocking and reports them as Xbox 360 controller states.
+    """Reads keys without blocking and reports them as Xbox 360 controller states.
 
-    fd: the terminal's file descriptor (default: standard input); it must be a TTY. hold_s: seconds a stick
-    key keeps the stick deflected after its last (repeated) key event. clock: wall-clock seconds (the hold is
-    a property of the person's keyboard, not of the simulated clock). speed_m_s: the end effector's speed at
-    full deflection (the protocol's), which sets a fine step's duration on the world's clock. legend_to:
-    where the key legend is written when the device opens (None: nowhere).
+    window: the participant's window's key events (a ``KeySource``); None: the terminal. fd: the terminal's
+    file descriptor (default: standard input); it must be a TTY (unused with a window). hold_s: seconds a
+    terminal's stick key keeps the stick deflected after its last (repeated) key event. clock: wall-clock
+    seconds (the hold is a property of the person's keyboard, not of the simulated clock). speed_m_s: the end
+    effector's speed at full deflection (the protocol's), which sets a fine step's duration on the world's
+    clock. legend_to: where the key legend is written when the device opens (None: nowhere).
     """
 
     def __init__(
@@ -98,6 +138,7 @@ class KeyboardDevice(InputDevice):
         clock: Callable[[], float] = time.monotonic,
         speed_m_s: float = DEFAULT_SPEED_M_S,
         legend_to: TextIO | None = None,
+        window: KeySource | None = None,
     ) -> None:
         if speed_m_s <= 0:
             raise ValueError(f"speed_m_s must be > 0, got {speed_m_s}")
@@ -115,9 +156,40 @@ class KeyboardDevice(InputDevice):
         self._fine_until: float | None = None
         self._presses: collections.deque[str] = collections.deque()
         self._pressed_last_read = False
+        self._window = window
+        # The window's stick keys held now, and those pressed since the last read (a tap shorter than a tick
+        # still moves the arm for one tick): (axis, value) -> the order it went down in (the latest wins).
+        self._held: dict[tuple[int, float], int] = {}
+        self._tapped: dict[tuple[int, float], int] = {}
+        self._order = 0
         self._open = False
 
+    @property
+    def reads_window(self) -> bool:
+        """Whether the keys come from the participant's window (else from the terminal)."""
+        return self._window is not None
+
     def open(self) -> None:
+        self._fine.clear()
+        self._fine_until = None
+        self._presses.clear()
+        self._held.clear()
+        self._tapped.clear()
+        if self._window is not None:
+            # A key held down as the attempt starts stays held; what was pressed and released before it is
+            # not part of the attempt.
+            self._take_window_events(self._window.key_events())
+            self._fine.clear()
+            self._presses.clear()
+            self._tapped.clear()
+        else:
+            self._open_terminal()
+        self._open = True
+        if self._legend_to is not None:
+            self._legend_to.write(KEY_LEGEND + "\n")
+            self._legend_to.flush()
+
+    def _open_terminal(self) -> None:
         fd = sys.stdin.fileno() if self._fd is None else self._fd
         if not os.isatty(fd):
             raise UserError("--input keyboard needs a terminal on standard input; use --input scripted for a pipe")
@@ -126,15 +198,11 @@ class KeyboardDevice(InputDevice):
         tty.setcbreak(fd)
         discard_pending_input(fd)
         self._buffer = b""
-        self._fine.clear()
-        self._fine_until = None
-        self._presses.clear()
-        self._open = True
-        if self._legend_to is not None:
-            self._legend_to.write(KEY_LEGEND + "\n")
-            self._legend_to.flush()
 
     def _drain(self) -> None:
+        if self._window is not None:
+            self._take_window_events(self._window.key_events())
+            return
         assert self._fd is not None
         while select.select([self._fd], [], [], 0)[0]:
             chunk = os.read(self._fd, 1024)
@@ -164,6 +232,37 @@ class KeyboardDevice(InputDevice):
                 self._presses.append(_PRESS_KEYS[key])
         self._buffer = buf
 
+    def _take_window_events(self, events: list[KeyEvent]) -> None:
+        for event in events:
+            if event.key == FOCUS_LOST:  # the window lost the keyboard: no key-up will come for what is held
+                self._held.clear()
+                continue
+            key = event.key.lower()
+            if not event.down:
+                # Whatever Shift did meanwhile: a stick key's release ends its hold.
+                if key in _WINDOW_STICK_KEYS:
+                    self._held.pop(_WINDOW_STICK_KEYS[key], None)
+            elif event.shift and key in _WINDOW_ARROWS:
+                self._fine.append(_WINDOW_STICK_KEYS[key])
+            elif key in _WINDOW_STICK_KEYS:
+                self._order += 1
+                self._held[_WINDOW_STICK_KEYS[key]] = self._tapped[_WINDOW_STICK_KEYS[key]] = self._order
+            elif key in _WINDOW_FINE_KEYS:
+                self._fine.append(_WINDOW_FINE_KEYS[key])
+            elif key in _WINDOW_PRESS_KEYS:
+                self._presses.append(_WINDOW_PRESS_KEYS[key])
+
+    def _window_stick(self) -> tuple[float, float]:
+        """The stick from the window's keys: per axis, the latest key held down (or tapped since last read)."""
+        stick = [0.0, 0.0]
+        latest = [0, 0]
+        for direction, order in (*self._held.items(), *self._tapped.items()):
+            axis, value = direction
+            if order > latest[axis]:
+                latest[axis], stick[axis] = order, value
+        self._tapped.clear()
+        return (stick[0], stick[1])
+
     def _fine_stick(self, t: float) -> tuple[float, float] | None:
         """The stick of the fine step under way at world time ``t`` (s), starting the next one if due."""
         if self._fine_until is not None and t >= self._fine_until - 1e-9:
@@ -184,7 +283,11 @@ class KeyboardDevice(InputDevice):
             return JoystickState(time=t, connected=False)
         self._drain()
         wall = self._clock()
-        stick = tuple(v if wall < until else 0.0 for v, until in zip(self._stick_value, self._stick_until, strict=True))
+        if self._window is not None:
+            stick = self._window_stick()
+        else:
+            (x, y), (x_until, y_until) = self._stick_value, self._stick_until
+            stick = (x if wall < x_until else 0.0, y if wall < y_until else 0.0)
         if stick == (0.0, 0.0):
             # A fine step runs on the world's clock (the simulated one in simulation), so it is 1 cm whatever
             # the pace; without a world clock, on the wall clock.
@@ -207,7 +310,7 @@ class KeyboardDevice(InputDevice):
         )
 
     def close(self) -> None:
-        if self._open and self._fd is not None and self._saved is not None:
+        if self._open and self._window is None and self._fd is not None and self._saved is not None:
             # What was typed during the attempt and not read (a held arrow's repeats) must not reach the
             # next prompt.
             discard_pending_input(self._fd)

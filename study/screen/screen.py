@@ -10,11 +10,16 @@
 The window runs in its own process (``study.screen.window``), so drawing never holds up the control loop;
 each tick costs this process one read of the bodies' poses (about 0.1 ms) and a write to a pipe. If the
 window dies, the session goes on without it and the experimenter is told once.
+
+The keys the participant presses in the window come back over the window's standard output: the screen is
+the ``study.inputs.keyboard.KeySource`` of ``KeyboardDevice(window=screen)`` (``key_events``).
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import json
 import os
 import pickle
 import select
@@ -22,10 +27,12 @@ import subprocess
 import sys
 import tempfile
 import threading
+import typing
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from study.errors import UserError
+from study.inputs.keyboard import KeyEvent
 from study.protocol import Viewer
 from study.screen.hud import MODE_XY, MODE_Z, HudState
 from study.screen.window import WindowConfig
@@ -77,6 +84,8 @@ class ParticipantScreen:
         self._parts: list[VisualPart] = []
         self._last_hud: HudState | None = None
         self._log_path = ""
+        self._keys: collections.deque[KeyEvent] = collections.deque()
+        self._key_reader: threading.Thread | None = None
         self.lost = False
 
     # ------------------------------------------------------------------ the process
@@ -96,8 +105,34 @@ class ParticipantScreen:
             self.close()
             raise UserError(line.removeprefix("error: ") or f"the participant's window did not start (log: "
                             f"{self._log_path})")  # fmt: skip
+        assert self._process.stdout is not None
+        self._key_reader = threading.Thread(target=self._read_keys, args=(self._process.stdout,), daemon=True)
+        self._key_reader.start()
         self.show(HudState(waiting=True, keys=self.keys))
         return self
+
+    def _read_keys(self, stream: typing.IO[bytes]) -> None:
+        """The window's key lines, into the queue ``key_events`` empties (ends with the window's output)."""
+        with stream:
+            for raw in stream:
+                try:
+                    line = json.loads(raw)
+                    event = KeyEvent(str(line["key"]), bool(line["down"]), bool(line["shift"]), float(line["time"]))
+                except (ValueError, KeyError, TypeError):
+                    continue  # not a key line (nothing else is written after "ready")
+                self._keys.append(event)
+
+    @property
+    def reads_keys(self) -> bool:
+        """Whether the window is up and passing its keys back (a lost window passes none)."""
+        return self._process is not None and not self.lost and self._process.poll() is None
+
+    def key_events(self) -> list[KeyEvent]:
+        """The key events of the window since the last call, oldest first (``study.inputs.keyboard.KeySource``)."""
+        events = []
+        while self._keys:
+            events.append(self._keys.popleft())
+        return events
 
     def _ready_line(self) -> str:
         assert self._process is not None and self._process.stdout is not None
@@ -137,7 +172,10 @@ class ParticipantScreen:
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
-        if process.stdout is not None:
+        if self._key_reader is not None:
+            self._key_reader.join(timeout=5.0)  # it ends (and closes the pipe) at the window's end of output
+            self._key_reader = None
+        elif process.stdout is not None:
             process.stdout.close()
         if process.returncode == 0 and self._log_path:
             os.unlink(self._log_path)

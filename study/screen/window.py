@@ -8,9 +8,12 @@ Started by ``study.screen.screen.ParticipantScreen``; it reads pickled messages 
     ("hud", HudState)                         what the heads-up display shows
     ("close",)                                finish (so does the end of the input)
 
-and answers one line on its standard output once the window is up: ``ready`` or ``error: <why>``. Everything
-else the libraries print (pygame, the EGL renderer's "ven = ..." lines) goes to /dev/null and the log named
-in the config, never to the experimenter's terminal.
+and answers one line on its standard output once the window is up: ``ready`` or ``error: <why>``; after
+``ready``, one line for each key the participant presses or releases in the window (and for the window losing
+the keyboard), JSON: ``{"key": "up", "down": true, "shift": false, "time": 1234.5}`` (``time``:
+``time.monotonic()`` seconds, the same clock in every process of the machine; key "": the keyboard was lost).
+Everything else the libraries print (pygame, the EGL renderer's "ven = ..." lines) goes to /dev/null and the
+log named in the config, never to the experimenter's terminal.
 
 Rendering: the mirrored scene (``study.screen.mirror``) through PyBullet's EGL renderer (TinyRenderer where
 EGL does not load) at up to ``max_fps`` frames a second. The simulation moves in control ticks (10 a second
@@ -108,6 +111,25 @@ def _scene_poses(inbox: _Inbox, now: float) -> np.ndarray | None:
     return interpolate_poses(a, b, (now - inbox.arrived) / period)
 
 
+def _pass_keys_on(pg: Any, report: Any) -> None:
+    """Write the window's key events to ``report`` (one JSON line each, see the module's docstring)."""
+    lines = []
+    for event in pg.event.get():
+        if event.type in (pg.KEYDOWN, pg.KEYUP):
+            lines.append({"key": pg.key.name(event.key), "down": event.type == pg.KEYDOWN,
+                          "shift": bool(event.mod & pg.KMOD_SHIFT), "time": time.monotonic()})  # fmt: skip
+        elif event.type == pg.WINDOWFOCUSLOST:
+            # No key-up comes for a key held while the participant clicked elsewhere.
+            lines.append({"key": "", "down": False, "shift": False, "time": time.monotonic()})
+        # pg.QUIT is ignored: the participant cannot close the window; the session does.
+    if lines:
+        try:
+            report.write("".join(json.dumps(line) + "\n" for line in lines))
+            report.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            pass  # the session has gone; the end of the messages closes this window
+
+
 def run_window(config: WindowConfig, messages: BinaryIO, report: Any) -> None:
     """Open the window, report ready, draw until told to close."""
     # SDL's accelerated window surface makes a GLX context current, which takes the EGL renderer's context
@@ -150,9 +172,7 @@ def run_window(config: WindowConfig, messages: BinaryIO, report: Any) -> None:
     built_version = 0
     view_surface = None
     while True:
-        for event in pg.event.get():
-            if event.type == pg.QUIT:  # the participant cannot close it; the session does
-                pass
+        _pass_keys_on(pg, report)
         with inbox.lock:
             if inbox.closed:
                 break
@@ -173,6 +193,8 @@ def run_window(config: WindowConfig, messages: BinaryIO, report: Any) -> None:
                 if size != middle.size:
                     view_surface = pg.transform.smoothscale(view_surface, middle.size)
                 render_s += time.perf_counter() - t
+        # Keys pressed while the view rendered go back now, not a frame later: a key-up's delay is a stop's.
+        _pass_keys_on(pg, report)
         painter.draw(window, hud, view_surface if not config.hud_only else None)
         pg.display.flip()
         frames += 1
