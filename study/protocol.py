@@ -14,8 +14,9 @@ Layout (``protocols/paper.toml`` is the full example; task, treatment and practi
     speed_m_s = 0.05                  # m/s, end-effector speed at full command
     perception_rate_hz = 2            # Hz, VOSA's clustering rate (<= control_rate_hz)
     [camera]      width = 320, height = 240          # pixels, the simulated wrist camera
-    [viewer]      eye, target (m, base frame), fov_deg, width, height, fullscreen, display: the participant's
-                  window (a third-person view of the simulation with the heads-up display)
+    [viewer]      eye, target (m, base frame), fov_deg, width, height, fullscreen, display, inset
+                  ("top" | "side" | "none"), depth_cues: the participant's window (a third-person view of the
+                  simulation, a second view at right angles, and the heads-up display)
     [assistance]  w1, w2, alpha_function, alpha_<parameter> for each parameter of that function (piecewise,
                   linear: alpha_low, alpha_high; sigmoid: alpha_midpoint, alpha_steepness), alpha_max,
                   idle_takeover, normalise_input, confidence_max, sensing_radius_m; the names, defaults and
@@ -89,25 +90,35 @@ class Camera:
     height: int = 240
 
 
+VIEWER_INSETS = ("top", "side", "none")  # the second view's kinds: study.screen.view.INSETS and none
+
+
 @dataclass(frozen=True)
 class Viewer:
     """The participant's window: a third-person camera on the table and the window it is shown in.
 
-    eye, target: where the camera is and what it looks at (m, base frame: x forward from the arm's base, y
-    left, z up, table top at z = 0); the image's up is the world's +z. The default stands beside the arm,
-    behind its base on its right, and frames the arm, the objects and the fixtures (x -0.1 to 1.0 m, y -0.4 to
-    0.6 m, z 0 to 0.4 m). fov_deg: vertical field of view in degrees. width, height: the window in pixels
-    (the view is rendered at this size). fullscreen: fill the monitor ``display`` (0 the first; a lab shows
-    the participant's window full screen on a second monitor) at its own resolution, width and height unused.
+    eye, target: where the main view's camera is and what it looks at (m, base frame: x forward from the arm's
+    base, y left, z up, table top at z = 0); the image's up is the world's +z. The default is a person
+    standing behind the arm's base and a little to its left (the objects' side), eyes about 1 m above the
+    table, looking down the table the way the gripper points: the stick forward (+x) moves the gripper up
+    the screen and into it, left moves it left; it frames the arm, the objects and the fixtures (x -0.1 to
+    1.0 m, y -0.4 to 0.6 m, z 0 to 0.4 m). fov_deg: its vertical field of view in degrees. width, height: the
+    window in pixels. fullscreen: fill the monitor ``display`` (0 the first; a lab shows the participant's
+    window full screen on a second monitor) at its own resolution, width and height unused. inset: the second
+    view, at right angles to the main one, beside it (``study.screen.view.INSETS``): "top" (from above,
+    forward up the image), "side" (from the arm's left) or "none". depth_cues: the drop line from the gripper
+    to the surface below it, with a spot where it lands (``study.screen.cues``).
     """
 
-    eye: tuple[float, float, float] = (0.0, -1.25, 0.70)
-    target: tuple[float, float, float] = (0.45, 0.10, 0.10)
-    fov_deg: float = 40.0
+    eye: tuple[float, float, float] = (-0.35, 0.70, 1.05)
+    target: tuple[float, float, float] = (0.62, 0.12, 0.06)
+    fov_deg: float = 46.0
     width: int = 960
     height: int = 640
     fullscreen: bool = False
     display: int = 0
+    inset: str = "top"
+    depth_cues: bool = True
 
 
 @dataclass(frozen=True)
@@ -479,6 +490,8 @@ def _viewer(table: ConfigTable) -> Viewer:
         height=table.integer("height", default.height, 120, 4320),
         fullscreen=table.boolean("fullscreen", default.fullscreen),
         display=table.integer("display", default.display, 0, 16),
+        inset=table.string("inset", default.inset, choices=VIEWER_INSETS),
+        depth_cues=table.boolean("depth_cues", default.depth_cues),
     )
     table.done()
     return viewer

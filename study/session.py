@@ -218,6 +218,11 @@ class TerminalExperimenter:
                             own, f"{'r, ' if can_retry else ''}m, n, q or a")
 
 
+def terminal_experimenter(store: StudyStore, code: str, io: TerminalIO) -> TerminalExperimenter:
+    """The experimenter at the terminal ``io``, who keeps notes as events of participant ``code``."""
+    return TerminalExperimenter(io, lambda text, step: _note(store, code, text, step))
+
+
 class AutoExperimenter:
     """Starts every attempt and re-attempts a failure while attempts are left (the pilot's experimenter)."""
 
@@ -348,7 +353,7 @@ def run_session(
     Raises ``UserError`` when the participant is unknown, aborted, or locked by another process.
     """
     protocol = store.protocol
-    experimenter = experimenter or TerminalExperimenter(io, lambda text, step: _note(store, code, text, step))
+    experimenter = experimenter or terminal_experimenter(store, code, io)
     participant = participant or TerminalParticipant(io)
     policy_factory = policy_factory or build_policy
     # Scenes come from the text frozen with the protocol (hashed when the study was opened), never from disk
@@ -443,7 +448,7 @@ def _describe(step: Step) -> str:
     return f"task {step.task_index + 1} of {step.task_count}, {step.label}, {what}"
 
 
-def _task_of(protocol: Protocol, step: Step) -> Task:
+def task_of(protocol: Protocol, step: Step) -> Task:
     """The protocol's task (or practice task) that ``step`` belongs to."""
     return protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
 
@@ -484,7 +489,7 @@ def _run_attempt_step(
 ) -> None:
     finished, begun = _prior_attempts(store, code, step)
     io.say(f"\n{_describe(step)}")
-    source = _task_of(protocol, step)
+    source = task_of(protocol, step)
     if source.instructions:
         io.say(f"  instructions: {source.instructions}")
     # The store numbers every attempt (interrupted ones too: seeds and the data use that number); the
@@ -563,7 +568,7 @@ def _attempt(
                 display=display,
                 seed=seed,
                 label=step.label,
-                instructions=_task_of(protocol, step).instructions,
+                instructions=task_of(protocol, step).instructions,
                 mapper=protocol_mapper(protocol),
             )
     except BaseException as exc:

@@ -170,7 +170,7 @@ def run(
     """Run (or resume) participant CODE's session: practice, tasks, questionnaires, preferences."""
     from rich.console import Console
 
-    from study.session import SessionEnd, run_session
+    from study.session import SessionEnd, run_session, task_of, terminal_experimenter
     from study.storage import StudyStore, resolve_db_path
     from study.survey import TerminalIO
     from study.trial import DisplayGroup, RichStatusDisplay, StatusDisplay
@@ -215,7 +215,15 @@ def run(
         try:
             devices = _device_factory(input_kind, script, protocol, screen)
             worlds = _world_factory(world, screen, credentials, realtime=pace == "realtime")
-            outcome = run_session(store, code, worlds, devices, io, display_factory=display_factory)
+            experimenter = None
+            if screen is not None:
+                from study.screen.screen import SceneWhileWaiting
+
+                experimenter = SceneWhileWaiting(terminal_experimenter(store, code, io), screen,
+                                                 lambda step: protocol.scene_for(task_of(protocol, step)),
+                                                 lambda step: task_of(protocol, step).instructions)  # fmt: skip
+            outcome = run_session(store, code, worlds, devices, io, experimenter=experimenter,
+                                  display_factory=display_factory)  # fmt: skip
         finally:
             if screen is not None:
                 screen.close()

@@ -2,12 +2,16 @@
 
 It shows only what the participant needs and may know: the blinded label ("Treatment II", "Practice 1 of
 4"), the active mode (x-y or z), large and colour-coded, the gripper's state, the time used and the limit,
-the task's instruction, the keys (keyboard input) and, between attempts, "Waiting for the experimenter".
+the task's instruction, the keys (keyboard input) and, between attempts, "Waiting for the experimenter"
+over the scene of the attempt to come, still, with its instruction.
 Never a treatment's name, alpha, a predicted goal or any goal: ``HudState`` has no field that could carry
 them, and ``hud_text`` is every string the display draws (a test checks it).
 
 Layout (pixels, for any window size): a band across the top (label, mode, gripper, time), the view below it,
-a band across the bottom (instruction, keys). Without a view (the real arm) the mode fills the middle.
+a band across the bottom (instruction, keys). The main view fills the middle; with a second view (the
+protocol's ``[viewer] inset``) the main view leaves the right ``INSET_FRACTION`` of the width to a column
+with the second view at its top under its caption. Without a view (the real arm) the mode fills the middle.
+Between attempts the view stays, still and shaded, under "Waiting for the experimenter".
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ TEXT = (240, 240, 240)
 DIM = (170, 175, 185)
 GRIPPER_COLOURS = {False: (90, 200, 110), True: (230, 70, 60)}
 WAITING = "Waiting for the experimenter"
+Box = tuple[int, int, int, int]  # x, y, width, height in pixels
 
 
 def import_pygame() -> ModuleType:
@@ -67,7 +72,8 @@ def hud_text(state: HudState) -> list[str]:
     """Every string the display draws for ``state``, in drawing order."""
     if state.waiting:
         lines = [state.label, WAITING] if state.label else [WAITING]
-        return [*lines, *([state.message] if state.message else []), *([state.keys] if state.keys else [])]
+        extra = [text for text in (state.message, state.instructions, state.keys) if text]
+        return [*lines, *extra]
     lines = [state.label, "Mode", MODE_WORDS[state.mode], "Gripper", "CLOSED" if state.gripper_closed else "OPEN",
              time_text(state)]  # fmt: skip
     if state.message:
@@ -84,10 +90,41 @@ def band_heights(height: int) -> tuple[int, int]:
     return max(70, height // 7), max(44, height // 11)
 
 
-def view_size(width: int, height: int) -> tuple[int, int]:
-    """The participant's view's size in pixels inside a ``width`` x ``height`` window."""
+INSET_FRACTION = 0.30  # of the window's width: the second view's column
+INSET_ASPECT = 4 / 3  # the second view's width over its height
+
+
+def view_rects(width: int, height: int, inset: bool) -> tuple[Box, Box | None]:
+    """(x, y, w, h) in pixels of the main view and of the second view (None without one) in a ``width`` x
+    ``height`` window."""
     top, bottom = band_heights(height)
-    return width, height - top - bottom
+    middle = height - top - bottom
+    if not inset:
+        return (0, top, width, middle), None
+    column = round(width * INSET_FRACTION)
+    caption = inset_caption_height(height)
+    pad = max(4, width // 160)
+    inset_w = column - 2 * pad
+    inset_h = max(16, min(middle - caption - pad, round(inset_w / INSET_ASPECT)))
+    return (0, top, width - column, middle), (width - column + pad, top + caption, inset_w, inset_h)
+
+
+def inset_caption_height(height: int) -> int:
+    """Pixels above the second view for its caption ("Seen from above")."""
+    return max(22, height // 22)
+
+
+def view_size(width: int, height: int, inset: bool = False) -> tuple[int, int]:
+    """The participant's main view's size in pixels inside a ``width`` x ``height`` window."""
+    main, _ = view_rects(width, height, inset)
+    return main[2], main[3]
+
+
+def inset_size(width: int, height: int) -> tuple[int, int]:
+    """The second view's size in pixels inside a ``width`` x ``height`` window."""
+    _, second = view_rects(width, height, True)
+    assert second is not None
+    return second[2], second[3]
 
 
 class HudPainter:
@@ -129,15 +166,26 @@ class HudPainter:
         surface.blit(image, box)
         return box
 
-    def draw(self, surface: Any, state: HudState, view: Any | None = None) -> None:
-        """Draw ``state`` on ``surface``; ``view``: the participant's view (a surface the size of the view area),
-        or None (the real arm: no view, the mode large in the middle)."""
+    def draw(
+        self, surface: Any, state: HudState, view: Any | None = None, inset: Any | None = None, caption: str = ""
+    ) -> None:
+        """Draw ``state`` on ``surface``; ``view``: the participant's main view (a surface of ``view_size``), or
+        None (the real arm: no view, the mode large in the middle); ``inset``: the second view (a surface of
+        ``inset_size``) or None, under its ``caption``."""
         pg = self.pg
         w, h = surface.get_size()
         top, middle, bottom = self.bands(w, h)
         surface.fill(BAND)
+        main_box, inset_box = view_rects(w, h, inset is not None)
         if view is not None:
-            surface.blit(view, middle.topleft)
+            surface.blit(view, main_box[:2])
+        if inset is not None and inset_box is not None:
+            surface.blit(inset, inset_box[:2])
+            pg.draw.rect(surface, DIM, pg.Rect(inset_box).inflate(2, 2), width=1)
+            if caption:
+                self._text(surface, caption, int(inset_caption_height(h) * 0.8), DIM,
+                           (inset_box[0], inset_box[1] - inset_caption_height(h) // 2),
+                           max_width=inset_box[2])  # fmt: skip
         th = top.height
         if state.label:
             self._text(surface, state.label, int(th * 0.42), TEXT, (16, top.centery), max_width=w // 4)
@@ -150,6 +198,9 @@ class HudPainter:
             if state.message:
                 self._text(surface, state.message, max(18, h // 22), DIM,
                            (middle.centerx, middle.centery + h // 10), "center", max_width=w - 40)  # fmt: skip
+            if state.instructions:  # what the coming attempt asks, under the scene it starts in
+                self._text(surface, state.instructions, int(bottom.height * 0.42), TEXT,
+                           (16, bottom.y + bottom.height // 3), max_width=w - 32)  # fmt: skip
         else:
             colour = MODE_COLOURS[state.mode]
             box = pg.Rect(0, 0, int(w * 0.30), int(th * 0.82))

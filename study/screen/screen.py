@@ -3,9 +3,13 @@
     screen = ParticipantScreen(protocol.viewer, keys=KEY_LEGEND)   # hud_only=True on the real arm
     screen.open()                                       # the window process starts; "waiting for the experimenter"
     world = screen.follow(PyBulletWorld(...))           # the view mirrors this world's client
+    screen.preview(scene, label, instructions)          # the next attempt's scene, still, under "waiting"
     display = screen.attempt_display()                  # a study.trial.StatusDisplay for one attempt
     ...                                                 # run_attempt(..., display=display); display.close()
     screen.close()
+
+``SceneWhileWaiting(experimenter, screen, scene_of)`` previews each attempt's scene while the experimenter is
+asked to start it (``run --gui``).
 
 The window runs in its own process (``study.screen.window``), so drawing never holds up the control loop;
 each tick costs this process one read of the bodies' poses (about 0.1 ms) and a write to a pipe. If the
@@ -39,7 +43,10 @@ from study.screen.window import WindowConfig
 from study.trial import LiveStatus
 
 if TYPE_CHECKING:  # both import pybullet, which the HUD-only screen (the real arm) never loads
+    from study.scenes import Scene
     from study.screen.mirror import VisualPart
+    from study.session import Decision, Experimenter, Step
+    from study.trial import AttemptResult
     from study.worlds.pybullet_world import PyBulletWorld
 
 READY_TIMEOUT_S = 30.0
@@ -205,15 +212,26 @@ class ParticipantScreen:
         """Send the followed world's bodies (again after a reset or a new body) and their poses now."""
         if self._world is None or self.config.hud_only or self.lost:
             return
+        from study.screen.cues import drop_cue
         from study.screen.mirror import layout_key, part_poses, visual_parts
 
-        client = self._world.client
+        world = self._world
+        client = world.client
         layout = layout_key(client)
         if layout != self._layout:
             self._layout = layout
             self._parts = visual_parts(client)
             self._send(("parts", self._parts))
-        self._send(("poses", float(sim_time_s), part_poses(client, self._parts)))
+        cue = drop_cue(client, world.arm.tcp_pose()[0], world.robot) if self.config.viewer.depth_cues else None
+        self._send(("poses", float(sim_time_s), part_poses(client, self._parts), cue))
+
+    def preview(self, scene: Scene, label: str = "", instructions: str = "") -> None:
+        """Show ``scene`` as the next attempt will start in it, still, under "Waiting for the experimenter"
+        (the followed world is reset to it; the attempt resets it again). The HUD alone without a world."""
+        if self._world is not None and not self.config.hud_only and not self.lost:
+            self._world.reset(scene)
+            self.send_scene(0.0)
+        self.show(HudState(label=label, waiting=True, keys=self.keys, instructions=instructions))
 
     def attempt_display(self) -> ParticipantDisplay:
         """A live display for one attempt (``study.trial.StatusDisplay``); its ``close`` shows "waiting"."""
@@ -244,4 +262,28 @@ class ParticipantDisplay:
 
     def close(self) -> None:
         self.screen.show(HudState(label=self._state.label, waiting=True, keys=self.screen.keys,
-                                  message=self._state.message))  # fmt: skip
+                                  instructions=self._state.instructions, message=self._state.message))  # fmt: skip
+
+
+class SceneWhileWaiting:
+    """An ``Experimenter`` that shows the participant the next attempt's scene while ``experimenter`` is asked
+    to start it. scene_of(step): the step's scene; instructions_of(step): its task's instruction."""
+
+    def __init__(
+        self,
+        experimenter: Experimenter,
+        screen: ParticipantScreen,
+        scene_of: Callable[[Step], Scene],
+        instructions_of: Callable[[Step], str],
+    ) -> None:
+        self.experimenter = experimenter
+        self.screen = screen
+        self.scene_of = scene_of
+        self.instructions_of = instructions_of
+
+    def before_attempt(self, step: Step, attempt_number: int, interrupted: int = 0) -> Decision:
+        self.screen.preview(self.scene_of(step), step.label, self.instructions_of(step))
+        return self.experimenter.before_attempt(step, attempt_number, interrupted)
+
+    def after_failure(self, step: Step, result: AttemptResult, can_retry: bool) -> Decision:
+        return self.experimenter.after_failure(step, result, can_retry)

@@ -22,6 +22,10 @@ VIEW_FAR_M = 8.0
 TASK_REGION_MIN = np.array([-0.1, -0.4, 0.0])
 TASK_REGION_MAX = np.array([1.0, 0.6, 0.4])
 MAX_TASK_BODY_M = 2.0  # a body larger than this across is the room (floor, walls), not the task
+# Where the gripper works (m, base frame): from its start at the sensing pose (x 0.28) to the far placements,
+# every object, placement and fixture of the paper's tasks; the main view frames all of it.
+WORK_REGION_MIN = np.array([0.2, -0.4, 0.0])
+WORK_REGION_MAX = np.array([1.0, 0.6, 0.4])
 
 
 def viewer_camera(viewer: Viewer, width: int, height: int) -> tuple[np.ndarray, CameraIntrinsics]:
@@ -57,3 +61,21 @@ def task_bodies(client: int) -> list[int]:
 def scene_fraction(segmentation: np.ndarray, bodies: list[int]) -> float:
     """Fraction of an image's pixels that show one of ``bodies`` (segmentation: body ids, -1 background)."""
     return float(np.mean(np.isin(np.asarray(segmentation), bodies)))
+
+
+# The second views, at right angles to the main one (m, base frame): eye, target, the image's up, vertical field
+# of view (degrees). "top" looks straight down with forward (+x) up the image and left (+y) to the left, as the
+# stick moves the gripper; "side" looks from the arm's left (+y) across the objects, forward to the image's left.
+INSETS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float], float]] = {
+    "top": ((0.58, 0.10, 1.45), (0.58, 0.10, 0.0), (1.0, 0.0, 0.0), 38.0),
+    "side": ((0.55, 1.55, 0.22), (0.55, 0.0, 0.12), (0.0, 0.0, 1.0), 36.0),
+}
+INSET_NAMES = {"top": "from above", "side": "from the left"}
+
+
+def inset_camera(kind: str, width: int, height: int) -> tuple[np.ndarray, CameraIntrinsics]:
+    """The second view ``kind`` ("top" or "side", ``INSETS``) for a ``width`` x ``height`` image."""
+    eye, target, up, fov_deg = INSETS[kind]
+    focal = (height / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
+    intrinsics = CameraIntrinsics(width, height, focal, focal, width / 2.0, height / 2.0)
+    return look_at(np.asarray(eye, float), np.asarray(target, float), up), intrinsics

@@ -4,7 +4,8 @@ Started by ``study.screen.screen.ParticipantScreen``; it reads pickled messages 
 
     ("config", WindowConfig)                  first, once
     ("parts", [VisualPart, ...])              the simulation's visual shapes (after every reset)
-    ("poses", sim_time_s, (N, 7) float32)     their poses after a control tick
+    ("poses", sim_time_s, (N, 7) float32, cue) their poses after a control tick; cue: the drop line's (4,)
+                                              row (``study.screen.cues.drop_cue``) or None
     ("hud", HudState)                         what the heads-up display shows
     ("close",)                                finish (so does the end of the input)
 
@@ -16,9 +17,11 @@ Everything else the libraries print (pygame, the EGL renderer's "ven = ..." line
 log named in the config, never to the experimenter's terminal.
 
 Rendering: the mirrored scene (``study.screen.mirror``) through PyBullet's EGL renderer (TinyRenderer where
-EGL does not load) at up to ``max_fps`` frames a second. The simulation moves in control ticks (10 a second
-by default); the window shows the scene one tick behind, interpolated between the last two ticks, so the
-arm moves smoothly at the frame rate instead of jumping ten times a second.
+EGL does not load) at up to ``max_fps`` frames a second: the main view from the protocol's ``[viewer]``, the
+second view (``inset``) beside it, and the drop line (``study.screen.cues``) in both. The simulation moves in
+control ticks (10 a second by default); the window shows the scene one tick behind, interpolated between the
+last two ticks, so the arm moves smoothly at the frame rate instead of jumping ten times a second. A scene
+that stands still (between attempts) is not drawn again.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ import numpy as np
 from study.protocol import Viewer
 from study.screen.hud import HudPainter, HudState, import_pygame
 
-if TYPE_CHECKING:  # mirror imports pybullet, which the HUD-only window (the real arm) never loads
+if TYPE_CHECKING:  # pybullet, which the HUD-only window (the real arm) never loads
     from study.screen.mirror import VisualPart
 
 
@@ -57,6 +60,15 @@ class WindowConfig:
     title: str = "Robot arm study"  # never a treatment's name: the participant reads the title bar too
 
 
+@dataclass(frozen=True)
+class _Sample:
+    """One control tick's scene: sim time (s), the parts' poses ((N, 7)), the drop line's row or None."""
+
+    time: float
+    poses: np.ndarray
+    cue: np.ndarray | None
+
+
 @dataclass
 class _Inbox:
     """The latest of each message, written by the reader thread and taken by the drawing loop."""
@@ -64,9 +76,10 @@ class _Inbox:
     lock: threading.Lock = field(default_factory=threading.Lock)
     parts: list[VisualPart] | None = None
     parts_version: int = 0
-    before: tuple[float, np.ndarray] | None = None
-    after: tuple[float, np.ndarray] | None = None
+    before: _Sample | None = None
+    after: _Sample | None = None
     arrived: float = 0.0
+    ticks: int = 0  # poses messages received
     hud: HudState = field(default_factory=HudState)
     closed: bool = False
 
@@ -84,13 +97,14 @@ def _read_messages(stream: BinaryIO, inbox: _Inbox) -> None:
                 inbox.parts_version += 1
                 inbox.before = inbox.after = None
             elif kind == "poses":
-                sample = (float(message[1]), message[2])
-                if inbox.after is not None and len(inbox.after[1]) == len(sample[1]):
+                sample = _Sample(float(message[1]), message[2], message[3] if len(message) > 3 else None)
+                if inbox.after is not None and len(inbox.after.poses) == len(sample.poses):
                     inbox.before = inbox.after
                 else:
                     inbox.before = sample
                 inbox.after = sample
                 inbox.arrived = time.monotonic()
+                inbox.ticks += 1
             elif kind == "hud":
                 inbox.hud = message[1]
             elif kind == "close":
@@ -98,17 +112,22 @@ def _read_messages(stream: BinaryIO, inbox: _Inbox) -> None:
                 return
 
 
-def _scene_poses(inbox: _Inbox, now: float) -> np.ndarray | None:
-    """The poses to draw at wall time ``now``: one tick behind, interpolated."""
+def _scene_now(inbox: _Inbox, now: float) -> tuple[np.ndarray, np.ndarray | None, bool] | None:
+    """The poses and drop-line row to draw at wall time ``now`` (one tick behind, interpolated), and whether
+    they are the latest tick's own (nothing moves until the next one); None before the first tick."""
     from study.screen.mirror import interpolate_poses
 
     if inbox.after is None or inbox.before is None:
         return None
-    (t0, a), (t1, b) = inbox.before, inbox.after
-    period = t1 - t0
-    if period <= 0:
-        return b
-    return interpolate_poses(a, b, (now - inbox.arrived) / period)
+    before, after = inbox.before, inbox.after
+    period = after.time - before.time
+    fraction = 1.0 if period <= 0 else min(1.0, (now - inbox.arrived) / period)
+    if fraction >= 1.0:
+        return after.poses, after.cue, True
+    cue = after.cue
+    if cue is not None and before.cue is not None:
+        cue = (1.0 - fraction) * before.cue + fraction * cue
+    return interpolate_poses(before.poses, after.poses, fraction), cue, False
 
 
 def _pass_keys_on(pg: Any, report: Any) -> None:
@@ -150,27 +169,18 @@ def run_window(config: WindowConfig, messages: BinaryIO, report: Any) -> None:
     pg.display.set_caption(config.title)
     painter = HudPainter(pg)
     width, height = window.get_size()
-    _, middle, _ = painter.bands(width, height)
-    mirror = client = renderer = None
+    views = None
     if not config.hud_only:
-        from study.screen.mirror import MirrorScene
-        from study.screen.view import VIEW_FAR_M, VIEW_NEAR_M, viewer_camera
-        from study.worlds.sim_render import connect, load_egl_plugin, p, render
+        from study.screen.scene_views import SceneViews
 
-        client = connect(p.DIRECT)
-        renderer = p.ER_BULLET_HARDWARE_OPENGL if load_egl_plugin(client) >= 0 else p.ER_TINY_RENDERER
-        mirror = MirrorScene(client)
-        scale = min(1.0, max(0.1, config.render_scale))
-        size = (max(16, round(middle.width * scale)), max(16, round(middle.height * scale)))
-        pose, intrinsics = viewer_camera(viewer, *size)
+        views = SceneViews(viewer, width, height, config.render_scale)
     inbox = _Inbox()
     threading.Thread(target=_read_messages, args=(messages, inbox), daemon=True).start()
     report.write("ready\n")
     report.flush()
     clock = pg.time.Clock()
     frames, render_s, started = 0, 0.0, time.monotonic()
-    built_version = 0
-    view_surface = None
+    drawn: tuple[int, int] | None = None  # the parts' version and the tick last drawn in full
     while True:
         _pass_keys_on(pg, report)
         with inbox.lock:
@@ -178,24 +188,19 @@ def run_window(config: WindowConfig, messages: BinaryIO, report: Any) -> None:
                 break
             hud = inbox.hud
             parts, version = inbox.parts, inbox.parts_version
-            poses = _scene_poses(inbox, time.monotonic())
-        if mirror is not None and client is not None and renderer is not None and parts is not None \
-                and poses is not None:
-            if version != built_version:
-                mirror.build(parts)
-                built_version = version
-            if len(poses) == len(mirror.parts):
-                t = time.perf_counter()
-                mirror.set_poses(poses)
-                image = render(client, pose, intrinsics, renderer, near=VIEW_NEAR_M, far=VIEW_FAR_M,
-                               segmentation=False)  # fmt: skip
-                view_surface = pg.image.frombuffer(image.rgb.tobytes(), size, "RGB")
-                if size != middle.size:
-                    view_surface = pg.transform.smoothscale(view_surface, middle.size)
+            scene = _scene_now(inbox, time.monotonic())
+            tick = inbox.ticks
+        if views is not None and parts is not None and scene is not None and drawn != (version, tick):
+            t = time.perf_counter()
+            if views.draw(pg, parts, version, *scene[:2]):
                 render_s += time.perf_counter() - t
+                drawn = (version, tick) if scene[2] else None
         # Keys pressed while the view rendered go back now, not a frame later: a key-up's delay is a stop's.
         _pass_keys_on(pg, report)
-        painter.draw(window, hud, view_surface if not config.hud_only else None)
+        if views is None:
+            painter.draw(window, hud)
+        else:
+            painter.draw(window, hud, views.main_surface, views.inset_surface, views.caption)
         pg.display.flip()
         frames += 1
         clock.tick(config.max_fps)

@@ -102,3 +102,34 @@ def test_between_attempts_it_says_waiting_for_the_experimenter(recording_screen,
     surface = pygame.Surface((640, 480))
     painter.draw(surface, recording_screen.shown[-1], None)
     assert _colour_pixels(surface, MODE_COLOURS[MODE_XY]) == 0  # no mode while waiting
+
+
+def test_the_experimenter_is_asked_only_after_the_coming_scene_is_shown(recording_screen):
+    from study.screen.screen import SceneWhileWaiting
+    from study.session import Decision, Step, StepKind
+
+    step = Step("practice/p1/teleop/attempt", StepKind.ATTEMPT, "practice", "p1", "teleop", 0, "Practice 1 of 4")
+    scene = FakeScene()
+    order: list[str] = []
+    previews: list[tuple[object, str, str]] = []
+
+    class Asked:
+        def before_attempt(self, step, attempt_number, interrupted=0):
+            order.append("asked")
+            return Decision.START
+
+        def after_failure(self, step, result, can_retry):
+            return Decision.RETRY
+
+    def preview(scene, label="", instructions=""):
+        order.append("shown")
+        previews.append((scene, label, instructions))
+        type(recording_screen).preview(recording_screen, scene, label, instructions)
+
+    recording_screen.preview = preview
+    experimenter = SceneWhileWaiting(Asked(), recording_screen, lambda s: scene, lambda s: "Grasp the can.")
+    assert experimenter.before_attempt(step, 1) is Decision.START
+    assert experimenter.after_failure(step, None, True) is Decision.RETRY
+    assert order == ["shown", "asked"] and previews == [(scene, "Practice 1 of 4", "Grasp the can.")]
+    shown = recording_screen.shown[-1]
+    assert shown.waiting and "Grasp the can." in hud_text(shown) and "Practice 1 of 4" in hud_text(shown)

@@ -12,21 +12,21 @@ from study.protocol import Viewer, load_protocol
 from study.scenes import load_scene, scene_path
 from study.screen.hud import view_size
 from study.screen.mirror import MirrorScene, interpolate_poses, part_poses, visual_parts
-from study.screen.view import TASK_REGION_MAX, TASK_REGION_MIN, scene_fraction, task_bodies, viewer_camera
+from study.screen.view import WORK_REGION_MAX, WORK_REGION_MIN, scene_fraction, task_bodies, viewer_camera
 from study.worlds.base import WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_render import connect, disconnect, p, project_points, render
 from tests.screen.frames import window_scene_fraction
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
-VIEW = view_size(Viewer().width, Viewer().height)
+VIEW = view_size(Viewer().width, Viewer().height, Viewer().inset != "none")
 
 
-def test_the_default_viewer_frames_the_whole_task_region():
-    # Every corner of the region the tasks use (the arm's base, objects, placements, fixtures) is in the view,
-    # and the region spans most of it: a view from 5 m away (PyBullet's default) fails both.
+def test_the_default_viewer_frames_the_whole_work_region():
+    # Every corner of the region the gripper works in (its start, objects, placements, fixtures) is in the main
+    # view, and the region spans most of it: a view from 5 m away (PyBullet's default) fails both.
     pose, intr = viewer_camera(Viewer(), *VIEW)
-    lo, hi = TASK_REGION_MIN, TASK_REGION_MAX
+    lo, hi = WORK_REGION_MIN, WORK_REGION_MAX
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     px = project_points(pose, intr, corners)
     assert not np.isnan(px).any()
