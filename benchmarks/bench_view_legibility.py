@@ -7,7 +7,8 @@ For every object of the paper's tasks, at its middle (where the gripper closes o
 pixels of a 960 x 640 window, for each combination of pictures: the main view alone, with the drop line's spot,
 with the second view from above or from the side, and the old view (beside the arm, before issue 22). No
 rendering for that: the cameras' projections only. Prints a Markdown table (minimum and median over the
-objects) and each view's angle between the screen directions of x and z (0: forward and up look the same).
+objects) and each view's angle between the screen directions of x and z (0: forward and up look the same), and how far
+an object's top shows from its foot in the view from above, from 1.45 m and from 20 m (the default).
 
 Then what the projections cannot say: whether the gripper is in sight. The simulated arm is driven to just in
 front of each object, at its mid-height, and each view is rendered; the share of 27 points around the gripper's
@@ -22,10 +23,11 @@ from study.protocol import Viewer
 from study.scenes import Scene, load_scene, scene_path
 from study.screen.hud import inset_size, view_size
 from study.screen.legibility import AXES, Picture, axis_angle_deg, separable_px_per_cm
-from study.screen.view import VIEW_FAR_M, VIEW_NEAR_M, inset_camera, viewer_camera
+from study.screen.view import INSETS, VIEW_FAR_M, VIEW_NEAR_M, inset_camera, viewer_camera
 from study.worlds.base import WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
-from study.worlds.sim_render import project_points
+from study.worlds.sim_render import look_at, project_points
+from vosa.camera import CameraIntrinsics
 
 SCENES = ("practice_teleop_grasp", "pick_and_place", "deceptive_grasping", "shelving")
 OLD_VIEWER = Viewer(eye=(0.0, -1.25, 0.70), target=(0.45, 0.10, 0.10), fov_deg=40.0, inset="none", depth_cues=False)
@@ -37,6 +39,30 @@ def object_points() -> list[np.ndarray]:
         for obj in load_scene(scene_path(name)).objects:
             points.append(np.array([*obj.position[:2], obj.size[2] / 2.0]))
     return points
+
+
+def objects() -> list[tuple[np.ndarray, float]]:
+    """(footprint centre (2,) m, height m) of every object of ``SCENES``."""
+    return [(np.asarray(o.position[:2], float), float(o.size[2])) for name in SCENES
+            for o in load_scene(scene_path(name)).objects]  # fmt: skip
+
+
+def look_at_top(height_m: float, size: tuple[int, int]) -> tuple[np.ndarray, CameraIntrinsics]:
+    """A view straight down from ``height_m`` over the table's middle, framing what the default does."""
+    eye, target = np.array([0.60, 0.10, height_m]), np.array([0.60, 0.10, 0.0])
+    # The same span of table: the focal length scales with the height.
+    focal = (size[1] / 2.0) / np.tan(np.radians(INSETS["top"].fov_deg) / 2.0) * height_m / INSETS["top"].eye[2]
+    intrinsics = CameraIntrinsics(size[0], size[1], focal, focal, size[0] / 2.0, size[1] / 2.0)
+    return look_at(eye, target, (1.0, 0.0, 0.0)), intrinsics
+
+
+def parallax_cm(picture: Picture, obj: tuple[np.ndarray, float]) -> float:
+    """How far, in cm on the table, an object's top centre shows from its foot's (the drop line's spot lands
+    on the table: aligned with the top, it is off by this much)."""
+    (x, y), height = obj
+    foot, top = project_points(picture.pose, picture.intrinsics, np.array([[x, y, 0.0], [x, y, height]]))
+    ahead = project_points(picture.pose, picture.intrinsics, np.array([[x + 0.01, y, 0.0]]))[0]
+    return float(np.linalg.norm(top - foot) / np.linalg.norm(ahead - foot))
 
 
 def main() -> None:
@@ -66,11 +92,19 @@ def main() -> None:
         cells = [f"{values[:, a].min():.1f} / {np.median(values[:, a]):.1f}" for a in range(3)]
         print(f"| {label} | " + " | ".join(cells) + " |")
     print()
-    for label, picture in (("old view", old), ("main view", main_view), ("view from above", top)):
+    for label, picture in (("old view", old), ("main view", main_view)):
         angles = [axis_angle_deg(picture, point, 0, 2) for point in points]
         print(f"{label}: x-z screen angle {min(angles):.0f}-{max(angles):.0f} degrees")
     print()
-    visibility({"old view": old, "main view": main_view, "view from above": top, "view from the side": side})
+    near_top = Picture(*look_at_top(1.45, inset_size(w, h)))
+    for label, picture in (("view from above, from 1.45 m", near_top), ("view from above, from 20 m (default)", top)):
+        worst = max(parallax_cm(picture, obj) for obj in objects())
+        print(f"{label}: an object's top off its foot by up to {worst:.1f} cm")
+    print()
+    near_far = (VIEW_NEAR_M, VIEW_FAR_M)
+    visibility({"old view": (old, near_far), "main view": (main_view, near_far),
+                "view from above": (top, (INSETS["top"].near_m, INSETS["top"].far_m)),
+                "view from the side": (side, near_far)})  # fmt: skip
 
 
 def _drive_to(world: PyBulletWorld, target: np.ndarray) -> None:
@@ -82,7 +116,7 @@ def _drive_to(world: PyBulletWorld, target: np.ndarray) -> None:
         world.step(WorldCommand(velocity=0.05 * offset / max(float(np.linalg.norm(offset)), 0.05)))
 
 
-def visibility(cameras: dict[str, Picture]) -> None:
+def visibility(cameras: dict[str, tuple[Picture, tuple[float, float]]]) -> None:
     """Print, per view, the share of the box around the gripper in sight in front of each object."""
     import itertools
 
@@ -96,8 +130,8 @@ def visibility(cameras: dict[str, Picture]) -> None:
                 front = np.array([obj.position[0] - obj.size[0] / 2.0 - 0.03, obj.position[1], obj.size[2] / 2.0])
                 _drive_to(world, front)
                 points = world.arm.tcp_pose()[0] + box
-                for label, pic in cameras.items():
-                    depth = world.render_view(pic.pose, pic.intrinsics, near=VIEW_NEAR_M, far=VIEW_FAR_M).depth
+                for label, (pic, (near, far)) in cameras.items():
+                    depth = world.render_view(pic.pose, pic.intrinsics, near=near, far=far).depth
                     px = project_points(pic.pose, pic.intrinsics, points)
                     along = ((points - pic.pose[:3, 3]) @ pic.pose[:3, :3])[:, 2]
                     seen = 0

@@ -16,9 +16,11 @@ from study.protocol import Viewer
 from study.screen.cues import draw_drop_line, drop_line_pixels
 from study.screen.hud import inset_size, view_size
 from study.screen.mirror import MirrorScene, VisualPart
-from study.screen.view import INSET_NAMES, VIEW_FAR_M, VIEW_NEAR_M, inset_camera, viewer_camera
+from study.screen.view import INSET_NAMES, INSETS, VIEW_FAR_M, VIEW_NEAR_M, inset_camera, viewer_camera
 from study.worlds.sim_render import connect, disconnect, load_egl_plugin, p, render
 from vosa.camera import CameraIntrinsics
+
+Camera = tuple[np.ndarray, CameraIntrinsics]  # base_T_camera (OpenCV axes), intrinsics
 
 
 class SceneViews:
@@ -38,15 +40,18 @@ class SceneViews:
         self.depth_cues = viewer.depth_cues
         scale = min(1.0, max(0.1, render_scale))
         has_inset = viewer.inset != "none"
-        # Per view (the main one, then the second): the camera at the rendered size and at the shown size.
-        self.cameras: list[tuple[tuple[np.ndarray, CameraIntrinsics], tuple[np.ndarray, CameraIntrinsics]]] = []
+        # Per view (the main one, then the second): the camera at the rendered size and at the shown size, and
+        # its clipping planes.
+        self.cameras: list[tuple[Camera, Camera, tuple[float, float]]] = []
         sizes = [view_size(width, height, has_inset), *([inset_size(width, height)] if has_inset else [])]
         for k, shown in enumerate(sizes):
             size = (max(16, round(shown[0] * scale)), max(16, round(shown[1] * scale)))
             if k == 0:
-                self.cameras.append((viewer_camera(viewer, *size), viewer_camera(viewer, *shown)))
+                self.cameras.append((viewer_camera(viewer, *size), viewer_camera(viewer, *shown),
+                                     (VIEW_NEAR_M, VIEW_FAR_M)))  # fmt: skip
             else:
-                self.cameras.append((inset_camera(viewer.inset, *size), inset_camera(viewer.inset, *shown)))
+                clip = (INSETS[viewer.inset].near_m, INSETS[viewer.inset].far_m)
+                self.cameras.append((inset_camera(viewer.inset, *size), inset_camera(viewer.inset, *shown), clip))
         self.caption = f"Seen {INSET_NAMES[viewer.inset]}" if has_inset else ""
         self.main_surface: Any = None
         self.inset_surface: Any = None
@@ -63,9 +68,8 @@ class SceneViews:
             return False
         self.mirror.set_poses(poses)
         surfaces = []
-        for (pose, intrinsics), (shown_pose, shown) in self.cameras:
-            image = render(self.client, pose, intrinsics, self.renderer, near=VIEW_NEAR_M, far=VIEW_FAR_M,
-                           segmentation=False)  # fmt: skip
+        for (pose, intrinsics), (shown_pose, shown), (near, far) in self.cameras:
+            image = render(self.client, pose, intrinsics, self.renderer, near=near, far=far, segmentation=False)
             size, shown_size = (intrinsics.width, intrinsics.height), (shown.width, shown.height)
             surface = pg.image.frombytes(image.rgb.tobytes(), size, "RGB")  # a copy: the line is drawn on it
             if size != shown_size:

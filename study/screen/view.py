@@ -7,6 +7,7 @@ Poses are ``base_T_camera`` 4x4 in OpenCV axes (x right, y down, z forward), the
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,19 +64,34 @@ def scene_fraction(segmentation: np.ndarray, bodies: list[int]) -> float:
     return float(np.mean(np.isin(np.asarray(segmentation), bodies)))
 
 
-# The second views, at right angles to the main one (m, base frame): eye, target, the image's up, vertical field
-# of view (degrees). "top" looks straight down with forward (+x) up the image and left (+y) to the left, as the
-# stick moves the gripper; "side" looks from the arm's left (+y) across the objects, forward to the image's left.
-INSETS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float], float]] = {
-    "top": ((0.58, 0.10, 1.45), (0.58, 0.10, 0.0), (1.0, 0.0, 0.0), 38.0),
-    "side": ((0.55, 1.55, 0.22), (0.55, 0.0, 0.12), (0.0, 0.0, 1.0), 36.0),
+@dataclass(frozen=True)
+class InsetCamera:
+    """A second view's camera: eye, target and the image's up (m, base frame), vertical field of view
+    (degrees), clipping planes (m from the eye)."""
+
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+    up: tuple[float, float, float]
+    fov_deg: float
+    near_m: float
+    far_m: float
+
+
+# The second views, at right angles to the main one. "top" looks straight down, forward (+x) up the image and
+# left (+y) to the left, as the stick moves the gripper; from 20 m with a long lens, nearly orthographic, so
+# the top of a can lies over its foot (from 1.5 m a 15 cm can's top, 25 cm off the axis, showed 3 cm further
+# out than its foot, and the drop line's spot, on the table, looked centred under the can when it was 2.6 cm
+# off). "side" looks from the arm's left (+y) across the objects, forward to the image's left (inside the room).
+INSETS: dict[str, InsetCamera] = {
+    "top": InsetCamera((0.60, 0.10, 20.0), (0.60, 0.10, 0.0), (1.0, 0.0, 0.0), 2.4, 18.0, 21.0),
+    "side": InsetCamera((0.55, 1.55, 0.22), (0.55, 0.0, 0.12), (0.0, 0.0, 1.0), 36.0, VIEW_NEAR_M, VIEW_FAR_M),
 }
 INSET_NAMES = {"top": "from above", "side": "from the left"}
 
 
 def inset_camera(kind: str, width: int, height: int) -> tuple[np.ndarray, CameraIntrinsics]:
     """The second view ``kind`` ("top" or "side", ``INSETS``) for a ``width`` x ``height`` image."""
-    eye, target, up, fov_deg = INSETS[kind]
-    focal = (height / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
+    camera = INSETS[kind]
+    focal = (height / 2.0) / math.tan(math.radians(camera.fov_deg) / 2.0)
     intrinsics = CameraIntrinsics(width, height, focal, focal, width / 2.0, height / 2.0)
-    return look_at(np.asarray(eye, float), np.asarray(target, float), up), intrinsics
+    return look_at(np.asarray(camera.eye, float), np.asarray(camera.target, float), camera.up), intrinsics
