@@ -30,24 +30,25 @@ LINE_RGB = (240, 60, 190)  # magenta: no object, fixture or part of the arm has 
 OUTLINE_RGB = (20, 20, 24)
 SPOT_RGB = (35, 35, 40)
 RAY_LENGTH_M = 2.0
+MAX_RAY_HITS = 8
 
 
 def drop_cue(client: int, top: np.ndarray, ignore: int) -> np.ndarray:
-    """(4,) float32: ``top`` (the TCP, m) and the z of the first surface straight below it that is not body
-    ``ignore`` (the robot); the top's own z when nothing is below it (the line is not drawn)."""
+    """(4,) float32: ``top`` (the TCP, m) and the z of the nearest surface straight below it, not counting
+    body ``ignore`` (the robot) nor a body the line starts in or on (the object the gripper is at, not over);
+    the top's own z when nothing is below it (the line is not drawn)."""
     start = np.asarray(top, dtype=float)
     end = start - np.array([0.0, 0.0, RAY_LENGTH_M])
-    landing = float(start[2])
-    origin = start
-    for _ in range(4):  # past the gripper's own fingers, if the ray starts inside them
-        hit = p.rayTest(origin.tolist(), end.tolist(), physicsClientId=client)[0]
-        uid, fraction, position = hit[0], hit[2], hit[3]
-        if uid < 0 or fraction >= 1.0:
+    landing, nearest = float(start[2]), 1.0
+    # Every surface the ray crosses (pybullet reports them one at a time, in no particular order).
+    for k in range(MAX_RAY_HITS):
+        uid, _link, fraction, position, _normal = p.rayTestBatch(
+            [start.tolist()], [end.tolist()], reportHitNumber=k, physicsClientId=client
+        )[0]
+        if uid < 0:
             break
-        if uid != ignore:
-            landing = float(position[2])
-            break
-        origin = np.array(position, dtype=float) - np.array([0.0, 0.0, 1e-4])
+        if uid != ignore and 1e-6 < fraction < nearest:
+            landing, nearest = float(position[2]), float(fraction)
     return np.array([start[0], start[1], start[2], landing], dtype=np.float32)
 
 
