@@ -55,11 +55,12 @@ def drop_cue(client: int, top: np.ndarray, ignore: int) -> np.ndarray:
 def drop_line_pixels(base_T_camera: np.ndarray, intrinsics: CameraIntrinsics, cue: np.ndarray) -> DropLinePixels:
     """Where the drop line of ``cue`` ((4,): top x, y, z, landing z; m) falls in a picture of the camera
     ``base_T_camera`` / ``intrinsics``: its dashes (a dash and a gap every 2 cm, from the surface up) and the
-    spot's outline, in pixels; empty when the row is NaN, the line has no length, or it is behind the camera."""
+    spot's outline, in pixels; empty when the row is NaN, nothing is below the top, or it is behind the camera.
+    A line shorter than a dash (the gripper just above a surface) is its spot alone."""
     x, y, top, landing = (float(v) for v in cue)
-    if not np.isfinite([x, y, top, landing]).all() or top - landing < DASH_LENGTH_M:
+    if not np.isfinite([x, y, top, landing]).all() or top <= landing:
         return DropLinePixels((), ())
-    n = min(MAX_DASHES, int((top - landing) / DASH_PITCH_M + 1e-9))
+    n = min(MAX_DASHES, int((top - landing) / DASH_PITCH_M + 1e-9)) if top - landing >= DASH_LENGTH_M else 0
     starts = landing + DASH_PITCH_M * np.arange(n) + (DASH_PITCH_M - DASH_LENGTH_M) / 2.0
     ends = np.stack([starts, starts + DASH_LENGTH_M], axis=1).reshape(-1)
     points = np.column_stack([np.full(len(ends), x), np.full(len(ends), y), ends])

@@ -56,3 +56,5 @@ def test_a_dash_and_a_gap_every_2_cm_from_the_surface_up_and_a_spot_where_it_lan
     spot = np.array(line.spot)
     assert spot[:, 1].mean() == pytest.approx(bottoms[0], abs=8.0)  # the spot at the line's foot
     assert drop_line_pixels(pose, intr, np.full(4, np.nan)).spot == ()
+    just_above = drop_line_pixels(pose, intr, np.array([0.6, 0.3, 0.005, 0.0]))  # 5 mm: less than a dash
+    assert just_above.dashes == () and len(just_above.spot) > 3
