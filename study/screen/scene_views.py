@@ -57,18 +57,27 @@ class SceneViews:
         self.inset_surface: Any = None
         self._built = 0
 
-    def draw(self, pg: Any, parts: list[VisualPart], version: int, poses: np.ndarray, cue: np.ndarray | None) -> bool:
+    def draw(
+        self,
+        pg: Any,
+        parts: list[VisualPart],
+        version: int,
+        poses: np.ndarray,
+        cue: np.ndarray | None,
+        second_view: bool = True,
+    ) -> bool:
         """Render the views for ``poses`` ((N, 7), the order of ``parts``) and the drop line's ``cue`` row (or
-        None); ``version`` changes when ``parts`` do. False when the poses do not fit the parts (a message of a
-        new layout is on its way)."""
+        None); ``version`` changes when ``parts`` do. second_view: render the second view too (False keeps its
+        last picture). False when the poses do not fit the parts (a message of a new layout is on its way)."""
         if version != self._built:
             self.mirror.build(parts)
             self._built = version
         if len(poses) != len(self.mirror.parts):
             return False
         self.mirror.set_poses(poses)
-        surfaces = []
-        for (pose, intrinsics), (shown_pose, shown), (near, far) in self.cameras:
+        for k, ((pose, intrinsics), (shown_pose, shown), (near, far)) in enumerate(self.cameras):
+            if k > 0 and not second_view and self.inset_surface is not None:
+                continue
             image = render(self.client, pose, intrinsics, self.renderer, near=near, far=far, segmentation=False)
             size, shown_size = (intrinsics.width, intrinsics.height), (shown.width, shown.height)
             surface = pg.image.frombytes(image.rgb.tobytes(), size, "RGB")  # a copy: the line is drawn on it
@@ -76,9 +85,10 @@ class SceneViews:
                 surface = pg.transform.smoothscale(surface, shown_size)
             if self.depth_cues and cue is not None:
                 draw_drop_line(pg, surface, drop_line_pixels(shown_pose, shown, cue))
-            surfaces.append(surface)
-        self.main_surface = surfaces[0]
-        self.inset_surface = surfaces[1] if len(surfaces) > 1 else None
+            if k == 0:
+                self.main_surface = surface
+            else:
+                self.inset_surface = surface
         return True
 
     def close(self) -> None:

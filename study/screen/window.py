@@ -192,7 +192,9 @@ def run_window(config: WindowConfig, messages: BinaryIO, report: Any) -> None:
             tick = inbox.ticks
         if views is not None and parts is not None and scene is not None and drawn != (version, tick):
             t = time.perf_counter()
-            if views.draw(pg, parts, version, *scene[:2]):
+            # The second view, small and looked at less, every other frame while the arm moves (a frame of
+            # both costs about 1.25 of the main view's), and always once the scene stands still.
+            if views.draw(pg, parts, version, *scene[:2], second_view=scene[2] or frames % 2 == 0):
                 render_s += time.perf_counter() - t
                 drawn = (version, tick) if scene[2] else None
         # Keys pressed while the view rendered go back now, not a frame later: a key-up's delay is a stop's.
