@@ -31,9 +31,8 @@ import subprocess
 import sys
 import tempfile
 import threading
-import typing
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import IO, TYPE_CHECKING
 
 from study.errors import UserError
 from study.inputs.keyboard import KeyEvent
@@ -42,7 +41,7 @@ from study.screen.hud import MODE_XY, MODE_Z, HudState
 from study.screen.window import WindowConfig
 from study.trial import LiveStatus
 
-if TYPE_CHECKING:  # both import pybullet, which the HUD-only screen (the real arm) never loads
+if TYPE_CHECKING:  # mirror and pybullet_world import pybullet, which the HUD-only screen (the real arm) never loads
     from study.scenes import Scene
     from study.screen.mirror import VisualPart
     from study.session import Decision, Experimenter, Step
@@ -118,7 +117,7 @@ class ParticipantScreen:
         self.show(HudState(waiting=True, keys=self.keys))
         return self
 
-    def _read_keys(self, stream: typing.IO[bytes]) -> None:
+    def _read_keys(self, stream: IO[bytes]) -> None:
         """The window's key lines, into the queue ``key_events`` empties (ends with the window's output)."""
         with stream:
             for raw in stream:

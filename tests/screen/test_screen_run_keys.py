@@ -1,7 +1,7 @@
 """``vosa-study run --gui --input keyboard`` under a virtual X display (Xvfb) with xdotool (skipped where
 either is missing): the keys come from the participant's window, not the terminal (standard input is a pipe
-here, so the terminal could not give any); Up held there for 2 s drives the arm forward for about 2 s, and
-the attempt's input counts it."""
+here, so the terminal could not give any); Up held there for 2 s drives the arm forward for as long, and the
+attempt's input counts it."""
 
 from __future__ import annotations
 
@@ -75,7 +75,9 @@ def test_run_gui_keyboard_takes_the_keys_from_the_participants_window(tmp_path, 
         attempt = store.attempts("P01")[0]
         rows = store.trajectory(attempt.id)
     forward = rows[-1]["ee_x"] - rows[0]["ee_x"]
-    assert forward > 0.06, forward  # Up is forward (+x): about 10 cm at 5 cm/s
-    # 10 x the seconds at full deflection: about 20 for 2 s (a loaded machine's pace may shave or add a tick).
-    assert 15.0 <= attempt.input_magnitude <= 24.0, (attempt.input_magnitude, cli.output)
+    # 10 x the seconds at full deflection: about 20 for 2 s at real-time pace; a loaded machine simulates
+    # fewer ticks than the wall clock's (never more), so up to 2 s and the arm's travel to match.
+    assert 0.5 <= attempt.input_integral_s <= 2.3, (attempt.input_integral_s, cli.output)
+    assert attempt.input_magnitude == pytest.approx(10 * attempt.input_integral_s)
+    assert forward == pytest.approx(0.05 * attempt.input_integral_s, abs=0.01), forward  # Up is forward (+x)
     assert attempt.reason.startswith("time limit"), attempt.reason

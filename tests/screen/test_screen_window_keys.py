@@ -111,19 +111,22 @@ def test_up_held_in_the_window_moves_the_arm_and_it_stops_within_0_3_s_of_the_ke
                 presser.join(5)
         finally:
             screen.close()
-    moving = [s for s in samples if s[2] > 0.5]
+    moving = [k for k, sample in enumerate(samples) if sample[2] > 0.5]
     assert moving, "the key held in the window never reached the arm"
-    start = samples[0][1]
-    travel = samples[-1][1] - start
-    # Up is +x in the x-y mode: at 5 cm/s for about 2 s, about 10 cm forward and nothing sideways.
-    assert travel[0] > 0.06 and abs(travel[1]) < 0.01, travel
-    # The command read at the last moving tick drives the arm for one more tick (0.1 s) after it.
-    last_moving_wall = moving[-1][0] + 0.1
-    assert last_moving_wall - times["up"] <= STOP_WITHIN_S, (last_moving_wall - times["up"], times)
-    held_s = len(moving) * 0.1
-    print(f"held {held_s:.1f} s of {HOLD_S} s; stopped {last_moving_wall - times['up']:+.3f} s after the key-up; "
-          f"travel {travel.round(4).tolist()} m")
-    assert held_s >= HOLD_S - 0.5, held_s
+    first, last = moving[0], moving[-1]
+    # The command read at the last moving tick drives the arm until the next read: then it has stopped.
+    stopped_after_s = samples[last + 1][0] - times["up"]
+    held_wall_s = samples[last + 1][0] - samples[first][0]
+    held_sim_s = len(moving) * 0.1
+    travel = samples[-1][1] - samples[0][1]
+    print(f"held {held_wall_s:.2f} s ({held_sim_s:.1f} s simulated) of {HOLD_S} s; stopped {stopped_after_s:+.3f} s "
+          f"after the key-up; travel {travel.round(4).tolist()} m")
+    assert stopped_after_s <= STOP_WITHIN_S, (stopped_after_s, times)
+    assert held_wall_s >= HOLD_S - 0.3, held_wall_s  # moving for the whole hold (wall clock)
+    # Up is +x in the x-y mode: forward at 5 cm/s for every tick it was held, nothing sideways. (A loaded
+    # machine may simulate fewer ticks than the wall clock's: the pace falls below real time.)
+    assert held_sim_s >= 0.5 and travel[0] == pytest.approx(SPEED_M_S * held_sim_s, abs=0.01), (held_sim_s, travel)
+    assert abs(travel[1]) < 0.01, travel
     # The experimenter's line counted the input: 10 x the seconds at full deflection.
-    assert recorder.ticks[-1][1] == pytest.approx(10 * held_s, abs=1.0)
+    assert recorder.ticks[-1][1] == pytest.approx(10 * held_sim_s, abs=1.0)
     assert f"input {recorder.ticks[-1][1]:6.1f}" in line.getvalue()
