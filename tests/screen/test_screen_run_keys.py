@@ -65,7 +65,7 @@ def test_run_gui_keyboard_takes_the_keys_from_the_participants_window(tmp_path, 
             _xdotool(display_name, "keydown", "--window", window, "Up")
             time.sleep(2.0)
             _xdotool(display_name, "keyup", "--window", window, "Up")
-            cli.wait_for("Attempt 1 ended", timeout=60)
+            cli.wait_for("Attempt 1 of 2 ended", timeout=60)  # the prompt counts as "attempt 1 of 2" does
             cli.send("q")
             assert cli.finish(60) == 0, cli.output
         finally:
