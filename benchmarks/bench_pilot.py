@@ -87,12 +87,10 @@ def bench_matrix(protocol_path: Path, codes: list[str], seed: int) -> None:
     from study.protocol import load_protocol
     from study.session import build_policy
     from study.trial import run_attempt
-    from study.worlds.pybullet_world import PyBulletWorld
+    from study.worlds.from_protocol import simulated_world
 
     protocol = load_protocol(protocol_path)
-    width, height = protocol.camera_resolution
-    world = PyBulletWorld(control_rate_hz=protocol.control_rate_hz, speed_limit_m_s=protocol.speed_m_s,
-                          camera_width=width, camera_height=height)
+    world = simulated_world(protocol)
     print(f"{'task':22s} {'treatment':9s} {'code':5s} {'outcome':8s} {'sim s':>7s} {'wall s':>7s} {'x real':>6s} "
           f"{'input':>7s} {'fights':>6s} {'handover':>8s}  reason")
     try:

@@ -63,6 +63,7 @@ if TYPE_CHECKING:
     from study.session import AttemptContext, Step
     from study.storage import StudyStore
     from study.survey import PreferenceAnswer, TerminalIO
+    from study.worlds.pybullet_world import PyBulletWorld
 
 T = TypeVar("T")
 
@@ -248,7 +249,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
     from study.session import AutoExperimenter, run_session
     from study.storage import StudyStore
     from study.survey import TerminalIO
-    from study.worlds.pybullet_world import PyBulletWorld
+    from study.worlds.from_protocol import simulated_world
 
     with StudyStore.open(db_path) as store:
         if store.running(code) is not None:
@@ -257,10 +258,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
         population = pilot_population(store)
 
         def world_factory(p: Protocol) -> PyBulletWorld:
-            width, height = p.camera_resolution
-            return PyBulletWorld(control_rate_hz=p.control_rate_hz, speed_limit_m_s=p.speed_m_s,
-                                 camera_width=width, camera_height=height,
-                                 seed=stable_seed("world", pilot_seed, code) % (2**31))
+            return simulated_world(p, seed=stable_seed("world", pilot_seed, code) % (2**31))
 
         with open(os.devnull, "w") as sink:
             terminal = TerminalIO(stdin=io.StringIO(""), stdout=sink)

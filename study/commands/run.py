@@ -111,16 +111,10 @@ def _world_factory(
     if kind == "sim":
 
         def make_sim(protocol: Protocol) -> World:
-            from study.worlds.pybullet_world import PyBulletWorld
+            from study.worlds.from_protocol import simulated_world
 
             # Headless even with --gui: the participant's window renders a mirror of it in its own process.
-            world = PyBulletWorld(
-                control_rate_hz=protocol.control_rate_hz,
-                speed_limit_m_s=protocol.speed_m_s,
-                camera_width=protocol.camera.width,
-                camera_height=protocol.camera.height,
-                realtime=realtime,
-            )
+            world = simulated_world(protocol, realtime=realtime)
             return world if screen is None else screen.follow(world)
 
         return make_sim
