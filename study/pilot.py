@@ -247,7 +247,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
     participant (a pilot killed a moment ago whose worker is still finishing).
     """
     from study.session import AutoExperimenter, run_session
-    from study.storage import StudyStore
+    from study.storage import ParticipantLocked, StudyStore
     from study.survey import TerminalIO
     from study.worlds.from_protocol import simulated_world
 
@@ -269,10 +269,8 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
                     terminal, experimenter=AutoExperimenter(),
                     participant=SimulatedParticipant(store, code, pilot_seed),
                 )  # fmt: skip
-            except UserError as exc:
-                if "being run by another process" in str(exc):
-                    return code, LOCKED, 0, 0
-                raise
+            except ParticipantLocked:
+                return code, LOCKED, 0, 0
     from study.signals import orphaned
 
     if orphaned():  # the pilot was killed: the attempt is stored as interrupted, nobody waits for the result

@@ -16,7 +16,7 @@ The session runner's API (all participant codes are matched case-insensitively):
     store = StudyStore.open("data/vosapaper.db")          # refuses a protocol changed after enrollment
     p = store.enroll("P07", {"age": 25}, simulated=False) # or enroll(None) -> next free P01, P02, ...
     store.allocation("P07")                               # {"pick_and_place": ("sag", "teleop", "vosa"), ...}
-    with store.lock("P07"):                               # no second process can run P07 meanwhile
+    with store.lock("P07"):                               # no second process can run P07 (else ParticipantLocked)
         done = store.completed_steps("P07")               # {"practice/1", ...}; see Protocol.step_keys
         store.mark_interrupted_attempts("P07")            # attempts cut off by a crash -> "interrupted"
         a = store.begin_attempt("P07", "pick_and_place", "sag", phase="task", started_at=time.time())
@@ -40,6 +40,7 @@ strings set by the store. Positions are metres in the robot's base frame.
 from __future__ import annotations
 
 from study.storage.gate import BUSY_TIMEOUT_MS, StorageError
+from study.storage.locks import ParticipantLocked
 from study.storage.records import (
     DEMOGRAPHIC_KEYS,
     HANDEDNESS,
@@ -75,6 +76,7 @@ __all__ = [
     "Demographics",
     "Event",
     "Participant",
+    "ParticipantLocked",
     "Preference",
     "Progress",
     "StorageError",

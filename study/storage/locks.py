@@ -14,12 +14,26 @@ from study.storage.gate import transaction
 from study.storage.values import now_iso, to_json
 
 
+class ParticipantLocked(UserError):
+    """The participant is held by another process (a session running now, or a pilot's worker still finishing):
+    what ``StudyStore.lock`` raises, so a caller can wait and try again instead of reading the message.
+
+    code: the participant. holder: who holds them ("pid N on host, since ..."; "pid unknown" when the lock's
+    row is gone).
+    """
+
+    def __init__(self, code: str, holder: str) -> None:
+        super().__init__(f"{code} is being run by another process ({holder}); wait for it to end or stop it")
+        self.code, self.holder = code, holder
+
+
 class ParticipantLocks(Enrollment):
     """A participant's lock: an exclusive ``flock`` per code, with who holds it recorded in the ``locks`` table."""
 
     @contextlib.contextmanager
     def lock(self, code: str) -> Iterator[None]:
-        """Hold the participant for this process: a second holder (any process, this one included) is refused.
+        """Hold the participant for this process: a second holder (any process, this one included) is refused
+        with ``ParticipantLocked``.
 
         An exclusive ``flock`` on ``<db>.locks/<code>.lock`` is the guard: the kernel drops it when the holder
         dies, even on SIGKILL, so a stale lock never blocks a restart. The ``locks`` table records pid, host and
@@ -37,9 +51,7 @@ class ParticipantLocks(Enrollment):
                     "SELECT pid, hostname, started_at FROM locks WHERE code = ?", (code,)
                 ).fetchone()
                 who = f"pid {row[0]} on {row[1]}, since {row[2]}" if row else "pid unknown"
-                raise UserError(
-                    f"{code} is being run by another process ({who}); wait for it to end or stop it"
-                ) from None
+                raise ParticipantLocked(code, who) from None
             with transaction(self.connection) as c:
                 stale = c.execute("SELECT pid, hostname, started_at FROM locks WHERE code = ?", (code,)).fetchone()
                 c.execute(

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from study.errors import UserError
-from study.storage import StudyStore
+from study.storage import ParticipantLocked, StudyStore
 
 from .conftest import REPO
 
@@ -73,8 +73,10 @@ def test_lock_refuses_a_second_holder_and_dies_with_a_killed_holder(store):
     try:
         assert _read_line(holder) == "locked"
         refused = rf"P01 is being run by another process \(pid {holder.pid} on "
-        with pytest.raises(UserError, match=refused), store.lock("p01"):
+        with pytest.raises(ParticipantLocked, match=refused) as refusal, store.lock("p01"):
             pass
+        assert isinstance(refusal.value, UserError)  # one line at the command line, exit code 2
+        assert refusal.value.code == "P01" and refusal.value.holder.startswith(f"pid {holder.pid} on ")
         assert store.running("P01").startswith(f"pid {holder.pid}")
         with store.lock("P02"):  # another participant is free
             pass
@@ -117,3 +119,22 @@ def test_sigkill_while_writing_keeps_every_committed_row(store):
     with StudyStore.open(store.path) as again:
         assert max(e.id for e in again.events("P01")) >= last_event
         assert again.mark_interrupted_attempts("P01") == [1]
+
+
+def test_a_pilot_worker_that_finds_its_participant_locked_says_so_by_the_error_type(tmp_path, monkeypatch):
+    # The window between the worker's look at the lock and its session taking it: another process took the
+    # participant meanwhile. The worker reports "locked" (the pilot tries again later) from ParticipantLocked.
+    from study.pilot import LOCKED, prepare_pilot, run_participant
+
+    db = tmp_path / "pilot.db"
+    (code,) = prepare_pilot(db, REPO / "tests" / "study_run" / "data" / "run-short.toml", 1, 0)
+    monkeypatch.setattr(StudyStore, "running", lambda self, code: None)
+    with StudyStore.open(db) as holder, holder.lock(code):
+        assert run_participant(str(db), code, 0) == (code, LOCKED, 0, 0)
+    # Any other refusal is not a lock: it ends the worker with its own message.
+    with StudyStore.open(db) as store:
+        store.record_step_done(code, "session/aborted")
+    with pytest.raises(UserError, match="was aborted") as other:
+        run_participant(str(db), code, 0)
+    assert not isinstance(other.value, ParticipantLocked)
+
