@@ -348,9 +348,6 @@ def run_session(
     Raises ``UserError`` when the participant is unknown, aborted, or locked by another process.
     """
     protocol = store.protocol
-    experimenter = experimenter or TerminalExperimenter(io, lambda text, step: _note(store, code, text, step))
-    participant = participant or TerminalParticipant(io)
-    policy_factory = policy_factory or build_policy
     # Scenes come from the text frozen with the protocol (hashed when the study was opened), never from disk
     # at the task's start: a scene file edited while the session waits at a prompt is not used.
     scene_loader = scene_loader or protocol.scene_for
@@ -371,67 +368,133 @@ def run_session(
             return outcome
         first = remaining[0]
         resumed = len(done) > 0
-        # Every scene is parsed once, before the session starts; practice and study tasks are separate
-        # namespaces (a practice may share a task's name).
-        scenes: dict[tuple[str, str], Scene] = {}
-        for step in remaining:
-            if step.kind is StepKind.ATTEMPT and (step.phase, step.task) not in scenes:
-                source = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
-                scenes[(step.phase, step.task)] = scene_loader(source)
-        world: World | None = None
-        if any(step.kind is StepKind.ATTEMPT for step in remaining):
+        attempt_steps = _attempt_steps(protocol, remaining, scene_loader)
+        session = _Session(
+            store, code, protocol, io,
+            experimenter or TerminalExperimenter(io, lambda text, step: _note(store, code, text, step)),
+            participant or TerminalParticipant(io), device_factory, display_factory, policy_factory or build_policy,
+            outcome,
+        )  # fmt: skip
+        if attempt_steps:
             # Built before the session is logged as started: a world that cannot start (no arm address, no
             # connection) ends the command with nothing recorded.
-            world = world_factory(protocol)
+            session.world = world_factory(protocol)
         try:
             store.log_event(code, "session_start", {"resumed": resumed, "step": first.key})
         except BaseException:
-            if world is not None:
-                world.close()
+            if session.world is not None:
+                session.world.close()
             raise
         io.say(f"{'Resuming' if resumed else 'Starting'} session {code}: {len(steps) - len(remaining)} of "
                f"{len(steps)} steps done; next: {_describe(first)}")  # fmt: skip
         try:
             for step in remaining:
                 if step.kind is StepKind.ATTEMPT:
-                    if world is None:
-                        world = world_factory(protocol)
-                    scene_key = (step.phase, step.task)
-                    _run_attempt_step(store, code, step, protocol, world, scenes[scene_key], device_factory, io,
-                                      experimenter, display_factory, policy_factory, outcome)  # fmt: skip
+                    if session.world is None:
+                        session.world = world_factory(protocol)
+                    _run_attempt_step(session, attempt_steps[step.key])
                 elif step.kind is StepKind.QUESTIONNAIRE:
-                    io.say(f"\nPlease answer a few questions about {step.label}.")
-                    answers = participant.questionnaire(protocol.questionnaire, step.label, step)
-                    assert step.treatment is not None  # a questionnaire step is about one treatment
-                    for item_id, value in answers.items():
-                        store.save_answer(code, step.task, step.treatment, item_id, value)
-                    store.record_step_done(code, step.key, {"answers": len(answers)})
-                    io.say("Thank you: your answers are saved.")
+                    _questionnaire_step(session, step)
                 else:
-                    labels = [roman(i) for i in range(len(step.treatments))]
-                    answer = participant.preference(protocol.preference.text, labels, step)
-                    # The store takes the blinded label and resolves the treatment from the allocation itself.
-                    store.save_preference(code, step.task, answer.choice, answer.comment)
-                    store.record_step_done(code, step.key, {"label": answer.choice})
-                    io.say("Thank you: your preference is saved.")
+                    _preference_step(session, step)
                 outcome.steps_done += 1
         except _Stop as stop:
             outcome.end = stop.end
         except KeyboardInterrupt:
             outcome.end = SessionEnd.INTERRUPTED
         finally:
-            if world is not None:
-                world.close()
-        if outcome.end is SessionEnd.COMPLETED:
-            store.log_event(code, "session_end", {"steps": outcome.steps_total})
-            io.say(f"\nSession {code} is complete. Thank you!")
-        elif outcome.end in (SessionEnd.STOPPED, SessionEnd.INTERRUPTED):
-            store.log_event(code, f"session_{outcome.end.value}", {"steps_done": outcome.steps_done})
-            io.say(f"\nSession {code} stopped after {outcome.steps_done} of {outcome.steps_total} steps; "
-                   f"run the same command again to resume.")  # fmt: skip
-        else:
-            io.say(f"\nParticipant {code} aborted.")
+            if session.world is not None:
+                session.world.close()
+        _say_session_end(store, io, outcome)
         return outcome
+
+
+@dataclass(frozen=True)
+class TaskStep:
+    """An attempt step with what it runs, looked up once before the session starts.
+
+    step: the session's step. task: the protocol's task (or practice task) it belongs to: its time limit,
+    attempts allowed and instructions. scene: that task's scene (``SceneLoader``), parsed once per task.
+    """
+
+    step: Step
+    task: Task
+    scene: Scene
+
+    @property
+    def treatment(self) -> str:
+        """The treatment the attempts run under (an attempt step always has one)."""
+        assert self.step.treatment is not None  # only a preference step has no treatment
+        return self.step.treatment
+
+
+@dataclass
+class _Session:
+    """What every step of one running session uses: the store and the participant's code, the protocol, the
+    terminal, the experimenter and the participant, the factories, the outcome so far, and the world (built
+    before the first attempt, closed at the end)."""
+
+    store: StudyStore
+    code: str
+    protocol: Protocol
+    io: TerminalIO
+    experimenter: Experimenter
+    participant: Participant
+    device_factory: DeviceFactory
+    display_factory: DisplayFactory | None
+    policy_factory: PolicyFactory
+    outcome: SessionOutcome
+    world: World | None = None
+
+
+def _attempt_steps(protocol: Protocol, steps: Sequence[Step], scene_loader: SceneLoader) -> dict[str, TaskStep]:
+    """{step key: TaskStep} for the attempt steps among ``steps``; every scene is parsed once, before the
+    session starts. Practice and study tasks are separate namespaces (a practice may share a task's name)."""
+    scenes: dict[tuple[str, str], Scene] = {}
+    out: dict[str, TaskStep] = {}
+    for step in steps:
+        if step.kind is not StepKind.ATTEMPT:
+            continue
+        task = protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
+        if (step.phase, step.task) not in scenes:
+            scenes[(step.phase, step.task)] = scene_loader(task)
+        out[step.key] = TaskStep(step, task, scenes[(step.phase, step.task)])
+    return out
+
+
+def _questionnaire_step(session: _Session, step: Step) -> None:
+    """Ask the questionnaire about ``step``'s treatment and store every answer, then the step as done."""
+    session.io.say(f"\nPlease answer a few questions about {step.label}.")
+    answers = session.participant.questionnaire(session.protocol.questionnaire, step.label, step)
+    assert step.treatment is not None  # a questionnaire step is about one treatment
+    for item_id, value in answers.items():
+        session.store.save_answer(session.code, step.task, step.treatment, item_id, value)
+    session.store.record_step_done(session.code, step.key, {"answers": len(answers)})
+    session.io.say("Thank you: your answers are saved.")
+
+
+def _preference_step(session: _Session, step: Step) -> None:
+    """Ask which treatment of the task the participant preferred (by blinded label) and store it."""
+    labels = [roman(i) for i in range(len(step.treatments))]
+    answer = session.participant.preference(session.protocol.preference.text, labels, step)
+    # The store takes the blinded label and resolves the treatment from the allocation itself.
+    session.store.save_preference(session.code, step.task, answer.choice, answer.comment)
+    session.store.record_step_done(session.code, step.key, {"label": answer.choice})
+    session.io.say("Thank you: your preference is saved.")
+
+
+def _say_session_end(store: StudyStore, io: TerminalIO, outcome: SessionOutcome) -> None:
+    """Log how the session ended (a completed, stopped or interrupted one) and tell the terminal."""
+    code = outcome.code
+    if outcome.end is SessionEnd.COMPLETED:
+        store.log_event(code, "session_end", {"steps": outcome.steps_total})
+        io.say(f"\nSession {code} is complete. Thank you!")
+    elif outcome.end in (SessionEnd.STOPPED, SessionEnd.INTERRUPTED):
+        store.log_event(code, f"session_{outcome.end.value}", {"steps_done": outcome.steps_done})
+        io.say(f"\nSession {code} stopped after {outcome.steps_done} of {outcome.steps_total} steps; "
+               f"run the same command again to resume.")  # fmt: skip
+    else:
+        io.say(f"\nParticipant {code} aborted.")
 
 
 def _describe(step: Step) -> str:
@@ -441,11 +504,6 @@ def _describe(step: Step) -> str:
         return step.label
     what = "questionnaire" if step.kind is StepKind.QUESTIONNAIRE else "attempt"
     return f"task {step.task_index + 1} of {step.task_count}, {step.label}, {what}"
-
-
-def _task_of(protocol: Protocol, step: Step) -> Task:
-    """The protocol's task (or practice task) that ``step`` belongs to."""
-    return protocol.practice[step.position] if step.phase == "practice" else protocol.task(step.task)
 
 
 def _note(store: StudyStore, code: str, text: str, step: Step) -> None:
@@ -468,25 +526,14 @@ def _prior_attempts(store: StudyStore, code: str, step: Step) -> tuple[int, int]
     return finished, begun
 
 
-def _run_attempt_step(
-    store: StudyStore,
-    code: str,
-    step: Step,
-    protocol: Protocol,
-    world: World,
-    scene: Scene,
-    device_factory: DeviceFactory,
-    io: TerminalIO,
-    experimenter: Experimenter,
-    display_factory: DisplayFactory | None,
-    policy_factory: PolicyFactory,
-    outcome: SessionOutcome,
-) -> None:
+def _run_attempt_step(session: _Session, task_step: TaskStep) -> None:
+    """Run ``task_step``'s attempts until one succeeds or the experimenter accepts a failure (or stops)."""
+    store, code, io, experimenter, step = session.store, session.code, session.io, session.experimenter, task_step.step
+    assert session.world is not None  # built before the first attempt step
     finished, begun = _prior_attempts(store, code, step)
     io.say(f"\n{_describe(step)}")
-    source = _task_of(protocol, step)
-    if source.instructions:
-        io.say(f"  instructions: {source.instructions}")
+    if task_step.task.instructions:
+        io.say(f"  instructions: {task_step.task.instructions}")
     # The store numbers every attempt (interrupted ones too: seeds and the data use that number); the
     # experimenter is shown the attempts that count against the limit, and the interrupted ones apart.
     decision = experimenter.before_attempt(step, finished + 1, begun - finished)
@@ -498,13 +545,12 @@ def _run_attempt_step(
         begun += 1
         number = begun
         seed = attempt_seed(code, step.key, finished + 1)
-        assert step.treatment is not None
-        policy = policy_factory(protocol, step.treatment, scene)
-        attempt_id = store.begin_attempt(code, step.task, step.treatment, phase=step.phase, started_at=time.time())
-        context = AttemptContext(code, step, number, scene, world, seed, finished + 1)
-        result = _attempt(store, attempt_id, world, policy, scene, protocol, step, device_factory, context,
-                          display_factory, seed)  # fmt: skip
-        outcome.attempts.append(result)
+        policy = session.policy_factory(session.protocol, task_step.treatment, task_step.scene)
+        attempt_id = store.begin_attempt(code, step.task, task_step.treatment, phase=step.phase,
+                                         started_at=time.time())  # fmt: skip
+        context = AttemptContext(code, step, number, task_step.scene, session.world, seed, finished + 1)
+        result = _attempt(session, task_step, attempt_id, policy, context)
+        session.outcome.attempts.append(result)
         if result.outcome == "interrupted":
             store.log_event(code, "attempt_interrupted", {"step": step.key, "attempt_id": attempt_id})
             io.say("\nThe arm is stopped. The attempt is kept as interrupted and will be repeated.")
@@ -530,40 +576,32 @@ def _run_attempt_step(
 
 
 def _attempt(
-    store: StudyStore,
-    attempt_id: int,
-    world: World,
-    policy: AssistancePolicy,
-    scene: Scene,
-    protocol: Protocol,
-    step: Step,
-    device_factory: DeviceFactory,
-    context: AttemptContext,
-    display_factory: DisplayFactory | None,
-    seed: int,
+    session: _Session, task_step: TaskStep, attempt_id: int, policy: AssistancePolicy, context: AttemptContext
 ) -> AttemptResult:
+    """Run attempt ``attempt_id`` in ``context.world`` and store its outcome (kept as interrupted on any error)."""
+    store, protocol = session.store, session.protocol
     writer: TrajectoryWriter | None = None
     display: StatusDisplay | None = None
     try:
         # Inside the try: a Ctrl-C or SIGTERM landing here still finishes the attempt as interrupted.
         writer = store.trajectory_writer(attempt_id)
-        display = display_factory() if display_factory is not None else None
-        device = device_factory(context)
+        display = session.display_factory() if session.display_factory is not None else None
+        device = session.device_factory(context)
         with device:
             result = run_attempt(
-                world,
+                context.world,
                 device,
                 policy,
-                scene,
+                task_step.scene,
                 control_rate_hz=protocol.control_rate_hz,
                 perception_rate_hz=protocol.perception_rate_hz,
-                time_limit_s=step.time_limit_s,
+                time_limit_s=task_step.step.time_limit_s,
                 on_sample=writer.append,
                 on_intents=lambda t, intents: store.record_intents(attempt_id, t, intents),
                 display=display,
-                seed=seed,
-                label=step.label,
-                instructions=_task_of(protocol, step).instructions,
+                seed=context.seed,
+                label=task_step.step.label,
+                instructions=task_step.task.instructions,
                 mapper=protocol_mapper(protocol),
             )
     except BaseException as exc:

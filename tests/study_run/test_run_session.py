@@ -8,6 +8,7 @@ from study.errors import UserError
 from study.inputs.base import InputDevice
 from study.session import SessionEnd, run_session
 from study.storage import StudyStore
+from tests.study_run.doubles import FakeScene
 from tests.study_run.helpers import NO_INPUT, fake_session_kwargs, make_store, terminal
 
 # practice (1 attempt) + 3 x (attempt, questionnaire) + preference
@@ -152,3 +153,31 @@ def test_ctrl_c_in_an_attempt_keeps_it_interrupted_and_repeats_it(tmp_path):
     with StudyStore.open(db) as store:
         assert run_session(store, "P01", io=t, **fake_session_kwargs()).end is SessionEnd.COMPLETED
         assert [x.outcome for x in store.attempts("P01")] == ["interrupted"] + ["success"] * 4
+
+
+def test_each_task_and_its_scene_are_looked_up_once_and_carried_by_its_steps(tmp_path):
+    db = make_store(tmp_path)
+    t, _ = terminal(full_session_lines())
+    kwargs = fake_session_kwargs()
+    loaded: list[object] = []
+    given: list[tuple[str, object]] = []
+
+    def scene_loader(task):
+        loaded.append(task)
+        return FakeScene()
+
+    policy_factory = kwargs["policy_factory"]
+
+    def recording_policy_factory(protocol, treatment, scene):
+        given.append((treatment, scene))
+        return policy_factory(protocol, treatment, scene)
+
+    kwargs.update(scene_loader=scene_loader, policy_factory=recording_policy_factory)
+    with StudyStore.open(db) as store:
+        protocol = store.protocol
+        assert run_session(store, "P01", io=t, **kwargs).end is SessionEnd.COMPLETED
+    # The practice and the task, each parsed once for all its attempts, from the protocol's own task objects.
+    assert loaded == [protocol.practice[0], protocol.task("grasp")]
+    practice_scene = given[0][1]
+    assert given[0][0] == "teleop" and all(scene is not practice_scene for _, scene in given[1:])
+    assert len({id(scene) for _, scene in given[1:]}) == 1
