@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from study.inputs.base import InputDevice
-from study.worlds.base import Observation, TaskState, World, WorldCommand
+from study.worlds.base import Observation, TaskState, TaskStatus, World, WorldCommand
 from vosa.assistance import AssistanceInput, AssistanceOutput, AssistancePolicy, Diagnostics
 from vosa.intents import IntentSet
 from vosa.joystick import GripperAction, HumanCommand, JoystickMapper
@@ -216,18 +216,12 @@ def run_attempt(
     if mapper is None:
         mapper = JoystickMapper()
     mapper.reset()
-    period = 1.0 / control_rate_hz
-    every_tick = perception_rate_hz >= control_rate_hz
-    frame_period = 0.0 if every_tick else 1.0 / perception_rate_hz
+    frames = _FrameSchedule(control_rate_hz, perception_rate_hz)
     started_at = time.time()
-    integral = 0.0
-    mode_switches = gripper_actions = ticks = 0
+    tally = _Tally()
     outcome, reason = "", ""
     completion = 0.0
-    tick_wall: list[float] = []
     t0 = 0.0
-    alpha, phase, goal = 0.0, "", None
-    mode = "xy"
     obs: Observation | None = None
     try:
         policy.reset()
@@ -235,7 +229,7 @@ def run_attempt(
         # an attempt early.
         obs = world.reset(scene, seed=seed, time_limit_s=time_limit_s)
         t0 = obs.time
-        next_frame_at = t0
+        frames.next_frame_at = t0
         diagnostics: Diagnostics | None = None
         while True:
             tick_start = time.perf_counter()
@@ -250,9 +244,7 @@ def run_attempt(
                     display.message(f"{DISCONNECTED}: the arm is stopped")
                 break
             human = mapper.map(state, gripper_closed=obs.gripper_closed)
-            mode = human.mode.value
-            mode_switches += bool(human.mode_switched)
-            gripper_actions += human.gripper is not GripperAction.NONE
+            tally.count_input(human)
             out = policy.step(
                 AssistanceInput(
                     time=obs.time,
@@ -267,38 +259,26 @@ def run_attempt(
             on_sample(sample_row(obs, human, out))
             if diagnostics.intents_changed and diagnostics.intent_set is not None:
                 on_intents(obs.time, diagnostics.intent_set)
-            want_frame = False
-            # The policy may decline a frame it would not use (VOSA renders none while placing).
-            due = policy.needs_frames and obs.time + period >= next_frame_at - 1e-9
-            if due and policy.wants_frame(obs.time + period):
-                want_frame = True
-                next_frame_at = obs.time + period + frame_period
+            want_frame = frames.wants(policy, obs.time)
             command = WorldCommand(
                 velocity=np.asarray(out.velocity, dtype=float), gripper=out.gripper, go_home=bool(out.go_home)
             )
             previous_time = obs.time
             obs = world.step(command, want_frame=want_frame)
-            ticks += 1
+            tally.ticks += 1
             # u_h acts for the whole tick it was read in: a left Riemann sum over the world's clock.
-            integral += human.magnitude * max(0.0, obs.time - previous_time)
-            alpha, phase, goal = float(diagnostics.alpha), diagnostics.phase, diagnostics.predicted_goal
-            status = world.status()
+            tally.integral += human.magnitude * max(0.0, obs.time - previous_time)
             elapsed = obs.time - t0
-            if status.state is TaskState.SUCCESS:
-                outcome, reason, completion = "success", "", elapsed
-            elif status.state is TaskState.FAILURE:
-                outcome, reason, completion = "failure", status.reason or "failure", elapsed
-            elif elapsed >= time_limit_s - 1e-9:
-                outcome, reason, completion = "failure", f"time limit ({time_limit_s:g} s)", elapsed
-            elif should_stop is not None and (request := should_stop()) is not None:
-                outcome, reason = request
-                completion = elapsed
+            ending = _ending(world.status(), elapsed, time_limit_s, should_stop)
+            if ending is not None:
+                (outcome, reason), completion = ending, elapsed
             if display is not None:
                 display.update(
-                    LiveStatus(label, phase, elapsed, time_limit_s, AUTHORS_RATE_HZ * integral, alpha, goal,
-                               mode=mode, gripper_closed=bool(obs.gripper_closed), instructions=instructions)
+                    LiveStatus(label, diagnostics.phase, elapsed, time_limit_s, AUTHORS_RATE_HZ * tally.integral,
+                               float(diagnostics.alpha), diagnostics.predicted_goal, mode=human.mode.value,
+                               gripper_closed=bool(obs.gripper_closed), instructions=instructions)
                 )
-            tick_wall.append(time.perf_counter() - tick_start)
+            tally.tick_wall.append(time.perf_counter() - tick_start)
             if outcome:
                 break
     except KeyboardInterrupt:
@@ -309,19 +289,75 @@ def run_attempt(
         world.stop()
         raise
     world.stop()
-    return AttemptResult(
-        outcome=outcome,
-        reason=reason,
-        completion_time_s=float(completion),
-        input_magnitude=AUTHORS_RATE_HZ * integral,
-        input_integral_s=integral,
-        mode_switches=mode_switches,
-        gripper_actions=gripper_actions,
-        ticks=ticks,
-        started_at=started_at,
-        ended_at=time.time(),
-        tick_wall_s=np.asarray(tick_wall),
-    )
+    return tally.result(outcome, reason, completion, started_at)
+
+
+@dataclass
+class _Tally:
+    """What an attempt counts while it runs: the integral of ||u_h|| dt (s, world clock), B presses, the
+    human's gripper commands, control ticks, and each tick's wall-clock seconds."""
+
+    integral: float = 0.0
+    mode_switches: int = 0
+    gripper_actions: int = 0
+    ticks: int = 0
+    tick_wall: list[float] = field(default_factory=list)
+
+    def count_input(self, human: HumanCommand) -> None:
+        """Count this tick's mode switch and gripper command, if any."""
+        self.mode_switches += bool(human.mode_switched)
+        self.gripper_actions += human.gripper is not GripperAction.NONE
+
+    def result(self, outcome: str, reason: str, completion_s: float, started_at: float) -> AttemptResult:
+        """The attempt's result with these counts; ``ended_at`` is now (Unix time, s)."""
+        return AttemptResult(
+            outcome=outcome,
+            reason=reason,
+            completion_time_s=float(completion_s),
+            input_magnitude=AUTHORS_RATE_HZ * self.integral,
+            input_integral_s=self.integral,
+            mode_switches=self.mode_switches,
+            gripper_actions=self.gripper_actions,
+            ticks=self.ticks,
+            started_at=started_at,
+            ended_at=time.time(),
+            tick_wall_s=np.asarray(self.tick_wall),
+        )
+
+
+class _FrameSchedule:
+    """When the policy is given a camera frame: at ``perception_rate_hz`` on the world's clock (every tick at
+    or above the control rate), and only while the policy needs frames and wants this one."""
+
+    def __init__(self, control_rate_hz: float, perception_rate_hz: float) -> None:
+        self.period = 1.0 / control_rate_hz
+        every_tick = perception_rate_hz >= control_rate_hz
+        self.frame_period = 0.0 if every_tick else 1.0 / perception_rate_hz
+        self.next_frame_at = 0.0  # the world's clock at the reset: the first tick may have a frame
+
+    def wants(self, policy: AssistancePolicy, now_s: float) -> bool:
+        """Whether the world should render a frame with the step that follows the tick at ``now_s``."""
+        # The policy may decline a frame it would not use (VOSA renders none while placing).
+        due = policy.needs_frames and now_s + self.period >= self.next_frame_at - 1e-9
+        if due and policy.wants_frame(now_s + self.period):
+            self.next_frame_at = now_s + self.period + self.frame_period
+            return True
+        return False
+
+
+def _ending(status: TaskStatus, elapsed_s: float, time_limit_s: float,
+            should_stop: StopCheck | None) -> tuple[str, str] | None:
+    """(outcome, reason) when the attempt ends after this tick: the world's success or failure, the time limit,
+    or the caller's stop; None to go on."""
+    if status.state is TaskState.SUCCESS:
+        return "success", ""
+    if status.state is TaskState.FAILURE:
+        return "failure", status.reason or "failure"
+    if elapsed_s >= time_limit_s - 1e-9:
+        return "failure", f"time limit ({time_limit_s:g} s)"
+    if should_stop is not None:
+        return should_stop()
+    return None
 
 
 class DisplayGroup:
