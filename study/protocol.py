@@ -520,53 +520,57 @@ def _assistance(asst: ConfigTable) -> AssistanceParams:
     return params
 
 
-def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) -> dict[str, Any]:
-    base = path.parent
-    top = ConfigTable(file, data)
-    fields: dict[str, Any] = {}
-    fields["study_id"] = top.string(
-        "study_id", pattern=_STUDY_ID,
-        expected="letters and digits only, 1-40 characters (it names data/<study_id>.db and the export files)")
-    fields["title"] = top.string("title")
-    fields["planned_n"] = top.integer("planned_n", low=1)
-    fields["control_rate_hz"] = top.number("control_rate_hz", low=1, high=1000)
-    fields["speed_m_s"] = top.number("speed_m_s", low=0, high=0.5, low_open=True)
-    fields["perception_rate_hz"] = top.number("perception_rate_hz", default=2.0, low=0, low_open=True,
-                                              high=fields["control_rate_hz"])
+def _hashed_files(text: str, path: Path, named: Sequence[tuple[str, str]]) -> tuple[ProtocolFile, ...]:
+    """The protocol file (``text``, at ``path``) then each file it names ((role, path relative to its folder),
+    the first time it is named), each hashed from one read."""
+    entries = [ProtocolFile("protocol", path.name, path, sha256_hex(text.encode("utf-8")), text=text)]
+    seen = set()
+    for role, rel in named:
+        if rel not in seen:
+            seen.add(rel)
+            entries.append(_file_entry(role, rel, path.parent))
+    return tuple(entries)
 
-    cam = top.table("camera", required=False)
-    fields["camera"] = Camera(width=cam.integer("width", Camera.width, 16, 4096),
-                              height=cam.integer("height", Camera.height, 16, 4096))
+
+def _camera(cam: ConfigTable) -> Camera:
+    """The ``[camera]`` table: the wrist camera's width and height in pixels."""
+    camera = Camera(width=cam.integer("width", Camera.width, 16, 4096),
+                    height=cam.integer("height", Camera.height, 16, 4096))
     cam.done()
-    fields["viewer"] = _viewer(top.table("viewer", required=False))
-    fields["assistance"] = _assistance(top.table("assistance", required=False))
+    return camera
 
-    per = top.table("perception", required=False)
+
+def _perception(per: ConfigTable) -> PerceptionParams:
+    """The ``[perception]`` table: the intent offset (m, base frame)."""
     offset = per.numbers("intent_offset_m", 3, PerceptionParams.intent_offset_m)
     if max(abs(v) for v in offset) > 0.2:
         # A centimetre-sized correction: more than 0.2 m is a unit mistake (mm) or a wrong frame.
         raise per.error("intent_offset_m", "a list of 3 numbers in metres, each within 0.2 of 0", list(offset))
-    fields["perception"] = PerceptionParams(intent_offset_m=offset)  # type: ignore[arg-type]
     per.done()
+    return PerceptionParams(intent_offset_m=offset)  # type: ignore[arg-type]
 
-    extra_files: list[tuple[str, str]] = []
-    ctr = top.table("counter", required=False)
+
+def _counter(ctr: ConfigTable, base: Path, check_files: bool) -> tuple[CounterConfig, str | None]:
+    """The ``[counter]`` table, and the weights file as written (relative to the protocol; None unless YOLO)."""
     if ctr.raw("kind", None) == "oracle":
         raise ctr.error("kind", '"geometric" or "yolo" (the oracle counter is for tests and diagnostics, '
                                 "never a real study)", "oracle")
     kind = ctr.string("kind", CounterConfig.kind, choices=COUNTER_KINDS)
     weights: Path | None = None
+    rel: str | None = None
     if kind == "yolo":
         rel, weights = _existing_file(ctr, "weights", base, check_files,
                                       "a local YOLOv5 weights file (.pt or .onnx) relative to the protocol")
         if weights.suffix not in (".pt", ".onnx"):
             raise ctr.error("weights", "a .pt or .onnx file", rel)
-        extra_files.append(("weights", rel))
     else:
         ctr.refuse("weights", 'no weights unless kind = "yolo"')
-    fields["counter"] = CounterConfig(kind=kind, weights=weights)
     ctr.done()
+    return CounterConfig(kind=kind, weights=weights), rel
 
+
+def _treatments(top: ConfigTable) -> tuple[Treatment, ...]:
+    """The ``[treatments.<name>]`` tables, in file order (1 to as many as there are blinded labels)."""
     treatments = []
     for name, tt in top.named_tables("treatments"):
         kind = tt.string("kind", choices=TREATMENT_KINDS)
@@ -574,14 +578,14 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
         tt.done()
     if not 1 <= len(treatments) <= len(ROMAN):
         raise top.error("treatments", f"1 to {len(ROMAN)} treatments", len(treatments))
-    fields["treatments"] = tuple(treatments)
-    treatment_names = tuple(t.name for t in treatments)
+    return tuple(treatments)
 
-    scene_files: list[str] = []
+
+def _tasks(top: ConfigTable, base: Path, check_files: bool) -> tuple[Task, ...]:
+    """The ``[tasks.<name>]`` tables, in file order (at least one)."""
     tasks = []
     for name, tt in top.named_tables("tasks"):
         rel, scene_path = _existing_file(tt, "scene", base, check_files, "a scene file relative to the protocol")
-        scene_files.append(rel)
         tasks.append(Task(
             name=name, scene=rel, scene_path=scene_path,
             time_limit_s=tt.number("time_limit_s", low=0, low_open=True),
@@ -591,12 +595,15 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
         tt.done()
     if not tasks:
         raise top.error("tasks", "at least one task")
-    fields["tasks"] = tuple(tasks)
+    return tuple(tasks)
 
+
+def _practice(top: ConfigTable, base: Path, check_files: bool, treatment_names: tuple[str, ...],
+              task_names: set[str]) -> tuple[PracticeTask, ...]:
+    """The optional ``[practice.<name>]`` tables, in file order; a name must differ from every task's."""
     practice = []
     for name, pt in top.named_tables("practice", required=False):
         rel, scene_path = _existing_file(pt, "scene", base, check_files, "a scene file relative to the protocol")
-        scene_files.append(rel)
         treatment = pt.string("treatment", choices=treatment_names)
         practice.append(PracticeTask(
             name=name, scene=rel, scene_path=scene_path, treatment=treatment,
@@ -605,13 +612,14 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
             instructions=pt.text("instructions"),
         ))
         pt.done()
-    task_names = {t.name for t in tasks}
     for p in practice:
         if p.name in task_names:
-            raise ConfigError(file, f"practice.{p.name}", "a name different from every task's", p.name)
-    fields["practice"] = tuple(practice)
+            raise ConfigError(top.file, f"practice.{p.name}", "a name different from every task's", p.name)
+    return tuple(practice)
 
-    des = top.table("design", required=False)
+
+def _design(des: ConfigTable, treatment_names: tuple[str, ...]) -> DesignSpec:
+    """The ``[design]`` table: the counterbalancing kind, with its seed (random) or order (fixed)."""
     kind = des.string("kind", DesignSpec.kind, choices=DESIGN_KINDS)
     seed = des.integer("seed", low=0) if kind == "random" else None
     order = None
@@ -622,23 +630,21 @@ def _parse(file: str, data: Mapping[str, Any], path: Path, check_files: bool) ->
     for key in ("seed", "order"):
         if key not in des.used:
             des.refuse(key, f"no {key} for a {kind} design")
-    fields["design"] = DesignSpec(kind=kind, seed=seed, order=order)
     des.done()
+    return DesignSpec(kind=kind, seed=seed, order=order)
 
-    fields["questionnaire"] = _questionnaire(top.table("questionnaire"))
 
-    pref = top.table("preference")
-    expected_options = (*ROMAN[: len(treatments)], "none")
+def _preference(pref: ConfigTable, n_treatments: int) -> PreferenceQuestion:
+    """The ``[preference]`` table: the question, its options (the blinded labels, then none) and the comment."""
+    expected_options = (*ROMAN[:n_treatments], "none")
     options = pref.string_list("options", required=False) or expected_options
     if tuple(options) != expected_options:
         raise pref.error("options", f"{list(expected_options)} (one blinded label per treatment, then none)",
                          list(options))
-    fields["preference"] = PreferenceQuestion(text=pref.string("text"), options=tuple(options),
-                                              comment=pref.boolean("comment", True))
+    question = PreferenceQuestion(text=pref.string("text"), options=tuple(options),
+                                  comment=pref.boolean("comment", True))
     pref.done()
-    top.done()
-    fields["_named_files"] = [("scene", rel) for rel in scene_files] + extra_files
-    return fields
+    return question
 
 
 def _questionnaire(q: ConfigTable) -> Questionnaire:
@@ -687,20 +693,46 @@ def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | 
     ``files`` given (e.g. the copies a study database stored at init) they are taken as they are and nothing
     on disk is read or checked.
     """
+    # Each table has its own reader; the order they run in decides which of two mistakes is reported.
     path = Path(path).resolve()
     file = _display(path)
-    fields = _parse(file, parse_toml(text, file), path, check_files=files is None)
-    named = fields.pop("_named_files")
+    base = path.parent
+    check_files = files is None
+    top = ConfigTable(file, parse_toml(text, file))
+    study_id = top.string(
+        "study_id", pattern=_STUDY_ID,
+        expected="letters and digits only, 1-40 characters (it names data/<study_id>.db and the export files)")
+    title = top.string("title")
+    planned_n = top.integer("planned_n", low=1)
+    control_rate_hz = top.number("control_rate_hz", low=1, high=1000)
+    speed_m_s = top.number("speed_m_s", low=0, high=0.5, low_open=True)
+    perception_rate_hz = top.number("perception_rate_hz", default=2.0, low=0, low_open=True, high=control_rate_hz)
+    camera = _camera(top.table("camera", required=False))
+    viewer = _viewer(top.table("viewer", required=False))
+    assistance = _assistance(top.table("assistance", required=False))
+    perception = _perception(top.table("perception", required=False))
+    counter, weights_file = _counter(top.table("counter", required=False), base, check_files)
+    treatments = _treatments(top)
+    treatment_names = tuple(t.name for t in treatments)
+    tasks = _tasks(top, base, check_files)
+    practice = _practice(top, base, check_files, treatment_names, {t.name for t in tasks})
+    design = _design(top.table("design", required=False), treatment_names)
+    questionnaire = _questionnaire(top.table("questionnaire"))
+    preference = _preference(top.table("preference"), len(treatments))
+    top.done()
     if files is None:
-        entries = [ProtocolFile("protocol", path.name, path, sha256_hex(text.encode("utf-8")), text=text)]
-        seen = set()
-        for role, rel in named:
-            if rel not in seen:
-                seen.add(rel)
-                entries.append(_file_entry(role, rel, path.parent))
-        files = tuple(entries)
+        named = [("scene", t.scene) for t in (*tasks, *practice)]
+        if weights_file is not None:
+            named.append(("weights", weights_file))
+        files = _hashed_files(text, path, named)
     files = tuple(files)
-    return Protocol(path=path, text=text, files=files, hash=protocol_hash(files), **fields)
+    return Protocol(
+        path=path, text=text, study_id=study_id, title=title, planned_n=planned_n, control_rate_hz=control_rate_hz,
+        speed_m_s=speed_m_s, perception_rate_hz=perception_rate_hz, camera=camera, viewer=viewer,
+        assistance=assistance, perception=perception, counter=counter, treatments=treatments, tasks=tasks,
+        practice=practice, design=design, questionnaire=questionnaire, preference=preference, files=files,
+        hash=protocol_hash(files),
+    )
 
 
 def load_protocol(path: Path | str) -> Protocol:
