@@ -313,116 +313,23 @@ def load_scene_text(text: str, source: str | Path) -> Scene:
     """Validate a scene from its text (the copy frozen with a study's protocol); ``source`` names it in errors.
     Raises ConfigError(file, key, expected, got) on any mistake."""
     file = str(source)
+    # Each table has its own reader; the order they run in decides which of two mistakes is reported.
     top = ConfigTable(file, parse_toml(text, file))
-    ws = top.table("workspace")
-    ws_min, ws_max = _vector(ws, "min", 3), _vector(ws, "max", 3)
-    if np.any(ws_min >= ws_max):
-        raise ws.error("max", "each coordinate greater than workspace.min", ws_max.tolist())
-    ws.done()
-    tr = top.table("table")
-    table = Table(
-        height=tr.number("height", default=0.0),
-        size=_vector(tr, "size", 2, positive=True),
-        centre=_vector(tr, "centre", 2),
-        colour=_vector(tr, "colour", 3, default=(0.82, 0.78, 0.7)),
-    )
-    tr.done()
-    sp = top.table("sensing_pose")
-    sensing_q = gen3.wrap_joint_angles(_vector(sp, "joints_deg", 7))
-    if np.any(sensing_q < gen3.GEN3_LOWER) or np.any(sensing_q > gen3.GEN3_UPPER):
-        limits = ", ".join(f"{math.degrees(v):.1f}" for v in gen3.GEN3_UPPER[np.isfinite(gen3.GEN3_UPPER)])
-        raise sp.error("joints_deg", f"angles within the joint limits (joints 2, 4, 6: +- {limits} deg)",
-                       sp.raw("joints_deg"))
-    sensing = gen3.gen3_forward_kinematics(sensing_q, gen3.tcp_from_flange())[:3, 3]
-    _inside(sp, "joints_deg", sensing, ws_min, ws_max)
-    sp.done()
+    ws_min, ws_max = _workspace(top.table("workspace"))
+    table = _table(top.table("table"))
+    sensing_q, sensing = _sensing_pose(top.table("sensing_pose"), ws_min, ws_max)
     lift_m = None if top.raw("placement_lift_m", None) is None else _positive(top, "placement_lift_m")
-
-    object_tables = top.tables("objects", required=True)
-    objects = tuple(_object(r) for r in object_tables)
-    if not objects:
-        raise top.error("objects", "at least one object")
-    _unique(file, "objects", [o.name for o in objects])
-    for r, o in zip(object_tables, objects, strict=True):
-        _inside(r, "position", o.position, ws_min, ws_max)
+    objects = _objects(top, ws_min, ws_max)
     fixtures = tuple(_fixture(r) for r in top.tables("fixtures"))
     _unique(file, "fixtures", [f.name for f in fixtures])
-    fixture_names = {f.name for f in fixtures}
-
-    placements = []
-    for r in top.tables("placements"):
-        fx = r.name_of("fixture", fixture_names, "a fixture")
-        pos = _vector(r, "position", 3)
-        _inside(r, "position", pos, ws_min, ws_max)
-        placements.append(Placement(r.string("name"), fx, pos, _positive(r, "radius", default=0.05)))
-        r.done()
-    _unique(file, "placements", [p.name for p in placements])
-    placement_names = {p.name for p in placements}
+    placements = _placements(top, {f.name for f in fixtures}, ws_min, ws_max)
     object_names = {o.name for o in objects}
-
-    orr = top.table("oracle")
-    oracle = Oracle(
-        orr.string("kind", choices=ORACLE_KINDS),
-        np.array(orr.points("positions", 3), dtype=float).reshape(-1, 3),
-    )
-    orr.done()
-
+    oracle = _oracle(top.table("oracle"))
     has_placing = top.boolean("has_placing")
-    targets = []
-    for r in top.tables("targets", required=True):
-        obj = r.name_of("object", object_names, "an object")
-        pl = r.name_of("placement", placement_names, "a placement", default="")
-        if has_placing and not pl:
-            raise r.error("placement", "a placement name (has_placing is true)")
-        targets.append(Target(obj, pl))
-        r.done()
-    if not targets:
-        raise top.error("targets", "at least one target")
-
-    events = []
-    for r in top.tables("roommate"):
-        obj = r.name_of("object", object_names, "an object")
-        pos = _vector(r, "position", 2)
-        _inside(r, "position", pos, ws_min, ws_max)
-        action = r.string("action", choices=ROOMMATE_ACTIONS)
-        events.append(RoommateEvent(r.number("time_s", low=0.0), action, obj, pos))
-        r.done()
-    events.sort(key=lambda e: e.time_s)
-    for o in objects:
-        appears = [e for e in events if e.object == o.name and e.action == "appear"]
-        if not o.present and len(appears) != 1:
-            raise ConfigError(file, "roommate", f"exactly one appear event for object {o.name!r} (present = false)")
-        if o.present and appears:
-            raise ConfigError(file, "roommate", f"no appear event for {o.name!r}, which is present from the start")
-
-    sr = top.table("success")
-    rule = sr.string("rule", choices=SUCCESS_RULES)
-    if rule == "grasp_and_lift":
-        names: tuple[str, ...] = (sr.string("object"),)
-        sr.refuse("objects", 'no objects list for rule = "grasp_and_lift" (it names one object)')
-    else:
-        listed = sr.string_list("objects", expected="a non-empty list of object names")
-        if not listed:
-            raise sr.error("objects", "a non-empty list of object names", list(listed or ()))
-        names = listed
-        if len(names) > len(placements):
-            raise sr.error("objects", f"no more objects than placements ({len(placements)})", list(names))
-        sr.refuse("object", f'no object for rule = "{rule}" (it names a list of objects)')
-    for n in names:
-        if n not in object_names:
-            raise sr.error("objects" if rule != "grasp_and_lift" else "object", "names of objects in this scene", n)
-    success = SuccessRule(rule, names, _positive(sr, "lift_m", default=0.05))
-    if rule != "grasp_and_lift" and not has_placing:
-        raise sr.error("rule", "grasp_and_lift when has_placing is false", rule)
-    sr.done()
-
-    pr = top.table("perception", required=False)
-    crop_min = _vector(pr, "crop_min", 3, default=tuple(ws_min.tolist()))
-    crop_max = _vector(pr, "crop_max", 3, default=tuple(ws_max.tolist()))
-    if np.any(crop_min >= crop_max):
-        raise pr.error("crop_max", "each coordinate greater than perception.crop_min", crop_max.tolist())
-    pr.done()
-
+    targets = _targets(top, object_names, {p.name for p in placements}, has_placing)
+    events = _roommate(top, objects, ws_min, ws_max)
+    success = _success(top.table("success"), object_names, len(placements), has_placing)
+    crop_min, crop_max = _perception_crop(top.table("perception", required=False), ws_min, ws_max)
     scene = Scene(
         name=top.string("name"),
         description=top.text("description"),
@@ -436,10 +343,10 @@ def load_scene_text(text: str, source: str | Path) -> Scene:
         table=table,
         objects=objects,
         fixtures=fixtures,
-        placements=tuple(placements),
+        placements=placements,
         oracle=oracle,
-        targets=tuple(targets),
-        roommate=tuple(events),
+        targets=targets,
+        roommate=events,
         success=success,
         perception_crop_min=crop_min,
         perception_crop_max=crop_max,
@@ -449,6 +356,152 @@ def load_scene_text(text: str, source: str | Path) -> Scene:
     top.done()
     _check_reach(scene)
     return scene
+
+
+def _workspace(ws: ConfigTable) -> tuple[np.ndarray, np.ndarray]:
+    """The ``[workspace]`` table: its (3,) min and max corners in metres, base frame."""
+    ws_min, ws_max = _vector(ws, "min", 3), _vector(ws, "max", 3)
+    if np.any(ws_min >= ws_max):
+        raise ws.error("max", "each coordinate greater than workspace.min", ws_max.tolist())
+    ws.done()
+    return ws_min, ws_max
+
+
+def _table(tr: ConfigTable) -> Table:
+    """The ``[table]`` table: its top's height, size and centre (m), and colour."""
+    table = Table(
+        height=tr.number("height", default=0.0),
+        size=_vector(tr, "size", 2, positive=True),
+        centre=_vector(tr, "centre", 2),
+        colour=_vector(tr, "colour", 3, default=(0.82, 0.78, 0.7)),
+    )
+    tr.done()
+    return table
+
+
+def _sensing_pose(sp: ConfigTable, ws_min: np.ndarray, ws_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ``[sensing_pose]`` table: the (7,) joint angles (rad, wrapped; read in degrees) within the joint
+    limits, and the (3,) TCP position there (m, base frame), inside the workspace."""
+    sensing_q = gen3.wrap_joint_angles(_vector(sp, "joints_deg", 7))
+    if np.any(sensing_q < gen3.GEN3_LOWER) or np.any(sensing_q > gen3.GEN3_UPPER):
+        limits = ", ".join(f"{math.degrees(v):.1f}" for v in gen3.GEN3_UPPER[np.isfinite(gen3.GEN3_UPPER)])
+        raise sp.error("joints_deg", f"angles within the joint limits (joints 2, 4, 6: +- {limits} deg)",
+                       sp.raw("joints_deg"))
+    sensing = gen3.gen3_forward_kinematics(sensing_q, gen3.tcp_from_flange())[:3, 3]
+    _inside(sp, "joints_deg", sensing, ws_min, ws_max)
+    sp.done()
+    return sensing_q, sensing
+
+
+def _objects(top: ConfigTable, ws_min: np.ndarray, ws_max: np.ndarray) -> tuple[SceneObject, ...]:
+    """The ``[[objects]]`` tables: at least one, uniquely named, each standing inside the workspace."""
+    object_tables = top.tables("objects", required=True)
+    objects = tuple(_object(r) for r in object_tables)
+    if not objects:
+        raise top.error("objects", "at least one object")
+    _unique(top.file, "objects", [o.name for o in objects])
+    for r, o in zip(object_tables, objects, strict=True):
+        _inside(r, "position", o.position, ws_min, ws_max)
+    return objects
+
+
+def _placements(top: ConfigTable, fixture_names: set[str], ws_min: np.ndarray,
+                ws_max: np.ndarray) -> tuple[Placement, ...]:
+    """The ``[[placements]]`` tables: uniquely named, each on a fixture of the scene, inside the workspace."""
+    placements = []
+    for r in top.tables("placements"):
+        fx = r.name_of("fixture", fixture_names, "a fixture")
+        pos = _vector(r, "position", 3)
+        _inside(r, "position", pos, ws_min, ws_max)
+        placements.append(Placement(r.string("name"), fx, pos, _positive(r, "radius", default=0.05)))
+        r.done()
+    _unique(top.file, "placements", [p.name for p in placements])
+    return tuple(placements)
+
+
+def _oracle(orr: ConfigTable) -> Oracle:
+    """The ``[oracle]`` table: what SAG is told (its kind and (K, 3) goal positions in metres)."""
+    oracle = Oracle(
+        orr.string("kind", choices=ORACLE_KINDS),
+        np.array(orr.points("positions", 3), dtype=float).reshape(-1, 3),
+    )
+    orr.done()
+    return oracle
+
+
+def _targets(top: ConfigTable, object_names: set[str], placement_names: set[str],
+             has_placing: bool) -> tuple[Target, ...]:
+    """The ``[[targets]]`` tables: at least one; each names an object and, with placing, a placement."""
+    targets = []
+    for r in top.tables("targets", required=True):
+        obj = r.name_of("object", object_names, "an object")
+        pl = r.name_of("placement", placement_names, "a placement", default="")
+        if has_placing and not pl:
+            raise r.error("placement", "a placement name (has_placing is true)")
+        targets.append(Target(obj, pl))
+        r.done()
+    if not targets:
+        raise top.error("targets", "at least one target")
+    return tuple(targets)
+
+
+def _roommate(top: ConfigTable, objects: Sequence[SceneObject], ws_min: np.ndarray,
+              ws_max: np.ndarray) -> tuple[RoommateEvent, ...]:
+    """The ``[[roommate]]`` tables, in time order: exactly one appear event for each object not present at
+    the start, none for the others."""
+    object_names = {o.name for o in objects}
+    events = []
+    for r in top.tables("roommate"):
+        obj = r.name_of("object", object_names, "an object")
+        pos = _vector(r, "position", 2)
+        _inside(r, "position", pos, ws_min, ws_max)
+        action = r.string("action", choices=ROOMMATE_ACTIONS)
+        events.append(RoommateEvent(r.number("time_s", low=0.0), action, obj, pos))
+        r.done()
+    events.sort(key=lambda e: e.time_s)
+    for o in objects:
+        appears = [e for e in events if e.object == o.name and e.action == "appear"]
+        if not o.present and len(appears) != 1:
+            raise ConfigError(top.file, "roommate",
+                              f"exactly one appear event for object {o.name!r} (present = false)")
+        if o.present and appears:
+            raise ConfigError(top.file, "roommate",
+                              f"no appear event for {o.name!r}, which is present from the start")
+    return tuple(events)
+
+
+def _success(sr: ConfigTable, object_names: set[str], n_placements: int, has_placing: bool) -> SuccessRule:
+    """The ``[success]`` table: the rule, the objects it names, and the lift (m) of grasp_and_lift."""
+    rule = sr.string("rule", choices=SUCCESS_RULES)
+    if rule == "grasp_and_lift":
+        names: tuple[str, ...] = (sr.string("object"),)
+        sr.refuse("objects", 'no objects list for rule = "grasp_and_lift" (it names one object)')
+    else:
+        listed = sr.string_list("objects", expected="a non-empty list of object names")
+        if not listed:
+            raise sr.error("objects", "a non-empty list of object names", list(listed or ()))
+        names = listed
+        if len(names) > n_placements:
+            raise sr.error("objects", f"no more objects than placements ({n_placements})", list(names))
+        sr.refuse("object", f'no object for rule = "{rule}" (it names a list of objects)')
+    for n in names:
+        if n not in object_names:
+            raise sr.error("objects" if rule != "grasp_and_lift" else "object", "names of objects in this scene", n)
+    success = SuccessRule(rule, names, _positive(sr, "lift_m", default=0.05))
+    if rule != "grasp_and_lift" and not has_placing:
+        raise sr.error("rule", "grasp_and_lift when has_placing is false", rule)
+    sr.done()
+    return success
+
+
+def _perception_crop(pr: ConfigTable, ws_min: np.ndarray, ws_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The optional ``[perception]`` table: VOSA's (3,) crop corners in metres (default: the workspace)."""
+    crop_min = _vector(pr, "crop_min", 3, default=tuple(ws_min.tolist()))
+    crop_max = _vector(pr, "crop_max", 3, default=tuple(ws_max.tolist()))
+    if np.any(crop_min >= crop_max):
+        raise pr.error("crop_max", "each coordinate greater than perception.crop_min", crop_max.tolist())
+    pr.done()
+    return crop_min, crop_max
 
 
 class OutOfReachError(ConfigError):
