@@ -254,20 +254,15 @@ def export_study(db_path: Path | str, out_dir: Path | str) -> Path:
 
 
 def _write_tables(store: StudyStore, data_dir: Path) -> dict[str, int]:
+    """Write every table of ``TABLES`` into ``data_dir``; {table: rows written}."""
     conn = store.connection
     p = store.protocol
-    sid = p.study_id
+    keys = _Keys.read(conn, p.task_names)
+    simulated, positions = keys.simulated, keys.positions
     counts: dict[str, int] = {}
-    simulated = {code: bool(sim) for code, sim in conn.execute("SELECT code, simulated FROM participants")}
-    enrollment = {code: i for code, i in conn.execute("SELECT code, enrollment_index FROM participants")}
-    order_index = {t: i for i, t in enumerate(p.task_names)}
-    positions = {
-        (code, task, treatment): pos
-        for code, task, pos, treatment in conn.execute("SELECT code, task, position, treatment FROM allocations")
-    }
 
     def path(name: str) -> Path:
-        return data_dir / table_file_name(sid, name)
+        return data_dir / table_file_name(p.study_id, name)
 
     counts["participants"] = _write(
         path("participants"),
@@ -276,7 +271,7 @@ def _write_tables(store: StudyStore, data_dir: Path) -> dict[str, int]:
                      "ORDER BY enrollment_index"),
     )
     alloc_rows = conn.execute("SELECT code, task, position, treatment FROM allocations").fetchall()
-    alloc_rows.sort(key=lambda r: (enrollment[r[0]], order_index.get(r[1], 99), r[2]))
+    alloc_rows.sort(key=lambda r: (keys.enrollment[r[0]], keys.order_index.get(r[1], 99), r[2]))
     counts["allocations"] = _write(
         path("allocations"),
         TABLES["allocations"],
@@ -290,59 +285,12 @@ def _write_tables(store: StudyStore, data_dir: Path) -> dict[str, int]:
             "FROM demographics d JOIN participants p ON p.code = d.code ORDER BY p.enrollment_index"
         ),
     )
-
-    attempts = conn.execute(
-        "SELECT a.id, a.code, a.block, a.task, a.treatment, a.attempt, a.started_at, a.ended_at, a.outcome, "
-        "a.reason, a.completion_time_s, a.input_magnitude, a.input_integral_s, a.mode_switches, "
-        "a.gripper_actions, a.extra FROM attempts a JOIN participants p ON p.code = a.code "
-        "ORDER BY p.enrollment_index, a.id"
-    ).fetchall()
-    # The attempt that counts per (participant, task, treatment): the last successful study attempt.
-    counted: dict[tuple[str, str, str], int] = {}
-    for r in attempts:
-        if r[2] == "task" and r[8] == "success":
-            counted[(r[1], r[3], r[4])] = r[0]
-    attempt_rows = []
-    for r in attempts:
-        aid, code, block, task, treatment = r[:5]
-        pos = positions.get((code, task, treatment)) if block == "task" else None
-        is_counted = counted.get((code, task, treatment)) == aid
-        attempt_rows.append(
-            (aid, code, simulated[code], block, task, treatment, pos, _label(pos), *r[5:15], is_counted, r[15])
-        )
+    attempt_rows = _attempt_rows(conn, keys)
     counts["attempts"] = _write(path("attempts"), TABLES["attempts"], attempt_rows)
-
     items = {it.id: it for it in p.questionnaire.items}
-    answers = conn.execute("SELECT code, task, treatment, item, value, answered_at FROM answers").fetchall()
-    item_order = {item_id: i for i, item_id in enumerate(items)}
-    answers.sort(key=lambda r: (enrollment[r[0]], order_index.get(r[1], 99), positions.get((r[0], r[1], r[2]), 99),
-                                item_order.get(r[3], 99)))
-
-    measure_rows = []
-    for r in attempt_rows:
-        aid, code, sim, block, task, treatment, pos = r[:7]
-        outcome, attempt_no = r[11], r[8]
-        if block != "task" or outcome is None:
-            continue
-        is_counted = r[18]
-        for measure, value in (("time_s", r[13]), ("input_magnitude", r[14]), ("input_integral_s", r[15])):
-            measure_rows.append((code, task, treatment, measure, value, sim, attempt_no, outcome, is_counted, pos))
-    for code, task, treatment, item, value, _ in answers:
-        measure_rows.append((code, task, treatment, item, value, simulated[code], None, None, True,
-                             positions.get((code, task, treatment))))
-    measure_rows.sort(key=lambda r: (enrollment[r[0]], order_index.get(r[1], 99), r[9] if r[9] is not None else 99))
-    counts["measures"] = _write(path("measures"), TABLES["measures"], measure_rows)
-
-    counts["trajectories"] = _write(
-        path("trajectories"),
-        TABLES["trajectories"],
-        _with_booleans(conn.execute(
-            "SELECT t.attempt_id, a.code, a.task, a.treatment, a.attempt, t.seq, t.t, t.ee_x, t.ee_y, t.ee_z, "
-            "t.uh_x, t.uh_y, t.uh_z, t.ur_x, t.ur_y, t.ur_z, t.u_x, t.u_y, t.u_z, t.alpha, t.predicted_index, "
-            "t.pred_x, t.pred_y, t.pred_z, t.confidences, t.goals, t.phase, t.mode, t.gripper_closed, t.homing, "
-            "t.extra FROM trajectory t JOIN attempts a ON a.id = t.attempt_id ORDER BY t.attempt_id, t.seq"
-        ), (28, 29)),
-    )
+    answers = _sorted_answers(conn, keys, list(items))
+    counts["measures"] = _write(path("measures"), TABLES["measures"], _measure_rows(attempt_rows, answers, keys))
+    counts["trajectories"] = _write(path("trajectories"), TABLES["trajectories"], _trajectory_rows(conn))
     counts["intents"] = _write(path("intents"), TABLES["intents"], _intent_rows(conn))
     counts["answers"] = _write(
         path("answers"),
@@ -357,7 +305,7 @@ def _write_tables(store: StudyStore, data_dir: Path) -> dict[str, int]:
     prefs = conn.execute(
         "SELECT code, task, preference, treatment, comment, answered_at FROM preferences"
     ).fetchall()
-    prefs.sort(key=lambda r: (enrollment[r[0]], order_index.get(r[1], 99)))
+    prefs.sort(key=lambda r: (keys.enrollment[r[0]], keys.order_index.get(r[1], 99)))
     counts["preferences"] = _write(
         path("preferences"),
         TABLES["preferences"],
@@ -367,6 +315,99 @@ def _write_tables(store: StudyStore, data_dir: Path) -> dict[str, int]:
         path("events"), TABLES["events"], conn.execute("SELECT id, code, at, kind, payload FROM events ORDER BY id")
     )
     return counts
+
+
+@dataclass(frozen=True)
+class _Keys:
+    """What the tables' rows are labelled and sorted by: each participant's simulated flag and enrollment
+    index, each task's place in the protocol, and each (participant, task, treatment)'s 0-based position in
+    the participant's order."""
+
+    simulated: dict[str, bool]
+    enrollment: dict[str, int]
+    order_index: dict[str, int]
+    positions: dict[tuple[str, str, str], int]
+
+    @classmethod
+    def read(cls, conn: Any, task_names: Sequence[str]) -> _Keys:
+        """The keys from the database (``conn``) and the protocol's task names, in order."""
+        return cls(
+            simulated={code: bool(sim) for code, sim in conn.execute("SELECT code, simulated FROM participants")},
+            enrollment={code: i for code, i in conn.execute("SELECT code, enrollment_index FROM participants")},
+            order_index={t: i for i, t in enumerate(task_names)},
+            positions={
+                (code, task, treatment): pos
+                for code, task, pos, treatment in conn.execute(
+                    "SELECT code, task, position, treatment FROM allocations")
+            },
+        )
+
+
+def _attempt_rows(conn: Any, keys: _Keys) -> list[tuple[Any, ...]]:
+    """The attempts table's rows in enrollment order, each marked counted when it is the treatment's last
+    successful study attempt (the one the analysis uses)."""
+    attempts = conn.execute(
+        "SELECT a.id, a.code, a.block, a.task, a.treatment, a.attempt, a.started_at, a.ended_at, a.outcome, "
+        "a.reason, a.completion_time_s, a.input_magnitude, a.input_integral_s, a.mode_switches, "
+        "a.gripper_actions, a.extra FROM attempts a JOIN participants p ON p.code = a.code "
+        "ORDER BY p.enrollment_index, a.id"
+    ).fetchall()
+    # The attempt that counts per (participant, task, treatment): the last successful study attempt.
+    counted: dict[tuple[str, str, str], int] = {}
+    for r in attempts:
+        if r[2] == "task" and r[8] == "success":
+            counted[(r[1], r[3], r[4])] = r[0]
+    attempt_rows = []
+    for r in attempts:
+        aid, code, block, task, treatment = r[:5]
+        pos = keys.positions.get((code, task, treatment)) if block == "task" else None
+        is_counted = counted.get((code, task, treatment)) == aid
+        attempt_rows.append(
+            (aid, code, keys.simulated[code], block, task, treatment, pos, _label(pos), *r[5:15], is_counted, r[15])
+        )
+    return attempt_rows
+
+
+def _sorted_answers(conn: Any, keys: _Keys, item_ids: Sequence[str]) -> list[tuple[Any, ...]]:
+    """(code, task, treatment, item, value, answered_at) of every answer, by enrollment, task, position and
+    the questionnaire's item order."""
+    answers: list[tuple[Any, ...]] = conn.execute(
+        "SELECT code, task, treatment, item, value, answered_at FROM answers").fetchall()
+    item_order = {item_id: i for i, item_id in enumerate(item_ids)}
+    answers.sort(key=lambda r: (keys.enrollment[r[0]], keys.order_index.get(r[1], 99),
+                                keys.positions.get((r[0], r[1], r[2]), 99), item_order.get(r[3], 99)))
+    return answers
+
+
+def _measure_rows(attempt_rows: Sequence[tuple[Any, ...]], answers: Sequence[tuple[Any, ...]],
+                  keys: _Keys) -> list[tuple[Any, ...]]:
+    """The long measures table: time_s, input_magnitude and input_integral_s of every finished study attempt,
+    and every Likert answer (counted), by enrollment, task and position."""
+    measure_rows = []
+    for r in attempt_rows:
+        _, code, sim, block, task, treatment, pos = r[:7]
+        outcome, attempt_no = r[11], r[8]
+        if block != "task" or outcome is None:
+            continue
+        is_counted = r[18]
+        for measure, value in (("time_s", r[13]), ("input_magnitude", r[14]), ("input_integral_s", r[15])):
+            measure_rows.append((code, task, treatment, measure, value, sim, attempt_no, outcome, is_counted, pos))
+    for code, task, treatment, item, value, _ in answers:
+        measure_rows.append((code, task, treatment, item, value, keys.simulated[code], None, None, True,
+                             keys.positions.get((code, task, treatment))))
+    measure_rows.sort(key=lambda r: (keys.enrollment[r[0]], keys.order_index.get(r[1], 99),
+                                     r[9] if r[9] is not None else 99))
+    return measure_rows
+
+
+def _trajectory_rows(conn: Any) -> Iterator[list[Any]]:
+    """Every trajectory sample joined to its attempt, in attempt and sample order; flags as booleans."""
+    return _with_booleans(conn.execute(
+        "SELECT t.attempt_id, a.code, a.task, a.treatment, a.attempt, t.seq, t.t, t.ee_x, t.ee_y, t.ee_z, "
+        "t.uh_x, t.uh_y, t.uh_z, t.ur_x, t.ur_y, t.ur_z, t.u_x, t.u_y, t.u_z, t.alpha, t.predicted_index, "
+        "t.pred_x, t.pred_y, t.pred_z, t.confidences, t.goals, t.phase, t.mode, t.gripper_closed, t.homing, "
+        "t.extra FROM trajectory t JOIN attempts a ON a.id = t.attempt_id ORDER BY t.attempt_id, t.seq"
+    ), (28, 29))
 
 
 def _with_booleans(rows: Iterable[Sequence[Any]], indices: tuple[int, ...]) -> Iterator[list[Any]]:
