@@ -2,7 +2,9 @@
 
 The package: ``schema`` (tables and migrations), ``gate`` (connections and the one gate every command opens a
 database through), ``records`` (what the store returns; code and demographics checks), ``trajectory`` (the
-background writer of samples), ``store`` (``StudyStore``).
+background writer of samples), ``store`` (``StudyStore``: creating, opening, the protocol check), composing
+one module per idea: ``enrollment``, ``locks`` (``ParticipantLocked``), ``attempts``, ``answers``,
+``events``, ``backup``.
 
 ``StudyStore`` is the only writer of study data. Durability: WAL journal, ``synchronous=FULL``, foreign keys on,
 a busy timeout, and every event, answer, step and attempt outcome in its own transaction, so a crash, a Ctrl-C
