@@ -21,6 +21,9 @@ Rules, the same for every file:
   elsewhere but not in this context (a seed for a non-random design).
 - Numbers are finite ints or floats (never true / false), within the bounds given; integers are TOML
   integers; strings are non-empty unless read as ``text``; names match ``NAME``.
+
+``diff_keys(old_text, new_text)`` says in a few phrases what changed between two versions of a file (the
+store's refusal of a protocol edited after enrollment names them).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import re
 import tomllib
 from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 from study.errors import ConfigError
 
@@ -265,3 +268,41 @@ class ConfigTable:
                 hint = f"; did you mean {near[0]}?" if near else ""
                 known = ", ".join(sorted(self.used)) or "none"
                 raise self.error(name, f"no such key (unknown key{hint}); the keys of this table: {known}")
+
+
+def flatten_toml(text: str) -> dict[str, Any]:
+    """{dotted key: value} of a TOML document (lists of tables by index), for a short diff of two versions."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return {"(file)": "not valid TOML"}
+    out: dict[str, Any] = {}
+
+    def walk(value: Any, prefix: str) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(v, f"{prefix}.{k}" if prefix else k)
+        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            for i, v in enumerate(value):
+                walk(v, f"{prefix}[{i}]")
+        else:
+            out[prefix] = value
+
+    walk(data, "")
+    return out
+
+
+def diff_keys(old_text: str, new_text: str, limit: int = 5) -> list[str]:
+    """A short list of what changed between two TOML texts: "key: old -> new", "key added", "key removed"."""
+    old, new = flatten_toml(old_text), flatten_toml(new_text)
+    changes = []
+    for key in sorted(old.keys() | new.keys()):
+        if key not in new:
+            changes.append(f"{key} removed")
+        elif key not in old:
+            changes.append(f"{key} added")
+        elif old[key] != new[key]:
+            changes.append(f"{key}: {old[key]!r} -> {new[key]!r}")
+    if len(changes) > limit:
+        changes = [*changes[:limit], f"and {len(changes) - limit} more"]
+    return changes

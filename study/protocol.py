@@ -45,11 +45,10 @@ import dataclasses
 import hashlib
 import math
 import re
-import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from study.config_file import ConfigTable, parse_toml, read_toml
 from study.design import DESIGN_KINDS, ROMAN, DesignSpec, design_rows
@@ -743,44 +742,6 @@ def load_protocol(path: Path | str) -> Protocol:
     except (OSError, ValueError, RuntimeError) as exc:  # a NUL byte, a symbolic link loop, a path too long
         raise ConfigError(repr(str(path)), "(file)", "a usable path to a protocol file", str(exc)) from None
     return parse_protocol(read_toml(path, file, "protocol"), path)
-
-
-def flatten_toml(text: str) -> dict[str, Any]:
-    """{dotted key: value} of a TOML document (lists of tables by index), for a short diff of two versions."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
-        return {"(file)": "not valid TOML"}
-    out: dict[str, Any] = {}
-
-    def walk(value: Any, prefix: str) -> None:
-        if isinstance(value, dict):
-            for k, v in value.items():
-                walk(v, f"{prefix}.{k}" if prefix else k)
-        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
-            for i, v in enumerate(value):
-                walk(v, f"{prefix}[{i}]")
-        else:
-            out[prefix] = value
-
-    walk(data, "")
-    return out
-
-
-def diff_keys(old_text: str, new_text: str, limit: int = 5) -> list[str]:
-    """A short list of what changed between two TOML texts: "key: old -> new", "key added", "key removed"."""
-    old, new = flatten_toml(old_text), flatten_toml(new_text)
-    changes = []
-    for key in sorted(old.keys() | new.keys()):
-        if key not in new:
-            changes.append(f"{key} removed")
-        elif key not in old:
-            changes.append(f"{key} added")
-        elif old[key] != new[key]:
-            changes.append(f"{key}: {old[key]!r} -> {new[key]!r}")
-    if len(changes) > limit:
-        changes = [*changes[:limit], f"and {len(changes) - limit} more"]
-    return changes
 
 
 def _display(path: Path) -> str:

@@ -14,8 +14,9 @@ import os
 import sqlite3
 from pathlib import Path
 
+from study.config_file import diff_keys
 from study.errors import UserError, environment_error
-from study.protocol import Protocol, ProtocolFile, diff_keys, load_protocol, parse_protocol, sha256_hex
+from study.protocol import Protocol, ProtocolFile, load_protocol, parse_protocol, sha256_hex
 from study.storage.answers import AnswerRecords
 from study.storage.attempts import AttemptRecords
 from study.storage.backup import Backups
