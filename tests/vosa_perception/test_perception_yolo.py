@@ -97,7 +97,8 @@ boxes_strategy = st.lists(
 def test_nms_properties(raw: list[tuple[float, ...]], threshold: float) -> None:
     arr = np.array(raw, dtype=float).reshape(-1, 5)
     boxes = np.column_stack([arr[:, 0], arr[:, 1], arr[:, 0] + arr[:, 2], arr[:, 1] + arr[:, 3]])
-    scores = arr[:, 4]
+    # nms ranks the scores in float32 (OpenCV's): 0.01 and 0.010000000000000002 are one score, a tie.
+    scores = arr[:, 4].astype(np.float32)
     keep = nms(boxes, scores, threshold)
     kept = boxes[keep]
     iou = box_iou(kept, kept)
