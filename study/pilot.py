@@ -65,6 +65,7 @@ if TYPE_CHECKING:
     from study.storage import StudyStore
     from study.survey import PreferenceAnswer, TerminalIO
     from study.worlds.gripper import GripperGeometry
+    from study.worlds.pybullet_world import PyBulletWorld
 
 T = TypeVar("T")
 
@@ -249,9 +250,9 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
     participant (a pilot killed a moment ago whose worker is still finishing).
     """
     from study.session import AutoExperimenter, run_session
-    from study.storage import StudyStore
+    from study.storage import ParticipantLocked, StudyStore
     from study.survey import TerminalIO
-    from study.worlds.pybullet_world import PyBulletWorld
+    from study.worlds.from_protocol import simulated_world
 
     with StudyStore.open(db_path) as store:
         if store.running(code) is not None:
@@ -260,10 +261,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
         population = pilot_population(store)
 
         def world_factory(p: Protocol) -> PyBulletWorld:
-            width, height = p.camera_resolution
-            return PyBulletWorld(control_rate_hz=p.control_rate_hz, speed_limit_m_s=p.speed_m_s,
-                                 camera_width=width, camera_height=height,
-                                 seed=stable_seed("world", pilot_seed, code) % (2**31))
+            return simulated_world(p, seed=stable_seed("world", pilot_seed, code) % (2**31))
 
         with open(os.devnull, "w") as sink:
             terminal = TerminalIO(stdin=io.StringIO(""), stdout=sink)
@@ -274,10 +272,8 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
                     terminal, experimenter=AutoExperimenter(),
                     participant=SimulatedParticipant(store, code, pilot_seed),
                 )  # fmt: skip
-            except UserError as exc:
-                if "being run by another process" in str(exc):
-                    return code, LOCKED, 0, 0
-                raise
+            except ParticipantLocked:
+                return code, LOCKED, 0, 0
     from study.signals import orphaned
 
     if orphaned():  # the pilot was killed: the attempt is stored as interrupted, nobody waits for the result

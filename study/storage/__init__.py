@@ -2,7 +2,9 @@
 
 The package: ``schema`` (tables and migrations), ``gate`` (connections and the one gate every command opens a
 database through), ``records`` (what the store returns; code and demographics checks), ``trajectory`` (the
-background writer of samples), ``store`` (``StudyStore``).
+background writer of samples), ``store`` (``StudyStore``: creating, opening, the protocol check), composing
+one module per idea: ``enrollment``, ``locks`` (``ParticipantLocked``), ``attempts``, ``answers``,
+``events``, ``backup``.
 
 ``StudyStore`` is the only writer of study data. Durability: WAL journal, ``synchronous=FULL``, foreign keys on,
 a busy timeout, and every event, answer, step and attempt outcome in its own transaction, so a crash, a Ctrl-C
@@ -16,7 +18,7 @@ The session runner's API (all participant codes are matched case-insensitively):
     store = StudyStore.open("data/vosapaper.db")          # refuses a protocol changed after enrollment
     p = store.enroll("P07", {"age": 25}, simulated=False) # or enroll(None) -> next free P01, P02, ...
     store.allocation("P07")                               # {"pick_and_place": ("sag", "teleop", "vosa"), ...}
-    with store.lock("P07"):                               # no second process can run P07 meanwhile
+    with store.lock("P07"):                               # no second process can run P07 (else ParticipantLocked)
         done = store.completed_steps("P07")               # {"practice/1", ...}; see Protocol.step_keys
         store.mark_interrupted_attempts("P07")            # attempts cut off by a crash -> "interrupted"
         a = store.begin_attempt("P07", "pick_and_place", "sag", phase="task", started_at=time.time())
@@ -40,6 +42,7 @@ strings set by the store. Positions are metres in the robot's base frame.
 from __future__ import annotations
 
 from study.storage.gate import BUSY_TIMEOUT_MS, StorageError
+from study.storage.locks import ParticipantLocked
 from study.storage.records import (
     DEMOGRAPHIC_KEYS,
     HANDEDNESS,
@@ -76,6 +79,7 @@ __all__ = [
     "Demographics",
     "Event",
     "Participant",
+    "ParticipantLocked",
     "Preference",
     "Progress",
     "StorageError",
