@@ -286,13 +286,10 @@ def run_attempt(
             tally.tick_wall.append(time.perf_counter() - tick_start)
             if outcome:
                 break
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, WorldInterrupted) as exc:
+        # Neither is the participant's doing: Ctrl-C, or a world that cannot go on (its one line is the reason).
         world.stop()
-        outcome, reason = "interrupted", INTERRUPTED
-        completion = 0.0 if obs is None else obs.time - t0
-    except WorldInterrupted as exc:
-        world.stop()
-        outcome, reason = "interrupted", str(exc)
+        outcome, reason = "interrupted", str(exc) if isinstance(exc, WorldInterrupted) else INTERRUPTED
         completion = 0.0 if obs is None else obs.time - t0
     except BaseException:
         world.stop()
