@@ -65,7 +65,6 @@ if TYPE_CHECKING:
     from study.storage import StudyStore
     from study.survey import PreferenceAnswer, TerminalIO
     from study.worlds.gripper import GripperGeometry
-    from study.worlds.pybullet_world import PyBulletWorld
 
 T = TypeVar("T")
 
@@ -253,6 +252,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
     from study.storage import ParticipantLocked, StudyStore
     from study.survey import TerminalIO
     from study.worlds.from_protocol import simulated_world
+    from study.worlds.pybullet_world import PyBulletWorld  # its gripper is the one the operator is given
 
     with StudyStore.open(db_path) as store:
         if store.running(code) is not None:
