@@ -7,17 +7,19 @@ Errors a person can fix (``UserError``) print one line and exit with code 2.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import signal
 import sqlite3
 import sys
-from typing import NoReturn
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 import typer
-from rich.console import Console
 
 from study import __version__
 from study.errors import UserError
+from study.terminal import check_streams, console, silence_stdout, stdout_failed, styled
 
 # Modules that define commands; each exposes ``register(app: typer.Typer) -> None``.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -31,6 +33,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "study.commands.power",
     "study.commands.backup",
     "study.commands.sweep",
+    "study.commands.check_db",
 )
 
 app = typer.Typer(
@@ -40,7 +43,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-err_console = Console(stderr=True)
 
 
 def _version(value: bool) -> None:
@@ -56,8 +58,37 @@ def _root(
     """Run and analyse shared-autonomy user studies."""
 
 
+class OutputLost(UserError):
+    """Standard output failed while a command ran (a reader that went away, a full disk): what the command
+    confirmed is saved; only its report is lost. ``quiet`` for a reader that simply stopped reading."""
+
+    def __init__(self, exc: OSError) -> None:
+        self.quiet = isinstance(exc, BrokenPipeError)
+        super().__init__(f"standard output could not be written ({exc.strerror or exc}): what the command did is "
+                         "saved, only its report is lost; look with `vosa-study status` before running it again")
+
+
+def _guarded(command: Callable[..., Any]) -> Callable[..., Any]:
+    """``command`` with standard output's failures turned into ``OutputLost``: click's own handler would make
+    a closed pipe exit 1 and a full one "run it again" (which would do the work twice)."""
+
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return command(*args, **kwargs)
+        except OSError as exc:
+            if stdout_failed(exc):
+                raise OutputLost(exc) from None
+            raise
+
+    return run
+
+
 for _name in COMMAND_MODULES:
     importlib.import_module(_name).register(app)
+for _info in app.registered_commands:
+    if _info.callback is not None:
+        _info.callback = _guarded(_info.callback)
 
 
 def main() -> None:
@@ -71,17 +102,32 @@ def main() -> None:
 
     previous = terminate_as_interrupt()
     try:
+        check_streams()
         app()
+    except OutputLost as exc:
+        silence_stdout()
+        if exc.quiet:
+            sys.exit(0)  # `vosa-study status | head -1`: the reader had what it wanted
+        _fail(exc)
     except UserError as exc:
         _fail(exc)
     except (OSError, sqlite3.Error) as exc:
         _fail(environment_error(exc))
     finally:
         signal.signal(signal.SIGTERM, previous)  # an embedding process (a test runner) gets its own back
+        _flush_stdout()
+
+
+def _flush_stdout() -> None:
+    """Flush standard output now, so a reader gone away is met here, not in Python's flush at exit."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        silence_stdout()
 
 
 def _fail(exc: UserError) -> NoReturn:
-    err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+    console(stderr=True).print(styled("error:", "bold red", str(exc)))
     sys.exit(exc.exit_code)
 
 

@@ -80,9 +80,18 @@ def clean_stale(path: Path) -> None:
             _retire(old, path, [str(f) for f in manifest["files"]])
 
 
-def claim(path: Path | str, tool: str, what: str) -> OutputFolder:
+def _article(word: str) -> str:
+    return f"an {word}" if word[:1].lower() in "aeiou" else f"a {word}"
+
+
+def claim(path: Path | str, tool: str, what: str, owned: tuple[str, ...] = ()) -> OutputFolder:
     """Check that ``path`` may receive ``tool``'s output (see the module docstring); UserError (one line)
-    otherwise, before anything is written. ``what`` names the option in messages (e.g. "export DIR")."""
+    otherwise, before anything is written. ``what`` names the option in messages (e.g. "export DIR").
+    ``owned``: sub-folders whose whole content the tool writes (a sweep's ``cells``), listed in its manifest by
+    their name with a trailing slash."""
+    if str(path).strip() in ("", ".", "/") or Path(path).name in ("", ".."):
+        raise UserError(f"{what} {str(path)!r}: expected the name of an output folder (new, empty or an earlier "
+                        f"{tool} output), not the current folder or a parent; nothing was written")
     path = Path(path)
     try:
         clean_stale(path)
@@ -102,12 +111,16 @@ def claim(path: Path | str, tool: str, what: str) -> OutputFolder:
     nested = sorted(e.name for e in entries if e.is_dir() and e.parent == path and _read_manifest(e) is not None)
     manifest = _read_manifest(path)
     if manifest is not None and manifest.get("tool") != tool:
-        raise UserError(f"{what} {path}: holds a vosa-study {manifest.get('tool')!r} output, not an {tool}; choose "
-                        "another folder")
+        raise UserError(f"{what} {path}: holds a vosa-study {manifest.get('tool')!r} output, not {_article(tool)}; "
+                        "choose another folder")
     listed = {str(f) for f in manifest["files"]} if manifest is not None else set()
+    mine = {d for d in owned if f"{d}/" in listed}
     for entry in entries:
         rel = entry.relative_to(path)
-        if rel.parts[0] in nested or rel.as_posix() == MANIFEST or entry.is_dir():
+        if rel.parts[0] in nested or rel.as_posix() == MANIFEST or entry.is_dir() or \
+                rel.as_posix().startswith(f".{MANIFEST}."):
+            continue
+        if len(rel.parts) > 1 and rel.parts[0] in mine:
             continue
         if manifest is None:
             raise UserError(f"{what} {path}: not empty and holds no earlier vosa-study {tool} (no {MANIFEST}); "
@@ -116,6 +129,22 @@ def claim(path: Path | str, tool: str, what: str) -> OutputFolder:
             raise UserError(f"{what} {path}: holds {rel.as_posix()}, which vosa-study did not write; move it away "
                             "or choose another folder (nothing was written)")
     return OutputFolder(path, tool, tuple(sorted(listed)), tuple(nested))
+
+
+def record(folder: OutputFolder, files: list[str]) -> OutputFolder:
+    """For a tool that fills its folder over time (a sweep): write the folder's manifest now, listing
+    ``files`` (relative POSIX paths; ``name/`` for a sub-folder the tool owns whole) with what it listed
+    before, before the files themselves are written; the folder is made when missing."""
+    listed = sorted({*folder.previous, *files})
+    manifest = {"tool": folder.tool, "written_by": _version(), "files": listed}
+    try:
+        folder.path.mkdir(parents=True, exist_ok=True)
+        tmp = folder.path / f".{MANIFEST}.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+        os.replace(tmp, folder.path / MANIFEST)
+    except OSError as exc:
+        raise environment_error(exc) from None
+    return OutputFolder(folder.path, folder.tool, tuple(listed), folder.nested)
 
 
 def publish(folder: OutputFolder, build: Callable[[Path], None]) -> list[Path]:

@@ -365,10 +365,12 @@ class RichStatusDisplay:
 
         goal = "none" if s.predicted_goal is None else "(" + ", ".join(f"{v:.2f}" for v in s.predicted_goal) + ") m"
         # Text, not a str: rich's number highlighting would recolour every figure on each redraw.
-        return Text.from_markup(
-            f"[bold]{s.label}[/]  {s.elapsed_s:5.1f} / {s.time_limit_s:g} s  mode {MODE_WORDS.get(s.mode, s.mode)}  "
+        # The label is the protocol's task name: styled as a whole, never read as markup.
+        return Text.assemble(
+            (s.label, "bold"),
+            f"  {s.elapsed_s:5.1f} / {s.time_limit_s:g} s  mode {MODE_WORDS.get(s.mode, s.mode)}  "
             f"gripper {'closed' if s.gripper_closed else 'open'}  phase: {phase_words(s.phase)}  "
-            f"input {s.input_magnitude:6.1f}  alpha {s.alpha:.2f}  goal {goal}"
+            f"input {s.input_magnitude:6.1f}  alpha {s.alpha:.2f}  goal {goal}",
         )
 
     def update(self, status: LiveStatus) -> None:
@@ -383,7 +385,9 @@ class RichStatusDisplay:
         self._live.update(self._render(status), refresh=True)
 
     def message(self, text: str) -> None:
-        self._console.print(f"[bold yellow]{text}[/]", highlight=False)
+        from rich.text import Text
+
+        self._console.print(Text(text, style="bold yellow"), highlight=False)
 
     def close(self) -> None:
         """Draw the final status and end the live region."""

@@ -19,6 +19,8 @@ from rich.console import Console
 from rich.table import Table
 
 from study.errors import UserError
+from study.terminal import console as terminal_console
+from study.terminal import require_input, styled
 
 DB_HELP = "Study database (default: data/<study_id>.db for init, else the only *.db under data/)."
 
@@ -27,7 +29,7 @@ def _console() -> Console:
     """Standard output for this command, made at call time so COLUMNS and redirection are those of the call;
     160 columns when not a terminal, so tables written to a file or pipe are not squeezed to 80."""
     width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
-    return Console(highlight=False, soft_wrap=True, width=width)
+    return terminal_console(width=width)
 
 DbOption = Annotated[Path | None, typer.Option("--db", help=DB_HELP)]
 
@@ -67,10 +69,10 @@ def init(
             + f", planned N = {p.planned_n}; protocol sha256 {store.protocol.hash[:12]}."
         )
         if rows and p.planned_n % rows:
-            console.print(
-                f"[yellow]note:[/] planned N = {p.planned_n} is not a multiple of the design's {rows} rows: "
+            console.print(styled(
+                "note:", "yellow", f"planned N = {p.planned_n} is not a multiple of the design's {rows} rows: "
                 "the design is balanced only after complete blocks."
-            )
+            ))
 
 
 _DEMOGRAPHIC_PROMPTS = {
@@ -100,7 +102,7 @@ def _ask_demographics(given: dict[str, str | None]) -> dict[str, str | None]:
             try:
                 validate_demographics({key: answer})
             except UserError as exc:
-                console.print(f"[red]{exc}[/]; please try again.")
+                console.print(styled(str(exc), "red", "; please try again."))
                 continue
             out[key] = answer
             break
@@ -139,6 +141,8 @@ def enroll(
         "game_experience": game_experience,
     }
     validate_demographics(demographics)  # refuse a bad option before asking anything else
+    if ask:
+        require_input("--ask's demographics")
     path = resolve_db_path(db)
     with StudyStore.open(path) as store:
         if ask:
@@ -151,7 +155,7 @@ def enroll(
             "the treatment allocation is stored."
         )
         if n > planned:
-            console.print(f"[yellow]note:[/] more participants than the protocol's planned N = {planned}.")
+            console.print(styled("note:", "yellow", f"more participants than the protocol's planned N = {planned}."))
         if show_allocation:
             table = Table(title=f"{participant.code}: treatment order per task (do not show the participant)")
             table.add_column("task")
@@ -215,9 +219,10 @@ def status(db: DbOption = None) -> None:
             except UserError as exc:
                 changes = [str(exc)]
             if changes:
-                console.print(f"[yellow]warning:[/] {'; '.join(changes)}")
+                console.print(styled("warning:", "yellow", "; ".join(changes)))
         else:
-            console.print(f"[yellow]warning:[/] the protocol file {p.path} is missing (a copy is in the database).")
+            console.print(styled("warning:", "yellow", f"the protocol file {p.path} is missing (a copy is in the "
+                                                       "database)."))
 
 
 def audit(db: DbOption = None) -> None:
@@ -249,9 +254,9 @@ def audit(db: DbOption = None) -> None:
             console.print(f"  orders: {orders or 'none yet'}")
         if result.flags:
             for flag in result.flags:
-                console.print(f"[yellow]flag:[/] {flag}")
+                console.print(styled("flag:", "yellow", flag))
         else:
-            console.print("[green]balanced:[/] positions and neighbour pairs are equal in every task.")
+            console.print(styled("balanced:", "green", "positions and neighbour pairs are equal in every task."))
 
 
 def export(

@@ -16,6 +16,7 @@ from typing import Annotated
 import typer
 
 from study.errors import UserError
+from study.terminal import console as terminal_console
 
 DEFAULT_PROTOCOL = Path("protocols/paper.toml")
 
@@ -33,7 +34,6 @@ def pilot(
     out: Annotated[Path | None, typer.Option("--out", help="Analysis folder (default: data/<study>_pilot/).")] = None,
 ) -> None:
     """Enroll N simulated participants, run each through the real session, then export and analyse the data."""
-    from rich.console import Console
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -58,7 +58,7 @@ def pilot(
         from study.storage import StudyStore
 
         StudyStore.open(db_path, protocol).close()  # a damaged or foreign database: one line, before the header
-    console = Console(stderr=True)
+    console = terminal_console(stderr=True)
     console.print(f"Pilot of {protocol}: {participants} simulated participant(s), {n_jobs} worker(s), seed {seed}; "
                   f"database {db_path}, analysis into {out_dir}/", highlight=False)
     columns = (TextColumn("steps"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("left"),

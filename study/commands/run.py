@@ -24,6 +24,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from study.errors import UserError
+from study.terminal import console as terminal_console
+from study.terminal import require_input
 
 if TYPE_CHECKING:
     from study.protocol import Protocol
@@ -158,8 +160,6 @@ def run(
     ] = None,
 ) -> None:
     """Run (or resume) participant CODE's session: practice, tasks, questionnaires, preferences."""
-    from rich.console import Console
-
     from study.session import SessionEnd, run_session
     from study.storage import StudyStore, resolve_db_path
     from study.survey import TerminalIO
@@ -178,6 +178,7 @@ def run(
     pace = (pace or ("fast" if input_kind == "scripted" else "realtime")).strip().lower()
     if pace not in ("realtime", "fast"):
         raise UserError(f"--pace: expected realtime or fast, got {pace!r}")
+    require_input("every prompt of the session")
     db_path = resolve_db_path(db)
     if not db_path.is_file():
         raise UserError(f"{db_path}: no such study database; run vosa-study init PROTOCOL --db {db_path} first")
@@ -196,7 +197,7 @@ def run(
                                        hud_only=world == "kinova", notify=io.say)  # fmt: skip
             screen.open()
         worlds = _world_factory(world, screen, credentials, realtime=pace == "realtime")
-        console = Console() if sys.stdout.isatty() else None
+        console = terminal_console() if sys.stdout.isatty() else None
 
         def display_factory() -> Any:
             displays: list[StatusDisplay] = [RichStatusDisplay(console)] if console is not None else []

@@ -16,6 +16,7 @@ from typing import Annotated
 import typer
 
 from study.errors import UserError
+from study.terminal import console as terminal_console
 
 
 def register(app: typer.Typer) -> None:
@@ -33,7 +34,6 @@ def sweep(
                                                                    "installed.")] = False,
 ) -> None:
     """Run a simulated pilot per cell of a grid of settings, then the sensitivity report."""
-    from rich.console import Console
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -43,9 +43,8 @@ def sweep(
         TimeRemainingColumn,
     )
 
-    from study.sweeps.backends import Backend
-    from study.sweeps.cells import plan_cells
-    from study.sweeps.runner import SweepProgress, run_sweep
+    from study.sweeps.backends import Backend, probe_scheduler
+    from study.sweeps.runner import SweepProgress, plan_checked, run_sweep
     from study.sweeps.spec import load_sweep
 
     if workers is not None and workers < 1:
@@ -53,9 +52,12 @@ def sweep(
     if scheduler is not None and (workers is not None or local_pool):
         raise UserError("--scheduler: the scheduler's workers run the sweep; give --workers / --local-pool only "
                         "without it")
-    cells = plan_cells(load_sweep(sweep_file))  # every mistake refused before the progress bar and any work
-    console = Console(stderr=True)
-    console.print(f"Sweep {sweep_file}: {len(cells)} cell(s) into {out}/", highlight=False)
+    spec = load_sweep(sweep_file)
+    console = terminal_console(stderr=True)
+    if scheduler is not None:
+        probe_scheduler(scheduler)
+    # Every mistake is refused before the estimate, the progress bar and any file.
+    cells = plan_checked(spec, out, lambda text: console.print(f"Sweep {sweep_file}: {text}, into {out}/"))
     columns = (TextColumn("{task.description:<12}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                TextColumn("left"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as bar:
@@ -75,7 +77,7 @@ def sweep(
 
         try:
             summary = run_sweep(sweep_file, out, workers=workers, scheduler=scheduler, local_pool=local_pool,
-                                progress=show, announce=announce)
+                                progress=show, announce=announce, planned=cells)
         except KeyboardInterrupt:
             console.print("\nSweep interrupted: the data are kept; run the same command again to continue.")
             raise typer.Exit(130) from None

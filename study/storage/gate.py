@@ -16,6 +16,7 @@ from pathlib import Path
 
 from study.errors import UserError
 from study.signals import process_alive
+from study.storage.integrity import hash_findings, refuse_damaged
 from study.storage.schema import (
     EXPECTED_COLUMNS,
     SCHEMA_VERSION,
@@ -116,8 +117,9 @@ def open_checked(db_path: Path) -> sqlite3.Connection:
     """The one gate every command opens a study database through.
 
     Checks, before anything is written: the file exists and is readable, starts with SQLite's header, passes
-    SQLite's ``quick_check`` (page structure, cheap), has a schema version this vosa-study supports, and holds
-    every table and column of our schema plus the study's metadata. Anything else is refused with one line
+    SQLite's ``quick_check`` (page structure, cheap), has a schema version this vosa-study supports, holds
+    every table and column of our schema plus the study's metadata, and its frozen protocol and scenes still
+    match their stored hashes (``study.storage.integrity``). Anything else is refused with one line
     (UserError) naming the file, the cause and what to do.
     """
     shown = display_path(db_path)
@@ -170,10 +172,13 @@ def open_checked(db_path: Path) -> sqlite3.Connection:
         if missing:
             raise UserError(f"{shown} is damaged: its metadata lack {', '.join(missing)}; nothing was written: "
                             f"{_RESTORE}")
+        findings = hash_findings(conn)  # what quick_check cannot see: a frozen text cut short reads as zeros
+        if findings:
+            raise refuse_damaged(shown, findings, _RESTORE)
     except BaseException as exc:
         if conn is not None:
             conn.close()
-        _remove_unused(made)
+        remove_unused_companions(made)
         if isinstance(exc, sqlite3.Error):
             raise refusal(shown, exc) from None
         raise
@@ -192,7 +197,7 @@ def remove_stale_builds(db_path: Path) -> None:
                     entry.unlink()
 
 
-def _remove_unused(companions: list[Path]) -> None:
+def remove_unused_companions(companions: list[Path]) -> None:
     """Delete the -wal / -shm files that opening a refused database created: they hold nothing (a -wal of
     zero bytes), so a refusal leaves the folder as it was."""
     wal = [p for p in companions if p.name.endswith("-wal")]

@@ -20,6 +20,9 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
+import socket
+import struct
 import time
 from abc import ABC, abstractmethod
 from collections import Counter
@@ -43,6 +46,60 @@ else:
 SCALE_EXTRA = "pip install -e '.[scale]'"
 INFO_REFRESH_S = 2.0
 CONNECT_TIMEOUT_S = 20.0
+# A Dask scheduler sends its handshake as soon as a client connects: silence this long is something else.
+PROBE_TIMEOUT_S = 5.0
+# The first 8 bytes of a Dask message are its length; a handshake is a few hundred bytes.
+MAX_HANDSHAKE_BYTES = 1 << 26
+_ADDRESS = re.compile(r"(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+):(?P<port>\d{1,5})")
+_EXAMPLE = "tcp://HOST:PORT, such as tcp://10.0.0.5:8786"
+
+
+def scheduler_endpoint(address: str) -> tuple[str, str, int]:
+    """(scheme, host, port) of a Dask scheduler's address ``[tcp|tls://]HOST:PORT``; UserError for anything
+    else (``inproc://`` names a scheduler inside another Python process, which a sweep cannot reach)."""
+    match = _ADDRESS.fullmatch(address.strip())
+    scheme = (match.group("scheme") if match else None) or "tcp"
+    if match is None or scheme not in ("tcp", "tls") or not 1 <= int(match.group("port")) <= 65535:
+        why = f"{scheme}:// is not a scheduler a sweep can reach" if match and scheme not in ("tcp", "tls") else \
+            "not an address"
+        raise UserError(f"--scheduler {address!r}: {why}; expected a running Dask scheduler's address {_EXAMPLE}")
+    return scheme, match.group("host").strip("[]"), int(match.group("port"))
+
+
+def probe_scheduler(address: str, timeout_s: float | None = None) -> None:
+    """Check within ``timeout_s`` (default ``PROBE_TIMEOUT_S``) that a Dask scheduler answers at ``address``,
+    before anything is written: it must accept a connection and start with a Dask handshake (plain TCP only:
+    a tls:// scheduler is only connected to). UserError naming what answered instead: nothing, a server that
+    says nothing (a web server, the dashboard's port), or one that speaks another protocol."""
+    scheme, host, port = scheduler_endpoint(address)
+    wait = PROBE_TIMEOUT_S if timeout_s is None else timeout_s
+    try:
+        sock = socket.create_connection((host, port), timeout=wait)
+    except OSError as exc:
+        raise UserError(f"--scheduler {address}: cannot connect ({exc.strerror or exc}); expected a running Dask "
+                        f"scheduler's address {_EXAMPLE}") from None
+    with sock:
+        if scheme != "tcp":
+            return
+        head = b""
+        try:
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+        except TimeoutError:
+            raise UserError(f"--scheduler {address}: a server answers there but sends no Dask handshake within "
+                            f"{wait:g} s (a web server, or the dashboard's port?); expected the scheduler's own "
+                            f"port, {_EXAMPLE}") from None
+        except OSError as exc:
+            raise UserError(f"--scheduler {address}: the connection failed ({exc.strerror or exc})") from None
+    if len(head) < 8:
+        raise UserError(f"--scheduler {address}: the server closed the connection without a Dask handshake; "
+                        f"expected a running Dask scheduler's address {_EXAMPLE}")
+    if struct.unpack("<Q", head)[0] > MAX_HANDSHAKE_BYTES:
+        raise UserError(f"--scheduler {address}: the server there speaks another protocol (it sent {head!r}), not "
+                        f"Dask's; expected a running Dask scheduler's address {_EXAMPLE}")
 
 
 class Backend(ABC):
@@ -185,11 +242,12 @@ def make_backend(workers: int | None, scheduler: str | None, log_path: Path, loc
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
+        probe_scheduler(scheduler)
         try:
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
-        except (OSError, TimeoutError) as exc:
-            raise UserError(f"--scheduler {scheduler}: cannot connect ({exc}); expected the address of a running "
-                            "Dask scheduler, such as tcp://10.0.0.5:8786") from None
+        except Exception as exc:  # whatever a wrong server makes Dask raise: one line
+            raise UserError(f"--scheduler {scheduler}: cannot connect ({type(exc).__name__}: {exc}); expected a "
+                            f"running Dask scheduler's address {_EXAMPLE}") from None
         return DaskBackend(client)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.CRITICAL)
     client = Client(cluster)

@@ -20,18 +20,22 @@ cached under its inputs' key. Worker output goes to ``DIR/workers.log``.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import os
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from study.errors import UserError
-from study.pilot import ParticipantJob, prepare_pilot, run_participants
+from study.errors import UserError, environment_error
+from study.outputs import OutputFolder, claim, record
+from study.pilot import BYTES_PER_PARTICIPANT, ParticipantJob, prepare_pilot, run_participants
 from study.sweeps.aggregate import CellAggregate, aggregate_cell, write_sweep_outputs
-from study.sweeps.backends import Backend, make_backend
+from study.sweeps.backends import Backend, make_backend, probe_scheduler
 from study.sweeps.cells import PROTOCOL_FILE, Cell, materialise, plan_cells
 from study.sweeps.spec import SweepSpec, load_sweep
 
@@ -39,6 +43,8 @@ CELLS_DIR = "cells"
 DB_FILE = "pilot.db"
 LOG_FILE = "workers.log"
 SWEEP_COPY = "sweep.toml"
+LOCK_FILE = ".sweep.lock"
+OUTPUT_FILES: tuple[str, ...] = ("sweep.csv", "sweep_claims.csv", "sweep.md")
 
 
 @dataclass(frozen=True)
@@ -70,15 +76,65 @@ def cell_folder(out_dir: Path, cell: Cell) -> Path:
     return out_dir / CELLS_DIR / cell.id
 
 
-def prepare_cells(spec: SweepSpec, out_dir: Path) -> tuple[list[Cell], dict[str, list[str]], dict[str, list[str]]]:
-    """Plan and write every cell and its pilot. Returns (cells, {cell id: every code}, {cell id: codes with
-    steps left})."""
+def claim_sweep_folder(out_dir: Path) -> OutputFolder:
+    """The sweep's folder by the rule of every output folder (``study.outputs``): new, empty or an earlier
+    sweep's, never a file of the user's overwritten; its manifest is written before anything else."""
+    folder = claim(out_dir, "sweep", "--out", owned=(CELLS_DIR,))
+    return record(folder, [SWEEP_COPY, LOG_FILE, LOCK_FILE, f"{CELLS_DIR}/"])
+
+
+@contextlib.contextmanager
+def sweep_lock(out_dir: Path) -> Iterator[None]:
+    """Hold the sweep folder for this run: a second sweep into the same folder is refused (both would run
+    the same participants and each report them as its own)."""
+    try:
+        fd = os.open(out_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise environment_error(exc) from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UserError(f"--out {out_dir}: another sweep is running into this folder; wait for it to end (or "
+                            "stop it), then run again: it continues where that one stopped") from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def check_disk(spec: SweepSpec, out_dir: Path) -> None:
+    """Refuse (UserError) a sweep whose sessions' data would not fit on the disk holding ``out_dir``, at the
+    pilot's low estimate per participant."""
+    folder = next((p for p in (out_dir, *out_dir.parents) if p.is_dir()), Path("."))
+    need, free = spec.sessions * BYTES_PER_PARTICIPANT, shutil.disk_usage(folder).free
+    if need > free:
+        raise UserError(f"{spec.source}: {spec.cell_count} cell(s) x {spec.participants} participant(s) need about "
+                        f"{need / 1e9:.1f} GB, but {folder} has {free / 1e9:.1f} GB free; sweep fewer cells or "
+                        "participants, or free some space (nothing was written)")
+
+
+def plan_checked(spec: SweepSpec, out_dir: Path, estimate: Callable[[str], None] | None = None) -> list[Cell]:
+    """Every cell planned and validated, the output folder and the disk checked, ``estimate`` told what the
+    sweep will run, and then the folder's manifest written: the first write of a sweep, after every refusal
+    it can meet."""
+    claim(out_dir, "sweep", "--out", owned=(CELLS_DIR,))  # before the planning's minutes, not after
+    cells = plan_cells(spec)
+    check_disk(spec, out_dir)
+    if estimate is not None:
+        estimate(f"{len(cells)} cell(s) x {spec.participants} participant(s) = {spec.sessions} session(s), about "
+                 f"{spec.sessions * BYTES_PER_PARTICIPANT / 1e9:.2f} GB of data")
+    claim_sweep_folder(out_dir)
+    return cells
+
+
+def prepare_cells(spec: SweepSpec, out_dir: Path, cells: list[Cell] | None = None,
+                  ) -> tuple[list[Cell], dict[str, list[str]], dict[str, list[str]]]:
+    """Write every cell and its pilot (``cells`` from ``plan_checked``; planned here when None). Returns
+    (cells, {cell id: every code}, {cell id: codes with steps left})."""
     from study.storage import StudyStore
 
-    cells = plan_cells(spec)  # everything validated before anything is written
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--out {out_dir}: exists and is not a directory; expected a directory for the sweep")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if cells is None:
+        cells = plan_checked(spec, out_dir)
     shutil.copyfile(spec.path, out_dir / SWEEP_COPY)
     codes, todo = {}, {}
     for cell in cells:
@@ -102,19 +158,35 @@ def run_sweep(
     backend: Backend | None = None,
     progress: Callable[[SweepProgress], None] | None = None,
     announce: Callable[[Backend], None] | None = None,
+    planned: list[Cell] | None = None,
 ) -> SweepSummary:
     """Run (or resume) the sweep in ``sweep_path`` into ``out_dir`` (see the module docstring).
 
     workers: local worker processes (default: every core). scheduler: an existing Dask scheduler's address.
     local_pool: the local process pool even where Dask is installed. backend: one made by the caller (tests,
     benchmarks), used instead and left open. progress: called about twice a second. announce(backend): once
-    the backend is up (the console prints its description and the dashboard). Raises ConfigError / UserError
-    on bad input before anything runs.
+    the backend is up (the console prints its description and the dashboard). planned: the cells as
+    ``plan_checked`` gave them (the command plans before its progress bar), else planned here. Raises
+    ConfigError / UserError on bad input before anything is written or runs.
     """
     started = time.perf_counter()
     out_dir = Path(out_dir)
     spec = load_sweep(sweep_path)
-    cells, codes, todo = prepare_cells(spec, out_dir)
+    if planned is None:
+        if scheduler is not None and backend is None:
+            probe_scheduler(scheduler)  # a wrong address is refused before the cells are written
+        planned = plan_checked(spec, out_dir)
+    with sweep_lock(out_dir):
+        return _run_locked(spec, out_dir, planned, started, workers, scheduler, local_pool, backend, progress,
+                           announce)
+
+
+def _run_locked(
+    spec: SweepSpec, out_dir: Path, planned: list[Cell], started: float, workers: int | None, scheduler: str | None,
+    local_pool: bool, backend: Backend | None, progress: Callable[[SweepProgress], None] | None,
+    announce: Callable[[Backend], None] | None,
+) -> SweepSummary:
+    cells, codes, todo = prepare_cells(spec, out_dir, planned)
     jobs = [ParticipantJob(str(cell_folder(out_dir, c) / DB_FILE), code, spec.seed)
             for c in cells for code in todo[c.id]]
     left = {c.id: len(todo[c.id]) for c in cells}
@@ -177,5 +249,8 @@ def run_sweep(
             folder = cell_folder(out_dir, cell)
             aggregates.append(aggregate_cell(folder, folder / DB_FILE, folder / PROTOCOL_FILE))
             tick()
+    folder = claim_sweep_folder(out_dir)
+    record(folder, list(OUTPUT_FILES))
     files = write_sweep_outputs(out_dir, spec, cells, aggregates)
+    record(folder, [f.relative_to(out_dir).as_posix() for f in files])
     return SweepSummary(tuple(cells), tuple(aggregates), tuple(files), time.perf_counter() - started, len(jobs))

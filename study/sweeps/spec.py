@@ -36,6 +36,9 @@ from study.operator import Population
 FACTOR_KINDS: tuple[str, ...] = ("population", "assistance", "counter", "scene")
 SCENE_SHIFTS: tuple[str, ...] = ("dx", "dy")
 MAX_SHIFT_M = 0.5
+# Each cell is a pilot planned, written and validated before any runs: 1000 cells is already days of sessions,
+# more is a typo in a factor's list (a planning pass over 10,000 cells alone writes tens of thousands of files).
+MAX_CELLS = 1000
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,16 @@ class SweepSpec:
     def source(self) -> str:
         """The file as errors name it."""
         return _display(self.path)
+
+    @property
+    def cell_count(self) -> int:
+        """How many cells the grid has: the product of the factors' value counts."""
+        return math.prod(len(f.values) for f in self.factors)
+
+    @property
+    def sessions(self) -> int:
+        """How many participant sessions the whole sweep runs."""
+        return self.cell_count * self.participants
 
     def factor(self, name: str) -> Factor:
         for f in self.factors:
@@ -146,7 +159,9 @@ def load_sweep(path: Path | str) -> SweepSpec:
     protocol_path = (path.parent / rel).resolve()
     if not protocol_path.is_file():
         raise top.error("protocol", f"an existing protocol file; no file at {protocol_path}", rel)
-    participants = top.integer("participants", low=1)
+    from study.pilot import MAX_PARTICIPANTS
+
+    participants = top.integer("participants", low=1, high=MAX_PARTICIPANTS)
     seed = top.integer("seed", 0, low=0)
     factor_table = top.table("factors", required=False)
     factors = tuple(_check_factor(source, name, values) for name, values in _flatten(factor_table.data).items())
@@ -156,6 +171,10 @@ def load_sweep(path: Path | str) -> SweepSpec:
     report.done()
     top.done()
     names = [f.name for f in factors]
+    cells = math.prod(len(f.values) for f in factors)
+    if cells > MAX_CELLS:
+        raise ConfigError(source, "factors", f"at most {MAX_CELLS} cells (every combination of the factors' values)",
+                          f"{cells:,} cells ({' x '.join(str(len(f.values)) for f in factors)})")
     if heatmap is not None:
         if (not isinstance(heatmap, list) or len(heatmap) != 2 or len(set(map(str, heatmap))) != 2
                 or any(h not in names for h in heatmap)):
