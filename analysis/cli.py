@@ -48,7 +48,7 @@ def analyze(
 def generate(
     out: Annotated[Path, typer.Option("--out", "-o", help="The tidy measures CSV to write.")],
     participants: Annotated[int, typer.Option("--participants", "-n", help="How many participants.")] = 18,
-    seed: Annotated[int, typer.Option(help="Random seed (the same seed gives the same study).")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Random seed (>= 0; the same seed gives the same study).")] = 0,
     preferences_out: Annotated[Path | None, typer.Option(
         help="Preference CSV to write (default: FILE_preferences.csv beside --out).")] = None,
 ) -> None:

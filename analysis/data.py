@@ -33,6 +33,7 @@ from analysis.measures import (
     treatment_key,
 )
 from study.errors import UserError
+from study.files import check_regular
 
 ATTEMPT_RULES: tuple[str, ...] = ("successful", "first", "last")
 MEASURE_COLUMNS: tuple[str, ...] = ("participant", "task", "treatment", "measure", "value")
@@ -121,6 +122,7 @@ def load_source(source: str | Path, preferences: str | Path | None = None, attem
     path = Path(source)
     if not path.exists():
         raise UserError(f"{path}: no such file or directory; expected a tidy CSV, an export directory or a .db file")
+    check_regular(path, "SOURCE")
     if path.is_dir():
         data = read_export(path, attempt=attempt, vocabulary=vocabulary)
     elif path.suffix.lower() in _DB_SUFFIXES:
@@ -222,7 +224,10 @@ def read_database(path: str | Path, attempt: str = "successful", vocabulary: Voc
         ) from None
     with tempfile.TemporaryDirectory(prefix="vosa-analysis-") as tmp:
         export_study(path, Path(tmp))
-        data = _read_export(Path(tmp), attempt, vocabulary, protocol_place=f"the protocol stored in {path}")
+        try:
+            data = _read_export(Path(tmp), attempt, vocabulary, protocol_place=f"the protocol stored in {path}")
+        except UserError as exc:  # it names the export's files, deleted with it: name the database instead
+            raise UserError(str(exc).replace(f"{tmp}/", f"{path}: ").replace(tmp, str(path))) from None
     return dataclasses.replace(data, source=str(path))
 
 
@@ -288,6 +293,7 @@ def tidy_from_frame(frame: pd.DataFrame, source: str, attempt: str = "successful
 
 def _read_csv(path: Path) -> pd.DataFrame:
     """Every column as a string, nothing turned into NaN by pandas (we decide what counts as missing)."""
+    check_regular(path, "the CSV")
     try:
         return pd.read_csv(path, dtype=str, keep_default_na=False, sep=None if path.suffix == ".tsv" else ",",
                            engine="python" if path.suffix == ".tsv" else "c")
@@ -335,6 +341,9 @@ def _booleans(column: pd.Series, lines: pd.Series, source: str) -> pd.Series:
     return text.isin(_TRUE)
 
 
+MAX_MEASURE_VALUE = 1e12  # seconds or input magnitude: far beyond any attempt's, far below overflow
+
+
 def _check_values(df: pd.DataFrame, source: str, vocabulary: Vocabulary) -> None:
     """Values outside a measure's range are refused: they would bias every test that uses them."""
     low, high = vocabulary.scale
@@ -343,6 +352,8 @@ def _check_values(df: pd.DataFrame, source: str, vocabulary: Vocabulary) -> None
     checks = [
         ((key == "time_s") & (value <= 0.0), "a positive time in seconds"),
         ((key == "input_magnitude") & (value < 0.0), "a non-negative input magnitude"),
+        # 1e300 is a finite float, but its squares overflow every test's sums (numpy warnings, no result).
+        (~key.isin(items) & (value.abs() > MAX_MEASURE_VALUE), f"a value below {MAX_MEASURE_VALUE:g}"),
         (key.isin(items) & ((value < low) | (value > high)), f"a Likert answer from {low} to {high}"),
         # A missing value (NaN) is a missing cell, dropped by the complete-case rule, not a fractional answer.
         (key.isin(items) & value.notna() & (value != np.floor(value)),

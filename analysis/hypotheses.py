@@ -138,7 +138,10 @@ def better(results: StudyResults, task: str, measure: str, a: str, b: str) -> Cl
     test = entry.record["rm_anova" if o.anova == "rm" else "between_anova"]
     omnibus = f"{label} {apa.anova(test, o.anova, corrected)}"
     if gate is None:
-        return Claim(f"{head}: the ANOVA could not be computed ({'; '.join(entry.record['notes'])}).", None, effect)
+        # No note: the test ran but its p is undefined (values that do not vary, or too large to square).
+        why = "; ".join(entry.record["notes"]) or "its p is undefined: the values do not vary between the " \
+            "treatments, or are too large to compute with"
+        return Claim(f"{head}: the ANOVA could not be computed ({why}).", None, effect)
     if gate >= o.alpha:
         return Claim(f"{head}: {omnibus}; the ANOVA does not reject, so no pairwise test is read: not shown.", False,
                      effect)

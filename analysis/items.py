@@ -15,6 +15,7 @@ from pathlib import Path
 
 from analysis.measures import Vocabulary
 from study.errors import ConfigError, UserError
+from study.files import check_regular
 from study.protocol import questionnaire_from_text
 
 PAPER_PROTOCOL: Path = Path(__file__).resolve().parents[1] / "protocols" / "paper.toml"
@@ -34,6 +35,7 @@ def read_protocol_file(path: str | Path) -> tuple[str, str]:
     """(file name, text) of the protocol file at ``path`` (``--protocol``), as ``StudyData.protocol`` holds a
     source's own; UserError naming the option when it cannot be read."""
     path = Path(path)
+    check_regular(path, "--protocol")
     try:
         return path.name, path.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -47,6 +47,9 @@ class AnalysisOptions:
             out.append(f"--anova: expected one of {', '.join(ANOVA_KINDS)}, got {self.anova!r}")
         if self.attempt not in ATTEMPT_RULES:
             out.append(f"--attempt: expected one of {', '.join(ATTEMPT_RULES)}, got {self.attempt!r}")
+        if self.treatment.strip().lower() == self.reference.strip().lower():
+            out.append(f"--reference {self.reference}: expected a treatment other than --treatment {self.treatment} "
+                       "(the non-inferiority test compares two)")
         return out
 
     @property

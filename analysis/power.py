@@ -47,6 +47,7 @@ from study.errors import UserError
 TARGET_POWER = 0.8
 MAX_N = 10_000
 MIN_REPS = 100
+MAX_REPS = 100_000  # a power's standard error is then 0.0016: more only takes longer (hours, with no gain)
 CONFIDENCE = 0.95
 RESAMPLING, ANALYTIC, ANALYTIC_BOUND = "resampling", "analytic", "analytic bound"
 VERDICT = "verdict"
@@ -111,6 +112,8 @@ def parse_n_spec(spec: str) -> tuple[int, ...]:
             parts = [int(p) for p in text.split(":")]
             if len(parts) != 3 or parts[2] <= 0 or parts[1] < parts[0]:
                 raise ValueError
+            if parts[1] > MAX_N:  # refused here, before a range of billions is built
+                raise UserError(f"--n {spec!r}: STOP {parts[1]:,} is above {MAX_N:,}; expected every N <= {MAX_N:,}")
             values = tuple(range(parts[0], parts[1] + 1, parts[2]))
         else:
             values = tuple(int(p) for p in text.split(","))
@@ -131,9 +134,9 @@ def check_settings(settings: PowerSettings, plan: SamplingPlan) -> tuple[tuple[i
     if settings.options.anova != "rm":
         # The vectorised verdict gates on the repeated-measures ANOVA, the design's test.
         raise UserError(f"anova {settings.options.anova!r}: power judges with the repeated-measures ANOVA only")
-    if settings.reps < MIN_REPS:
-        raise UserError(f"--reps {settings.reps}: expected at least {MIN_REPS} resamples per N (the Monte Carlo "
-                        f"error of a power from 100 resamples is already +-0.05)")
+    if not MIN_REPS <= settings.reps <= MAX_REPS:
+        raise UserError(f"--reps {settings.reps}: expected {MIN_REPS:,} to {MAX_REPS:,} resamples per N (a power's "
+                        f"standard error is 0.05 at {MIN_REPS} and 0.0016 at {MAX_REPS:,})")
     smallest = max(plan.block, 3)
     for n in settings.n_values:
         if n < smallest:

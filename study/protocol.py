@@ -54,6 +54,7 @@ from typing import TYPE_CHECKING, Any
 from study.config_file import ConfigTable, parse_toml, read_toml
 from study.design import DESIGN_KINDS, ROMAN, DesignSpec, design_rows
 from study.errors import ConfigError
+from study.protocol_checks import check_protocol
 from vosa.arbitration import ALPHA_FUNCTIONS, ALPHA_MAX, DEFAULT_ALPHA_FUNCTION, default_alpha_params
 from vosa.assistance import TREATMENTS, AssistanceConfig
 
@@ -495,6 +496,9 @@ def _assistance(asst: ConfigTable) -> AssistanceParams:
     if spec.ordered is not None:
         first, second = spec.ordered
         if not alpha_params[first] < alpha_params[second]:
+            if asst.raw(f"alpha_{second}", None) is None:  # the default: blame the value the file gave
+                raise asst.error(f"alpha_{first}", f"a number < alpha_{second} (its default, "
+                                 f"{alpha_params[second]:g})", alpha_params[first])
             raise asst.error(f"alpha_{second}", f"a number > alpha_{first} ({alpha_params[first]:g})",
                              alpha_params[second])
     own = ", ".join(f"alpha_{name}" for name in spec.parameter_names)
@@ -704,13 +708,16 @@ def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | 
 
 
 def load_protocol(path: Path | str) -> Protocol:
-    """Read and validate the protocol at ``path``; ConfigError (one line: file, key, expected) on any mistake."""
+    """Read and validate the protocol at ``path`` (each key, then the whole: ``study.protocol_checks``);
+    ConfigError (one line: file, key, expected) on any mistake."""
     path = Path(path)
     try:
         file = _display(path)
     except (OSError, ValueError, RuntimeError) as exc:  # a NUL byte, a symbolic link loop, a path too long
         raise ConfigError(repr(str(path)), "(file)", "a usable path to a protocol file", str(exc)) from None
-    return parse_protocol(read_toml(path, file, "protocol"), path)
+    protocol = parse_protocol(read_toml(path, file, "protocol"), path)
+    check_protocol(protocol, file)
+    return protocol
 
 
 def flatten_toml(text: str) -> dict[str, Any]:

@@ -44,6 +44,7 @@ import numpy as np
 
 from study.config_file import REQUIRED, ConfigTable, Required, parse_toml, read_toml
 from study.errors import ConfigError, UserError
+from study.scene_geometry import check_geometry
 from study.worlds import gen3
 
 if TYPE_CHECKING:
@@ -447,6 +448,7 @@ def load_scene_text(text: str, source: str | Path) -> Scene:
         placement_lift_m=lift_m,
     )
     top.done()
+    check_geometry(scene)
     _check_reach(scene)
     return scene
 

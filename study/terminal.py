@@ -30,10 +30,19 @@ from rich.text import Text
 from study.errors import UserError
 
 
+class _PlainConsole(Console):
+    """rich's Console with a closed pipe left to the CLI (rich's own handler exits with status 1)."""
+
+    def on_broken_pipe(self) -> None:
+        self.quiet = True
+        raise BrokenPipeError(errno.EPIPE, "Broken pipe")
+
+
 def console(stderr: bool = False, width: int | None = None) -> Console:
     """A rich Console that prints text as written (no markup, emoji codes nor highlighting); ``width`` None
-    lets rich measure the terminal. Made at call time, so redirections and COLUMNS are those of the call."""
-    return Console(stderr=stderr, markup=False, emoji=False, highlight=False, soft_wrap=True, width=width)
+    lets rich measure the terminal. Made at call time, so redirections and COLUMNS are those of the call. A
+    reader gone away raises ``BrokenPipeError`` (``study.cli`` ends quietly with status 0)."""
+    return _PlainConsole(stderr=stderr, markup=False, emoji=False, highlight=False, soft_wrap=True, width=width)
 
 
 def styled(label: str, style: str, text: str = "") -> Text:

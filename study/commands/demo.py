@@ -287,7 +287,7 @@ def register(app: typer.Typer) -> None:
 
 def demo(
     scenes: int = typer.Option(DEFAULT_SCENES, "--scenes", help=f"How many random scenes (1-{MAX_SCENES})."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the scenes, targets, depth noise and clustering."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed (>= 0): scenes, targets, depth noise, clustering."),
 ) -> None:
     """Perceive generated scenes and run Teleop, SAG and VOSA on them; print a summary per treatment."""
     if not 1 <= scenes <= MAX_SCENES:

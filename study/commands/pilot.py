@@ -28,7 +28,8 @@ def register(app: typer.Typer) -> None:
 def pilot(
     participants: Annotated[int, typer.Option("--participants", "-n", help="Simulated participants to run.")],
     protocol: Annotated[Path, typer.Option("--protocol", help="The study protocol (TOML).")] = DEFAULT_PROTOCOL,
-    seed: Annotated[int, typer.Option("--seed", help="Pilot seed: the same seed gives the same people.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Pilot seed (>= 0): the same seed gives the same "
+                                                            "people.")] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", "-j", help="Worker processes (default: all cores).")] = None,
     db: Annotated[Path | None, typer.Option("--db", help="Pilot database (default: data/<study>_pilot.db).")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Analysis folder (default: data/<study>_pilot/).")] = None,

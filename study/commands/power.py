@@ -24,7 +24,8 @@ def power(
     n: Annotated[str, typer.Option("--n", help="Participants: START:STOP:STEP (inclusive) or a list 6,12,24.")]
     = "6:60:6",
     reps: Annotated[int, typer.Option("--reps", help="Resamples per N (at least 100).")] = 1000,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed: the same seed gives the same powers.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (>= 0): the same seed gives the same "
+                                                            "powers.")] = 0,
     protocol: Annotated[Path | None, typer.Option(
         "--protocol", help="Protocol TOML for the design's blocks and the questionnaire items (default: the one "
                            "the source keeps).")] = None,

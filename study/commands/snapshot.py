@@ -177,7 +177,7 @@ def snapshot(
     protocol: Annotated[Path | None, typer.Option("--protocol", help="Use this protocol's task scene.")] = None,
     scene: Annotated[Path | None, typer.Option("--scene", help="Use this scene file instead.")] = None,
     gui: Annotated[bool, typer.Option("--gui", help="Also open PyBullet's window (needs a display).")] = False,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the depth noise.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the depth noise (>= 0).")] = 0,
     participant_view: Annotated[
         bool, typer.Option("--participant-view", metavar="", help="Write the participant's window instead (run --gui).")
     ] = False,

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from study.errors import UserError
+from study.files import check_regular
 from study.inputs.base import (
     AXIS_LEFT_TRIGGER,
     AXIS_RIGHT_TRIGGER,
@@ -179,6 +180,7 @@ def parse_script(text: str, source: str = "<script>", jsonl: bool = False) -> li
 def load_script(path: str | Path) -> list[ScriptEvent]:
     """Read and parse a script file (text, or JSON lines when it ends in ``.jsonl``)."""
     p = Path(path)
+    check_regular(p, "--script")
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:

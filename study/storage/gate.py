@@ -97,6 +97,15 @@ def refusal(shown: str, exc: sqlite3.Error) -> StorageError:
                         f"written: {_RESTORE}")
 
 
+def built_as(db_path: Path, tmp: Path, exc: StorageError | sqlite3.Error) -> StorageError:
+    """A failure while a new database was built under its temporary name ``tmp``, named as ``db_path``, the
+    file the user asked for (the build file is gone by the time they read the line)."""
+    shown = display_path(db_path)
+    if isinstance(exc, sqlite3.Error):
+        return refusal(shown, exc)
+    return StorageError(str(exc).replace(display_path(tmp), shown).replace(str(tmp), shown))
+
+
 def _nearly_full(shown: str) -> bool:
     try:
         return shutil.disk_usage(Path(shown).parent).free < 1_000_000

@@ -17,6 +17,8 @@ from study.design import ROMAN, allocate
 from study.errors import UserError, environment_error
 from study.protocol import Protocol, ProtocolFile, diff_keys, load_protocol, parse_protocol, sha256_hex
 from study.storage.gate import (
+    StorageError,
+    built_as,
     connect,
     open_checked,
     refusal,
@@ -169,6 +171,8 @@ class StudyStore:
                 os.link(tmp, db_path)
             except FileExistsError:
                 raise UserError(f"{display_path(db_path)} already exists: open it, or pass another --db PATH") from None
+        except (StorageError, sqlite3.Error) as exc:  # named as the file the user asked for, not its build file
+            raise built_as(db_path, tmp, exc) from None
         finally:
             for suffix in ("", "-wal", "-shm"):
                 with contextlib.suppress(FileNotFoundError):
@@ -208,9 +212,10 @@ class StudyStore:
             if not path.is_file() and relative and Path(relative).is_file():
                 path = Path(relative)
         if not path.is_file():
+            # No --protocol here: run and enroll take none; the stored copy is what to restore from.
             raise UserError(
-                f"the protocol file {display_path(path)} of {display_path(self.path)} is missing: restore it, "
-                "or pass --protocol PATH"
+                f"the protocol file {display_path(path)} of {display_path(self.path)} is missing: restore it there "
+                "(with its scenes; the database keeps a copy: `vosa-study export DIR` writes it to DIR/materials/)"
             )
         current = load_protocol(path)
         changes = self.protocol_changes(current)
