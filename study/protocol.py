@@ -496,11 +496,13 @@ def _assistance(asst: ConfigTable) -> AssistanceParams:
     if spec.ordered is not None:
         first, second = spec.ordered
         if not alpha_params[first] < alpha_params[second]:
-            if asst.raw(f"alpha_{second}", None) is None:  # the default: blame the value the file gave
-                raise asst.error(f"alpha_{first}", f"a number < alpha_{second} (its default, "
-                                 f"{alpha_params[second]:g})", alpha_params[first])
-            raise asst.error(f"alpha_{second}", f"a number > alpha_{first} ({alpha_params[first]:g})",
-                             alpha_params[second])
+            # Either may be the mistake: both are named, each with where its value came from.
+            def stated(name: str) -> str:
+                default = "" if asst.raw(f"alpha_{name}", None) is not None else " (the default)"
+                return f"alpha_{name} = {alpha_params[name]:g}{default}"
+
+            key = second if asst.raw(f"alpha_{second}", None) is not None else first
+            raise asst.error(f"alpha_{key}", f"alpha_{second} > alpha_{first}", f"{stated(first)}, {stated(second)}")
     own = ", ".join(f"alpha_{name}" for name in spec.parameter_names)
     for other in ALPHA_FUNCTIONS.values():
         for p in other.parameters:

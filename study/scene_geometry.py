@@ -42,7 +42,8 @@ def _rectangle(centre: np.ndarray, size: np.ndarray, yaw: float = 0.0) -> np.nda
     hx, hy = float(size[0]) / 2.0, float(size[1]) / 2.0
     corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
     c, s = math.cos(yaw), math.sin(yaw)
-    return corners @ np.array([[c, s], [-s, c]]) + np.asarray(centre[:2], dtype=float)
+    turned: np.ndarray = corners @ np.array([[c, s], [-s, c]]) + np.asarray(centre[:2], dtype=float)
+    return turned
 
 
 def _circle(centre: np.ndarray, diameter: float) -> np.ndarray:

@@ -27,7 +27,7 @@ def check_db(
 ) -> None:
     """Check a study database fully (SQLite's integrity_check and the frozen files' hashes); one line each."""
     from study.storage import resolve_db_path
-    from study.storage.gate import connect, remove_unused_companions
+    from study.storage.gate import remove_unused_companions
     from study.storage.integrity import database_findings
     from study.storage.values import display_path
 
@@ -41,9 +41,9 @@ def check_db(
     companions = [Path(f"{path}{suffix}") for suffix in ("-wal", "-shm")]
     made = [p for p in companions if not p.exists()]
     try:
-        conn = connect(path)
+        # Read-only: a checker changes nothing (SQLite may still make the -wal / -shm it reads through).
+        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
         try:
-            conn.execute("PRAGMA query_only = ON")
             findings = database_findings(conn)
         finally:
             conn.close()

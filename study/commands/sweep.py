@@ -11,12 +11,18 @@ continues where it stopped. Heavy imports happen when the command runs.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from study.errors import UserError
 from study.terminal import console as terminal_console
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from study.sweeps.cells import Cell
+    from study.sweeps.runner import SweepSummary
 
 
 def register(app: typer.Typer) -> None:
@@ -34,17 +40,8 @@ def sweep(
                                                                    "installed.")] = False,
 ) -> None:
     """Run a simulated pilot per cell of a grid of settings, then the sensitivity report."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    from study.sweeps.backends import Backend, probe_scheduler
-    from study.sweeps.runner import SweepProgress, plan_checked, run_sweep
+    from study.sweeps.backends import probe_scheduler
+    from study.sweeps.runner import plan_checked, sweep_lock
     from study.sweeps.spec import load_sweep
 
     if workers is not None and workers < 1:
@@ -56,8 +53,34 @@ def sweep(
     console = terminal_console(stderr=True)
     if scheduler is not None:
         probe_scheduler(scheduler)
-    # Every mistake is refused before the estimate, the progress bar and any file.
-    cells = plan_checked(spec, out, lambda text: console.print(f"Sweep {sweep_file}: {text}, into {out}/"))
+    # Every mistake is refused before the estimate, the progress bar and any cell's file; the estimate is
+    # shown once this sweep holds the folder (a second sweep into it is refused in one line).
+    estimate: list[str] = []
+    cells = plan_checked(spec, out, estimate.append)
+    with sweep_lock(out):
+        console.print(f"Sweep {sweep_file}: {estimate[0]}, into {out}/")
+        summary = _run_with_progress(console, sweep_file, out, cells, workers, scheduler, local_pool)
+    console.print(f"{len(summary.cells)} cell(s); {summary.participants_run} participant session(s) run now, in "
+                  f"{summary.wall_s / 60:.1f} min. Simulated data.", highlight=False)
+    report = next((f for f in summary.files if f.name == "sweep.md"), None)
+    console.print(f"Summary: {report}; table: {out / 'sweep.csv'}; cells: {out / 'cells'}/", highlight=False)
+
+
+def _run_with_progress(console: Console, sweep_file: Path, out: Path, cells: list[Cell], workers: int | None,
+                       scheduler: str | None, local_pool: bool) -> SweepSummary:
+    """``run_sweep`` under the console's progress bars (participants, cells finished, cells analysed)."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from study.sweeps.backends import Backend
+    from study.sweeps.runner import SweepProgress, run_sweep
+
     columns = (TextColumn("{task.description:<12}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                TextColumn("left"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as bar:
@@ -76,12 +99,8 @@ def sweep(
                 console.print(f"Dask dashboard: {backend.dashboard}", highlight=False)
 
         try:
-            summary = run_sweep(sweep_file, out, workers=workers, scheduler=scheduler, local_pool=local_pool,
-                                progress=show, announce=announce, planned=cells)
+            return run_sweep(sweep_file, out, workers=workers, scheduler=scheduler, local_pool=local_pool,
+                             progress=show, announce=announce, planned=cells)
         except KeyboardInterrupt:
             console.print("\nSweep interrupted: the data are kept; run the same command again to continue.")
             raise typer.Exit(130) from None
-    console.print(f"{len(summary.cells)} cell(s); {summary.participants_run} participant session(s) run now, in "
-                  f"{summary.wall_s / 60:.1f} min. Simulated data.", highlight=False)
-    report = next((f for f in summary.files if f.name == "sweep.md"), None)
-    console.print(f"Summary: {report}; table: {out / 'sweep.csv'}; cells: {out / 'cells'}/", highlight=False)

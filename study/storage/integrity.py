@@ -51,12 +51,19 @@ def database_findings(conn: sqlite3.Connection) -> list[str]:
     """Everything found wrong in an open study database: SQLite's full ``integrity_check`` (every page, index
     and constraint), ``foreign_key_check``, then ``hash_findings``; one line each, empty when it is sound."""
     findings = []
-    problems = [str(r[0]) for r in conn.execute(f"PRAGMA integrity_check({MAX_SQLITE_FINDINGS})")]
-    if problems != ["ok"]:
-        findings += [f"sqlite integrity_check: {' '.join(p.replace('*** in database main ***', '').split())}"
-                     for p in problems if p.strip()]
-    for table, rowid, parent, _ in conn.execute("PRAGMA foreign_key_check").fetchmany(MAX_SQLITE_FINDINGS):
-        findings.append(f"table {table}, row {rowid}: refers to a row of {parent} that does not exist")
+    try:
+        rows = [str(r[0]) for r in conn.execute(f"PRAGMA integrity_check({MAX_SQLITE_FINDINGS})")]
+        if rows != ["ok"]:
+            # A row may hold several problems, one per line, under a "*** in database main ***" heading.
+            problems = [p.strip() for r in rows for p in r.splitlines()]
+            findings += [f"sqlite integrity_check: {p}" for p in problems if p and not p.startswith("***")]
+    except sqlite3.Error as exc:
+        findings.append(f"sqlite integrity_check cannot run: {exc}")
+    try:
+        for table, rowid, parent, _ in conn.execute("PRAGMA foreign_key_check").fetchmany(MAX_SQLITE_FINDINGS):
+            findings.append(f"table {table}, row {rowid}: refers to a row of {parent} that does not exist")
+    except sqlite3.Error as exc:
+        findings.append(f"sqlite foreign_key_check cannot run: {exc}")
     try:
         findings += hash_findings(conn)
     except sqlite3.Error as exc:

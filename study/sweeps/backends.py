@@ -50,19 +50,25 @@ CONNECT_TIMEOUT_S = 20.0
 PROBE_TIMEOUT_S = 5.0
 # The first 8 bytes of a Dask message are its length; a handshake is a few hundred bytes.
 MAX_HANDSHAKE_BYTES = 1 << 26
-_ADDRESS = re.compile(r"(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+):(?P<port>\d{1,5})")
+_SCHEME = re.compile(r"(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*)://(?P<rest>.*)")
+_ENDPOINT = re.compile(r"(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+):(?P<port>\d{1,5})")
 _EXAMPLE = "tcp://HOST:PORT, such as tcp://10.0.0.5:8786"
 
 
 def scheduler_endpoint(address: str) -> tuple[str, str, int]:
     """(scheme, host, port) of a Dask scheduler's address ``[tcp|tls://]HOST:PORT``; UserError for anything
     else (``inproc://`` names a scheduler inside another Python process, which a sweep cannot reach)."""
-    match = _ADDRESS.fullmatch(address.strip())
-    scheme = (match.group("scheme") if match else None) or "tcp"
-    if match is None or scheme not in ("tcp", "tls") or not 1 <= int(match.group("port")) <= 65535:
-        why = f"{scheme}:// is not a scheduler a sweep can reach" if match and scheme not in ("tcp", "tls") else \
-            "not an address"
-        raise UserError(f"--scheduler {address!r}: {why}; expected a running Dask scheduler's address {_EXAMPLE}")
+    text = address.strip()
+    scheme, rest = "tcp", text
+    if (prefixed := _SCHEME.fullmatch(text)) is not None:
+        scheme, rest = prefixed.group("scheme").lower(), prefixed.group("rest")
+    if scheme not in ("tcp", "tls"):
+        raise UserError(f"--scheduler {address!r}: {scheme}:// is not a scheduler a sweep can reach; expected a "
+                        f"running Dask scheduler's address {_EXAMPLE}")
+    match = _ENDPOINT.fullmatch(rest)
+    if match is None or not 1 <= int(match.group("port")) <= 65535:
+        raise UserError(f"--scheduler {address!r}: not an address; expected a running Dask scheduler's address "
+                        f"{_EXAMPLE}")
     return scheme, match.group("host").strip("[]"), int(match.group("port"))
 
 

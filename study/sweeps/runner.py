@@ -83,10 +83,17 @@ def claim_sweep_folder(out_dir: Path) -> OutputFolder:
     return record(folder, [SWEEP_COPY, LOG_FILE, LOCK_FILE, f"{CELLS_DIR}/"])
 
 
+_HELD: set[Path] = set()  # the sweep folders this process holds (the command's lock is run_sweep's too)
+
+
 @contextlib.contextmanager
 def sweep_lock(out_dir: Path) -> Iterator[None]:
     """Hold the sweep folder for this run: a second sweep into the same folder is refused (both would run
-    the same participants and each report them as its own)."""
+    the same participants and each report them as its own). Re-entered freely by the process holding it."""
+    key = out_dir.resolve()
+    if key in _HELD:
+        yield
+        return
     try:
         fd = os.open(out_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as exc:
@@ -97,7 +104,11 @@ def sweep_lock(out_dir: Path) -> Iterator[None]:
         except BlockingIOError:
             raise UserError(f"--out {out_dir}: another sweep is running into this folder; wait for it to end (or "
                             "stop it), then run again: it continues where that one stopped") from None
-        yield
+        _HELD.add(key)
+        try:
+            yield
+        finally:
+            _HELD.discard(key)
     finally:
         os.close(fd)
 
@@ -249,8 +260,8 @@ def _run_locked(
             folder = cell_folder(out_dir, cell)
             aggregates.append(aggregate_cell(folder, folder / DB_FILE, folder / PROTOCOL_FILE))
             tick()
-    folder = claim_sweep_folder(out_dir)
-    record(folder, list(OUTPUT_FILES))
+    # Listed before they are written (the heat maps, named by the hypotheses, once written).
+    manifest = record(claim_sweep_folder(out_dir), list(OUTPUT_FILES))
     files = write_sweep_outputs(out_dir, spec, cells, aggregates)
-    record(folder, [f.relative_to(out_dir).as_posix() for f in files])
+    record(manifest, [f.relative_to(out_dir).as_posix() for f in files])
     return SweepSummary(tuple(cells), tuple(aggregates), tuple(files), time.perf_counter() - started, len(jobs))
