@@ -2,7 +2,10 @@
 
 Each command lives in its own module under ``study/commands/`` and registers itself on the app; heavy
 imports (pybullet, pandas, torch) happen inside the command, so ``--help`` stays fast.
-Errors a person can fix (``UserError``) print one line and exit with code 2.
+Errors a person can fix (``UserError``) print one line and exit with code 2. Before any command the standard
+streams are checked (``study.terminal.check_streams``); every line is printed as written, never as rich markup
+(``study.terminal.console``); a standard output that fails mid-command is reported as a lost report, the work
+kept, and a reader that stops reading (``| head``) ends the command quietly with status 0.
 """
 
 from __future__ import annotations

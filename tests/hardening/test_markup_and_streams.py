@@ -131,3 +131,23 @@ def test_a_reader_that_stops_reading_is_not_an_error(study_db, tmp_path):
     proc = vosa(["status", "--db", str(study_db)], tmp_path, pipe_to="true")
     assert proc.stdout.strip().splitlines()[-1] == "0", proc.stderr
     assert proc.stderr.strip() == ""
+
+
+def test_a_report_lost_after_the_work_is_saved_says_so_and_not_to_run_again(study_db, tmp_path):
+    """Should standard output fail after the check (a disk filling up meanwhile), the line says the work was
+    saved: the advice to run the command again would enroll a second participant."""
+    import subprocess
+    import sys
+
+    from tests.hardening.support import REPO
+
+    code = ("import sys, study.terminal as t; t._unwritable = lambda fd: None; sys.argv = ['vosa-study', 'enroll', "
+            f"'--db', {str(study_db)!r}]; from study.cli import main; main()")
+    before = _codes(study_db)
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, stdout=full, stderr=subprocess.PIPE,
+                              text=True, timeout=60, env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 2
+    line = one_line(proc.stderr)
+    assert "what the command did is saved, only its report is lost" in line and "run the command again" not in line
+    assert len(_codes(study_db)) == len(before) + 1
