@@ -134,9 +134,12 @@ def check_settings(settings: PowerSettings, plan: SamplingPlan) -> tuple[tuple[i
     if settings.options.anova != "rm":
         # The vectorised verdict gates on the repeated-measures ANOVA, the design's test.
         raise UserError(f"anova {settings.options.anova!r}: power judges with the repeated-measures ANOVA only")
-    if not MIN_REPS <= settings.reps <= MAX_REPS:
-        raise UserError(f"--reps {settings.reps}: expected {MIN_REPS:,} to {MAX_REPS:,} resamples per N (a power's "
-                        f"standard error is 0.05 at {MIN_REPS} and 0.0016 at {MAX_REPS:,})")
+    if settings.reps < MIN_REPS:
+        raise UserError(f"--reps {settings.reps}: expected at least {MIN_REPS} resamples per N (the Monte Carlo "
+                        f"error of a power from 100 resamples is already +-0.05)")
+    if settings.reps > MAX_REPS:
+        raise UserError(f"--reps {settings.reps}: expected at most {MAX_REPS:,} resamples per N (a power's standard "
+                        f"error is then 0.0016; more only takes longer)")
     smallest = max(plan.block, 3)
     for n in settings.n_values:
         if n < smallest:

@@ -98,7 +98,7 @@ def test_ten_thousand_cells_are_refused_at_once(run_cli, tmp_path):
 
 def test_power_refuses_an_unbounded_number_of_resamples(run_cli, tidy_csv):
     code, _, err = run_cli("power", str(tidy_csv), "--out", "pw", "--reps", "99999999999999999999")
-    assert code == 2 and "--reps 99999999999999999999: expected 100 to 100,000" in one_line(err)
+    assert code == 2 and "--reps 99999999999999999999: expected at most 100,000" in one_line(err)
 
 
 def test_power_refuses_a_grid_of_billions_before_building_it(run_cli, tidy_csv):
