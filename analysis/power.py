@@ -47,6 +47,7 @@ from study.errors import UserError
 TARGET_POWER = 0.8
 MAX_N = 10_000
 MIN_REPS = 100
+MAX_REPS = 100_000  # a power's standard error is then 0.0016: more only takes longer (hours, with no gain)
 CONFIDENCE = 0.95
 RESAMPLING, ANALYTIC, ANALYTIC_BOUND = "resampling", "analytic", "analytic bound"
 VERDICT = "verdict"
@@ -111,6 +112,8 @@ def parse_n_spec(spec: str) -> tuple[int, ...]:
             parts = [int(p) for p in text.split(":")]
             if len(parts) != 3 or parts[2] <= 0 or parts[1] < parts[0]:
                 raise ValueError
+            if parts[1] > MAX_N:  # refused here, before a range of billions is built
+                raise UserError(f"--n {spec!r}: STOP {parts[1]:,} is above {MAX_N:,}; expected every N <= {MAX_N:,}")
             values = tuple(range(parts[0], parts[1] + 1, parts[2]))
         else:
             values = tuple(int(p) for p in text.split(","))
@@ -134,6 +137,9 @@ def check_settings(settings: PowerSettings, plan: SamplingPlan) -> tuple[tuple[i
     if settings.reps < MIN_REPS:
         raise UserError(f"--reps {settings.reps}: expected at least {MIN_REPS} resamples per N (the Monte Carlo "
                         f"error of a power from 100 resamples is already +-0.05)")
+    if settings.reps > MAX_REPS:
+        raise UserError(f"--reps {settings.reps}: expected at most {MAX_REPS:,} resamples per N (a power's standard "
+                        f"error is then 0.0016; more only takes longer)")
     smallest = max(plan.block, 3)
     for n in settings.n_values:
         if n < smallest:

@@ -54,6 +54,7 @@ from typing import TYPE_CHECKING
 from study.config_file import ConfigTable, parse_toml, read_toml
 from study.design import DESIGN_KINDS, ROMAN, DesignSpec, design_rows
 from study.errors import ConfigError
+from study.protocol_checks import check_protocol
 from vosa.arbitration import ALPHA_FUNCTIONS, ALPHA_MAX, DEFAULT_ALPHA_FUNCTION, default_alpha_params
 from vosa.assistance import TREATMENTS, AssistanceConfig
 
@@ -507,8 +508,13 @@ def _assistance(asst: ConfigTable) -> AssistanceParams:
     if spec.ordered is not None:
         first, second = spec.ordered
         if not alpha_params[first] < alpha_params[second]:
-            raise asst.error(f"alpha_{second}", f"a number > alpha_{first} ({alpha_params[first]:g})",
-                             alpha_params[second])
+            # Either may be the mistake: both are named, each with where its value came from.
+            def stated(name: str) -> str:
+                default = "" if asst.raw(f"alpha_{name}", None) is not None else " (the default)"
+                return f"alpha_{name} = {alpha_params[name]:g}{default}"
+
+            key = second if asst.raw(f"alpha_{second}", None) is not None else first
+            raise asst.error(f"alpha_{key}", f"alpha_{second} > alpha_{first}", f"{stated(first)}, {stated(second)}")
     own = ", ".join(f"alpha_{name}" for name in spec.parameter_names)
     for other in ALPHA_FUNCTIONS.values():
         for p in other.parameters:
@@ -748,13 +754,16 @@ def parse_protocol(text: str, path: Path | str, files: Sequence[ProtocolFile] | 
 
 
 def load_protocol(path: Path | str) -> Protocol:
-    """Read and validate the protocol at ``path``; ConfigError (one line: file, key, expected) on any mistake."""
+    """Read and validate the protocol at ``path`` (each key, then the whole: ``study.protocol_checks``);
+    ConfigError (one line: file, key, expected) on any mistake."""
     path = Path(path)
     try:
         file = _display(path)
     except (OSError, ValueError, RuntimeError) as exc:  # a NUL byte, a symbolic link loop, a path too long
         raise ConfigError(repr(str(path)), "(file)", "a usable path to a protocol file", str(exc)) from None
-    return parse_protocol(read_toml(path, file, "protocol"), path)
+    protocol = parse_protocol(read_toml(path, file, "protocol"), path)
+    check_protocol(protocol, file)
+    return protocol
 
 
 def _display(path: Path) -> str:

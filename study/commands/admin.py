@@ -21,6 +21,8 @@ from rich.console import Console
 from rich.table import Table
 
 from study.errors import UserError
+from study.terminal import console as terminal_console
+from study.terminal import require_input, styled
 
 if TYPE_CHECKING:
     from study.protocol import Protocol
@@ -32,7 +34,8 @@ def _console() -> Console:
     """Standard output for this command, made at call time so COLUMNS and redirection are those of the call;
     160 columns when not a terminal, so tables written to a file or pipe are not squeezed to 80."""
     width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
-    return Console(highlight=False, soft_wrap=True, width=width)
+    return terminal_console(width=width)
+
 
 DbOption = Annotated[Path | None, typer.Option("--db", help=DB_HELP)]
 
@@ -73,10 +76,10 @@ def init(
         )
         console.print(session_length(p))
         if rows and p.planned_n % rows:
-            console.print(
-                f"[yellow]note:[/] planned N = {p.planned_n} is not a multiple of the design's {rows} rows: "
+            console.print(styled(
+                "note:", "yellow", f"planned N = {p.planned_n} is not a multiple of the design's {rows} rows: "
                 "the design is balanced only after complete blocks."
-            )
+            ))
 
 
 def session_length(protocol: Protocol) -> str:
@@ -121,7 +124,7 @@ def _ask_demographics(given: dict[str, str | None]) -> dict[str, str | None]:
             try:
                 validate_demographics({key: answer})
             except UserError as exc:
-                console.print(f"[red]{exc}[/]; please try again.")
+                console.print(styled(str(exc), "red", "; please try again."))
                 continue
             out[key] = answer
             break
@@ -160,14 +163,15 @@ def enroll(
         "game_experience": game_experience,
     }
     validate_demographics(demographics)  # refuse a bad option before asking anything else
+    if ask:
+        require_input("--ask's demographics")
     path = resolve_db_path(db)
     with StudyStore.open(path) as store:
         if store.protocol_replaced:
-            from rich.markup import escape
-
-            changed = escape("; ".join(store.protocol_replaced))
-            console.print(f"[yellow]note:[/] {changed}: nobody was enrolled yet, so the study now uses the changed "
-                          f"file (logged in {path} as a protocol_updated event); from this enrollment on it is frozen.")
+            changed = "; ".join(store.protocol_replaced)
+            console.print(styled("note:", "yellow", f"{changed}: nobody was enrolled yet, so the study now uses the "
+                                 f"changed file (logged in {path} as a protocol_updated event); from this enrollment "
+                                 "on it is frozen."))
         if ask:
             demographics = _ask_demographics(demographics)
         participant = store.enroll(code, demographics)
@@ -178,7 +182,7 @@ def enroll(
             "the treatment allocation is stored."
         )
         if n > planned:
-            console.print(f"[yellow]note:[/] more participants than the protocol's planned N = {planned}.")
+            console.print(styled("note:", "yellow", f"more participants than the protocol's planned N = {planned}."))
         if show_allocation:
             table = Table(title=f"{participant.code}: treatment order per task (do not show the participant)")
             table.add_column("task")
@@ -259,16 +263,17 @@ def status(db: DbOption = None) -> None:
             + (f", {len(aborted)} aborted ({', '.join(aborted)})" if aborted else "") + "."
         )
         if aborted:
-            console.print(f"[yellow]note:[/] {ABORT_BALANCE}")
+            console.print(styled("note:", "yellow", ABORT_BALANCE))
         if p.path.is_file():
             try:
                 changes = store.protocol_changes(load_protocol(p.path))
             except UserError as exc:
                 changes = [str(exc)]
             if changes:
-                console.print(f"[yellow]warning:[/] {'; '.join(changes)}")
+                console.print(styled("warning:", "yellow", "; ".join(changes)))
         else:
-            console.print(f"[yellow]warning:[/] the protocol file {p.path} is missing (a copy is in the database).")
+            console.print(styled("warning:", "yellow", f"the protocol file {p.path} is missing (a copy is in the "
+                                                       "database)."))
 
 
 def audit(db: DbOption = None) -> None:
@@ -301,12 +306,12 @@ def audit(db: DbOption = None) -> None:
             orders = ", ".join(f"{'-'.join(o)} {n}" for o, n in sorted(balance.order_counts.items()))
             console.print(f"  orders: {orders or 'none yet'}")
         for flag in result.flags:
-            console.print(f"[yellow]flag:[/] {flag}")
+            console.print(styled("flag:", "yellow", flag))
         if result.in_progress is not None:
             console.print(f"block in progress: {result.in_progress}. Every complete block is balanced; the "
                           "counts above are equal again when this one is complete.")
         elif not result.flags:
-            console.print("[green]balanced:[/] positions and neighbour pairs are equal in every task.")
+            console.print(styled("balanced:", "green", "positions and neighbour pairs are equal in every task."))
         aborted = [x for x in participants if ABORTED_STEP in store.completed_steps(x.code)]
         for participant in aborted:
             orders = "; ".join(f"{task} {'-'.join(order)}" for task, order in participant.allocation.items())

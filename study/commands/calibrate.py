@@ -38,12 +38,12 @@ def calibrate(
                                                                    "installed.")] = False,
 ) -> None:
     """Fit the simulated population to the file's targets, then report every target (calibration.md)."""
-    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
     from study.calibration.runner import CalibrationProgress, run_calibration
     from study.calibration.spec import load_calibration
     from study.sweeps.backends import Backend
+    from study.terminal import console as terminal_console
 
     if workers is not None and workers < 1:
         raise UserError(f"--workers: expected a whole number >= 1, got {workers}")
@@ -51,7 +51,7 @@ def calibrate(
         raise UserError("--scheduler: the scheduler's workers run the calibration; give --workers / --local-pool "
                         "only without it")
     spec = load_calibration(calibration_file)  # every mistake refused before anything runs
-    console = Console(stderr=True)
+    console = terminal_console(stderr=True)  # paths and names as written, never markup
     console.print(f"Calibration {spec.source}: {len(spec.parameters)} parameter(s), {len(spec.targets)} fit "
                   f"target(s), {len(spec.held_out)} held out; {spec.budget.rounds} round(s) of "
                   f"{spec.budget.simulations} simulated pilots, then {spec.budget.check_pilots} check pilots, "

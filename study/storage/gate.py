@@ -16,6 +16,7 @@ from pathlib import Path
 
 from study.errors import UserError
 from study.signals import process_alive
+from study.storage.integrity import hash_findings, refuse_damaged
 from study.storage.schema import (
     EXPECTED_COLUMNS,
     SCHEMA_VERSION,
@@ -96,6 +97,15 @@ def refusal(shown: str, exc: sqlite3.Error) -> StorageError:
                         f"written: {_RESTORE}")
 
 
+def built_as(db_path: Path, tmp: Path, exc: StorageError | sqlite3.Error) -> StorageError:
+    """A failure while a new database was built under its temporary name ``tmp``, named as ``db_path``, the
+    file the user asked for (the build file is gone by the time they read the line)."""
+    shown = display_path(db_path)
+    if isinstance(exc, sqlite3.Error):
+        return refusal(shown, exc)
+    return StorageError(str(exc).replace(display_path(tmp), shown).replace(str(tmp), shown))
+
+
 def _nearly_full(shown: str) -> bool:
     try:
         return shutil.disk_usage(Path(shown).parent).free < 1_000_000
@@ -116,8 +126,9 @@ def open_checked(db_path: Path) -> sqlite3.Connection:
     """The one gate every command opens a study database through.
 
     Checks, before anything is written: the file exists and is readable, starts with SQLite's header, passes
-    SQLite's ``quick_check`` (page structure, cheap), has a schema version this vosa-study supports, and holds
-    every table and column of our schema plus the study's metadata. Anything else is refused with one line
+    SQLite's ``quick_check`` (page structure, cheap), has a schema version this vosa-study supports, holds
+    every table and column of our schema plus the study's metadata, and its frozen protocol and scenes still
+    match their stored hashes (``study.storage.integrity``). Anything else is refused with one line
     (UserError) naming the file, the cause and what to do.
     """
     shown = display_path(db_path)
@@ -170,10 +181,13 @@ def open_checked(db_path: Path) -> sqlite3.Connection:
         if missing:
             raise UserError(f"{shown} is damaged: its metadata lack {', '.join(missing)}; nothing was written: "
                             f"{_RESTORE}")
+        findings = hash_findings(conn)  # what quick_check cannot see: a frozen text cut short reads as zeros
+        if findings:
+            raise refuse_damaged(shown, findings, _RESTORE)
     except BaseException as exc:
         if conn is not None:
             conn.close()
-        _remove_unused(made)
+        remove_unused_companions(made)
         if isinstance(exc, sqlite3.Error):
             raise refusal(shown, exc) from None
         raise
@@ -192,7 +206,7 @@ def remove_stale_builds(db_path: Path) -> None:
                     entry.unlink()
 
 
-def _remove_unused(companions: list[Path]) -> None:
+def remove_unused_companions(companions: list[Path]) -> None:
     """Delete the -wal / -shm files that opening a refused database created: they hold nothing (a -wal of
     zero bytes), so a refusal leaves the folder as it was."""
     wal = [p for p in companions if p.name.endswith("-wal")]
