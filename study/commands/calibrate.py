@@ -17,6 +17,12 @@ from typing import Annotated
 
 import typer
 
+from study.commands.backend_options import (
+    LocalPoolOption,
+    SchedulerOption,
+    WorkersOption,
+    check_backend_options,
+)
 from study.errors import UserError
 
 
@@ -30,12 +36,9 @@ def calibrate(
                                                           "targets, budget, seeds.")],
     out: Annotated[Path, typer.Option("--out", help="The run's folder: calibration.db, calibration.md, "
                                                     "fitted.toml, posterior.csv.")],
-    workers: Annotated[int | None, typer.Option("--workers", "-n", help="Local worker processes (default: all "
-                                                                         "cores).")] = None,
-    scheduler: Annotated[str | None, typer.Option("--scheduler", help="An existing Dask scheduler's address, "
-                                                                       "e.g. tcp://10.0.0.5:8786.")] = None,
-    local_pool: Annotated[bool, typer.Option("--local-pool", help="The local process pool even where Dask is "
-                                                                   "installed.")] = False,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    local_pool: LocalPoolOption = False,
 ) -> None:
     """Fit the simulated population to the file's targets, then report every target (calibration.md)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
@@ -45,11 +48,7 @@ def calibrate(
     from study.sweeps.backends import Backend
     from study.terminal import console as terminal_console
 
-    if workers is not None and workers < 1:
-        raise UserError(f"--workers: expected a whole number >= 1, got {workers}")
-    if scheduler is not None and (workers is not None or local_pool):
-        raise UserError("--scheduler: the scheduler's workers run the calibration; give --workers / --local-pool "
-                        "only without it")
+    check_backend_options(workers, scheduler, local_pool, "the calibration")
     spec = load_calibration(calibration_file)  # every mistake refused before anything runs
     console = terminal_console(stderr=True)  # paths and names as written, never markup
     console.print(f"Calibration {spec.source}: {len(spec.parameters)} parameter(s), {len(spec.targets)} fit "

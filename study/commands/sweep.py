@@ -15,7 +15,12 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from study.errors import UserError
+from study.commands.backend_options import (
+    LocalPoolOption,
+    SchedulerOption,
+    WorkersOption,
+    check_backend_options,
+)
 from study.terminal import console as terminal_console
 
 if TYPE_CHECKING:
@@ -32,23 +37,16 @@ def register(app: typer.Typer) -> None:
 def sweep(
     sweep_file: Annotated[Path, typer.Argument(help="The sweep file (TOML): protocol, participants, seed, factors.")],
     out: Annotated[Path, typer.Option("--out", help="The sweep's folder: cells, sweep.csv, sweep.md, heat maps.")],
-    workers: Annotated[int | None, typer.Option("--workers", "-n", help="Local worker processes (default: all "
-                                                                         "cores).")] = None,
-    scheduler: Annotated[str | None, typer.Option("--scheduler", help="An existing Dask scheduler's address, "
-                                                                       "e.g. tcp://10.0.0.5:8786.")] = None,
-    local_pool: Annotated[bool, typer.Option("--local-pool", help="The local process pool even where Dask is "
-                                                                   "installed.")] = False,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    local_pool: LocalPoolOption = False,
 ) -> None:
     """Run a simulated pilot per cell of a grid of settings, then the sensitivity report."""
     from study.sweeps.backends import probe_scheduler
     from study.sweeps.runner import plan_checked, sweep_lock
     from study.sweeps.spec import load_sweep
 
-    if workers is not None and workers < 1:
-        raise UserError(f"--workers: expected a whole number >= 1, got {workers}")
-    if scheduler is not None and (workers is not None or local_pool):
-        raise UserError("--scheduler: the scheduler's workers run the sweep; give --workers / --local-pool only "
-                        "without it")
+    check_backend_options(workers, scheduler, local_pool, "the sweep")
     spec = load_sweep(sweep_file)
     console = terminal_console(stderr=True)
     if scheduler is not None:
