@@ -16,10 +16,12 @@ not checked then: this return is a straight line, the PyBullet world's backs off
 makes objects appear or move at given times.
 
 Success: with a ``reach`` zone in the scene, the tool point inside it (the demo: where two fingers could close
-on the target); otherwise every object of the plan on its placement (within 3 cm horizontally, 1 cm in
-height), or, for a grasp-and-lift plan, the object held 5 cm above where it started. With a ``camera`` in the
-scene, a frame asked for is ray-cast from ``vosa.synthetic``'s scene by a wrist camera that moves with the end
-effector (its orientation held), with D435i-like depth noise.
+on the target), with the gripper closed too where the zone says so (``ReachZone.closed``: a reach-and-close
+task; ``KinematicScene.reach_and_close`` builds one with no objects, the trial loop's tests' task); otherwise
+every object of the plan on its placement (within 3 cm horizontally, 1 cm in height), or, for a grasp-and-lift
+plan, the object held 5 cm above where it started. With a ``camera`` in the scene, a frame asked for is
+ray-cast from ``vosa.synthetic``'s scene by a wrist camera that moves with the end effector (its orientation
+held), with D435i-like depth noise.
 
 Units: metres, seconds; base frame (x forward, y left, z up).
 """
@@ -53,12 +55,14 @@ UPRIGHT = (0.0, 0.0, 0.0, 1.0)
 @dataclass(frozen=True)
 class ReachZone:
     """Where the tool point must come: within ``radius_m`` of the vertical axis through ``center_xy`` (m) and
-    between ``low_z`` and ``high_z`` (m), base frame."""
+    between ``low_z`` and ``high_z`` (m), base frame. closed: the gripper must also be closed there (False: the
+    tool point in the zone is enough)."""
 
     center_xy: tuple[float, float]
     radius_m: float
     low_z: float
     high_z: float
+    closed: bool = False
 
     def contains(self, point: np.ndarray) -> bool:
         horizontal = math.hypot(point[0] - self.center_xy[0], point[1] - self.center_xy[1])
@@ -88,6 +92,15 @@ class KinematicScene:
     roommate: list[tuple[float, str, np.ndarray]] = field(default_factory=list)
     reach: ReachZone | None = None
     camera: WristCamera | None = None
+
+    @classmethod
+    def reach_and_close(cls, start: tuple[float, float, float], target: tuple[float, float, float],
+                        radius_m: float, camera: WristCamera | None = None) -> KinematicScene:
+        """A scene with nothing on the table: the tool starts at ``start`` (3,) and succeeds by closing the
+        gripper within ``radius_m`` of ``target`` (3,) (horizontally, and within ``radius_m`` in height); metres,
+        base frame. camera: as the scene's (None: no frames)."""
+        zone = ReachZone((target[0], target[1]), radius_m, target[2] - radius_m, target[2] + radius_m, closed=True)
+        return cls(objects={}, plan=[], home=np.array(start, dtype=float), reach=zone, camera=camera)
 
     @property
     def oracle_goals(self) -> np.ndarray:
@@ -248,8 +261,10 @@ class KinematicWorld(World):
                 self.knocked.add(name)
 
     def status(self) -> TaskStatus:
-        if self.scene.reach is not None:
-            return TaskStatus(TaskState.SUCCESS if self.scene.reach.contains(self.ee) else TaskState.RUNNING)
+        reach = self.scene.reach
+        if reach is not None:
+            inside = reach.contains(self.ee) and (self.closed or not reach.closed)
+            return TaskStatus(TaskState.SUCCESS if inside else TaskState.RUNNING)
         done = []
         for goal in self.scene.plan:
             pos = self.objects.get(goal.object_name)
