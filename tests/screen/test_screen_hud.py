@@ -9,7 +9,7 @@ from study.protocol import Viewer
 from study.screen.hud import MODE_COLOURS, MODE_XY, MODE_Z, WAITING, HudPainter, HudState, hud_text
 from study.screen.window import WindowConfig
 from study.trial import run_attempt
-from tests.study_run.doubles import FakeScene, KinematicWorld, TeleopPolicy, diagnostics
+from tests.study_run.doubles import SpyWorld, TeleopPolicy, diagnostics, reach_scene
 from vosa.assistance import AssistanceInput, AssistanceOutput
 
 TREATMENT_NAMES = ("teleop", "sag", "vosa", "Teleop", "SAG", "VOSA")
@@ -31,7 +31,7 @@ def _attempt(screen, script: str, seconds: float = 1.5):
     device = ScriptedDevice(parse_script(script))
     display = screen.attempt_display()
     with device:
-        result = run_attempt(KinematicWorld(), device, DiagnosingPolicy(), FakeScene(), control_rate_hz=10.0,
+        result = run_attempt(SpyWorld(), device, DiagnosingPolicy(), reach_scene(), control_rate_hz=10.0,
                              perception_rate_hz=2.0, time_limit_s=seconds, on_sample=lambda row: None,
                              on_intents=lambda t, s: None, display=display, label="Treatment II",
                              instructions="Grasp the can and lift it.")  # fmt: skip
@@ -109,7 +109,7 @@ def test_the_experimenter_is_asked_only_after_the_coming_scene_is_shown(recordin
     from study.session import Decision, Step, StepKind
 
     step = Step("practice/p1/teleop/attempt", StepKind.ATTEMPT, "practice", "p1", "teleop", 0, "Practice 1 of 4")
-    scene = FakeScene()
+    scene = reach_scene()
     order: list[str] = []
     previews: list[tuple[object, str, str]] = []
 

@@ -1,86 +1,77 @@
-"""Test doubles for the running half: a kinematic World and a minimal policy, on the real base classes.
+"""Test doubles for the running half: a spy on the kinematic world, its scenes, and a minimal policy.
 
-The kinematic world integrates the commanded velocity exactly (no physics), succeeds when the end effector
-comes within ``success_radius_m`` of ``scene.target`` with the gripper closed, and records every call in
-``calls`` so tests can check the order (``stop`` before anything else on an exception).
+``SpyWorld`` is study.worlds.kinematic's ``KinematicWorld`` (its motion, speed cap, gripper and success rule)
+that also records every call in ``calls`` (so tests can check the order: ``stop`` before anything else on an
+exception), the commands it was given, the clock of every frame asked for, the seed and time limit of its last
+``reset``, and can report a failure from a given time. ``reach_scene`` builds the real ``KinematicScene`` the tests
+run: reach ``target`` from ``start`` and close the gripper there, seen by a tiny wrist camera.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from study.worlds.base import Observation, TaskState, TaskStatus, World, WorldCommand
+from study.worlds.base import Observation, TaskState, TaskStatus, WorldCommand
+from study.worlds.kinematic import KinematicScene, KinematicWorld, WristCamera
 from vosa.assistance import AssistanceConfig, AssistanceInput, AssistanceOutput, AssistancePolicy, Diagnostics
-from vosa.camera import CameraIntrinsics, RGBDFrame
-from vosa.joystick import GripperAction
+from vosa.camera import CameraIntrinsics
+from vosa.synthetic import TableScene, level_pose
+
+START = (0.5, 0.0, 0.2)
+TARGET = (0.6, 0.0, 0.2)
+SUCCESS_RADIUS_M = 0.01
+FAILURE_REASON = "tipped: can 60 deg"
+# An empty table seen at 8x6 px: the loop only passes frames on, so a real but cheap one is enough.
+CAMERA = WristCamera(TableScene(), CameraIntrinsics.d435i_color(8, 6), level_pose(START))
 
 
-@dataclass
-class FakeScene:
-    """target: (3,) metres, where the task succeeds (gripper closed within the radius)."""
+def reach_scene(start: tuple[float, float, float] = START, target: tuple[float, float, float] = TARGET,
+          objects: dict[str, np.ndarray] | None = None) -> KinematicScene:
+    """The tests' task: from ``start`` (3,) close the gripper within 1 cm of ``target`` (3,); metres, base frame.
 
-    target: tuple[float, float, float] = (0.6, 0.0, 0.2)
-    start: tuple[float, float, float] = (0.5, 0.0, 0.2)
+    objects: name -> (3,) position, laid on the table as well (none by default).
+    """
+    made = KinematicScene.reach_and_close(start, target, SUCCESS_RADIUS_M, camera=CAMERA)
+    made.objects = {k: np.asarray(v, dtype=float) for k, v in (objects or {}).items()}
+    return made
 
 
-class KinematicWorld(World):
-    """Integrates velocity commands at ``control_rate_hz``; simulated clock; records its calls."""
+class SpyWorld(KinematicWorld):
+    """The kinematic world, recording its calls, commands and frame requests; fails from ``fail_at_s`` (s)."""
 
-    def __init__(self, control_rate_hz: float = 10.0, success_radius_m: float = 0.01, fail_at_s: float | None = None):
-        self.control_rate_hz = control_rate_hz
-        self.success_radius_m = success_radius_m
+    def __init__(self, control_rate_hz: float = 10.0, fail_at_s: float | None = None) -> None:
+        super().__init__(control_rate_hz)
         self.fail_at_s = fail_at_s
         self.calls: list[str] = []
         self.commands: list[WorldCommand] = []
         self.frames_requested: list[float] = []
-        self.stops = 0
+        self.seed: int | None = None
+        self.time_limit_s: float | None = None
 
-    def reset(self, scene: Any, *, seed: int | None = None, time_limit_s: float | None = None) -> Observation:
+    def reset(self, scene: object, *, seed: int | None = None, time_limit_s: float | None = None) -> Observation:
         self.calls.append("reset")
-        self.scene = scene
         self.seed, self.time_limit_s = seed, time_limit_s
-        self.t = 0.0
-        self.ticks = 0
-        self.x = np.array(scene.start, dtype=float)
-        self.closed = False
-        return self._obs(None)
-
-    def _obs(self, frame: RGBDFrame | None) -> Observation:
-        return Observation(self.t, self.x.copy(), np.array([0.0, 0.0, 0.0, 1.0]), self.closed, frame=frame)
-
-    def _frame(self) -> RGBDFrame:
-        """A 2x2 empty frame: the loop only passes it on, so its content does not matter here."""
-        return RGBDFrame(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2), np.float32),
-                         CameraIntrinsics(2, 2, 1.0, 1.0, 1.0, 1.0), np.eye(4), time=self.t)  # fmt: skip
+        return super().reset(scene, seed=seed, time_limit_s=time_limit_s)
 
     def step(self, command: WorldCommand, want_frame: bool = False) -> Observation:
         self.calls.append("step")
         self.commands.append(command)
-        self.ticks += 1
-        self.x = self.x + np.asarray(command.velocity) / self.control_rate_hz
-        # An integer tick count keeps the clock exact: 30 ticks at 30 Hz are 1.0 s, not 0.99999.
-        self.t = self.ticks / self.control_rate_hz
-        if command.gripper is GripperAction.CLOSE:
-            self.closed = True
-        elif command.gripper is GripperAction.OPEN:
-            self.closed = False
+        observation = super().step(command, want_frame)
         if want_frame:
-            self.frames_requested.append(self.t)
-        return self._obs(self._frame() if want_frame else None)
+            self.frames_requested.append(self.time)
+        return observation
 
     def status(self) -> TaskStatus:
         self.calls.append("status")
-        if self.fail_at_s is not None and self.t >= self.fail_at_s - 1e-9:
-            return TaskStatus(TaskState.FAILURE, "tipped: can 60 deg")
-        near = np.linalg.norm(self.x - np.asarray(self.scene.target)) <= self.success_radius_m
-        return TaskStatus(TaskState.SUCCESS if near and self.closed else TaskState.RUNNING)
+        if self.fail_at_s is not None and self.time >= self.fail_at_s - 1e-9:
+            return TaskStatus(TaskState.FAILURE, FAILURE_REASON)
+        return super().status()
 
     def stop(self) -> None:
         self.calls.append("stop")
-        self.stops += 1
+        super().stop()
 
 
 def diagnostics(**fields: Any) -> Diagnostics:

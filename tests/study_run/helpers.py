@@ -9,7 +9,7 @@ from study.inputs.scripted import ScriptedDevice, parse_script
 from study.protocol import load_protocol
 from study.storage import StudyStore
 from study.survey import TerminalIO
-from tests.study_run.doubles import FakeScene, KinematicWorld, TeleopPolicy
+from tests.study_run.doubles import SpyWorld, TeleopPolicy, reach_scene
 
 DATA = Path(__file__).resolve().parent / "data"
 PROTOCOL = DATA / "run-short.toml"
@@ -39,7 +39,7 @@ def fake_session_kwargs(scripts: dict[tuple[str, int], str] | None = None, world
     made = worlds if worlds is not None else []
 
     def world_factory(protocol):
-        world = KinematicWorld(control_rate_hz=protocol.control_rate_hz)
+        world = SpyWorld(control_rate_hz=protocol.control_rate_hz)
         made.append(world)
         return world
 
@@ -49,6 +49,6 @@ def fake_session_kwargs(scripts: dict[tuple[str, int], str] | None = None, world
     return dict(
         world_factory=world_factory,
         device_factory=device_factory,
-        scene_loader=lambda task: FakeScene(),
+        scene_loader=lambda task: reach_scene(),
         policy_factory=lambda protocol, treatment, scene: TeleopPolicy(protocol.speed_m_s),
     )

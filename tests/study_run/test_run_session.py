@@ -8,7 +8,7 @@ from study.errors import UserError
 from study.inputs.base import InputDevice
 from study.session import SessionEnd, run_session
 from study.storage import StudyStore
-from tests.study_run.doubles import FakeScene
+from tests.study_run.doubles import reach_scene
 from tests.study_run.helpers import NO_INPUT, fake_session_kwargs, make_store, terminal
 
 # practice (1 attempt) + 3 x (attempt, questionnaire) + preference
@@ -177,7 +177,7 @@ def test_each_task_and_its_scene_are_looked_up_once_and_carried_by_its_steps(tmp
 
     def scene_loader(task):
         loaded.append(task)
-        return FakeScene()
+        return reach_scene()
 
     policy_factory = kwargs["policy_factory"]
 

@@ -7,7 +7,7 @@ import pytest
 
 from study.inputs.scripted import ScriptedDevice, parse_script
 from study.trial import DISCONNECTED, run_attempt
-from tests.study_run.doubles import FakeScene, KinematicWorld, TeleopPolicy
+from tests.study_run.doubles import SpyWorld, TeleopPolicy, reach_scene
 
 
 def attempt(world, script, policy=None, *, rate=None, perception=2.0, limit=10.0, **kw):
@@ -18,7 +18,7 @@ def attempt(world, script, policy=None, *, rate=None, perception=2.0, limit=10.0
         world,
         device,
         policy or TeleopPolicy(),
-        kw.pop("scene", FakeScene()),
+        kw.pop("scene", reach_scene()),
         control_rate_hz=rate or world.control_rate_hz,
         perception_rate_hz=perception,
         time_limit_s=limit,
@@ -35,7 +35,7 @@ REACH = "0.0, stick=(0,-1)\n2.0, release\n2.5, close\n"
 
 @pytest.mark.parametrize("rate", [10.0, 30.0])
 def test_success_measures_and_trajectory(rate):
-    world = KinematicWorld(control_rate_hz=rate)
+    world = SpyWorld(control_rate_hz=rate)
     result, samples = attempt(world, REACH)
     assert result.outcome == "success" and result.reason == ""
     # the close edge is read at the first tick at or after 2.5 s; success is seen at the end of that tick
@@ -56,7 +56,7 @@ def test_input_magnitude_is_rate_independent():
     script = "0.0, stick=(0,-1)\n0.7, stick=(0.5,0)\n2.0, release\n2.9, stick=(0,1)\n4.1, release\n"
     values = {}
     for rate in (10.0, 30.0):
-        result, _ = attempt(KinematicWorld(control_rate_hz=rate), script, limit=5.0)
+        result, _ = attempt(SpyWorld(control_rate_hz=rate), script, limit=5.0)
         assert result.outcome == "failure" and result.reason.startswith("time limit")
         values[rate] = (result.input_magnitude, result.input_integral_s)
     assert values[10.0][1] == pytest.approx(0.7 + 1.3 + 1.2, abs=1e-9)
@@ -65,7 +65,7 @@ def test_input_magnitude_is_rate_independent():
 
 
 def test_world_failure_ends_the_attempt_with_its_reason():
-    result, _ = attempt(KinematicWorld(fail_at_s=1.0), REACH)
+    result, _ = attempt(SpyWorld(fail_at_s=1.0), REACH)
     assert result.outcome == "failure" and result.reason == "tipped: can 60 deg"
     assert result.completion_time_s == pytest.approx(1.0)
 
@@ -83,7 +83,7 @@ class ExplodingLogger:
 
 @pytest.mark.parametrize("where", ["policy", "logger", "world"])
 def test_any_exception_stops_the_world_before_anything_else(where):
-    world = KinematicWorld()
+    world = SpyWorld()
     policy = TeleopPolicy(raise_at_tick=4 if where == "policy" else None)
     on_sample = ExplodingLogger(world, 4) if where == "logger" else (lambda s: None)
     if where == "world":
@@ -100,7 +100,7 @@ def test_any_exception_stops_the_world_before_anything_else(where):
     device.open()
     with pytest.raises((RuntimeError, OSError)):
         run_attempt(
-            world, device, policy, FakeScene(), control_rate_hz=10, perception_rate_hz=2, time_limit_s=10,
+            world, device, policy, reach_scene(), control_rate_hz=10, perception_rate_hz=2, time_limit_s=10,
             on_sample=on_sample, on_intents=lambda t, s: None,
         )  # fmt: skip
     # the last thing before the exception left the loop was the failing call; the next is stop
@@ -113,7 +113,7 @@ def test_any_exception_stops_the_world_before_anything_else(where):
 
 
 def test_ctrl_c_stops_the_arm_first_and_reports_interrupted():
-    world = KinematicWorld()
+    world = SpyWorld()
 
     def on_sample(sample):
         if sample["time"] >= 0.5:
@@ -123,7 +123,7 @@ def test_ctrl_c_stops_the_arm_first_and_reports_interrupted():
     device = ScriptedDevice(parse_script(REACH))
     device.open()
     result = run_attempt(
-        world, device, TeleopPolicy(), FakeScene(), control_rate_hz=10, perception_rate_hz=2, time_limit_s=10,
+        world, device, TeleopPolicy(), reach_scene(), control_rate_hz=10, perception_rate_hz=2, time_limit_s=10,
         on_sample=on_sample, on_intents=lambda t, s: None,
     )  # fmt: skip
     assert world.calls[world.calls.index("sigint") + 1] == "stop"
@@ -131,7 +131,7 @@ def test_ctrl_c_stops_the_arm_first_and_reports_interrupted():
 
 
 def test_unplugged_joystick_stops_the_arm_and_tells_the_experimenter():
-    world = KinematicWorld()
+    world = SpyWorld()
     messages = []
 
     class Display:
@@ -152,20 +152,20 @@ def test_unplugged_joystick_stops_the_arm_and_tells_the_experimenter():
 
 @pytest.mark.parametrize(("perception", "expected"), [(2.0, 6), (10.0, 30)])
 def test_frames_only_when_needed_and_at_the_perception_rate(perception, expected):
-    world = KinematicWorld()
+    world = SpyWorld()
     policy = TeleopPolicy(needs_frames=True)
     attempt(world, "", policy, perception=perception, limit=3.0)
     assert len(world.frames_requested) == expected
     assert np.allclose(np.diff(world.frames_requested), 1 / min(perception, 10.0))
-    assert policy.frames_seen == world.frames_requested[: len(policy.frames_seen)]
-    world2 = KinematicWorld()
+    assert policy.frames_seen and policy.frames_seen == world.frames_requested[: len(policy.frames_seen)]
+    world2 = SpyWorld()
     attempt(world2, "", TeleopPolicy(needs_frames=False), limit=3.0)
     assert world2.frames_requested == []
 
 
 def test_should_stop_aborts():
-    world = KinematicWorld()
-    result, _ = attempt(world, REACH, should_stop=lambda: ("aborted", "experimenter") if world.t >= 1.0 else None)
+    world = SpyWorld()
+    result, _ = attempt(world, REACH, should_stop=lambda: ("aborted", "experimenter") if world.time >= 1.0 else None)
     assert result.outcome == "aborted" and result.reason == "experimenter"
     assert result.completion_time_s == pytest.approx(1.0)
 
@@ -221,7 +221,7 @@ def test_the_live_line_says_why_alpha_is_above_alpha_max_in_the_hands_off_takeov
             pass
 
     recorder = Recorder()
-    attempt(KinematicWorld(), REACH, TakeoverPolicy(), display=recorder)
+    attempt(SpyWorld(), REACH, TakeoverPolicy(), display=recorder)
     assert {(s.alpha, s.takeover) for s in recorder.seen} == {(0.8, False), (1.0, True)}
     buffer = io.StringIO()
     display = RichStatusDisplay(Console(file=buffer, force_terminal=True, color_system=None, width=250), refresh_hz=1e6)
@@ -235,6 +235,6 @@ def test_the_live_line_says_why_alpha_is_above_alpha_max_in_the_hands_off_takeov
 
 
 def test_the_protocols_time_limit_and_the_seed_reach_the_world():
-    world = KinematicWorld()
+    world = SpyWorld()
     attempt(world, REACH, limit=7.5, seed=11)
     assert (world.time_limit_s, world.seed) == (7.5, 11)
