@@ -20,6 +20,7 @@ import argparse
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -32,6 +33,7 @@ from study.worlds import pybullet_world
 from study.worlds.base import TaskState, WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_render import render
+from study.worlds.sim_settings import FULL
 from tests.support.scripted_operator import ScriptedOperator
 from vosa.camera import CameraIntrinsics
 
@@ -67,8 +69,10 @@ class _TimedPybullet(SimpleNamespace):
 def run_attempt(scene_name: str, rate_hz: float, frame_hz: float | None, solver_iterations: int | None = None) -> dict:
     scene = load_scene(scene_path(scene_name))
     timers = _Timers()
-    options = {} if solver_iterations is None else {"solver_iterations": solver_iterations}
-    world = PyBulletWorld(control_rate_hz=rate_hz, **options)
+    # The full physics of every tick (study.worlds.sim_settings.FULL): this benchmark is about its cost.
+    settings = FULL if solver_iterations is None else replace(
+        FULL, name=f"full, {solver_iterations} iterations", solver_iterations=solver_iterations)
+    world = PyBulletWorld(control_rate_hz=rate_hz, settings=settings)
     perceive = counter = config = None
     if frame_hz:
         from vosa.counting import GeometricCounter

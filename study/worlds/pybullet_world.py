@@ -41,6 +41,7 @@ from study.scenes import Scene, SceneObject
 from study.worlds import gen3
 from study.worlds.base import GripperCommand, Observation, TaskState, TaskStatus, World, WorldCommand
 from study.worlds.sim_arm import ArmController, quat_matrix
+from study.worlds.sim_quiet import Held, KinematicTicks
 from study.worlds.sim_render import (
     RenderResult,
     connect,
@@ -52,13 +53,14 @@ from study.worlds.sim_render import (
     sensor_depth,
 )
 from study.worlds.sim_scene import build_static, spawn_object
+from study.worlds.sim_settings import SimSettings, default_settings
 from study.worlds.task_judge import GroundTruth, ObjectState, TaskJudge, tilt_from_quaternion
 from vosa.camera import CameraIntrinsics, RGBDFrame
 
 if TYPE_CHECKING:
     import cv2  # imported where videos are written: a world without video never loads OpenCV
 
-PHYSICS_HZ = 240.0
+PHYSICS_HZ = 240.0  # the physics rate of both presets (``SimSettings.physics_hz``)
 DEFAULT_TIME_LIMIT_S = 300.0
 FINGER_FORCE = 40.0  # N
 # Grasp: the object's extent along the closing axis may pass the pads' inner faces by this much (m), and
@@ -93,11 +95,11 @@ class PyBulletWorld(World):
     attempt's limit when ``reset`` is not given one (the protocol owns it; else the scene's).
     renderer: "auto" (EGL plugin, else TinyRenderer), "egl" or "tiny". depth_noise: D435i-like noise.
     home_speed_m_s: the speed of the back-off that starts the return to the sensing pose (3 s of it).
-    solver_iterations: the physics solver's iterations per step, and held_solver_iterations: while an object is
-    held. The arm's joint velocity motors are constraints of that solver: with 10 the arm reaching for the
-    shelving drink (0.86 m from the base) could not lift the 0.45 kg bottle, and with 30 it sagged at the top
-    of its reach; 50 hold it within 1 cm. Free motion does with 10, so the 50 cost only while holding
-    (``benchmarks/bench_sim.py`` prints the figures).
+    settings: how the physics and the rendering are spent (``study.worlds.sim_settings``; default
+    ``default_settings()``, the ``FAST`` preset). Its solver iterations: the arm's joint velocity motors are
+    constraints of the solver: with 10 the arm reaching for the shelving drink (0.86 m from the base) could not
+    lift the 0.45 kg bottle, and with 30 it sagged at the top of its reach; 50 hold it within 1 cm. Free motion
+    does with 10, so the 50 cost only while holding (``benchmarks/bench_sim.py`` prints the figures).
     """
 
     def __init__(
@@ -114,25 +116,26 @@ class PyBulletWorld(World):
         depth_noise: bool = True,
         home_speed_m_s: float = 0.05,
         video_fps: float = 5.0,
-        solver_iterations: int = 10,
-        held_solver_iterations: int = 50,
         realtime: bool = False,
+        settings: SimSettings | None = None,
     ) -> None:
-        if control_rate_hz <= 0 or control_rate_hz > PHYSICS_HZ:
-            raise ValueError(f"control_rate_hz must be in (0, {PHYSICS_HZ}], got {control_rate_hz}")
+        self.settings = default_settings() if settings is None else settings
+        physics_hz = self.settings.physics_hz
+        if control_rate_hz <= 0 or control_rate_hz > physics_hz:
+            raise ValueError(f"control_rate_hz must be in (0, {physics_hz:g}], got {control_rate_hz}")
         if renderer not in ("auto", "egl", "tiny"):
             raise ValueError(f"renderer must be auto, egl or tiny, got {renderer!r}")
         self.control_rate_hz = float(control_rate_hz)
-        self.substeps = max(1, round(PHYSICS_HZ / control_rate_hz))
-        self.dt = self.substeps / PHYSICS_HZ
+        self.substeps = max(1, round(physics_hz / control_rate_hz))
+        self.dt = self.substeps / physics_hz
         self.speed_limit_m_s = float(speed_limit_m_s)
         self.home_speed_m_s = float(home_speed_m_s)
         self.intrinsics = CameraIntrinsics.d435i_color(camera_width, camera_height)
         self.seed = seed
         self.depth_noise = depth_noise
         self.default_time_limit_s = time_limit_s
-        self.solver_iterations = solver_iterations
-        self.held_solver_iterations = held_solver_iterations
+        self.solver_iterations = self.settings.solver_iterations
+        self.held_solver_iterations = self.settings.held_solver_iterations
         # A person at the joystick needs the arm to move in real time; scripted and simulated operators don't.
         self.realtime = realtime
         self._wall_origin: float | None = None
@@ -164,6 +167,9 @@ class PyBulletWorld(World):
         self._render_sizes: set[tuple[int, int]] = set()
         self.scene: Scene | None = None
         self.robot = -1
+        self._kinematic: KinematicTicks | None = None  # quiet ticks, when the settings ask for them
+        self._static_uids: list[int] = []  # the table, the fixtures, the room
+        self._states: dict[str, ObjectState] | None = None  # this tick's object states, read once
         self.time = 0.0
         self._status = TaskStatus(TaskState.RUNNING)
         self.events: list[tuple[float, str]] = []
@@ -174,7 +180,7 @@ class PyBulletWorld(World):
         c = self.client
         p.resetSimulation(physicsClientId=c)
         p.setGravity(0, 0, -9.81, physicsClientId=c)
-        p.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=c)
+        p.setTimeStep(1.0 / self.settings.physics_hz, physicsClientId=c)
         p.setPhysicsEngineParameter(
             numSolverIterations=self.solver_iterations,
             deterministicOverlappingPairs=1,
@@ -252,11 +258,13 @@ class PyBulletWorld(World):
         self._setup_physics()
         self._load_robot(q_home)
         self.arm = ArmController(
-            self.client, self.robot, self._arm, self._tcp_link, self._movable, self.dt, self.home_speed_m_s
+            self.client, self.robot, self._arm, self._tcp_link, self._movable, self.dt, self.home_speed_m_s,
+            one_svd=self.settings.one_svd_solve,
         )
         self._judge = TaskJudge(scene)
         th = scene.table.height
-        build_static(self.client, scene)
+        built = build_static(self.client, scene)
+        self._static_uids = [built.table, *built.fixtures.values(), *built.room]
         for o in scene.objects:
             body = _Body(o)
             self._bodies[o.name] = body
@@ -278,6 +286,10 @@ class PyBulletWorld(World):
                 pos = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client)[0]
                 body.start_position = np.array(pos)
         self.arm.reset(q_home)
+        if self.settings.kinematic_free_space:
+            self._kinematic = KinematicTicks(self.client, self.robot, self.arm, self._static_uids, self.settings,
+                                             self.dt)
+        self._states = None
         path = video_path if video_path is not None else self._video_path
         if path is not None:
             self._open_video(path)
@@ -298,6 +310,13 @@ class PyBulletWorld(World):
         self._constraint = -1
         self._reenable: str | None = None
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
+        # The held object's pose in the end-effector link's COM frame (the grasp constraint's), for quiet ticks.
+        self._held_offset: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+        # Quiet ticks (settings.kinematic_free_space): consecutive dynamic ticks each object ended at rest.
+        self._kinematic = None
+        self._states = None
+        self.quiet_ticks = 0
+        self.dynamic_ticks = 0
         # The arm controller and the judge are not cleared here: reset makes them anew for each attempt's robot
         # and scene.
         self._next_video = 0.0
@@ -432,6 +451,7 @@ class PyBulletWorld(World):
                 physicsClientId=self.client,
             )
             p.changeConstraint(self._constraint, maxForce=500.0, physicsClientId=self.client)
+            self._held_offset = (tuple(rel_pos), tuple(rel_orn))
             for link in self._gripper_links:
                 p.setCollisionFilterPair(self.robot, body.uid, link, -1, 0, physicsClientId=self.client)
             _, quat = self._tcp_pose()
@@ -454,6 +474,7 @@ class PyBulletWorld(World):
             self._reenable = self._held
             self.events.append((self.time, f"released {self._held}"))
             self._held = None
+            self._held_offset = None
             self._set_solver_iterations(self.solver_iterations)
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
         self._apply_fingers()
@@ -492,6 +513,8 @@ class PyBulletWorld(World):
                 p.resetBasePositionAndOrientation(body.uid, pos, orn, physicsClientId=self.client)
                 p.resetBaseVelocity(body.uid, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
                 body.start_position = np.array(pos)
+                if self._kinematic is not None:
+                    self._kinematic.disturbed(body.uid)
                 self.events.append((self.time, f"roommate moved {ev.object}"))
 
     # ------------------------------------------------------------------ the World interface
@@ -515,19 +538,48 @@ class PyBulletWorld(World):
         event = self.arm.step(v, self.speed_limit_m_s, self.time)
         if event is not None:
             self.events.append((self.time, event))
-        for _ in range(self.substeps):
-            p.stepSimulation(physicsClientId=self.client)
+        self._states = None
+        if self._quiet_tick():
+            self.quiet_ticks += 1
+        else:
+            for _ in range(self.substeps):
+                p.stepSimulation(physicsClientId=self.client)
+            self.dynamic_ticks += 1
+            if self._kinematic is not None:
+                self._kinematic.count_rest(self._free_objects())
         self.time += self.dt
         if self.realtime:
             self._pace()
         self._maybe_reenable_collisions()
         self._run_roommate()
+        self._states = None
         self._update_status()
         obs = self._observe(want_frame)
         if self._writer is not None and self.time + 1e-9 >= self._next_video:
             self._write_video_frame(self._writer, obs.frame)
             self._next_video += 1.0 / self._video_fps
         return obs
+
+    # ------------------------------------------------------------------ quiet ticks (SimSettings)
+
+    def _free_objects(self) -> list[int]:
+        """Body ids of the objects on the scene that are not held."""
+        return [b.uid for n, b in self._bodies.items() if b.uid >= 0 and n != self._held]
+
+    def _quiet_tick(self) -> bool:
+        """Run this tick kinematically if it is quiet (``study.worlds.sim_quiet``); whether it was."""
+        if self._kinematic is None or self._reenable is not None:  # a released object may still touch a finger
+            return False
+        for state in p.getJointStates(self.robot, self._fingers, physicsClientId=self.client):
+            if abs(state[0] - self._finger_target) > self.settings.finger_tolerance_m:
+                return False
+        if self._held is None or self._held_offset is None:
+            return self._kinematic.try_tick(self._free_objects())
+        body = self._bodies[self._held]
+        reach = float(np.linalg.norm(self._held_offset[0]) + np.linalg.norm(body.spec.size) / 2.0)
+        held = Held(body.uid, self._ee_link, *self._held_offset, reach,
+                    frozenset({*self._gripper_links, self._tcp_link, self._cam_link}))
+        return self._kinematic.try_tick(self._free_objects(), held)
 
     def _pace(self) -> None:
         """Hold simulated time to the wall clock (``realtime``): sleep until the tick's wall time comes."""
@@ -542,7 +594,7 @@ class PyBulletWorld(World):
 
     def _observe(self, want_frame: bool) -> Observation:
         x, quat = self._tcp_pose()
-        frame = self.render_wrist() if want_frame else None
+        frame = self.render_wrist(segmentation=self.settings.wrist_segmentation) if want_frame else None
         return Observation(
             time=self.time,
             ee_position=x,
@@ -577,6 +629,9 @@ class PyBulletWorld(World):
     # ------------------------------------------------------------------ status
 
     def _object_states(self) -> dict[str, ObjectState]:
+        """Every object's state now; read from the physics once per tick (the judge and ``ground_truth`` share it)."""
+        if self._states is not None:
+            return self._states
         out = {}
         for name, body in self._bodies.items():
             if body.uid >= 0:
@@ -588,6 +643,7 @@ class PyBulletWorld(World):
             else:
                 absent = np.full(3, np.nan)
                 out[name] = ObjectState(name, body.spec.kind, absent, np.array([0, 0, 0, 1.0]), 0.0, False, False)
+        self._states = out
         return out
 
     def _update_status(self) -> None:
@@ -635,10 +691,12 @@ class PyBulletWorld(World):
         self._render_sizes.add(key)
         return quiet
 
-    def render_wrist(self) -> RGBDFrame:
-        """Render the wrist camera now: noisy metric depth (0 invalid), OpenCV pose, segmentation (body ids)."""
+    def render_wrist(self, segmentation: bool = True) -> RGBDFrame:
+        """Render the wrist camera now: noisy metric depth (0 invalid), OpenCV pose, and the segmentation (body
+        ids) unless ``segmentation`` is False (then the frame has none: None)."""
         pose = self.camera_pose()
-        res = render(self.client, pose, self.intrinsics, self._renderer, quiet=self._quiet_render(self.intrinsics))
+        res = render(self.client, pose, self.intrinsics, self._renderer, segmentation=segmentation,
+                     quiet=self._quiet_render(self.intrinsics))
         rng = self._rng if self.depth_noise else None
         frame = RGBDFrame(
             rgb=res.rgb,
@@ -646,7 +704,7 @@ class PyBulletWorld(World):
             intrinsics=self.intrinsics,
             base_T_camera=pose,
             time=self.time,
-            segmentation=res.segmentation,
+            segmentation=res.segmentation if segmentation else None,
         )
         return frame
 

@@ -42,6 +42,7 @@ BLOCKED_TOLERANCE = 0.25
 ORIENTATION_GAIN = 3.0
 POSTURE_GAIN = 0.5
 DLS_DAMPING = 0.03
+PINV_RCOND = 1e-3  # singular values below this fraction of the largest span no task direction
 JOINT_LIMIT_MARGIN = 0.03  # rad
 JOINT_FORCE = 200.0  # N m: velocity motors strong enough to push objects and hold against gravity
 # The authors' reset: back off toward -x and +z for 3 s (direction unit (-1, 0, 1) / sqrt 2, at the homing
@@ -71,7 +72,9 @@ class ArmController:
 
     client, robot: the physics client and the arm's body id. arm_joints: the 7 arm joints' indices;
     tcp_link: the TCP link's index; movable: every movable DoF's joint index in pybullet's order (for
-    ``calculateJacobian``). dt: the control period (s). home_speed_m_s: the back-off speed.
+    ``calculateJacobian``). dt: the control period (s). home_speed_m_s: the back-off speed. one_svd: take the
+    damped least-squares inverse and the null-space projector from one SVD of the Jacobian (the same
+    matrices to rounding; ``SimSettings.one_svd_solve``) instead of an inverse and a pseudo-inverse.
     """
 
     def __init__(
@@ -83,8 +86,10 @@ class ArmController:
         movable: list[int],
         dt: float,
         home_speed_m_s: float,
+        one_svd: bool = False,
     ) -> None:
         self.client, self.robot, self.dt = client, robot, dt
+        self.one_svd = one_svd
         self.arm_joints, self.tcp_link, self.movable = arm_joints, tcp_link, movable
         self._arm_cols = [movable.index(j) for j in arm_joints]
         self.home_speed_m_s = home_speed_m_s
@@ -97,6 +102,7 @@ class ArmController:
         self._joint_integral = np.zeros(7)
         self._phase_started = 0.0
         self._homing_started = 0.0
+        self.commanded = np.zeros(7)  # rad/s: the joint velocities last commanded
 
     def reset(self, sensing_q: np.ndarray) -> None:
         """Start over at the sensing posture ``sensing_q`` (7,) rad (the arm already there): hold its tool
@@ -127,6 +133,8 @@ class ArmController:
     # ------------------------------------------------------------------ commands
 
     def set_joint_velocities(self, qdot: np.ndarray) -> None:
+        """Command the seven joints' velocity motors to ``qdot`` (7,) rad/s (kept as ``commanded``)."""
+        self.commanded = np.asarray(qdot, dtype=float).copy()
         p.setJointMotorControlArray(
             self.robot,
             self.arm_joints,
@@ -259,13 +267,20 @@ class ArmController:
         qdot = np.zeros(7)
         for _ in range(2 if lock else 1):
             ja = jac[:, active]
-            inv = ja.T @ np.linalg.inv(ja @ ja.T + DLS_DAMPING**2 * np.eye(6))
-            qa = inv @ twist
+            posture = POSTURE_GAIN * (self.q_rest - q)[active]
             # Posture in the null space keeps the redundant DoF near the sensing posture, away from limits.
             # The projector comes from the exact pseudo-inverse: the damped one leaks into the task space and
             # would leave a steady offset against the position feedback.
-            null = np.eye(ja.shape[1]) - np.linalg.pinv(ja, rcond=1e-3) @ ja
-            qa += null @ (POSTURE_GAIN * (self.q_rest - q)[active])
+            if self.one_svd:
+                u, sv, vt = np.linalg.svd(ja, full_matrices=False)
+                qa = vt.T @ ((sv / (sv * sv + DLS_DAMPING**2)) * (u.T @ twist))
+                kept = vt[sv > PINV_RCOND * sv[0]]  # numpy's pinv keeps the same singular values
+                qa += posture - kept.T @ (kept @ posture)
+            else:
+                inv = ja.T @ np.linalg.inv(ja @ ja.T + DLS_DAMPING**2 * np.eye(6))
+                qa = inv @ twist
+                null = np.eye(ja.shape[1]) - np.linalg.pinv(ja, rcond=PINV_RCOND) @ ja
+                qa += null @ posture
             qdot = np.zeros(7)
             qdot[active] = qa
             nxt = q + qdot * self.dt

@@ -78,6 +78,9 @@ def _attempt_state(world: PyBulletWorld) -> dict[str, object]:
             value = value.bit_generator.state
         elif key == "arm":  # the arm controller's whole state
             value = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in vars(value).items() if k != "client"}
+        elif key == "_kinematic" and value is not None:  # the quiet ticks' state (objects' rest counts)
+            value = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in vars(value).items()
+                     if k not in ("client", "arm")}
         elif isinstance(value, np.ndarray):
             value = value.tolist()
         state[key] = value

@@ -5,6 +5,8 @@ The gripper is held level and pointing forward (the authors' orientation) from t
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pybullet as p
 import pytest
@@ -16,12 +18,17 @@ from study.worlds.base import GripperCommand, Observation, TaskState, World, Wor
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_render import DEPTH_MIN_M
 from study.worlds.sim_scene import ROOM_FRONT_X_M
+from study.worlds.sim_settings import FAST
 from tests.support.scripted_operator import ScriptedOperator
+
+# The default settings (FAST: quiet ticks kinematic), with the wrist frames' segmentation masks that the camera
+# tests read (the pilot's frames go without: VOSA never reads them).
+FAST_WITH_MASKS = replace(FAST, name="fast with masks", wrist_segmentation=True)
 
 
 @pytest.fixture(scope="module")
 def world():
-    w = PyBulletWorld(renderer="tiny")
+    w = PyBulletWorld(renderer="tiny", settings=FAST_WITH_MASKS)
     yield w
     w.close()
 

@@ -1,0 +1,89 @@
+"""The simulation settings of the PyBullet world: how much physics and rendering each control tick spends.
+
+A ``SimSettings`` is a plain, frozen value; two presets are named:
+
+* ``FULL``: the world as it was before these settings existed (c397e18): every tick steps the physics at
+  240 Hz (10 solver iterations, 50 while an object is held) and every wrist frame carries a segmentation
+  mask. Kept selectable so that old and new can be run side by side (``benchmarks/bench_pilot.py``).
+* ``FAST`` (the default): the same physics wherever something can touch something, none where nothing can.
+  A tick is *quiet* when no object can come into contact during it: every free object has been at rest for
+  ``rest_ticks`` dynamic ticks, the fingers stand at their target, no released object is still between the
+  fingers, and no part of the arm (nor the object it holds) is within ``contact_margin_m`` plus the farthest
+  any of its points can move in the tick of anything else. A quiet tick moves the arm kinematically: its
+  joints advance by exactly the commanded joint velocities (the velocity motors' sag under gravity is not
+  simulated there) and a held object is carried rigidly with the gripper, as the grasp constraint holds it;
+  nothing else moves, as nothing else would. Every other tick is the full physics step. Wrist frames
+  rendered for perception carry no segmentation mask (VOSA never reads it; ``render_wrist`` called
+  directly still renders it). The arm's resolved-rate solve takes its two matrices from one SVD.
+
+The world's clock, the control period and every dynamic step are the same in both. Select a preset by name
+with ``preset`` (``VOSA_SIM_SETTINGS=full`` in the environment makes ``default_settings`` return ``FULL``:
+how a pilot's worker processes are switched back to the old world).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from study.errors import UserError
+
+SETTINGS_ENV = "VOSA_SIM_SETTINGS"
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """How the PyBullet world spends its physics and rendering.
+
+    physics_hz: the physics step rate (Hz) of a dynamic tick. solver_iterations: the constraint solver's
+    iterations per step, and held_solver_iterations: while an object is held (the arm's velocity motors are
+    constraints of that solver: with 10 the arm at the top of its reach could not lift the 0.45 kg bottle, 50
+    hold it within 1 cm). kinematic_free_space: quiet ticks move the arm kinematically instead of stepping the
+    physics (see the module docstring). contact_margin_m: the clearance (m) every part of the arm and a held
+    object must keep from everything else, beyond its largest motion in the tick, for a tick to be quiet.
+    rest_speed_m_s / rest_rate_rad_s: an object moving slower than both is at rest; rest_ticks: the
+    consecutive dynamic ticks it must end at rest before it may be frozen. finger_tolerance_m: the fingers are
+    at their target within this. wrist_segmentation: the wrist frames of ``step(want_frame=True)`` carry the
+    segmentation mask. one_svd_solve: the arm's resolved-rate solve takes its damped inverse and its
+    null-space projector from one SVD of the Jacobian (equal to FULL's inverse and pseudo-inverse to rounding).
+    """
+
+    name: str
+    physics_hz: float = 240.0
+    solver_iterations: int = 10
+    held_solver_iterations: int = 50
+    kinematic_free_space: bool = True
+    contact_margin_m: float = 0.01
+    rest_speed_m_s: float = 0.002
+    rest_rate_rad_s: float = 0.02
+    rest_ticks: int = 2
+    finger_tolerance_m: float = 0.0005
+    wrist_segmentation: bool = False
+    one_svd_solve: bool = True
+
+    def __post_init__(self) -> None:
+        if self.physics_hz <= 0:
+            raise ValueError(f"simulation settings {self.name!r}: physics_hz must be > 0, got {self.physics_hz}")
+        if self.solver_iterations < 1 or self.held_solver_iterations < 1:
+            raise ValueError(f"simulation settings {self.name!r}: solver iterations must be >= 1")
+        if self.contact_margin_m < 0 or self.rest_ticks < 1:
+            raise ValueError(f"simulation settings {self.name!r}: need contact_margin_m >= 0 and rest_ticks >= 1")
+
+
+FULL = SimSettings("full", kinematic_free_space=False, wrist_segmentation=True, one_svd_solve=False)
+FAST = SimSettings("fast")
+PRESETS = {s.name: s for s in (FULL, FAST)}
+
+
+def preset(name: str, where: str = "simulation settings") -> SimSettings:
+    """The preset called ``name`` ("full" or "fast"); a ``UserError`` naming ``where`` and the choices otherwise."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise UserError(f"{where}: no preset {name!r}; expected one of {', '.join(sorted(PRESETS))}") from None
+
+
+def default_settings() -> SimSettings:
+    """The settings a world gets when it is given none: ``FAST``, or the preset named by ``VOSA_SIM_SETTINGS``."""
+    name = os.environ.get(SETTINGS_ENV, "").strip()
+    return preset(name, f"the environment's {SETTINGS_ENV}") if name else FAST

@@ -1,0 +1,218 @@
+"""The world's simulation settings (study.worlds.sim_settings): the presets, and each FAST setting against FULL.
+
+FULL is the world of c397e18; FAST (the default) moves the arm kinematically in quiet ticks, renders the
+perception frames without a segmentation mask and solves the resolved rate with one SVD. The grasp, tip and
+placement tests of test_world_sim.py run with the default (FAST); here each setting is held against FULL.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from study.errors import UserError
+from study.scenes import load_scene, scene_path
+from study.worlds.base import GripperCommand, Observation, TaskState, WorldCommand
+from study.worlds.pybullet_world import PyBulletWorld
+from study.worlds.sim_arm import ArmController
+from study.worlds.sim_render import p
+from study.worlds.sim_settings import FAST, FULL, SETTINGS_ENV, default_settings, preset
+
+pytestmark = pytest.mark.slow
+
+
+def _scene(name: str):
+    return load_scene(scene_path(name))
+
+
+def _drive(world: PyBulletWorld, obs: Observation, goal, speed: float = 0.05, max_ticks: int = 400) -> Observation:
+    goal = np.asarray(goal, float)
+    for _ in range(max_ticks):
+        d = goal - obs.ee_position
+        dist = float(np.linalg.norm(d))
+        if dist < 0.002:
+            return obs
+        obs = world.step(WorldCommand(velocity=d / dist * min(speed, 2.0 * dist)))
+    raise AssertionError(f"did not reach {goal}: at {obs.ee_position}")
+
+
+# A free-space path from the sensing pose of pick_and_place: up, forward, left, down and back (m/s, ticks).
+FREE_PATH = [((0.0, 0.0, 0.05), 20), ((0.05, 0.0, 0.0), 30), ((0.0, 0.05, 0.0), 20), ((0.0, -0.03, -0.04), 15),
+             ((-0.05, 0.0, 0.0), 20), ((0.0, 0.0, 0.0), 10)]
+
+
+def _free_path_positions(settings) -> tuple[np.ndarray, PyBulletWorld]:
+    world = PyBulletWorld(renderer="tiny", settings=settings)
+    obs = world.reset(_scene("pick_and_place"), seed=0)
+    out = [obs.ee_position]
+    for v, ticks in FREE_PATH:
+        for _ in range(ticks):
+            obs = world.step(WorldCommand(velocity=np.array(v)))
+            out.append(obs.ee_position)
+    return np.array(out), world
+
+
+def test_world_settings_presets_and_the_environment(monkeypatch):
+    # FULL is the world of c397e18: 240 Hz, 10 solver iterations (50 holding), every tick stepped.
+    assert (FULL.physics_hz, FULL.solver_iterations, FULL.held_solver_iterations) == (240.0, 10, 50)
+    assert not FULL.kinematic_free_space and FULL.wrist_segmentation and not FULL.one_svd_solve
+    assert FAST.kinematic_free_space and not FAST.wrist_segmentation and FAST.one_svd_solve
+    assert (FAST.physics_hz, FAST.solver_iterations, FAST.held_solver_iterations) == (240.0, 10, 50)
+    assert preset("full") is FULL and preset("fast") is FAST
+    with pytest.raises(UserError, match="no preset 'quick'; expected one of fast, full"):
+        preset("quick")
+    monkeypatch.delenv(SETTINGS_ENV, raising=False)
+    assert default_settings() is FAST
+    monkeypatch.setenv(SETTINGS_ENV, "full")
+    assert default_settings() is FULL
+    with PyBulletWorld(renderer="tiny") as world:
+        assert world.settings is FULL
+    monkeypatch.setenv(SETTINGS_ENV, "slow")
+    with pytest.raises(UserError, match=f"the environment's {SETTINGS_ENV}: no preset 'slow'"):
+        PyBulletWorld(renderer="tiny")
+    with pytest.raises(ValueError, match="rest_ticks"):
+        replace(FAST, rest_ticks=0)
+
+
+def test_world_quiet_free_space_follows_the_full_trajectory_within_5_mm():
+    full, w_full = _free_path_positions(FULL)
+    fast, w_fast = _free_path_positions(FAST)
+    try:
+        # Nothing touches anything on this path: almost every tick is quiet (the first ones wait for the
+        # objects to be at rest), and the full world stepped all of them.
+        assert w_full.quiet_ticks == 0 and w_full.dynamic_ticks == len(full) - 1
+        assert w_fast.quiet_ticks >= 0.9 * (len(fast) - 1)
+        # The kinematic arm has no motor sag, the dynamic one makes up for it by feedback: the same path.
+        assert np.max(np.linalg.norm(fast - full, axis=1)) < 0.005
+        assert np.linalg.norm(fast[-1] - full[-1]) < 0.003
+        # The objects stayed where they were.
+        for name, st in w_fast.ground_truth().objects.items():
+            assert np.linalg.norm(st.position - w_full.ground_truth().objects[name].position) < 1e-3, name
+    finally:
+        w_full.close()
+        w_fast.close()
+
+
+def test_world_a_tick_that_is_not_quiet_leaves_no_trace():
+    # FAST's quiet ticks alone (the SVD and the segmentation as in FULL), with a clearance no posture has: every
+    # tick is moved kinematically, found not clear, put back and stepped: bit for bit FULL's trajectory.
+    never = replace(FAST, name="never clear", one_svd_solve=False, wrist_segmentation=True, contact_margin_m=5.0)
+    full, w_full = _free_path_positions(FULL)
+    tried, w_tried = _free_path_positions(never)
+    try:
+        assert w_tried.quiet_ticks == 0
+        np.testing.assert_array_equal(tried, full)
+        np.testing.assert_array_equal(w_tried.arm.joint_positions(), w_full.arm.joint_positions())
+    finally:
+        w_full.close()
+        w_tried.close()
+
+
+def _carry_and_lower(settings) -> tuple[PyBulletWorld, dict[str, float | np.ndarray]]:
+    """Grasp the can, carry it up and aside, then push it 2 cm further down than the table lets it go and
+    release it: the world (open) and what was seen on the way."""
+    scene = _scene("practice_teleop_grasp")
+    can = scene.object("soup_can")
+    world = PyBulletWorld(renderer="tiny", settings=settings)
+    seen: dict[str, float | np.ndarray] = {}
+    obs = world.reset(scene, seed=0)
+    grasp = can.grasp_point(scene.table.height)
+    obs = _drive(world, obs, grasp - np.array([0.10, 0.0, 0.0]), speed=0.1)
+    obs = _drive(world, obs, grasp, speed=0.05)
+    obs = world.step(WorldCommand(gripper=GripperCommand.CLOSE))
+    assert world.held_object == "soup_can"
+    offset = world.ground_truth().objects["soup_can"].position - obs.ee_position
+    quiet = world.quiet_ticks
+    obs = _drive(world, obs, grasp + np.array([-0.05, 0.10, 0.15]), speed=0.05)
+    st = world.ground_truth().objects["soup_can"]
+    seen["carried_quiet"] = world.quiet_ticks - quiet
+    seen["carry_offset_error"] = float(np.linalg.norm(st.position - obs.ee_position - offset))
+    seen["carry_tilt"] = st.tilt_deg
+    dynamic = world.dynamic_ticks
+    target = grasp + np.array([-0.05, 0.10, -0.02])
+    for _ in range(60):
+        d = target - obs.ee_position
+        obs = world.step(WorldCommand(velocity=0.05 * d / max(float(np.linalg.norm(d)), 0.05)))
+    seen["lowered_dynamic"] = world.dynamic_ticks - dynamic
+    seen["tcp"] = obs.ee_position
+    seen["can_bottom"] = world.ground_truth().objects["soup_can"].position[2] - can.height / 2 - scene.table.height
+    obs = world.step(WorldCommand(gripper=GripperCommand.OPEN))
+    for _ in range(15):
+        obs = world.step(WorldCommand(velocity=np.array([-0.05, 0.0, 0.0])))
+    seen["placed"] = world.ground_truth().objects["soup_can"].position
+    return world, seen
+
+
+def test_world_held_object_is_carried_where_the_grasp_holds_it_and_placed_by_the_physics():
+    w_full, full = _carry_and_lower(FULL)
+    w_fast, fast = _carry_and_lower(FAST)
+    try:
+        # Carried through the air kinematically, where the grasp constraint holds it (within a millimetre).
+        assert fast["carried_quiet"] > 20 and full["carried_quiet"] == 0
+        assert fast["carry_offset_error"] < 1e-3 and fast["carry_tilt"] < 1.0
+        # Near the table the physics runs again: the fingers and the can stop on the table as in FULL (the TCP
+        # short of the target, the can not pushed into the table), and it is placed where FULL places it.
+        assert fast["lowered_dynamic"] > 30
+        assert np.linalg.norm(fast["tcp"] - full["tcp"]) < 0.002
+        assert fast["can_bottom"] > -0.002 and abs(fast["can_bottom"] - full["can_bottom"]) < 0.002
+        assert np.linalg.norm(fast["placed"] - full["placed"]) < 0.003
+        st = w_fast.ground_truth().objects["soup_can"]
+        assert not st.held and st.tilt_deg < 5 and w_fast.status().state is not TaskState.FAILURE
+    finally:
+        w_full.close()
+        w_fast.close()
+
+
+def test_world_an_object_moved_by_something_else_is_stepped_until_it_rests_again():
+    scene = _scene("practice_teleop_grasp")
+    with PyBulletWorld(renderer="tiny", settings=FAST) as world:
+        world.reset(scene, seed=0)
+        # After reset the objects have not yet ended rest_ticks dynamic ticks at rest: those are stepped.
+        for _ in range(FAST.rest_ticks):
+            world.step(WorldCommand())
+        assert world.quiet_ticks == 0 and world.dynamic_ticks == FAST.rest_ticks
+        world.step(WorldCommand())
+        assert world.quiet_ticks == 1
+        # The can dropped from 5 cm (white-box, as the roommate moves objects): it falls, it is not frozen.
+        uid = world._bodies["soup_can"].uid
+        pos = np.array(p.getBasePositionAndOrientation(uid, physicsClientId=world.client)[0])
+        raised = (pos + np.array([0.0, 0.0, 0.05])).tolist()
+        p.resetBasePositionAndOrientation(uid, raised, [0, 0, 0, 1], physicsClientId=world.client)
+        assert world._kinematic is not None
+        world._kinematic.disturbed(uid)
+        dynamic = world.dynamic_ticks
+        for _ in range(10):
+            world.step(WorldCommand())
+        assert world.dynamic_ticks - dynamic >= 3
+        z = world.ground_truth().objects["soup_can"].position[2]
+        assert abs(z - pos[2]) < 0.002  # back on the table
+
+
+def test_world_perception_frames_carry_segmentation_only_when_the_settings_say():
+    scene = _scene("practice_teleop_grasp")
+    for settings, has_mask in ((FULL, True), (FAST, False)):
+        with PyBulletWorld(renderer="tiny", settings=settings) as world:
+            world.reset(scene, seed=0)
+            frame = world.step(WorldCommand(), want_frame=True).frame
+            assert frame is not None and (frame.segmentation is not None) is has_mask
+            assert np.count_nonzero(frame.depth) > 0.5 * frame.depth.size
+            assert world.render_wrist().segmentation is not None  # a direct render has it in both
+
+
+def test_world_one_svd_solve_equals_the_inverse_and_pseudo_inverse():
+    rng = np.random.default_rng(3)
+    arm = ArmController.__new__(ArmController)
+    arm.dt, arm.q_rest = 0.1, rng.normal(size=7)
+    arm.lower, arm.upper = np.full(7, -10.0), np.full(7, 10.0)
+    for i in range(50):
+        jac = rng.normal(size=(6, 7))
+        if i % 5 == 0:  # nearly singular: a row almost repeated (the pseudo-inverse drops that direction)
+            jac[5] = jac[4] * (1.0 + 1e-6)
+        twist, q = rng.normal(size=6), rng.normal(size=7)
+        arm.one_svd = False
+        reference, _ = arm._solve(jac, twist, q)
+        arm.one_svd = True
+        one, _ = arm._solve(jac, twist, q)
+        np.testing.assert_allclose(one, reference, atol=1e-9)
