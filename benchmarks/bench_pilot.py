@@ -1,18 +1,23 @@
 """Benchmark the simulated participants: the pilot's wall time, and the operator on every task x treatment.
 
-    .venv/bin/python benchmarks/bench_pilot.py                          # pilot, 18 participants, 2 jobs
-    .venv/bin/python benchmarks/bench_pilot.py --participants 2 --jobs 2
+    .venv/bin/python benchmarks/bench_pilot.py                          # pilot, 18 participants, 2 jobs, old and new
+    .venv/bin/python benchmarks/bench_pilot.py --participants 4 --jobs 1 # the issue's side-by-side figure
+    .venv/bin/python benchmarks/bench_pilot.py --settings fast           # the new world settings only
     .venv/bin/python benchmarks/bench_pilot.py --matrix --codes P01,P02  # every task x treatment, one attempt
     .venv/bin/python benchmarks/bench_pilot.py --profile --code P01      # one participant under cProfile
 
-Pilot mode runs ``study.pilot.run_pilot`` on the protocol into a fresh temporary database (the target: 18
-participants, the whole protocol, under 5 minutes on 2 cores: ``make pilot``) and prints the wall time, the
-CPU time of the workers (user + sys, from the reaped children) per participant and the wall time that
-projects to on 2 idle cores (CPU / 2: on a shared machine the wall time says little), the attempts' outcomes,
-the mean completion time and input magnitude per task and treatment, and the share of Teleop time spent
-switching modes beside Herlant et al.'s 17.4 % (``study.mode_switching``). Profile mode runs one participant's
-whole session in this process under cProfile and prints the functions with the most own time, and the share
-of the CPU time spent in the physics step (``stepSimulation``) and in rendering (``getCameraImage``).
+Pilot mode runs ``study.pilot.run_pilot`` on the protocol into a fresh temporary database once for each
+simulation-settings preset named by ``--settings`` (default ``full,fast``: the world as it was at c397e18 and
+the default one, ``study.worlds.sim_settings``; the same seed, one after the other, so on the same machine;
+the workers get the preset through ``VOSA_SIM_SETTINGS``). For each it prints the wall time, the CPU time
+of the workers (user + sys, from the reaped children) per participant and the wall time that projects to on
+2 idle cores (CPU / 2: on a shared machine the wall time says little), the attempts' outcomes, the mean
+completion time and input magnitude per task and treatment, and the share of Teleop time spent switching
+modes beside Herlant et al.'s 17.4 % (``study.mode_switching``); then the CPU per participant of each preset
+side by side and their ratio (the target: 18 participants, the whole protocol, under 2 minutes on 2 cores,
+``make pilot``). Profile mode runs one participant's whole session in this process under cProfile (CPU
+time) with the first preset and prints the functions with the most own time, and the share of the CPU
+time spent in the physics step (``stepSimulation``) and in rendering (``getCameraImage``).
 Matrix mode runs one attempt per (task, treatment, participant) in the PyBullet world with the real policies
 (no database) and prints, for each, the outcome, simulated and wall seconds, input magnitude, fights and
 hand-overs. Figures only; nothing is
@@ -22,8 +27,10 @@ asserted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import cProfile
 import io
+import os
 import pstats
 import resource
 import sqlite3
@@ -32,13 +39,47 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from collections.abc import Iterator
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
-def bench_pilot(protocol: Path, participants: int, jobs: int, seed: int) -> None:
+def bench_pilot(protocol: Path, participants: int, jobs: int, seed: int, settings: list[str]) -> None:
+    from study.worlds.sim_settings import SETTINGS_ENV
+
+    cpu: dict[str, float] = {}
+    for name in settings:
+        print(f"== world settings {name!r} ({SETTINGS_ENV}={name})", flush=True)
+        with _settings_env(name):
+            cpu[name] = bench_pilot_once(protocol, participants, jobs, seed)
+    print(f"CPU per participant ({participants} participants, {jobs} job(s), seed {seed}, the same machine): "
+          + ", ".join(f"{name} {cpu[name]:.1f} s" for name in settings))
+    if len(settings) > 1:
+        first, last = settings[0], settings[-1]
+        print(f"ratio {last} / {first}: {cpu[last] / cpu[first]:.2f} ({cpu[first] / cpu[last]:.1f} x less CPU)")
+
+
+@contextlib.contextmanager
+def _settings_env(name: str) -> Iterator[None]:
+    """Select the world's settings preset ``name`` for this process and the workers it spawns."""
+    from study.worlds.sim_settings import SETTINGS_ENV, preset
+
+    preset(name)  # an unknown name fails here, before a pilot starts
+    saved = os.environ.get(SETTINGS_ENV)
+    os.environ[SETTINGS_ENV] = name
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(SETTINGS_ENV, None)
+        else:
+            os.environ[SETTINGS_ENV] = saved
+
+
+def bench_pilot_once(protocol: Path, participants: int, jobs: int, seed: int) -> float:
+    """One pilot with the world settings of this process's environment; the workers' CPU s per participant."""
     from study.pilot import check_pilot_database, run_pilot
 
     with tempfile.TemporaryDirectory(prefix="bench_pilot_") as tmp:
@@ -80,6 +121,7 @@ def bench_pilot(protocol: Path, participants: int, jobs: int, seed: int) -> None
         mean_t = statistics.mean(i[1] for i in ok) if ok else float("nan")
         mean_m = statistics.mean(i[2] for i in ok) if ok else float("nan")
         print(f"{block:9s} {task:22s} {treatment:9s} {len(items):8d} {len(ok):7d} {mean_t:9.1f} {mean_m:10.1f}")
+    return workers_cpu / participants
 
 
 def bench_matrix(protocol_path: Path, codes: list[str], seed: int) -> None:
@@ -126,7 +168,8 @@ def bench_profile(protocol: Path, code: str, seed: int, top: int) -> None:
     with tempfile.TemporaryDirectory(prefix="bench_pilot_") as tmp:
         db = Path(tmp) / "pilot.db"
         prepare_pilot(db, protocol, int(code.lstrip("P") or 1), seed)
-        profiler = cProfile.Profile()
+        # CPU time, not wall time: on a shared machine the wall clock charges each function for the waits.
+        profiler = cProfile.Profile(time.process_time)
         started = time.process_time()
         profiler.enable()
         result = run_participant(str(db), code, seed)
@@ -136,7 +179,8 @@ def bench_profile(protocol: Path, code: str, seed: int, top: int) -> None:
     own = {f"{name[2]}": t for name, (_, _, t, _, _) in stats.stats.items()}  # type: ignore[attr-defined]
     step = sum(t for n, t in own.items() if "stepSimulation" in n)
     render = sum(t for n, t in own.items() if "getCameraImage" in n)
-    print(f"participant {code}: {result[1]}, {result[2]}/{result[3]} steps, {cpu:.1f} s CPU in this process; "
+    print(f"participant {code} (world settings {os.environ.get('VOSA_SIM_SETTINGS', 'fast')}): {result[1]}, "
+          f"{result[2]}/{result[3]} steps, {cpu:.1f} s CPU in this process; "
           f"physics step {step:.1f} s ({step / cpu:.0%}), rendering {render:.1f} s ({render / cpu:.0%})")
     text = io.StringIO()
     pstats.Stats(profiler, stream=text).sort_stats("tottime").print_stats(top)
@@ -154,13 +198,17 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="one participant's session under cProfile")
     parser.add_argument("--code", default="P01", help="the participant for --profile")
     parser.add_argument("--top", type=int, default=25, help="functions --profile lists")
+    parser.add_argument("--settings", default="full,fast",
+                        help="world settings presets to run side by side (study.worlds.sim_settings), comma-separated")
     args = parser.parse_args()
+    settings = [s.strip() for s in args.settings.split(",") if s.strip()]
     if args.profile:
-        bench_profile(args.protocol, args.code, args.seed, args.top)
+        with _settings_env(settings[0]):
+            bench_profile(args.protocol, args.code, args.seed, args.top)
     elif args.matrix:
         bench_matrix(args.protocol, [c.strip() for c in args.codes.split(",") if c.strip()], args.seed)
     else:
-        bench_pilot(args.protocol, args.participants, args.jobs, args.seed)
+        bench_pilot(args.protocol, args.participants, args.jobs, args.seed, settings)
 
 
 if __name__ == "__main__":
