@@ -2,26 +2,25 @@
 
     .venv/bin/python benchmarks/bench_pilot.py                          # pilot, 18 participants, 2 jobs, old and new
     .venv/bin/python benchmarks/bench_pilot.py --participants 4 --jobs 1 # the issue's side-by-side figure
-    .venv/bin/python benchmarks/bench_pilot.py --settings fast           # the new world settings only
+    .venv/bin/python benchmarks/bench_pilot.py --settings fast           # the FAST world settings only
     .venv/bin/python benchmarks/bench_pilot.py --matrix --codes P01,P02  # every task x treatment, one attempt
     .venv/bin/python benchmarks/bench_pilot.py --profile --code P01      # one participant under cProfile
 
 Pilot mode runs ``study.pilot.run_pilot`` on the protocol into a fresh temporary database once for each
-simulation-settings preset named by ``--settings`` (default ``full,fast``: the world as it was at c397e18 and
-the default one, ``study.worlds.sim_settings``; the same seed, one after the other, so on the same machine;
-the workers get the preset through ``VOSA_SIM_SETTINGS``). For each it prints the wall time, the CPU time
-of the workers (user + sys, from the reaped children) per participant and the wall time that projects to on
-2 idle cores (CPU / 2: on a shared machine the wall time says little), the attempts' outcomes, the mean
-completion time and input magnitude per task and treatment, and the share of Teleop time spent switching
-modes beside Herlant et al.'s 17.4 % (``study.mode_switching``); then the CPU per participant of each preset
-side by side and their ratio (the target: 18 participants, the whole protocol, under 2 minutes on 2 cores,
-``make pilot``). Profile mode runs one participant's whole session in this process under cProfile (CPU
-time) with the first preset and prints the functions with the most own time, and the share of the CPU
-time spent in the physics step (``stepSimulation``) and in rendering (``getCameraImage``).
-Matrix mode runs one attempt per (task, treatment, participant) in the PyBullet world with the real policies
-(no database) and prints, for each, the outcome, simulated and wall seconds, input magnitude, fights and
-hand-overs. Figures only; nothing is
-asserted.
+simulation-settings preset named by ``--settings`` (default ``full,fast``: the world as it was at c397e18, the
+default, and the one that spends the physics where contact is, ``study.worlds.sim_settings``; the same seed, one
+after the other, so on the same machine; the workers get the preset through ``VOSA_SIM_SETTINGS``). For each it
+prints the wall time, the CPU time of the workers (user + sys, from the reaped children) per participant and the
+wall time that projects to on 2 idle cores (CPU / 2: on a shared machine the wall time says little), the
+attempts' outcomes, the mean completion time and input magnitude per task and treatment, and the share of Teleop
+time spent switching modes beside Herlant et al.'s 17.4 % (``study.mode_switching``); then the CPU per
+participant of each preset side by side and their ratio (the target: 18 participants, the whole protocol, under
+2 minutes on 2 cores, ``make pilot``). Profile mode runs one participant's whole session in this process under
+cProfile (CPU time) with the first preset and prints the functions with the most own time, and the share of the
+CPU time spent in the physics step (``stepSimulation``) and in rendering (``getCameraImage``). Matrix mode runs
+one attempt per (task, treatment, participant) in the PyBullet world with the real policies (no database) and
+prints, for each, the outcome, simulated and wall seconds, input magnitude, fights and hand-overs. Figures only;
+nothing is asserted.
 """
 
 from __future__ import annotations
@@ -179,7 +178,7 @@ def bench_profile(protocol: Path, code: str, seed: int, top: int) -> None:
     own = {f"{name[2]}": t for name, (_, _, t, _, _) in stats.stats.items()}  # type: ignore[attr-defined]
     step = sum(t for n, t in own.items() if "stepSimulation" in n)
     render = sum(t for n, t in own.items() if "getCameraImage" in n)
-    print(f"participant {code} (world settings {os.environ.get('VOSA_SIM_SETTINGS', 'fast')}): {result[1]}, "
+    print(f"participant {code} (world settings {os.environ.get('VOSA_SIM_SETTINGS', 'full')}): {result[1]}, "
           f"{result[2]}/{result[3]} steps, {cpu:.1f} s CPU in this process; "
           f"physics step {step:.1f} s ({step / cpu:.0%}), rendering {render:.1f} s ({render / cpu:.0%})")
     text = io.StringIO()

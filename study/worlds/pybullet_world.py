@@ -96,10 +96,11 @@ class PyBulletWorld(World):
     renderer: "auto" (EGL plugin, else TinyRenderer), "egl" or "tiny". depth_noise: D435i-like noise.
     home_speed_m_s: the speed of the back-off that starts the return to the sensing pose (3 s of it).
     settings: how the physics and the rendering are spent (``study.worlds.sim_settings``; default
-    ``default_settings()``, the ``FAST`` preset). Its solver iterations: the arm's joint velocity motors are
-    constraints of the solver: with 10 the arm reaching for the shelving drink (0.86 m from the base) could not
-    lift the 0.45 kg bottle, and with 30 it sagged at the top of its reach; 50 hold it within 1 cm. Free motion
-    does with 10, so the 50 cost only while holding (``benchmarks/bench_sim.py`` prints the figures).
+    ``default_settings()``: the ``FULL`` preset unless ``VOSA_SIM_SETTINGS`` names another). Its solver
+    iterations: the arm's joint velocity motors are constraints of the solver: with 10 the arm reaching for the
+    shelving drink (0.86 m from the base) could not lift the 0.45 kg bottle, and with 30 it sagged at the top of
+    its reach; 50 hold it within 1 cm. Free motion does with 10, so the 50 cost only while holding
+    (``benchmarks/bench_sim.py`` prints the figures).
     """
 
     def __init__(

@@ -2,10 +2,11 @@
 
 A ``SimSettings`` is a plain, frozen value; two presets are named:
 
-* ``FULL``: the world as it was before these settings existed (c397e18): every tick steps the physics at
-  240 Hz (10 solver iterations, 50 while an object is held) and every wrist frame carries a segmentation
-  mask. Kept selectable so that old and new can be run side by side (``benchmarks/bench_pilot.py``).
-* ``FAST`` (the default): the same physics wherever something can touch something, none where nothing can.
+* ``FULL`` (the default): the world as it was before these settings existed (c397e18): every tick steps the
+  physics at 240 Hz (10 solver iterations, 50 while an object is held) and every wrist frame carries a
+  segmentation mask.
+* ``FAST`` (selectable; not the default: its pilot outcomes do not yet match FULL's, docs/pilot-findings.md): the
+  same physics wherever something can touch something, none where nothing can.
   A tick is *quiet* when no object can come into contact during it: every free object has been at rest for
   ``rest_ticks`` dynamic ticks, the fingers stand at their target, no released object is still between the
   fingers, and no part of the arm (nor the object it holds) is within ``contact_margin_m`` plus the farthest
@@ -17,8 +18,8 @@ A ``SimSettings`` is a plain, frozen value; two presets are named:
   directly still renders it). The arm's resolved-rate solve takes its two matrices from one SVD.
 
 The world's clock, the control period and every dynamic step are the same in both. Select a preset by name
-with ``preset`` (``VOSA_SIM_SETTINGS=full`` in the environment makes ``default_settings`` return ``FULL``:
-how a pilot's worker processes are switched back to the old world).
+with ``preset`` (``VOSA_SIM_SETTINGS=fast`` in the environment makes ``default_settings`` return ``FAST``:
+how a pilot's worker processes are switched; ``benchmarks/bench_pilot.py`` runs both side by side).
 """
 
 from __future__ import annotations
@@ -84,6 +85,6 @@ def preset(name: str, where: str = "simulation settings") -> SimSettings:
 
 
 def default_settings() -> SimSettings:
-    """The settings a world gets when it is given none: ``FAST``, or the preset named by ``VOSA_SIM_SETTINGS``."""
+    """The settings a world gets when it is given none: ``FULL``, or the preset named by ``VOSA_SIM_SETTINGS``."""
     name = os.environ.get(SETTINGS_ENV, "").strip()
-    return preset(name, f"the environment's {SETTINGS_ENV}") if name else FAST
+    return preset(name, f"the environment's {SETTINGS_ENV}") if name else FULL

@@ -21,8 +21,9 @@ from study.worlds.sim_scene import ROOM_FRONT_X_M
 from study.worlds.sim_settings import FAST
 from tests.support.scripted_operator import ScriptedOperator
 
-# The default settings (FAST: quiet ticks kinematic), with the wrist frames' segmentation masks that the camera
-# tests read (the pilot's frames go without: VOSA never reads them).
+# The FAST settings (quiet ticks kinematic), with the wrist frames' segmentation masks that the camera tests
+# read (FAST's perception frames go without: VOSA never reads them). The grasps, pushes, tips and placements
+# here hold in FAST; the default world (FULL) steps every tick, as these tests did before the settings.
 FAST_WITH_MASKS = replace(FAST, name="fast with masks", wrist_segmentation=True)
 
 

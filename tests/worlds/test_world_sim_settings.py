@@ -1,8 +1,8 @@
 """The world's simulation settings (study.worlds.sim_settings): the presets, and each FAST setting against FULL.
 
-FULL is the world of c397e18; FAST (the default) moves the arm kinematically in quiet ticks, renders the
+FULL (the default) is the world of c397e18; FAST moves the arm kinematically in quiet ticks, renders the
 perception frames without a segmentation mask and solves the resolved rate with one SVD. The grasp, tip and
-placement tests of test_world_sim.py run with the default (FAST); here each setting is held against FULL.
+placement tests of test_world_sim.py run with FAST; here each setting is held against FULL.
 """
 
 from __future__ import annotations
@@ -64,11 +64,11 @@ def test_world_settings_presets_and_the_environment(monkeypatch):
     with pytest.raises(UserError, match="no preset 'quick'; expected one of fast, full"):
         preset("quick")
     monkeypatch.delenv(SETTINGS_ENV, raising=False)
-    assert default_settings() is FAST
-    monkeypatch.setenv(SETTINGS_ENV, "full")
     assert default_settings() is FULL
+    monkeypatch.setenv(SETTINGS_ENV, "fast")
+    assert default_settings() is FAST
     with PyBulletWorld(renderer="tiny") as world:
-        assert world.settings is FULL
+        assert world.settings is FAST
     monkeypatch.setenv(SETTINGS_ENV, "slow")
     with pytest.raises(UserError, match=f"the environment's {SETTINGS_ENV}: no preset 'slow'"):
         PyBulletWorld(renderer="tiny")
