@@ -3,12 +3,9 @@ the same posterior, fitted values, check statistics and report table as an unint
 
 from __future__ import annotations
 
-import os
-import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +13,7 @@ import pytest
 
 from study.calibration.runner import run_calibration
 from tests.calibration.inline import InlineBackend
+from tests.support.kill import sigkill_group_when
 
 pytest.importorskip("distributed")
 pytestmark = pytest.mark.slow
@@ -44,18 +42,8 @@ def _table(report: str) -> list[str]:
 def test_a_killed_calibration_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
     killed = tmp_path / "killed"
     command = [sys.executable, "-m", "study", "calibrate", str(SLOW), "--out", str(killed), "--workers", "1"]
-    proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    try:
-        deadline = time.monotonic() + 240
-        while _results(killed) < 10 and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.2)
-        assert proc.poll() is None, "the run ended before it could be killed"
-        os.killpg(proc.pid, signal.SIGKILL)  # the command and its Dask workers, with no chance to clean up
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    # The command and its Dask workers, killed once the first round's results are in, with no chance to clean up.
+    sigkill_group_when(command, REPO, lambda: _results(killed) >= 10, 240, "the calibration")
     cut = _results(killed)
     assert 10 <= cut < 120  # killed mid-run: the first round's results kept, the rest not run
     assert not (killed / "calibration.md").exists()

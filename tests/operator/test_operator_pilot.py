@@ -4,13 +4,9 @@ database's integrity, the analysis report, and a kill -9 followed by a restart t
 from __future__ import annotations
 
 import csv
-import os
 import shutil
-import signal
 import sqlite3
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -18,6 +14,7 @@ import pytest
 from study.errors import UserError
 from study.pilot import EXPERIENCE_EVENT, check_pilot_database, prepare_pilot, run_pilot
 from study.storage import StudyStore
+from tests.support.kill import sigkill_group_when
 
 REPO = Path(__file__).resolve().parents[2]
 SCENES = REPO / "protocols" / "scenes"
@@ -160,18 +157,7 @@ def test_killed_pilot_restarts_and_finishes_without_duplicates(protocol: Path, t
     db, out = tmp_path / "pilot.db", tmp_path / "out"
     cmd = [sys.executable, "-m", "study", "pilot", "--participants", "2", "--protocol", str(protocol),
            "--seed", "3", "--jobs", "2", "--db", str(db), "--out", str(out)]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    try:
-        deadline = time.monotonic() + 120
-        while _steps(db) < 3 and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.2)
-        assert proc.poll() is None, "the pilot finished before it could be killed"
-        os.killpg(proc.pid, signal.SIGKILL)  # the pilot and its workers, mid-session
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    sigkill_group_when(cmd, REPO, lambda: _steps(db) >= 3, 120, "the pilot")  # the pilot and its workers, mid-session
     done_before = _steps(db)
     assert 3 <= done_before < 16
     with pytest.raises(UserError, match="--seed 3"):
