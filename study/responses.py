@@ -1,18 +1,24 @@
 """The simulated participant's questionnaire answers and preference, from what it experienced.
 
-A documented response model (equations in docs/simulated-participants.md), not fitted to any result:
+A documented response model (equations in docs/simulated-participants.md). Everything the answers depend on is
+one ``ResponseModel`` (data: ``from_mapping`` / ``to_mapping``, a population file's ``[responses]`` table);
+``HAND_SET_RESPONSES`` is the hand-set one, the default, and ``study.calibration.responses`` fits one:
 
 1. ``Features`` of the treatment's experience (``features``), each on a fixed range: the completion time
    relative to the treatments it already did in this task, its effort at the stick, how much it fought the
    robot, whether the robot's help went to the right goal, how much the robot drove alone, its belief in the
    robot at the end, its failed attempts, and whether it never succeeded (units on each field).
 2. A latent score per item the model knows on the 1-7 scale (``latent_scores``): 4 plus a weighted sum of the
-   features (``WEIGHTS``: the change in scale points for a full-range change of the feature).
-3. The participant's response style (``draw_style``, seeded from the participant): an overall bias (some use
-   the upper part of the scale), a spread (extreme or cautious responders), a per-item bias, and item noise.
-   answer = clip(round(4 + spread (latent - 4) + bias + item_bias + noise), 1, 7), mapped linearly onto the
-   questionnaire's scale when it is not 1-7.
-4. Preference: the treatment with the best overall score (the mean of its stored answers on the 1-7 scale,
+   features (``ItemResponse.weights``: the change in scale points for a full-range change of the feature) and
+   of other items' latents' distances from 4 (``ItemResponse.combines``: collaboration).
+3. The participant's response style (``draw_style``, seeded from the participant, its distributions the
+   model's): an overall bias (some use the upper part of the scale), a spread (extreme or cautious
+   responders), a per-item bias, and item noise: v = 4 + spread (latent - 4) + bias + item_bias + noise.
+4. The item's cut points c_1 < ... < c_6 on the 1-7 scale (``ItemResponse.cut_points``): the answer is k when
+   c_{k-1} < v < c_k (an ordered model's thresholds: where easy experiences pile up at the scale's end). The
+   even cut points 1.5, ..., 6.5 make it round(clip(v, 1, 7)); on a questionnaire scale other than 1-7 the
+   cut-warped value is mapped linearly onto it and rounded (``answer_items``).
+5. Preference: the treatment with the best overall score (the mean of its stored answers on the 1-7 scale,
    items where lower is better reversed), or "none" when the best two lie within ``TIE_MARGIN``.
 
 Which items are asked, their scale and their direction come from the protocol (``study.protocol.Questionnaire``,
@@ -24,9 +30,11 @@ turned into the new item's own direction (4, the scale's middle, when the protoc
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -88,12 +96,142 @@ WEIGHTS: dict[str, dict[str, float]] = {
 COLLABORATION_WEIGHTS = {"helpfulness": 0.4, "trust": 0.4, "frustration": -0.3}
 # The items the model has a latent for, in the order their per-item biases are drawn.
 MODELLED_ITEMS: tuple[str, ...] = (*WEIGHTS, "collaboration")
+FEATURE_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Features))
+# The cut points between the answers 1|2, ..., 6|7 on the 1-7 scale that make an answer the rounded value.
+EVEN_CUT_POINTS: tuple[float, ...] = (1.5, 2.5, 3.5, 4.5, 5.5, 6.5)
+STYLE_KEYS: tuple[str, ...] = ("bias_sd", "spread_log_sd", "item_bias_sd", "noise_sd")
+
+
+@dataclass(frozen=True)
+class ItemResponse:
+    """How one item is answered. weights: {feature: scale points for a full-range change of it}; combines:
+    {an earlier item: the share of its latent's distance from 4}; the latent is 4 + weights . features +
+    sum combines[j] (L_j - 4). cut_points: c_1 < ... < c_6 on the 1-7 scale, c_k the value between the
+    answers k and k + 1 (scale points)."""
+
+    weights: Mapping[str, float]
+    combines: Mapping[str, float] = field(default_factory=dict)
+    cut_points: tuple[float, ...] = EVEN_CUT_POINTS
+
+
+@dataclass(frozen=True)
+class ResponseModel:
+    """Everything the simulated answers depend on (see the module docstring).
+
+    items: {item: ItemResponse}, in the order the per-item biases are drawn (the order is who a person is).
+    The response style's distributions, the scale-use mechanism's parameters: bias_sd (scale points: a
+    person's bias, normal, mean 0), spread_log_sd (a person's spread, lognormal, median 1), item_bias_sd
+    (scale points: a person's bias on one item, normal, mean 0), noise_sd (scale points: per answer).
+    """
+
+    items: Mapping[str, ItemResponse]
+    bias_sd: float = 0.5
+    spread_log_sd: float = 0.2
+    item_bias_sd: float = 0.3
+    noise_sd: float = 0.6
+
+    @property
+    def probit_unit(self) -> float:
+        """Scale points: the SD of an answer's value around its latent over people (bias, item bias and noise
+        together), the unit of an ordered probit of the answers (``study.calibration.responses``)."""
+        return math.sqrt(self.bias_sd**2 + self.item_bias_sd**2 + self.noise_sd**2)
+
+    def cut_points_for(self, item_id: str) -> tuple[float, ...]:
+        """The item's cut points (scale points); the even ones for an item the model does not know."""
+        item = self.items.get(item_id)
+        return item.cut_points if item is not None else EVEN_CUT_POINTS
+
+    def feature_weights(self, item_id: str) -> dict[str, float]:
+        """The item's latent - 4 as weights on the features alone (scale points per full range), the items it
+        combines expanded; {} for an item the model does not know."""
+        item = self.items.get(item_id)
+        if item is None:
+            return {}
+        weights = dict(item.weights)
+        for other, share in item.combines.items():
+            for name, w in self.feature_weights(other).items():
+                weights[name] = weights.get(name, 0.0) + share * w
+        return weights
+
+    def latent_scores(self, feat: Features) -> dict[str, float]:
+        """Each modelled item's latent score on the 1-7 scale (before style and noise), in the items' order."""
+        values = feat.as_dict()
+        scores: dict[str, float] = {}
+        for name, item in self.items.items():
+            from_features = sum(w * values[k] for k, w in item.weights.items())
+            scores[name] = 4.0 + (from_features + sum(w * (scores[k] - 4.0) for k, w in item.combines.items()))
+        return scores
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The model as a TOML-writable table (``from_mapping`` reads it back to an equal model)."""
+        items = {name: {"weights": dict(item.weights), "combines": dict(item.combines),
+                        "cut_points": list(item.cut_points)} for name, item in self.items.items()}
+        return {**{key: getattr(self, key) for key in STYLE_KEYS}, "items": items}
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], source: str, prefix: str = "responses") -> ResponseModel:
+        """The model of a ``[responses]`` table (``to_mapping``'s layout); a key left out keeps the hand-set
+        model's value (an item's missing key its hand-set item's; a new item's: no weights, no combines, the
+        even cut points), and new items come after the hand-set ones in the draw order. ConfigError naming
+        ``source`` and the dotted key (under ``prefix``) for an unknown key, item or feature, a value of the
+        wrong type, a negative SD, and cut points that are not 6 increasing numbers."""
+        from study.config_file import ConfigTable
+
+        base = HAND_SET_RESPONSES
+        top = ConfigTable(source, values, f"{prefix}.")
+        style = {key: top.number(key, getattr(base, key), low=0.0) for key in STYLE_KEYS}
+        if style["noise_sd"] <= 0:
+            raise top.error("noise_sd", "a number > 0 (the answers' noise: the probit's unit)", values["noise_sd"])
+        items = dict(base.items)
+        for name, table in top.named_tables("items", required=False):
+            old = items.get(name, ItemResponse({}))  # named_tables has checked the name
+            weights = _number_table(table, "weights", old.weights, FEATURE_NAMES, "a feature of the model")
+            order = list(items)
+            earlier = order[: order.index(name)] if name in items else order  # a latent combines computed ones
+            combines = _number_table(table, "combines", old.combines, earlier, "an item defined before this one")
+            cuts = table.raw("cut_points", old.cut_points, "a list of 6 increasing numbers")
+            expected = "a list of 6 increasing numbers (the cut points between the answers 1|2 ... 6|7)"
+            if (not isinstance(cuts, list | tuple) or len(cuts) != len(EVEN_CUT_POINTS)
+                    or not all(isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c)
+                               for c in cuts)):
+                raise table.error("cut_points", expected, cuts)
+            if any(b <= a for a, b in itertools.pairwise(cuts)):
+                raise table.error("cut_points", expected + "; these do not increase", list(cuts))
+            table.done()
+            items[name] = ItemResponse(weights, combines, tuple(float(c) for c in cuts))
+        top.done()
+        return cls(items, **style)
+
+
+def _number_table(parent: Any, key: str, default: Mapping[str, float], known: Sequence[str],
+                  what: str) -> dict[str, float]:
+    """A table of {name: number} whose names are ``known`` (ConfigError naming the key otherwise)."""
+    import difflib
+
+    raw = parent.raw(key, dict(default), "a table of numbers")
+    if not isinstance(raw, Mapping):
+        raise parent.error(key, "a table of {name = number}", raw)
+    out = {}
+    for name, value in raw.items():
+        if name not in known:
+            near = difflib.get_close_matches(name, known, n=1)
+            hint = f"; did you mean {near[0]}?" if near else ""
+            raise parent.error(f"{key}.{name}", f"{what} ({', '.join(known) or 'none'}){hint}", name)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise parent.error(f"{key}.{name}", "a number", value)
+        out[name] = float(value)
+    return out
+
+
+HAND_SET_RESPONSES = ResponseModel(
+    {**{item: ItemResponse(weights) for item, weights in WEIGHTS.items()},
+     "collaboration": ItemResponse({}, COLLABORATION_WEIGHTS)})
 
 STYLE_DISTRIBUTIONS = {
-    "bias": "normal, mean 0, sd 0.5 scale points (added to every answer)",
-    "spread": "lognormal, median 1, log-sd 0.2 (multiplies the latent's distance from 4)",
-    "item_bias": "normal, mean 0, sd 0.3 per item (this person's view of that item)",
-    "noise_sd": "0.6 scale points per answer",
+    "bias": "normal, mean 0, sd bias_sd (hand-set 0.5) scale points (added to every answer)",
+    "spread": "lognormal, median 1, log-sd spread_log_sd (hand-set 0.2) (multiplies the latent's distance from 4)",
+    "item_bias": "normal, mean 0, sd item_bias_sd (hand-set 0.3) per item (this person's view of that item)",
+    "noise_sd": "noise_sd (hand-set 0.6) scale points per answer",
 }
 
 
@@ -101,13 +239,14 @@ STYLE_DISTRIBUTIONS = {
 class ResponseStyle:
     """A participant's way of answering: bias and item_bias in scale points, spread unitless, noise_sd in scale
     points. ``seed`` seeds the per-answer noise (combined with the task and treatment). item_bias holds the
-    items of ``MODELLED_ITEMS``; ``bias_for`` gives any other item its own."""
+    model's items; ``bias_for`` gives any other item its own, with SD item_bias_sd (scale points)."""
 
     bias: float
     spread: float
     item_bias: Mapping[str, float]
     noise_sd: float
     seed: int
+    item_bias_sd: float = 0.3
 
     def bias_for(self, item_id: str) -> float:
         """This person's bias on an item (scale points): drawn with the style for the modelled items, and for any
@@ -115,17 +254,21 @@ class ResponseStyle:
         protocol leaves every other answer as it was."""
         if item_id in self.item_bias:
             return self.item_bias[item_id]
-        return float(np.random.default_rng(stable_seed("item-bias", self.seed, item_id)).normal(0.0, 0.3))
+        return float(np.random.default_rng(stable_seed("item-bias", self.seed, item_id)).normal(0.0,
+                                                                                               self.item_bias_sd))
 
 
-def draw_style(pilot_seed: int, participant_code: str) -> ResponseStyle:
-    """The participant's response style from ``STYLE_DISTRIBUTIONS``, seeded by (pilot seed, code)."""
+def draw_style(pilot_seed: int, participant_code: str, model: ResponseModel | None = None) -> ResponseStyle:
+    """The participant's response style from ``model``'s distributions (default ``HAND_SET_RESPONSES``),
+    seeded by (pilot seed, code)."""
+    model = model or HAND_SET_RESPONSES
     seed = stable_seed("response-style", pilot_seed, participant_code)
     rng = np.random.default_rng(seed)
-    bias = float(rng.normal(0.0, 0.5))
-    spread = float(math.exp(0.2 * rng.standard_normal()))
-    item_bias = {item: float(rng.normal(0.0, 0.3)) for item in MODELLED_ITEMS}
-    return ResponseStyle(bias=bias, spread=spread, item_bias=item_bias, noise_sd=0.6, seed=seed)
+    bias = float(rng.normal(0.0, model.bias_sd))
+    spread = float(math.exp(model.spread_log_sd * rng.standard_normal()))
+    item_bias = {item: float(rng.normal(0.0, model.item_bias_sd)) for item in model.items}
+    return ResponseStyle(bias=bias, spread=spread, item_bias=item_bias, noise_sd=model.noise_sd, seed=seed,
+                         item_bias_sd=model.item_bias_sd)
 
 
 @dataclass(frozen=True)
@@ -191,12 +334,10 @@ def features(exp: TreatmentExperience, reference_time_s: float | None) -> Featur
     )
 
 
-def latent_scores(feat: Features) -> dict[str, float]:
-    """Each modelled item's latent score on the 1-7 scale (before style and noise): 4 + weights . features."""
-    values = feat.as_dict()
-    scores = {item: 4.0 + sum(w * values[k] for k, w in weights.items()) for item, weights in WEIGHTS.items()}
-    scores["collaboration"] = 4.0 + sum(w * (scores[k] - 4.0) for k, w in COLLABORATION_WEIGHTS.items())
-    return scores
+def latent_scores(feat: Features, model: ResponseModel | None = None) -> dict[str, float]:
+    """Each modelled item's latent score on the 1-7 scale (before style and noise) under ``model`` (default
+    ``HAND_SET_RESPONSES``): 4 + weights . features (+ the items it combines)."""
+    return (model or HAND_SET_RESPONSES).latent_scores(feat)
 
 
 def _latent_for(item: LikertItem, latents: Mapping[str, float], questionnaire: Questionnaire) -> float:
@@ -211,10 +352,12 @@ def _latent_for(item: LikertItem, latents: Mapping[str, float], questionnaire: Q
 
 
 def answer_items(latents: Mapping[str, float], style: ResponseStyle, questionnaire: Questionnaire,
-                 key: object) -> dict[str, int]:
+                 key: object, model: ResponseModel | None = None) -> dict[str, int]:
     """The participant's answers to every item of ``questionnaire``, from the latent scores, its style and
-    item noise seeded by (style seed, ``key``): round(4 + spread (latent - 4) + bias + item bias + noise),
-    clipped to 1-7 and mapped linearly onto the questionnaire's scale (scale_min..scale_max)."""
+    item noise seeded by (style seed, ``key``): v = 4 + spread (latent - 4) + bias + item bias + noise, cut at
+    the item's cut points of ``model`` (default ``HAND_SET_RESPONSES``; ``cut_position``), clipped to 1-7 and
+    mapped linearly onto the questionnaire's scale (scale_min..scale_max) and rounded."""
+    model = model or HAND_SET_RESPONSES
     rng = np.random.default_rng(stable_seed("response-noise", style.seed, key))
     low, high = questionnaire.scale_min, questionnaire.scale_max
     answers: dict[str, int] = {}
@@ -222,10 +365,18 @@ def answer_items(latents: Mapping[str, float], style: ResponseStyle, questionnai
         latent = _latent_for(item, latents, questionnaire)
         value = 4.0 + style.spread * (latent - 4.0) + style.bias + style.bias_for(item.id)
         value += float(rng.normal(0.0, style.noise_sd))
-        on_seven = min(7.0, max(1.0, value))
+        on_seven = min(7.0, max(1.0, cut_position(value, model.cut_points_for(item.id))))
         scaled = low + (on_seven - 1.0) * (high - low) / 6.0
         answers[item.id] = int(min(high, max(low, round(scaled))))
     return answers
+
+
+def cut_position(value: float, cut_points: Sequence[float]) -> float:
+    """The value (scale points) warped so that the k-th cut point lands on k + 0.5, where rounding changes
+    answer: value plus the offset (k + 0.5 - c_k) interpolated between the cut points, constant beyond them.
+    The even cut points give the offset 0.0 exactly, so the value itself."""
+    offsets = [k + 1.5 - c for k, c in enumerate(cut_points)]
+    return value + float(np.interp(value, cut_points, offsets))
 
 
 def overall_score(answers: Mapping[str, int], questionnaire: Questionnaire) -> float:
