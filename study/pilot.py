@@ -40,6 +40,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from study.errors import UserError
 from study.protocol import Questionnaire
 from study.responses import (
+    HAND_SET_RESPONSES,
+    ResponseModel,
     TreatmentExperience,
     answer_items,
     choose_preference,
@@ -169,9 +171,10 @@ class SimulatedParticipant:
     """Answers the questionnaire and the preference question from what it experienced (``study.responses``),
     typing the answers into the real terminal survey."""
 
-    def __init__(self, store: StudyStore, code: str, pilot_seed: int) -> None:
+    def __init__(self, store: StudyStore, code: str, pilot_seed: int, responses: ResponseModel | None = None) -> None:
         self.store, self.code = store, code
-        self.style = draw_style(pilot_seed, code)
+        self.responses = responses or HAND_SET_RESPONSES
+        self.style = draw_style(pilot_seed, code, self.responses)
 
     def _type_into(self, lines: Sequence[str], ask: Callable[[TerminalIO], T]) -> T:
         from study.survey import TerminalIO
@@ -189,8 +192,8 @@ class SimulatedParticipant:
             for t in step.treatments[: step.position]
         ]
         feat = features(exp, reference_time(earlier))
-        latents = latent_scores(feat)
-        answers = answer_items(latents, self.style, questionnaire, f"{step.task}/{step.treatment}")
+        latents = latent_scores(feat, self.responses)
+        answers = answer_items(latents, self.style, questionnaire, f"{step.task}/{step.treatment}", self.responses)
         typed = self._type_into([str(answers[i]) for i in questionnaire.item_ids] + ["y"],
                                 lambda t: ask_questionnaire(t, questionnaire, label))
         if typed != answers:
@@ -270,7 +273,7 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
                     store, code, world_factory,
                     operator_factory(store, code, pilot_seed, protocol.speed_m_s, PyBulletWorld.gripper, population),
                     terminal, experimenter=AutoExperimenter(),
-                    participant=SimulatedParticipant(store, code, pilot_seed),
+                    participant=SimulatedParticipant(store, code, pilot_seed, pilot_responses(store)),
                 )  # fmt: skip
             except ParticipantLocked:
                 return code, LOCKED, 0, 0
@@ -371,9 +374,19 @@ def pilot_population(store: StudyStore) -> Population:
     return Population()
 
 
-def _pilot_settings(store: StudyStore, seed: int, population: Population) -> None:
-    """Store the seed and the population at the first run; refuse others later (the participants would
-    change mid-way)."""
+def pilot_responses(store: StudyStore) -> ResponseModel:
+    """The response model the pilot in ``store`` was started with (``prepare_pilot``); the hand-set one for a
+    pilot that stored none (started before response models could be chosen)."""
+    for event in store.events():
+        if event.kind == PILOT_EVENT and "responses" in event.payload:
+            return ResponseModel.from_mapping(event.payload["responses"], str(store.path))
+    return HAND_SET_RESPONSES
+
+
+def _pilot_settings(store: StudyStore, seed: int, population: Population,
+                    responses: ResponseModel = HAND_SET_RESPONSES) -> None:
+    """Store the seed, the population and the response model at the first run; refuse others later (the
+    participants would change mid-way)."""
     for event in store.events():
         if event.kind == PILOT_EVENT:
             stored = int(event.payload.get("seed", seed))
@@ -388,18 +401,23 @@ def _pilot_settings(store: StudyStore, seed: int, population: Population) -> Non
                            for k, v in _population_payload(before).items() if getattr(population, k) != v]
                 raise UserError(f"{store.path}: this pilot was started with another operator population "
                                 f"({'; '.join(changed)}); pass another database for a new pilot")
+            if pilot_responses(store) != responses:
+                raise UserError(f"{store.path}: this pilot was started with another response model; pass another "
+                                "database for a new pilot")
             return
-    store.log_event(None, PILOT_EVENT, {"seed": seed, "population": _population_payload(population)})
+    store.log_event(None, PILOT_EVENT, {"seed": seed, "population": _population_payload(population),
+                                        "responses": responses.to_mapping()})
 
 
 def prepare_pilot(
     db_path: Path, protocol_path: Path, participants: int, seed: int,
-    population: Population | None = None,
+    population: Population | None = None, responses: ResponseModel | None = None,
 ) -> list[str]:
     """Create (or open) the pilot's database and enroll simulated participants up to ``participants``.
 
-    The seed and the operator ``population`` (default: ``Population()``) are stored with the pilot, so its
-    database says who ran. Returns every participant's code in enrollment order. Refuses (UserError, nothing
+    The seed, the operator ``population`` (default: ``Population()``) and the ``responses`` model of the answers
+    (default: ``HAND_SET_RESPONSES``) are stored with the pilot, so its database says who ran and a resumed
+    pilot answers as it began. Returns every participant's code in enrollment order. Refuses (UserError, nothing
     written) a database holding real participants or started with another seed or population, and a count
     below 1.
     """
@@ -418,7 +436,7 @@ def prepare_pilot(
                 f"{db_path}: holds real participants ({', '.join(real[:3])}{'...' if len(real) > 3 else ''}); "
                 f"pilot into a database of its own with --db"
             )
-        _pilot_settings(store, seed, population or Population())
+        _pilot_settings(store, seed, population or Population(), responses or HAND_SET_RESPONSES)
         while len(store.participants()) < participants:
             store.enroll(None, simulated=True)
         return [p.code for p in store.participants()]
@@ -456,12 +474,14 @@ def run_pilot(
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     analyze: bool = True,
+    responses: ResponseModel | None = None,
 ) -> PilotSummary:
     """Enroll, run and analyse a pilot (see the module docstring).
 
     participants: how many simulated participants the database should hold. jobs: worker processes (default:
     every core). progress(steps_done, steps_total): called about twice a second. analyze: export and analyse
-    into ``out_dir`` at the end (skipped when not every participant finished). Raises UserError on bad input;
+    into ``out_dir`` at the end (skipped when not every participant finished). responses: the response model
+    of the answers (default ``HAND_SET_RESPONSES``). Raises UserError on bad input;
     a KeyboardInterrupt stops the workers (each stops its arm and keeps its attempt as interrupted) and is
     re-raised: run again to continue.
     """
@@ -476,7 +496,7 @@ def run_pilot(
         # Refused now, not after an hour of sessions: a folder holding files the analysis did not write.
         claim(out_dir, "analysis", "--out")
         claim(out_dir / "export", "export", "--out")
-    codes = prepare_pilot(db_path, protocol_path, participants, seed)
+    codes = prepare_pilot(db_path, protocol_path, participants, seed, responses=responses)
     log_path = db_path.with_name(f"{db_path.stem}-workers.log")
     with StudyStore.open(db_path, verify=False) as store:
         todo = [c for c in codes if store.progress(c).steps_done < store.progress(c).steps_total]
@@ -572,6 +592,7 @@ __all__ = [
     "default_paths",
     "operator_factory",
     "pilot_population",
+    "pilot_responses",
     "prepare_pilot",
     "run_participant",
     "run_participants",

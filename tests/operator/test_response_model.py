@@ -148,3 +148,23 @@ def test_raised_cut_points_pile_easy_experiences_up_at_the_scales_end() -> None:
         return float(np.mean(np.array(answers) == 1))
 
     assert ones(HAND_SET_RESPONSES) < 0.2 < 0.6 < ones(raised)
+
+
+def test_a_pilot_stores_its_response_model_and_refuses_another(tmp_path: Path) -> None:
+    from study.errors import UserError
+    from study.pilot import pilot_responses, prepare_pilot
+    from study.storage import StudyStore
+
+    db = tmp_path / "pilot.db"
+    protocol = Path(__file__).parents[1] / "sweep" / "protocols" / "tiny.toml"
+    fitted = _fitted_like()
+    assert prepare_pilot(db, protocol, 2, seed=1, responses=fitted) == ["P01", "P02"]
+    with StudyStore.open(db, verify=False) as store:
+        assert pilot_responses(store) == fitted
+    assert prepare_pilot(db, protocol, 3, seed=1, responses=fitted) == ["P01", "P02", "P03"]
+    with pytest.raises(UserError, match="started with another response model"):
+        prepare_pilot(db, protocol, 3, seed=1)
+    other = tmp_path / "other.db"
+    prepare_pilot(other, protocol, 1, seed=1)
+    with StudyStore.open(other, verify=False) as store:
+        assert pilot_responses(store) == HAND_SET_RESPONSES
