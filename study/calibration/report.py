@@ -5,12 +5,16 @@ For each target (fit and held out): the paper's value (with its standard error w
 with different seeds), whether the paper's value lies inside that interval, and what the target was used for
 (the population fit, the response fit, or held out: never used by the fit, computed only here). Then the free
 parameters (prior, posterior median and 90 % interval) and, where the run has Likert targets and simulated
-answers, the response-model fit (``study.calibration.responses``). The figure ``calibration.png`` (and .pdf)
+answers, the response-model fit (``study.calibration.responses``). With a response fit, every target that
+depends on the answers (``Target.answers``: Likert items, significant items, preferences) is computed on the
+check pilots re-answered with the fitted model (``study.calibration.reanswer``, each pilot's own seed); time,
+input and failure targets as the pilots ran. The figure ``calibration.png`` (and .pdf)
 shows each target's interval and median on a common scale: (statistic - paper's value) / scale, the scale
 being the paper's standard error where given, else the check pilots' SD (1 where that is 0).
 
 Written with the fitted population's ``fitted.toml``, the posterior's samples ``posterior.csv`` and, with a
-response fit, ``responses.toml``; every file through a temporary file and a rename.
+response fit, ``responses.toml`` (the fitted ``[responses]`` table a pilot reads); every file through a
+temporary file and a rename.
 """
 
 from __future__ import annotations
@@ -53,8 +57,14 @@ class TargetRow:
 
 @dataclass(frozen=True)
 class ReportFiles:
+    """What the report wrote: its files, the response fit (``ItemFit`` per item, or None), the fitted response
+    model (None without a fit) and the check pilots' statistics it reports (rows: pilots; the answer targets'
+    columns re-answered with the fitted model)."""
+
     paths: tuple[Path, ...]
     responses: Any
+    model: Any = None
+    checks: np.ndarray | None = None
 
 
 def target_rows(spec: CalibrationSpec, checks: np.ndarray) -> list[TargetRow]:
@@ -122,19 +132,20 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
     from study.calibration.runner import check_folder, write_fitted
 
     written = write_fitted(spec, out, fitted, samples)
-    rows = target_rows(spec, checks)
-    fig = figure(rows, checks)
-    for fmt, content in render(fig).items():
-        written.append(write_atomic(out / f"{FIGURE_STEM}.{fmt}", content))
-    fits = None
+    fits = model = None
     response_lines: list[str] = []
     if spec.response_targets:
         dbs = [check_folder(out, i) / "pilot.db" for i in range(spec.budget.check_pilots)]
         if all(db.is_file() for db in dbs):
-            fits, response_lines = _response_fit(spec, dbs, out, written)
+            fits, model, response_lines = _response_fit(spec, dbs, written)
+            checks = reanswered_checks(spec, dbs, model, checks)
         else:
             response_lines = ["The response model was not fitted: the simulator stores no simulated answers "
                               "(only the pilot simulator does)."]
+    rows = target_rows(spec, checks)
+    fig = figure(rows, checks)
+    for fmt, content in render(fig).items():
+        written.append(write_atomic(out / f"{FIGURE_STEM}.{fmt}", content))
     fit_rows = [r for r in rows if r.target.fitted_by != "held_out"]
     held = [r for r in rows if r.target.fitted_by == "held_out"]
     inside = [r for r in fit_rows if r.inside]
@@ -168,27 +179,58 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
     if response_lines:
         lines += ["## Response model", "", *response_lines, ""]
     written.append(write_atomic(out / REPORT_FILE, "\n".join(lines)))
-    return ReportFiles(tuple(written), fits)
+    return ReportFiles(tuple(written), fits, model, checks)
 
 
-def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], out: Path,
-                  written: list[Path]) -> tuple[Any, list[str]]:
-    from study.calibration.responses import LikertCell, fit_responses, fits_toml, read_answers
+def reanswered_checks(spec: CalibrationSpec, dbs: Sequence[Path], model: Any, checks: np.ndarray) -> np.ndarray:
+    """``checks`` (rows: the check pilots of ``dbs``; columns: ``spec.all_targets``) with every target that
+    depends on the answers computed on the pilot re-answered with ``model`` (its own seed); the other columns
+    as they are."""
+    from study.calibration.reanswer import reanswer, with_answers
+    from study.calibration.statistics import PilotTables, compute
+    from study.storage import StudyStore
 
-    cells = [LikertCell(str(t.keys["task"]), str(t.keys["treatment"]), str(t.keys["measure"]), t.value, t.se)
-             for t in spec.response_targets]
+    columns = [j for j, t in enumerate(spec.all_targets) if t.answers]
+    out = np.array(checks, dtype=float, copy=True)
+    for i, db in enumerate(dbs):
+        with StudyStore.open(db, verify=False) as store:
+            item_ids = store.protocol.questionnaire.item_ids
+        tables = with_answers(PilotTables.from_database(db), reanswer(db, model), item_ids)
+        for j in columns:
+            target = spec.all_targets[j]
+            out[i, j] = compute(target.statistic, target.mapping(), tables)
+    return out
+
+
+def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], written: list[Path]) -> tuple[Any, Any, list[str]]:
+    """Fit the response model to the Likert cells of the fit targets on the check pilots' stored features;
+    write ``responses.toml``; (the fits, the fitted model, the report's lines). Without Likert cells (answer
+    targets of other kinds only) the model is the hand-set one, unfitted."""
+    from study.calibration.responses import fit_responses, fitted_model, likert_cells, read_answers, responses_toml
+    from study.responses import HAND_SET_RESPONSES
+
+    cells = likert_cells(spec)
+    if not cells:
+        return [], HAND_SET_RESPONSES, ["No Likert cell means among the fit targets: the answer targets are "
+                                        "computed with the hand-set response model."]
     fits = fit_responses(read_answers(dbs), cells)
+    model = fitted_model(fits)
     header = (f"Fitted by vosa-study calibrate from {spec.path.name}: ordered probit per item on the features of "
-              f"the {len(dbs)} check pilots' simulated answers,\nagainst the Likert targets' cell means and "
-              "standard errors (study.calibration.responses).")
-    written.append(write_atomic(out / RESPONSES_FILE, fits_toml(fits, header)))
+              f"the {len(dbs)} check pilots' simulated answers,\nagainst the fit targets' Likert cell means and "
+              "standard errors (study.calibration.responses); the [responses] table a pilot reads.")
+    written.append(write_atomic(written[0].parent / RESPONSES_FILE, responses_toml(model, fits, header)))
     lines = [f"An ordered probit per item on the stored features of the check pilots' simulated answers, fitted "
-             f"to the Likert targets (`{RESPONSES_FILE}`). The model's mean answer per cell against the paper's:",
+             f"to the fit targets' Likert cell means (`{RESPONSES_FILE}`: the fitted `[responses]` table). Every "
+             "answer target above is computed on the check pilots re-answered with this model. The model's mean "
+             "answer per cell against the paper's:",
              "", "| item | task | treatment | paper | fitted model |", "|---|---|---|---|---|"]
     for f in fits:
-        for task, treatment, paper, model in f.cells:
-            lines.append(f"| {f.item} | {task} | {treatment} | {paper:.2f} | {model:.2f} |")
+        for task, treatment, paper, predicted in f.cells:
+            lines.append(f"| {f.item} | {task} | {treatment} | {paper:.2f} | {predicted:.2f} |")
         if f.fixed:
             lines.append(f"| {f.item} | (left at the hand-set prior: {', '.join(f.fixed)}, not identified by the data) "
                          "| | | |")
-    return fits, lines
+    lines += ["", "Fitted cut points (scale points, between the answers 1|2 ... 6|7; hand-set 1.5 ... 6.5):", "",
+              "| item | cut points |", "|---|---|"]
+    lines += [f"| {f.item} | {', '.join(f'{c:.2f}' for c in model.cut_points_for(f.item))} |" for f in fits]
+    return fits, model, lines

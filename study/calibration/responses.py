@@ -14,10 +14,15 @@ aggregate answers under the model:
             - sum_j (beta_j - beta0_j)^2 / (2 prior_sd^2) - sum_k (tau_k - tau0_k)^2 / (2 prior_sd^2)
 
 The cell's answer probability is the mean over its participants (the paper's cell is a mixture of people, not one
-person), and the prior is centred on the hand-set model of ``study.responses`` in probit units: its latent
-4 + w . x with the style's noise (SD ``HAND_SET_NOISE``) and answers rounded to the scale, i.e. beta0 = w / sd and
-tau0_k = (k + 0.5 - 4) / sd. ``OrderedModel`` gives the model (its probabilities, its threshold
-parameterisation) and its maximum-likelihood fit; this module only replaces the likelihood by the aggregate one.
+person). The probit is the answer model of ``study.responses`` (``ResponseModel``) in other units: an answer's
+value is 4 + w . x plus a person's bias, item bias and noise, normal with SD sd = ``ResponseModel.probit_unit``
+together, cut at c_1 < ... < c_6, so P(answer <= k | x) = Phi((c_k - 4 - w . x) / sd): beta = w / sd and
+tau_k = (c_k - 4) / sd. The prior is centred on a model (the hand-set ``HAND_SET_RESPONSES`` by default) in
+those units, and ``fitted_model`` turns the fit back into a ``ResponseModel`` (w = beta sd, c_k = 4 + tau_k sd,
+the style's distributions the prior model's: the probit fixes the noise as its unit), which
+``responses_toml`` writes as the ``[responses]`` table a pilot reads. ``OrderedModel`` gives the model (its
+probabilities, its threshold parameterisation) and its maximum-likelihood fit; this module only replaces the
+likelihood by the aggregate one.
 With individual answers (a real study's), ``fit_individual`` is OrderedModel's own fit.
 
 Features the data cannot fit (constant, or made up of the others and a constant: with few participants) keep
@@ -34,14 +39,18 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from study.errors import UserError
+from study.responses import FEATURE_NAMES, HAND_SET_RESPONSES, ItemResponse, ResponseModel
 
-HAND_SET_NOISE = math.sqrt(0.5**2 + 0.3**2 + 0.6**2)  # study.responses' bias, item bias and noise SDs together
+if TYPE_CHECKING:
+    from study.calibration.spec import CalibrationSpec
+
+HAND_SET_NOISE = HAND_SET_RESPONSES.probit_unit  # the hand-set bias, item bias and noise SDs together
 DEFAULT_PRIOR_SD = 1.0  # probit units: a feature's full range moves the answer by about a scale point per unit
 PAPER_N = 18
 
@@ -62,8 +71,8 @@ class AnswerRecord:
 class ItemFit:
     """The fitted ordered probit of one item: its features, their coefficients (probit units per unit of the
     feature) and standard errors (NaN where the fit gives none), those left at the prior (constant
-    or collinear in the data), the K - 1 thresholds, and per cell (task, treatment) the paper's mean and the
-    fitted model's mean."""
+    or collinear in the data), the K - 1 thresholds (probit units) and their standard errors, and per cell
+    (task, treatment) the paper's mean and the fitted model's mean."""
 
     item: str
     features: tuple[str, ...]
@@ -73,36 +82,46 @@ class ItemFit:
     fixed: tuple[str, ...]
     cells: tuple[tuple[str, str, float, float], ...] = field(default_factory=tuple)
     converged: bool = True
+    threshold_errors: tuple[float, ...] = ()
 
 
-def item_features(item: str) -> tuple[str, ...]:
-    """The features the hand-set model lets an item depend on (``study.responses.WEIGHTS``; collaboration:
-    those of the items it combines)."""
-    from study.responses import COLLABORATION_WEIGHTS, WEIGHTS
-
-    if item in WEIGHTS:
-        return tuple(WEIGHTS[item])
-    if item == "collaboration":
-        return tuple(dict.fromkeys(f for other in COLLABORATION_WEIGHTS for f in WEIGHTS[other]))
-    from study.responses import Features
-
-    return tuple(f.name for f in dataclasses.fields(Features))
+def item_features(item: str, prior: ResponseModel = HAND_SET_RESPONSES) -> tuple[str, ...]:
+    """The features the prior model lets an item depend on (``ResponseModel.feature_weights``: collaboration's
+    are those of the items it combines); every feature for an item the model does not know."""
+    return tuple(prior.feature_weights(item)) or FEATURE_NAMES
 
 
-def hand_set_prior(item: str, features: Sequence[str], levels: int) -> tuple[np.ndarray, np.ndarray]:
-    """(beta0 per feature, tau0 per threshold) of the hand-set model in probit units (module docstring); an
-    item the hand-set model lacks gets 0 weights."""
-    from study.responses import COLLABORATION_WEIGHTS, WEIGHTS
-
-    weights: dict[str, float] = dict(WEIGHTS.get(item, {}))
-    if item == "collaboration":
-        for other, share in COLLABORATION_WEIGHTS.items():
-            for f, w in WEIGHTS[other].items():
-                weights[f] = weights.get(f, 0.0) + share * w
-    beta0 = np.array([weights.get(f, 0.0) / HAND_SET_NOISE for f in features])
+def hand_set_prior(item: str, features: Sequence[str], levels: int,
+                   prior: ResponseModel = HAND_SET_RESPONSES) -> tuple[np.ndarray, np.ndarray]:
+    """(beta0 per feature, tau0 per threshold) of the ``prior`` model in probit units (module docstring): its
+    weights and cut points over its ``probit_unit``; an item it lacks gets 0 weights and the even cut points
+    (on a scale of ``levels`` answers other than 7 too)."""
+    unit = prior.probit_unit
+    weights = prior.feature_weights(item)
+    beta0 = np.array([weights.get(f, 0.0) / unit for f in features])
     middle = (levels + 1) / 2.0
-    tau0 = np.array([(k + 0.5 - middle) / HAND_SET_NOISE for k in range(1, levels)])
+    cuts = prior.cut_points_for(item)
+    if len(cuts) != levels - 1:
+        cuts = tuple(k + 0.5 for k in range(1, levels))
+    tau0 = np.array([(c - middle) / unit for c in cuts])
     return beta0, tau0
+
+
+def fitted_model(fits: Sequence[ItemFit], prior: ResponseModel = HAND_SET_RESPONSES) -> ResponseModel:
+    """The ``ResponseModel`` of the fits: each fitted item's weights beta sd and cut points 4 + tau sd (scale
+    points, sd the prior's ``probit_unit``) on the features alone (an item that combined others gets their
+    features' weights, no combines); the items not fitted and the style's distributions the prior's. A fit
+    with other than 6 thresholds (a scale other than 1-7) is refused: the model's cut points are on 1-7."""
+    unit = prior.probit_unit
+    items = dict(prior.items)
+    for f in fits:
+        if len(f.thresholds) != len(HAND_SET_RESPONSES.cut_points_for(f.item)):
+            raise UserError(f"the fit of {f.item} has {len(f.thresholds)} thresholds; the response model's cut "
+                            "points are those of a 1-7 scale (6)")
+        items[f.item] = ItemResponse({name: float(b * unit) for name, b in zip(f.features, f.coefficients,
+                                                                                  strict=True)},
+                                     {}, tuple(float(4.0 + t * unit) for t in f.thresholds))
+    return dataclasses.replace(prior, items=items)
 
 
 def cell_distribution(mean: float, se: float, n: int, low: int = 1, high: int = 7) -> np.ndarray:
@@ -168,7 +187,18 @@ def fit_cells(features: np.ndarray, cell_of_row: Sequence[int], shares: np.ndarr
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Fit the ordered probit to aggregate answers. features: rows of the item's features (one per simulated
     answer); cell_of_row: each row's cell (0 .. C - 1); shares: C x K answer probabilities per cell; cell_n: the
-    answers each cell's shares stand for. Returns (beta, its standard errors, thresholds, converged)."""
+    answers each cell's shares stand for. Returns (beta, its standard errors, thresholds, converged); the
+    thresholds' standard errors are ``threshold_errors`` of the same fit (``fit_cells_full``)."""
+    beta, bse, thresholds, _, converged = fit_cells_full(features, cell_of_row, shares, cell_n, beta0, tau0,
+                                                         prior_sd)
+    return beta, bse, thresholds, converged
+
+
+def fit_cells_full(features: np.ndarray, cell_of_row: Sequence[int], shares: np.ndarray, cell_n: Sequence[float],
+                   beta0: np.ndarray, tau0: np.ndarray, prior_sd: float = DEFAULT_PRIOR_SD
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """``fit_cells`` with the thresholds' standard errors too (the delta method through OrderedModel's
+    parameterisation tau_1, log(tau_2 - tau_1), ...): (beta, its SEs, thresholds, their SEs, converged)."""
     model_class = _ordered_model_class()
     levels = shares.shape[1]
     cells = np.asarray(cell_of_row)
@@ -184,14 +214,22 @@ def fit_cells(features: np.ndarray, cell_of_row: Sequence[int], shares: np.ndarr
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = model.fit(start_params=start, method="bfgs", maxiter=500, disp=False)
-        try:
-            bse = np.asarray(result.bse, dtype=float)[: features.shape[1]]
-        except (ValueError, np.linalg.LinAlgError):
-            bse = np.full(features.shape[1], np.nan)
     params = np.asarray(result.params, dtype=float)
+    k = features.shape[1]
+    try:
+        cov = np.asarray(result.cov_params(), dtype=float)
+        # d tau_j / d params: 1 for tau_1's own, exp(p) for each log-increment below j.
+        jac = np.zeros((levels - 1, len(params)))
+        jac[:, k] = 1.0
+        for j in range(1, levels - 1):
+            jac[j:, k + j] = math.exp(params[k + j])
+        bse = np.sqrt(np.clip(np.diag(cov)[:k], 0.0, None))
+        tse = np.sqrt(np.clip(np.diag(jac @ cov @ jac.T), 0.0, None))
+    except (ValueError, np.linalg.LinAlgError):
+        bse, tse = np.full(k, np.nan), np.full(levels - 1, np.nan)
     thresholds = np.asarray(model.transform_threshold_params(params)[1:-1], dtype=float)
     converged = bool(result.mle_retvals.get("converged", True))
-    return params[: features.shape[1]], bse, thresholds, converged
+    return params[:k], bse, thresholds, tse, converged
 
 
 def fit_individual(features: np.ndarray, answers: Sequence[int], levels: int) -> tuple[np.ndarray, np.ndarray]:
@@ -245,17 +283,25 @@ class LikertCell:
     se: float | None
 
 
+def likert_cells(spec: CalibrationSpec) -> list[LikertCell]:
+    """The cells the response fit fits: the fit targets that are a Likert item's mean (``[targets.*]`` only:
+    a held-out target is never fitted)."""
+    return [LikertCell(str(t.keys["task"]), str(t.keys["treatment"]), str(t.keys["measure"]), t.value, t.se)
+            for t in spec.response_targets if t.statistic == "mean" and not t.held_out]
+
+
 def fit_responses(records: Sequence[AnswerRecord], cells: Sequence[LikertCell], *, n: int = PAPER_N,
                   scale: tuple[int, int] = (1, 7), prior_sd: float = DEFAULT_PRIOR_SD,
-                  default_se: float = 0.35) -> list[ItemFit]:
-    """Fit each item of ``cells`` (module docstring) on the simulated ``records``. n: the paper's answers per
-    cell; a cell without a standard error is taken to have ``default_se`` (about Table I's typical one)."""
+                  default_se: float = 0.35, prior: ResponseModel = HAND_SET_RESPONSES) -> list[ItemFit]:
+    """Fit each item of ``cells`` (module docstring) on the simulated ``records``, the prior centred on
+    ``prior``. n: the paper's answers per cell; a cell without a standard error is taken to have
+    ``default_se`` (about Table I's typical one)."""
     low, high = scale
     levels = high - low + 1
     fits = []
     for item in dict.fromkeys(c.item for c in cells):
         mine = [c for c in cells if c.item == item]
-        wanted = item_features(item)
+        wanted = item_features(item, prior)
         rows, cell_of_row = [], []
         for index, cell in enumerate(mine):
             for r in records:
@@ -268,14 +314,14 @@ def fit_responses(records: Sequence[AnswerRecord], cells: Sequence[LikertCell], 
         varies = _identified(x)
         used = tuple(wanted[j] for j in varies)
         fixed = tuple(f for f in wanted if f not in used)
-        beta0_all, tau0 = hand_set_prior(item, wanted, levels)
+        beta0_all, tau0 = hand_set_prior(item, wanted, levels, prior)
         shares = np.vstack([cell_distribution(c.mean, c.se if c.se is not None else default_se, n, low, high)
                             for c in mine])
         if varies:
-            beta, bse, tau, converged = fit_cells(x[:, varies], cell_of_row, shares, [n] * len(mine),
-                                                  beta0_all[varies], tau0, prior_sd)
+            beta, bse, tau, tse, converged = fit_cells_full(x[:, varies], cell_of_row, shares, [n] * len(mine),
+                                                            beta0_all[varies], tau0, prior_sd)
         else:
-            beta, bse, tau, converged = np.empty(0), np.empty(0), tau0, True
+            beta, bse, tau, tse, converged = np.empty(0), np.empty(0), tau0, np.full(len(tau0), np.nan), True
         coefficients = dict(zip(used, beta, strict=True))
         errors = dict(zip(used, bse, strict=True))
         full_beta = np.array([coefficients.get(f, beta0_all[j]) for j, f in enumerate(wanted)])
@@ -283,7 +329,8 @@ def fit_responses(records: Sequence[AnswerRecord], cells: Sequence[LikertCell], 
         fits.append(ItemFit(item, wanted, tuple(float(v) for v in full_beta),
                             tuple(float(errors.get(f, math.nan)) for f in wanted), tuple(float(t) for t in tau),
                             fixed, tuple((c.task, c.treatment, c.mean, float(p)) for c, p in
-                                         zip(mine, predicted, strict=True)), converged))
+                                         zip(mine, predicted, strict=True)), converged,
+                            tuple(float(e) for e in tse)))
     return fits
 
 
@@ -312,16 +359,16 @@ def _cell_means(x: np.ndarray, cells: np.ndarray, beta: np.ndarray, tau: np.ndar
     return [float(answer[cells == c].mean()) for c in range(count)]
 
 
-def fits_toml(fits: Sequence[ItemFit], header: str) -> str:
-    """The fitted response model as TOML (one table per item: features, coefficients, thresholds)."""
+def responses_toml(model: ResponseModel, fits: Sequence[ItemFit], header: str) -> str:
+    """The fitted ``model`` as the ``[responses]`` table a pilot reads (``ResponseModel.from_mapping``), under
+    a comment ``header`` and, per fitted item, a comment line: the features left at the prior and whether
+    the fit converged."""
     import tomli_w
 
-    data: dict[str, Any] = {"model": "ordered probit: P(answer <= k) = Phi(tau_k - x . beta)", "items": {}}
+    lines = [*header.splitlines(), "", "Per fitted item (weights and cut points in scale points, the probit's unit "
+             f"{model.probit_unit:.4f} scale points):"]
     for f in fits:
-        data["items"][f.item] = {
-            "coefficients": {name: round(v, 6) for name, v in zip(f.features, f.coefficients, strict=True)},
-            "thresholds": [round(t, 6) for t in f.thresholds],
-            "fixed_at_prior": list(f.fixed),
-            "converged": f.converged,
-        }
-    return "".join(f"# {line}\n" for line in header.splitlines()) + "\n" + tomli_w.dumps(data)
+        lines.append(f"  {f.item}: {'converged' if f.converged else 'DID NOT CONVERGE'}"
+                     + (f"; left at the prior: {', '.join(f.fixed)}" if f.fixed else ""))
+    return "".join(f"# {line}\n".replace("# \n", "#\n") for line in lines) + "\n" + tomli_w.dumps(
+        {"responses": model.to_mapping()})

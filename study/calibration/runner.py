@@ -14,9 +14,10 @@
    (``fitted.toml``);
 4. runs ``check_pilots`` pilots at the fitted parameters with seeds check, check + 1, ... and computes every
    target's statistic on each, the held-out ones included (only here, never in the fit);
-5. fits the response model against the Likert targets on the check pilots' stored features
-   (``study.calibration.responses``; pilot simulator only), and writes ``calibration.md`` with its figure
-   (``study.calibration.report``).
+5. fits the response model against the fit targets' Likert cell means on the check pilots' stored features
+   (``study.calibration.responses``; pilot simulator only), recomputes every target that depends on the
+   answers on the check pilots re-answered with the fitted model (``study.calibration.reanswer``), and writes
+   ``calibration.md`` with its figure (``study.calibration.report``).
 
 Resuming: every draw and result is in ``calibration.db``; run again, the same command runs only what has no
 result (a simulated pilot cut off resumes in its own database) and, the training being seeded, ends with the
@@ -65,8 +66,9 @@ class CalibrationProgress:
 class CalibrationResult:
     """What a run gave: the spec, the posterior's samples (rows, parameters in the file's order), the fitted
     values (posterior medians), each check pilot's statistics of every target (rows: pilots; columns:
-    ``spec.all_targets``), the response fit (None without Likert targets or features), the files written,
-    wall seconds, and how many simulations this run ran (0 for a finished run run again)."""
+    ``spec.all_targets``; the answer targets re-answered with the fitted response model), the response fit
+    (None without Likert targets or features), the files written, wall seconds, and how many simulations this
+    run ran (0 for a finished run run again)."""
 
     spec: CalibrationSpec
     samples: np.ndarray
@@ -201,6 +203,8 @@ def run_calibration(
         files = write_report(spec, out, samples, fitted, checks, state.count()[0],
                              time.perf_counter() - started)
         responses = files.responses
+        if files.checks is not None:
+            checks = files.checks  # the answer targets on the pilots re-answered with the fitted model
     finally:
         state.close()
         if backend is None and active:

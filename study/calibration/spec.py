@@ -37,9 +37,11 @@ A calibration file is TOML (``protocols/calibrations/paper.toml`` is the paper's
     check = 1000                        # the check pilots' seeds: check, check + 1, ...
 
 Every key is checked before anything runs; a mistake is one ``ConfigError`` line naming the file and the key,
-with "did you mean" for a misspelt key, statistic, task, treatment or measure. A target whose statistic is the
-``mean`` of a Likert item is fitted by the response-model fit (``study.calibration.responses``), every other fit
-target by the population's fit (``study.calibration.inference``).
+with "did you mean" for a misspelt key, statistic, task, treatment or measure. A target that depends on the
+answers (``ANSWER_STATISTICS``, or any statistic of a Likert item) is an answer target: the response-model fit
+(``study.calibration.responses``) fits the Likert cell means, and every answer target is computed on the check
+pilots re-answered with the fitted model. Every other fit target is a behaviour target, the only ones the
+population's fit (``study.calibration.inference``) uses.
 """
 
 from __future__ import annotations
@@ -62,6 +64,8 @@ TARGET_TABLES: tuple[str, ...] = ("targets", "held_out")
 NAME_KEYS: dict[str, str] = {"task": "tasks", "treatment": "treatments", "reference": "treatments",
                              "preferred": "treatments", "measure": "measures"}
 MAX_SIMULATIONS = 100_000
+# Statistics of the answers whatever their measure: the items' tests and the preferences (chosen from answers).
+ANSWER_STATISTICS: tuple[str, ...] = ("significant_items", "preference_share", "always_preferred_mean")
 
 
 @dataclass(frozen=True)
@@ -82,8 +86,9 @@ class Parameter:
 class Target:
     """A statistic the simulated pilots are compared with: its id, the statistic's kind and keys (task,
     treatment, ...), the paper's value, its standard error (None where the paper gives none), where the paper
-    says it, and whether it is held out (never fitted). ``fitted_by``: "population" (the population's fit),
-    "responses" (the response-model fit: a Likert item's cell mean) or "held_out"."""
+    says it, and whether it is held out (never fitted). ``fitted_by``: "population" (the population's fit: a
+    behaviour target), "responses" (an answer target: the response-model fit) or "held_out". ``answers``: the
+    statistic depends on the questionnaire answers (computed on pilots re-answered with the fitted model)."""
 
     id: str
     statistic: str
@@ -93,6 +98,7 @@ class Target:
     source: str
     held_out: bool
     fitted_by: str = "population"
+    answers: bool = False
 
     def mapping(self) -> dict[str, Any]:
         """The statistic and its keys, as ``study.calibration.statistics.compute`` takes them."""
@@ -148,12 +154,14 @@ class CalibrationSpec:
 
     @property
     def population_targets(self) -> tuple[Target, ...]:
-        """The fit targets the population's fit uses (all but the Likert cell means)."""
+        """The fit targets the population's fit uses: the behaviour targets (time, input, failures, mode
+        switching), none that depends on the answers."""
         return tuple(t for t in self.targets if t.fitted_by == "population")
 
     @property
     def response_targets(self) -> tuple[Target, ...]:
-        """The fit targets the response-model fit uses: the Likert items' cell means."""
+        """The answer targets among the fit targets (never a held-out one): the Likert cell means the response
+        fit fits, and the items' tests and preferences computed from the answers."""
         return tuple(t for t in self.targets if t.fitted_by == "responses")
 
     @property
@@ -260,9 +268,9 @@ def _targets(top: ConfigTable, table_name: str, names: Mapping[str, Sequence[str
             if other not in keys:
                 table.refuse(other, f"no key of the statistic {statistic} (it takes {', '.join(keys)})")
         table.done()
-        fitted_by = "responses" if statistic == "mean" and keys["measure"] in likert else "population"
+        answers = statistic in ANSWER_STATISTICS or keys.get("measure") in likert
         out.append(Target(target_id, statistic, keys, value, se, source, held_out,
-                          "held_out" if held_out else fitted_by))
+                          "held_out" if held_out else "responses" if answers else "population", answers))
     if not held_out and not out:
         raise top.error(table_name, "at least one fit target ([targets.<id>])")
     return out

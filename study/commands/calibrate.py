@@ -89,11 +89,12 @@ def fit_responses_command(
 ) -> None:
     """Fit the response model (an ordered probit per item) to the file's Likert targets, offline."""
     from analysis.io import write_atomic
-    from study.calibration.responses import LikertCell, fit_responses, fits_toml, read_answers
+    from study.calibration.responses import fit_responses, fitted_model, likert_cells, read_answers, responses_toml
     from study.calibration.spec import load_calibration
 
     spec = load_calibration(calibration_file)
-    if not spec.response_targets:
+    cells = likert_cells(spec)
+    if not cells:
         raise UserError(f"{spec.source}: has no Likert targets (a mean of a questionnaire item) to fit the "
                         "response model to")
     if out.exists() and out.is_dir():
@@ -101,12 +102,10 @@ def fit_responses_command(
     records = read_answers(databases)
     if not records:
         raise UserError(f"{databases[0]}: holds no simulated answers (a pilot database has them)")
-    cells = [LikertCell(str(t.keys["task"]), str(t.keys["treatment"]), str(t.keys["measure"]), t.value, t.se)
-             for t in spec.response_targets]
     fits = fit_responses(records, cells)
     header = (f"Fitted by vosa-study fit-responses from {spec.path.name} on {len(databases)} pilot database(s), "
-              f"{len(records)} simulated answers.")
-    write_atomic(out, fits_toml(fits, header))
+              f"{len(records)} simulated answers: the [responses] table a pilot reads.")
+    write_atomic(out, responses_toml(fitted_model(fits), fits, header))
     for f in fits:
         worst = max(abs(paper - model) for _, _, paper, model in f.cells)
         typer.echo(f"{f.item}: {len(f.cells)} cell(s), largest |paper - model| {worst:.2f} scale points"

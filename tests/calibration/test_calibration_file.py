@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from study.calibration.responses import likert_cells
 from study.calibration.spec import load_calibration
 from study.calibration.state import CalibrationState
 from study.errors import ConfigError, UserError
@@ -34,9 +35,15 @@ def test_the_paper_file_holds_the_fit_targets_and_keeps_deceptive_grasping_held_
     assert spec.held_out and all(t.fitted_by == "held_out" for t in spec.held_out)
     assert {t.keys.get("task") for t in spec.held_out} - {None} == {"deceptive_grasping"}
     assert any(t.statistic == "always_preferred_mean" for t in spec.held_out)  # the three who kept Teleop
-    # Table I's shelving rows with their standard errors go to the response fit; the rest to the population's.
-    likert = spec.response_targets
-    assert len(likert) == 21 and all(t.se is not None and t.keys["task"] == "shelving" for t in likert)
+    # Table I's shelving rows with their standard errors go to the response fit; the other answer targets (no
+    # item significant in pick and place, VOSA preferred in shelving) are judged on the re-answered pilots; the
+    # population's fit takes the behaviour targets alone.
+    likert = likert_cells(spec)
+    assert len(likert) == 21 and all(c.se is not None and c.task == "shelving" for c in likert)
+    assert {t.statistic for t in spec.response_targets} == {"mean", "significant_items", "preference_share"}
+    assert all(t.answers for t in spec.response_targets)
+    assert not any(t.answers for t in spec.population_targets)
+    assert {t.statistic for t in spec.population_targets} >= {"between_f", "mean", "failures", "mode_switch_share"}
     values = {t.id: t.value for t in spec.targets}
     assert values["pp_time_f"] == 5.14 and values["sh_input_f"] == 106.36 and values["mode_switch"] == 0.174
     assert all(p.name.startswith("population.") for p in spec.parameters)
@@ -118,3 +125,37 @@ def test_a_run_folder_takes_only_its_own_calibration(tmp_path: Path) -> None:
     (busy / "notes.txt").write_text("mine")
     with pytest.raises(UserError, match=r"holds files but no calibration\.db"):
         CalibrationState.open(busy, spec.fingerprint(), spec.source)
+
+
+def test_the_response_fit_never_takes_a_held_out_target(tmp_path: Path) -> None:
+    # A held-out Likert cell of the very cell a fit target names, and one of a cell no fit target names: the
+    # response fit's cells are the [targets.*] Likert means alone.
+    source = Path(__file__).parent / "files" / "pilot_short.toml"
+    text = source.read_text().replace('protocol = "../../../protocols/pilot-short.toml"',
+                                      f'protocol = "{(REPO / "protocols" / "pilot-short.toml").as_posix()}"')
+    text += """
+[held_out.helpfulness_sag_again]
+statistic = "mean"
+task = "pick_and_place"
+treatment = "sag"
+measure = "helpfulness"
+value = 1.0
+se = 0.1
+
+[held_out.frustration_vosa]
+statistic = "mean"
+task = "pick_and_place"
+treatment = "vosa"
+measure = "frustration"
+value = 6.5
+"""
+    path = tmp_path / "held.toml"
+    path.write_text(text)
+    spec = load_calibration(path)
+    held = {t.id for t in spec.held_out}
+    assert {"helpfulness_sag_again", "frustration_vosa"} <= held
+    assert all(t.answers and t.fitted_by == "held_out" for t in spec.held_out)
+    assert not held & {t.id for t in spec.response_targets}
+    cells = likert_cells(spec)
+    assert [(c.task, c.treatment, c.item, c.mean, c.se) for c in cells] == [
+        ("pick_and_place", "sag", "helpfulness", 5.0, 0.3)]

@@ -1,7 +1,8 @@
 """The simulator adapter for the real simulated participants, end to end once: a parameter vector and a seed
 run a pilot of protocols/pilot-short.toml (2 participants) exactly as a sweep cell of those values runs, and
 every target's statistic equals what the analysis (and study.mode_switching) compute from its database; the
-response fit reads the features stored with its answers."""
+response fit reads the features stored with its answers, writes the [responses] table a pilot reads, never takes
+a held-out target, and the report's answer targets are those of the pilots re-answered with the fitted model."""
 
 from __future__ import annotations
 
@@ -11,16 +12,20 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from analysis.pipeline import run_analysis
+from study.calibration.reanswer import reanswer, with_answers
 from study.calibration.simulators import DB_FILE, run_simulation
 from study.calibration.spec import load_calibration
+from study.calibration.statistics import PilotTables, compute
 from study.mode_switching import mode_switch_share
 from study.pilot import check_pilot_database, pilot_population
+from study.responses import HAND_SET_RESPONSES, ResponseModel
 from study.storage import StudyStore
 
 pytestmark = pytest.mark.slow
@@ -87,7 +92,9 @@ def test_the_response_fit_reads_the_answers_features(simulated: tuple[Path, list
                            "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "helpfulness: 1 cell(s)" in proc.stdout
-    assert "[items.helpfulness" in out.read_text()
+    model = ResponseModel.from_mapping(tomllib.loads(out.read_text())["responses"], str(out))
+    assert model.items["helpfulness"] != HAND_SET_RESPONSES.items["helpfulness"]  # fitted
+    assert model.items["frustration"] == HAND_SET_RESPONSES.items["frustration"]  # no target: the prior
 
 
 def test_the_report_fits_the_response_model_on_the_check_pilots_answers(
@@ -102,7 +109,9 @@ def test_the_report_fits_the_response_model_on_the_check_pilots_answers(
     for i in range(spec.budget.check_pilots):  # the one simulated pilot stands in for each check pilot
         check_folder(out, i).mkdir(parents=True)
         shutil.copyfile(folder / DB_FILE, check_folder(out, i) / DB_FILE)
-    checks = np.array([stats] * spec.budget.check_pilots)
+    # The answer targets' columns as the workers would give them, marked: the report must replace each.
+    marked = [-1.0 if t.answers else v for t, v in zip(spec.all_targets, stats, strict=True)]
+    checks = np.array([marked] * spec.budget.check_pilots)
     samples = np.full((100, 1), 0.7)
     files = write_report(spec, out, samples, {"population.skill_mean": 0.7}, checks, 4, 60.0)
     report = (out / "calibration.md").read_text()
@@ -111,6 +120,41 @@ def test_the_report_fits_the_response_model_on_the_check_pilots_answers(
     assert "| 5.00 |" in row
     (fit,) = files.responses
     assert fit.item == "helpfulness" and fit.cells[0][:3] == ("pick_and_place", "sag", 5.0)
-    assert "[items.helpfulness" in (out / "responses.toml").read_text()
+    written = ResponseModel.from_mapping(tomllib.loads((out / "responses.toml").read_text())["responses"], "r")
+    assert written == files.model and written.items["helpfulness"] != HAND_SET_RESPONSES.items["helpfulness"]
     line = next(line for line in report.splitlines() if line.startswith("| `helpfulness_sag` |"))
     assert "fitted (responses)" in line
+    # Every answer target is computed on the check pilot re-answered with the fitted model; the others as run.
+    tables = with_answers(PilotTables.from_database(folder / DB_FILE), reanswer(folder / DB_FILE, files.model),
+                          ("helpfulness", "frustration"))
+    for j, target in enumerate(spec.all_targets):
+        expected = compute(target.statistic, target.mapping(), tables) if target.answers else stats[j]
+        assert files.checks[0, j] == pytest.approx(expected, nan_ok=True), target.id
+    assert sum(t.answers for t in spec.all_targets) == 4  # items, vosa_preferred, helpfulness_sag, loyal_help
+
+
+def test_the_response_fit_is_the_same_whatever_the_held_out_targets_say(
+    simulated: tuple[Path, list[float]], tmp_path: Path,
+) -> None:
+    from study.calibration.report import write_report
+    from study.calibration.runner import check_folder
+
+    folder, stats = simulated
+    texts = []
+    for value in ("4.0", "1.5"):
+        source = FILE.read_text().replace('protocol = "../../../protocols/pilot-short.toml"',
+                                          f'protocol = "{(REPO / "protocols" / "pilot-short.toml").as_posix()}"')
+        source += f"\n[held_out.help_vosa]\nstatistic = \"mean\"\ntask = \"pick_and_place\"\ntreatment = " \
+                  f"\"sag\"\nmeasure = \"helpfulness\"\nvalue = {value}\nse = 0.1\n"
+        path = tmp_path / f"held-{value}.toml"
+        path.write_text(source)
+        spec = load_calibration(path)
+        out = tmp_path / f"run-{value}"
+        for i in range(spec.budget.check_pilots):
+            check_folder(out, i).mkdir(parents=True)
+            shutil.copyfile(folder / DB_FILE, check_folder(out, i) / DB_FILE)
+        checks = np.array([[*stats, math.nan]] * spec.budget.check_pilots)
+        write_report(spec, out, np.full((100, 1), 0.7), {"population.skill_mean": 0.7}, checks, 4, 60.0)
+        texts.append("\n".join(line for line in (out / "responses.toml").read_text().splitlines()
+                               if not line.startswith("# Fitted by")))
+    assert texts[0] == texts[1]

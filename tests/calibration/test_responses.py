@@ -1,22 +1,33 @@
 """The response-model fit: an ordered probit on features recovers known weights from aggregate answers (cell
-answer counts, and cell means with standard errors as the paper gives them); a cell's mean and standard error
-become a distribution with that mean and SD; the fit on a pilot's stored answers reads their features."""
+answer counts, and cell means with standard errors as the paper gives them), and the answer model's own known
+weights and cut points in scale points; a cell's mean and standard error become a distribution with that mean
+and SD; the fit on a pilot's stored answers reads their features; the fit is the [responses] table a pilot
+reads."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import tomllib
 
 import numpy as np
 import pytest
 
 from study.calibration.responses import (
     AnswerRecord,
+    ItemFit,
     LikertCell,
     cell_distribution,
     fit_cells,
+    fit_cells_full,
     fit_individual,
     fit_responses,
+    fitted_model,
+    hand_set_prior,
+    responses_toml,
 )
+from study.protocol import LikertItem, Questionnaire
+from study.responses import HAND_SET_RESPONSES, Features, ItemResponse, ResponseModel, answer_items, draw_style
 
 BETA = np.array([1.2, -0.8])
 TAU = np.array([-2.0, -1.2, -0.4, 0.4, 1.2, 2.0])
@@ -87,3 +98,71 @@ def test_the_fit_on_stored_answers_moves_each_cell_toward_the_paper() -> None:
     assert fight < -2.5 / 0.837  # steeper than the hand-set prior, in probit units
     for _, _, paper, model in fit.cells:
         assert model == pytest.approx(paper, abs=0.4)
+
+
+def _answers_of_the_model(model: ResponseModel, cells: int = 12, per_cell: int = 200,
+                          seed: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Features per cell (fight and relative time; within-cell spread) and the frustration answers the real
+    answer model (``draw_style`` per person, ``answer_items``) gives them: one person per answer."""
+    rng = np.random.default_rng(seed)
+    centres = np.column_stack([rng.uniform(0.0, 1.0, cells), rng.uniform(-0.8, 0.8, cells)])
+    questionnaire = Questionnaire((LikertItem("frustration", "How frustrating?", ("no", "yes"), False),))
+    x, cell, answers = [], [], []
+    for c in range(cells):
+        for i in range(per_cell):
+            fight, log_time = np.clip(centres[c] + 0.1 * rng.standard_normal(2), [0.0, -1.5], [1.0, 1.5])
+            feat = Features(float(log_time), 0.5, float(fight), 0.0, 0.0, 0.0, 0.0, 0.0)
+            code = f"C{c}P{i}"
+            got = answer_items(model.latent_scores(feat), draw_style(seed, code, model), questionnaire,
+                               f"t/{c}", model)
+            x.append([fight, log_time])
+            cell.append(c)
+            answers.append(got["frustration"])
+    return np.array(x), np.array(cell), np.array(answers)
+
+
+def test_known_weights_and_cut_points_of_the_answer_model_are_recovered_in_scale_points() -> None:
+    # The answer model with known weights and cut points (a frustration that piles up at 1: raised low cut
+    # points) makes the answers; the probit fit of each cell's answer counts, turned back into the model's units,
+    # recovers both within 3 standard errors. spread_log_sd 0: the probit is then the model exactly.
+    items = dict(HAND_SET_RESPONSES.items)
+    items["frustration"] = ItemResponse({"fight": 2.5, "log_time_ratio": 1.5}, {},
+                                        (2.6, 3.3, 4.0, 4.6, 5.3, 6.1))
+    truth = dataclasses.replace(HAND_SET_RESPONSES, items=items, spread_log_sd=0.0)
+    x, cell, answers = _answers_of_the_model(truth)
+    n = np.bincount(cell)
+    shares = np.vstack([np.bincount(answers[cell == c], minlength=8)[1:] / n[c] for c in range(cell.max() + 1)])
+    beta0, tau0 = hand_set_prior("frustration", ("fight", "log_time_ratio"), 7)
+    beta, bse, tau, tse, converged = fit_cells_full(x, cell, shares, n, beta0, tau0, prior_sd=10.0)
+    assert converged
+    fit = ItemFit("frustration", ("fight", "log_time_ratio"), tuple(beta), tuple(bse), tuple(tau), (),
+                  threshold_errors=tuple(tse))
+    model = fitted_model([fit], truth)
+    unit = truth.probit_unit
+    weights = model.items["frustration"].weights
+    for j, name in enumerate(("fight", "log_time_ratio")):
+        assert abs(weights[name] - truth.items["frustration"].weights[name]) < 3 * bse[j] * unit, name
+    cuts = np.array(model.cut_points_for("frustration"))
+    assert np.all(np.abs(cuts - np.array(truth.cut_points_for("frustration"))) < 3 * tse * unit)
+    assert np.all(tse * unit < 0.25)  # the intervals are tight enough to mean something
+    assert model.items["frustration"].combines == {} and model.bias_sd == truth.bias_sd
+
+
+def test_the_fitted_model_is_the_table_a_pilot_reads() -> None:
+    records = [AnswerRecord(f"P{i}", "shelving", t, {"fight": f + 0.05 * (i % 5), "robot_alone": 0.1 * (i % 3)},
+                            {"control": 4})
+               for t, f in (("teleop", 0.0), ("sag", 0.4), ("vosa", 0.8)) for i in range(20)]
+    cells = [LikertCell("shelving", "teleop", "control", 6.2, 0.3), LikertCell("shelving", "sag", "control", 3.5, 0.3),
+             LikertCell("shelving", "vosa", "control", 2.0, 0.3)]
+    fits = fit_responses(records, cells)
+    model = fitted_model(fits)
+    text = responses_toml(model, fits, "a header\nof two lines")
+    assert text.startswith("# a header\n# of two lines\n")
+    read = ResponseModel.from_mapping(tomllib.loads(text)["responses"], "responses.toml")
+    assert read == model
+    (fit,) = fits
+    unit = HAND_SET_RESPONSES.probit_unit
+    assert read.items["control"].weights["fight"] == pytest.approx(fit.coefficients[fit.features.index("fight")]
+                                                                   * unit)
+    assert read.items["control"].cut_points == pytest.approx(tuple(4.0 + t * unit for t in fit.thresholds))
+    assert read.items["helpfulness"] == HAND_SET_RESPONSES.items["helpfulness"]  # not fitted: as the prior
