@@ -30,6 +30,7 @@ turned into the new item's own direction (4, the scale's middle, when the protoc
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import itertools
 import math
 from collections.abc import Mapping, Sequence
@@ -173,8 +174,9 @@ class ResponseModel:
         """The model of a ``[responses]`` table (``to_mapping``'s layout); a key left out keeps the hand-set
         model's value (an item's missing key its hand-set item's; a new item's: no weights, no combines, the
         even cut points), and new items come after the hand-set ones in the draw order. ConfigError naming
-        ``source`` and the dotted key (under ``prefix``) for an unknown key, item or feature, a value of the
-        wrong type, a negative SD, and cut points that are not 6 increasing numbers."""
+        ``source`` and the dotted key (under ``prefix``) for an unknown key or feature, a new item named like
+        a known one (a typo), a combined item not defined before, a value of the wrong type, a negative SD,
+        and cut points that are not 6 increasing numbers."""
         from study.config_file import ConfigTable
 
         base = HAND_SET_RESPONSES
@@ -184,6 +186,10 @@ class ResponseModel:
             raise top.error("noise_sd", "a number > 0 (the answers' noise: the probit's unit)", values["noise_sd"])
         items = dict(base.items)
         for name, table in top.named_tables("items", required=False):
+            near = difflib.get_close_matches(name, list(items), n=1, cutoff=0.8)
+            if name not in items and near:  # a misspelt item would pass as a new one and change nothing
+                raise top.error(f"items.{name}", f"an item of the model (did you mean {near[0]}?) or a new "
+                                "item's name unlike any of them", name)
             old = items.get(name, ItemResponse({}))  # named_tables has checked the name
             weights = _number_table(table, "weights", old.weights, FEATURE_NAMES, "a feature of the model")
             order = list(items)
@@ -206,8 +212,6 @@ class ResponseModel:
 def _number_table(parent: Any, key: str, default: Mapping[str, float], known: Sequence[str],
                   what: str) -> dict[str, float]:
     """A table of {name: number} whose names are ``known`` (ConfigError naming the key otherwise)."""
-    import difflib
-
     raw = parent.raw(key, dict(default), "a table of numbers")
     if not isinstance(raw, Mapping):
         raise parent.error(key, "a table of {name = number}", raw)

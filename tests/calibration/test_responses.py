@@ -26,6 +26,7 @@ from study.calibration.responses import (
     hand_set_prior,
     responses_toml,
 )
+from study.errors import UserError
 from study.protocol import LikertItem, Questionnaire
 from study.responses import HAND_SET_RESPONSES, Features, ItemResponse, ResponseModel, answer_items, draw_style
 
@@ -166,3 +167,10 @@ def test_the_fitted_model_is_the_table_a_pilot_reads() -> None:
                                                                    * unit)
     assert read.items["control"].cut_points == pytest.approx(tuple(4.0 + t * unit for t in fit.thresholds))
     assert read.items["helpfulness"] == HAND_SET_RESPONSES.items["helpfulness"]  # not fitted: as the prior
+
+
+def test_a_fit_on_another_scale_is_not_turned_into_the_models_cut_points() -> None:
+    fit = ItemFit("trust", ("belief",), (1.0,), (0.1,), (-1.0, 0.0, 1.0, 2.0), ())
+    with pytest.raises(UserError, match="trust has 4 thresholds; the response model's cut points are those of a "
+                                        "1-7 scale"):
+        fitted_model([fit])

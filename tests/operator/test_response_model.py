@@ -103,6 +103,8 @@ def test_keys_left_out_keep_the_hand_set_values_and_new_items_come_last() -> Non
     ({"noise_sd": 0}, "f.toml: responses.noise_sd: expected a number > 0"),
     ({"items": []}, "f.toml: responses.items: expected a table, got []"),
     ({"items": {"Trust": {}}}, "f.toml: responses.items.Trust: expected a name of lower-case letters"),
+    ({"items": {"frustation": {"cut_points": [3, 4, 4.5, 5, 5.5, 6]}}},
+     "f.toml: responses.items.frustation: expected an item of the model (did you mean frustration?)"),
     ({"items": {"trust": {"weights": {"belif": 1.0}}}},
      "f.toml: responses.items.trust.weights.belif: expected a feature of the model (log_time_ratio, "),
     ({"items": {"trust": {"weights": {"belif": 1.0}}}}, "did you mean belief?"),
