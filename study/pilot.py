@@ -55,6 +55,7 @@ from study.simulated import (
     SimulatedOperator,
     draw_params,
     plan_from_scene,
+    practice_factor,
     stable_seed,
 )
 from study.storage import PILOT_EVENT  # the pilot's mark, which the default database search skips
@@ -131,18 +132,29 @@ def operator_factory(
     """The runner's device factory for participant ``code``: a fresh ``PilotOperator`` per attempt, the same
     person (parameters from (pilot seed, code) under ``population``) every time, with noise keyed by the step
     and the try (an interrupted attempt's repeat gets the noise of the attempt it repeats); ``gripper``: the
-    world's gripper, the one the participant sees."""
-    params = draw_params(pilot_seed, code, population or Population())
+    world's gripper, the one the participant sees. Its practice (``practice_factor``) counts the attempts it
+    finished before this one, read from the store, so a resumed pilot practises as an uninterrupted one."""
+    population = population or Population()
+    params = draw_params(pilot_seed, code, population)
     seed = stable_seed("operator", pilot_seed, code)
 
     def factory(context: AttemptContext) -> PilotOperator:
-        device = PilotOperator(store, code, context, params=params, seed=seed, gripper=gripper, speed_m_s=speed_m_s)
+        practised = params.practised(practice_factor(population, attempts_done(store, code)))
+        device = PilotOperator(store, code, context, params=practised, seed=seed, gripper=gripper,
+                               speed_m_s=speed_m_s)
         scene = context.scene
         device.begin_attempt(plan_from_scene(scene), f"{context.step.key}/{context.try_number}",
                              table_height_m=float(scene.table.height))
         return device
 
     return factory
+
+
+def attempts_done(store: StudyStore, code: str) -> int:
+    """How many attempts participant ``code`` has finished in ``store`` (every task and phase, practice
+    included; not the one running, nor interrupted ones: the repeat of an interrupted attempt is the same
+    attempt), its practice so far."""
+    return sum(1 for a in store.attempts(code) if a.outcome not in (None, "interrupted"))
 
 
 def _treatment_experience(store: StudyStore, code: str, task: str, treatment: str) -> TreatmentExperience:
@@ -568,6 +580,7 @@ __all__ = [
     "PilotSummary",
     "SimulatedParticipant",
     "analyse_pilot",
+    "attempts_done",
     "check_pilot_database",
     "default_paths",
     "operator_factory",

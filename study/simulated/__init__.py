@@ -25,6 +25,7 @@ from study.simulated.population import (
     OperatorParams,
     Population,
     draw_params,
+    practice_factor,
     stable_seed,
 )
 
@@ -41,5 +42,6 @@ __all__ = [
     "draw_params",
     "object_positions",
     "plan_from_scene",
+    "practice_factor",
     "stable_seed",
 ]

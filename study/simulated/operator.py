@@ -113,10 +113,12 @@ class SimulatedOperator(InputDevice):
         self.record = Experience(len(plan))
         self.counts = self.record.counts
         self.stick = Stick(self.layout, self.clock, self.counts, self.rng, self.params.direction_noise_rad)
-        # Whether it starts this attempt hands off to watch (its own stream: the noise stays as it was).
+        # Whether it starts this attempt hands off to watch (its own stream: the noise stays as it was); one who
+        # keeps control never does.
         watch = np.random.default_rng(stable_seed("operator-let-go", self.seed, key)).random()
+        watching = bool(plan) and watch < self.params.let_go_propensity and not self.params.keeps_control
         self.trust = Trust(self.params, self.speed_m_s, self.clock, self.view, self.stick, self.counts, self.rng,
-                           watching=bool(plan) and watch < self.params.let_go_propensity)
+                           watching=watching)
         self.progress = Progress(plan, Stage.GRASP if plan else Stage.DONE)
         self.motion = Motion()
         self.hold = Hold()

@@ -44,7 +44,13 @@ class OperatorParams:
     placement tolerances, judgement error, anticipation of the arm's motion, overshoot rate.
     switch_pause_s: s, the pause after pressing B before it moves in the new mode (at least its reaction time).
     let_go_propensity: [0, 1], the chance that it starts an attempt with its hands off the stick to watch what
-    the robot does (what the familiarisation task "let go when it is on its way" teaches); drawn last.
+    the robot does (what the familiarisation task "let go when it is on its way" teaches).
+    tempo: > 0, unitless, how long its pauses at the stick last (the one after B, the look after a tap) as a
+    multiple of the population's (1: as drawn; above 1 a slower person; ``practised`` scales it per attempt).
+    tolerance_factor: > 0, unitless, its x-y and z tolerances as a multiple of those its skill gives (1: as
+    drawn; above 1 it settles for less exact positions, and gets there sooner).
+    keeps_control: it never hands control to the robot: never starts an attempt hands off, never lets go to see
+    what the robot does, and fights any motion of the arm it did not push for (``study.simulated.trust``).
     """
 
     reaction_time_s: float
@@ -53,17 +59,20 @@ class OperatorParams:
     skill: float
     switch_pause_s: float
     let_go_propensity: float = 0.0
+    tempo: float = 1.0
+    tolerance_factor: float = 1.0
+    keeps_control: bool = False
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
     def tolerance_xy_m(self) -> float:
         """m: horizontal error it accepts as "around the object" / "above the placement"."""
-        return 0.006 + 0.008 * (1.0 - self.skill)
+        return (0.006 + 0.008 * (1.0 - self.skill)) * self.tolerance_factor
 
     @property
     def tolerance_z_m(self) -> float:
         """m: vertical error it accepts at the grasp height and at the placement."""
-        return 0.008 + 0.008 * (1.0 - self.skill)
+        return (0.008 + 0.008 * (1.0 - self.skill)) * self.tolerance_factor
 
     @property
     def judgement_sd_m(self) -> float:
@@ -86,6 +95,23 @@ class OperatorParams:
         it lets the robot drive: 20 deg for trust 0, 70 deg for trust 1."""
         return math.cos(math.radians(20.0 + 50.0 * self.trust))
 
+    @property
+    def switch_hold_s(self) -> float:
+        """s: how long it holds the stick still after pressing B (its switch pause at its tempo)."""
+        return self.switch_pause_s * self.tempo
+
+    @property
+    def look_s(self) -> float:
+        """s: how long it looks after a tap of the stick near the target (its reaction time at its tempo)."""
+        return self.reaction_time_s * self.tempo
+
+    def practised(self, factor: float) -> OperatorParams:
+        """This person after practice: its pauses (``tempo``) and the angular error of its stick direction
+        times ``factor`` (``practice_factor``; 1: itself, unchanged)."""
+        if factor == 1.0:
+            return self
+        return replace(self, tempo=self.tempo * factor, direction_noise_rad=self.direction_noise_rad * factor)
+
 
 # The let-go propensity's beta (mean, concentration = a + b); docs/simulated-participants.md says why these.
 LET_GO_MEAN = 0.3
@@ -95,6 +121,8 @@ LET_GO_CONCENTRATION = 4.0
 REACTION_RANGE_S = (0.15, 0.80)
 NOISE_RANGE_DEG = (3.0, 30.0)
 SWITCH_EXTRA_RANGE_S = (0.05, 1.5)
+TEMPO_RANGE = (0.4, 3.0)
+TOLERANCE_FACTOR_RANGE = (0.4, 3.0)
 
 
 @dataclass(frozen=True)
@@ -107,6 +135,12 @@ class Population:
     population of docs/simulated-participants.md; ``let_go_*`` is the beta of the let-go propensity (the chance
     of starting an attempt hands off, to watch the robot). A field's name is the factor name a sweep file varies
     (``population.<field>``), so a new field is a new factor.
+
+    The mechanisms of issue 21 (docs/simulated-participants.md section 2), each off at its default, so the
+    default population acts as it did before them: ``tempo_log_sd`` / ``tolerance_log_sd``, the log-sd of
+    lognormals of median 1 of a person's ``tempo`` and ``tolerance_factor`` (0: everyone 1); ``practice_gain``
+    / ``practice_rate``, the power law of practice of ``practice_factor`` (gain 0: off); and
+    ``keeps_control_share``, the share [0, 1] of people who never hand control to the robot (0: none).
     """
 
     reaction_median_s: float = 0.30
@@ -121,6 +155,11 @@ class Population:
     switch_extra_log_sd: float = 0.40
     let_go_mean: float = LET_GO_MEAN
     let_go_concentration: float = LET_GO_CONCENTRATION
+    tempo_log_sd: float = 0.0
+    tolerance_log_sd: float = 0.0
+    practice_gain: float = 0.0
+    practice_rate: float = 0.5
+    keeps_control_share: float = 0.0
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
@@ -129,6 +168,10 @@ class Population:
             return 0.0, 1.0, True, True
         if name.endswith("_log_sd"):
             return 0.0, 5.0, False, False
+        if name.endswith("_share"):
+            return 0.0, 1.0, False, False
+        if name.endswith("_gain"):
+            return 0.0, math.inf, False, True
         return 0.0, math.inf, True, True  # medians and concentrations: positive
 
     @classmethod
@@ -159,6 +202,16 @@ def _lognormal(rng: np.random.Generator, median: float, log_sd: float, clip: tup
     return float(np.clip(median * math.exp(log_sd * rng.standard_normal()), *clip))
 
 
+def practice_factor(population: Population, attempts_done: int) -> float:
+    """Unitless: how much longer its pauses and how much larger its stick's angular error are in an attempt
+    after ``attempts_done`` attempts of the session (any task, practice included), than once fully practised:
+    1 + practice_gain x (attempts_done + 1) ^ -practice_rate, a power law of practice (Newell and Rosenbloom
+    1981, with one attempt of prior experience); exactly 1 at gain 0."""
+    if population.practice_gain == 0.0:
+        return 1.0
+    return 1.0 + population.practice_gain * math.pow(attempts_done + 1, -population.practice_rate)
+
+
 PARAMETER_DISTRIBUTIONS: dict[str, str] = {
     "reaction_time_s": "lognormal, median 0.30 s, log-sd 0.25, clipped to [0.15, 0.80] s",
     "direction_noise_rad": "lognormal, median 10 deg, log-sd 0.35, clipped to [3, 30] deg",
@@ -166,6 +219,9 @@ PARAMETER_DISTRIBUTIONS: dict[str, str] = {
     "skill": "beta(5, 3) (mean 0.63)",
     "switch_pause_s": "reaction_time_s + lognormal extra, median 0.25 s, log-sd 0.40, clipped to [0.05, 1.5] s",
     "let_go_propensity": "beta with mean LET_GO_MEAN (0.3) and concentration LET_GO_CONCENTRATION (4): beta(1.2, 2.8)",
+    "tempo": "lognormal, median 1, log-sd tempo_log_sd (default 0: everyone 1), clipped to [0.4, 3]",
+    "tolerance_factor": "lognormal, median 1, log-sd tolerance_log_sd (default 0: everyone 1), clipped to [0.4, 3]",
+    "keeps_control": "true with probability keeps_control_share (default 0: nobody); drawn last",
 }
 
 
@@ -186,6 +242,11 @@ def draw_params(
     extra = _lognormal(rng, pop.switch_extra_median_s, pop.switch_extra_log_sd, SWITCH_EXTRA_RANGE_S)
     # Drawn after every other parameter, so adding it left everyone's other parameters as they were.
     let_go = _beta(rng, pop.let_go_mean, pop.let_go_concentration)
+    # Issue 21's per-person mechanisms, after the let-go propensity (at their defaults each draw is exactly the
+    # neutral value, so everyone's behaviour is as before them); keeps_control last of all.
+    tempo = _lognormal(rng, 1.0, pop.tempo_log_sd, TEMPO_RANGE)
+    tolerance_factor = _lognormal(rng, 1.0, pop.tolerance_log_sd, TOLERANCE_FACTOR_RANGE)
+    keeps_control = bool(rng.random() < pop.keeps_control_share)
     return OperatorParams(
         reaction_time_s=reaction,
         direction_noise_rad=math.radians(noise_deg),
@@ -193,4 +254,7 @@ def draw_params(
         skill=skill,
         switch_pause_s=reaction + extra,
         let_go_propensity=let_go,
+        tempo=tempo,
+        tolerance_factor=tolerance_factor,
+        keeps_control=keeps_control,
     )

@@ -18,6 +18,7 @@ Units: seconds on the world's clock; base-frame unit directions; the felt pull a
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -223,7 +224,7 @@ class Trust:
                 # would hand the robot control): B and the stick in the new mode together, no pause.
                 return stick.push_and_press(self.counter_steer(unit(direction), self.pull, mode), mode,
                                             stick.layout.button_b)
-            stick.hold_until = now + self.params.switch_pause_s
+            stick.hold_until = now + self.params.switch_hold_s
             return stick.press(button=stick.layout.button_b)
         want = unit(direction)
         v = self.view.velocity(snap)
@@ -254,7 +255,9 @@ class Trust:
             return stick.push(self.counter_steer(want, sideways, mode), mode)
         dt = self.view.tick_s()
         settled = now - stage_since > self.params.reaction_time_s and not wary
-        if settled and self.rng.random() < 1.0 - math.exp(-PROBE_RATE_HZ * self.belief * dt):
+        # One who keeps control never probes (its chance drawn all the same: its noise stays the person's).
+        if (settled and self.rng.random() < 1.0 - math.exp(-PROBE_RATE_HZ * self.belief * dt)
+                and not self.params.keeps_control):
             self.counts["probes"] += 1
             self.let_go(now)
             return stick.neutral()
@@ -262,16 +265,22 @@ class Trust:
 
     def _pulled(self, snap: Snapshot, v: np.ndarray, speed: float, moving: bool, heading_cos: float) -> bool:
         """Whether the robot pulls: the arm goes elsewhere than it pushed (then, or just before: the arm lags a
-        change of direction), and not toward its target."""
-        if not (moving and np.any(snap.command)):
-            return False
+        change of direction), and not toward its target. One who keeps control has no hand-over cone: any
+        motion it did not push for is a pull, toward its target or not, its hands on the stick or off."""
         # What it pushed over the window the velocity is judged on (and the tick before it): a motion that
         # blends a turn of its own stick is not a pull.
         recent = [h.command for h in self.view.history
                   if snap.time - VELOCITY_WINDOW_S - RECENT_PUSH_S - 1e-9 <= h.time <= snap.time + 1e-9]
+        if self.params.keeps_control and moving and not any(np.any(c) for c in (snap.command, *recent)):
+            return True  # the arm drives while its hands were off: the robot took over
+        if not (moving and np.any(snap.command)):
+            return False
         pushed = [snap.command, *recent, unit(np.sum(recent, axis=0)) if recent else snap.command]
+        if self.params.keeps_control:
+            # With no hand-over cone to forgive it, it knows the blend of two successive pushes as its own too.
+            pushed += [unit(a + b) for a, b in itertools.pairwise(recent)]
         off = all(float(v @ c) / speed < FIGHT_COS for c in pushed if np.any(c))
-        return off and heading_cos < self.params.handover_cos
+        return off and (self.params.keeps_control or heading_cos < self.params.handover_cos)
 
     def _while_released(self, moving: bool, heading_cos: float, want: np.ndarray, mode: ControlMode,
                         remaining_m: float) -> JoystickState:
@@ -303,5 +312,5 @@ class Trust:
         if remaining_m < reach_per_delay and not wary:
             # Fine positioning: one tap, then a reaction time's look at where it went (not while the robot pulls:
             # a hand off the stick would give it control).
-            self.stick.hold_until = self.clock.now + self.params.reaction_time_s
+            self.stick.hold_until = self.clock.now + self.params.look_s
         return self.stick.push(self.avoid_attractors(want, mode), mode)

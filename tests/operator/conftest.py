@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from study.simulated import AttemptExperience, SimulatedOperator, SubGoal, draw_params, stable_seed
+from study.simulated import AttemptExperience, OperatorParams, SimulatedOperator, SubGoal, draw_params, stable_seed
 from study.trial import AttemptResult, run_attempt
 from study.worlds.kinematic import HALF_WIDTH_M, KinematicScene, KinematicWorld
 from vosa.assistance import make_policy
@@ -36,10 +36,13 @@ class RecordingOperator(SimulatedOperator):
 
 
 def run_double(scene: KinematicScene, treatment: str, code: str = "P01", pilot_seed: int = 1,
-               oracle: np.ndarray | None = None, time_limit_s: float = 240.0, key: str = "attempt") -> Run:
-    """One attempt of ``scene`` in the kinematic double under ``treatment`` (the real policy and trial loop)."""
+               oracle: np.ndarray | None = None, time_limit_s: float = 240.0, key: str = "attempt",
+               params: OperatorParams | None = None) -> Run:
+    """One attempt of ``scene`` in the kinematic double under ``treatment`` (the real policy and trial loop), by
+    participant ``code`` of ``pilot_seed`` (``params``: that participant's seed with these parameters)."""
     world = KinematicWorld()
-    operator = RecordingOperator(draw_params(pilot_seed, code), stable_seed(pilot_seed, code), world.gripper)
+    params = draw_params(pilot_seed, code) if params is None else params
+    operator = RecordingOperator(params, stable_seed(pilot_seed, code), world.gripper)
     operator.begin_attempt(scene.plan, key)
     policy = make_policy(
         treatment,

@@ -48,7 +48,8 @@ def test_params_same_code_same_person_different_codes_different_people() -> None
     assert abs(np.mean(trusts) - 2 / 3) < 0.03
     assert abs(np.median(reactions) - 0.30) < 0.02
     assert set(PARAMETER_DISTRIBUTIONS) == {"reaction_time_s", "direction_noise_rad", "trust", "skill",
-                                            "switch_pause_s", "let_go_propensity"}
+                                            "switch_pause_s", "let_go_propensity", "tempo", "tolerance_factor",
+                                            "keeps_control"}
     # The let-go propensity: beta with mean LET_GO_MEAN and a + b = LET_GO_CONCENTRATION, drawn last.
     let_go = np.array([draw_params(0, f"S{i}").let_go_propensity for i in range(400)])
     assert np.all((let_go > 0.0) & (let_go < 1.0))
