@@ -51,6 +51,8 @@ class OperatorParams:
     drawn; above 1 it settles for less exact positions, and gets there sooner).
     keeps_control: it never hands control to the robot: never starts an attempt hands off, never lets go to see
     what the robot does, and fights any motion of the arm it did not push for (``study.simulated.trust``).
+    glance_hz: 1/s, how often, pushing toward a target still far off, it stops to look where the arm is (for
+    ``look_s``; 0: it never does, it pushes on until the fine positioning).
     """
 
     reaction_time_s: float
@@ -62,6 +64,7 @@ class OperatorParams:
     tempo: float = 1.0
     tolerance_factor: float = 1.0
     keeps_control: bool = False
+    glance_hz: float = 0.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -140,7 +143,9 @@ class Population:
     default population acts as it did before them: ``tempo_log_sd`` / ``tolerance_log_sd``, the log-sd of
     lognormals of median 1 of a person's ``tempo`` and ``tolerance_factor`` (0: everyone 1); ``practice_gain``
     / ``practice_rate``, the power law of practice of ``practice_factor`` (gain 0: off); and
-    ``keeps_control_share``, the share [0, 1] of people who never hand control to the robot (0: none).
+    ``keeps_control_share``, the share [0, 1] of people who never hand control to the robot (0: none);
+    ``glance_rate_hz``, how often (1/s) everyone stops mid-motion to look (0: never; each look lasts its
+    ``look_s``, so a slower tempo makes it costlier).
     """
 
     reaction_median_s: float = 0.30
@@ -160,6 +165,7 @@ class Population:
     practice_gain: float = 0.0
     practice_rate: float = 0.5
     keeps_control_share: float = 0.0
+    glance_rate_hz: float = 0.0
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
@@ -170,7 +176,7 @@ class Population:
             return 0.0, 5.0, False, False
         if name.endswith("_share"):
             return 0.0, 1.0, False, False
-        if name.endswith("_gain"):
+        if name.endswith(("_gain", "_hz")):
             return 0.0, math.inf, False, True
         return 0.0, math.inf, True, True  # medians and concentrations: positive
 
@@ -257,4 +263,5 @@ def draw_params(
         tempo=tempo,
         tolerance_factor=tolerance_factor,
         keeps_control=keeps_control,
+        glance_hz=pop.glance_rate_hz,  # the population's, not a draw
     )

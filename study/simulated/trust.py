@@ -313,4 +313,9 @@ class Trust:
             # Fine positioning: one tap, then a reaction time's look at where it went (not while the robot pulls:
             # a hand off the stick would give it control).
             self.stick.hold_until = self.clock.now + self.params.look_s
+        elif not wary and self.params.glance_hz > 0.0 and \
+                self.rng.random() < 1.0 - math.exp(-self.params.glance_hz * self.view.tick_s()):
+            # Far from the target, it stops now and then to look where the arm is (intermittent control).
+            self.stick.hold_until = self.clock.now + self.params.look_s
+            return self.stick.neutral()
         return self.stick.push(self.avoid_attractors(want, mode), mode)

@@ -1,6 +1,6 @@
-"""Issue 21's per-person mechanisms: the tempo of its pauses, its tolerance, the practice effect, and people who
-never hand control to the robot; each drawn from a ``Population`` field and off (exactly today's person) by
-default."""
+"""Issue 21's per-person mechanisms: the tempo of its pauses, its tolerance, its glances mid-motion, the practice
+effect, and people who never hand control to the robot; each drawn from a ``Population`` field and off (exactly
+today's person) by default."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def _codes(n: int) -> list[str]:
 def test_off_by_default_everyone_is_the_person_drawn_before_the_mechanisms() -> None:
     for code in _codes(50):
         p = draw_params(2, code)
-        assert (p.tempo, p.tolerance_factor, p.keeps_control) == (1.0, 1.0, False)
+        assert (p.tempo, p.tolerance_factor, p.keeps_control, p.glance_hz) == (1.0, 1.0, False, 0.0)
         # The same person the six draws alone give: nothing before them moved.
         assert p == OperatorParams(**{name: getattr(p, name) for name in OLD_FIELDS})
         assert p.switch_hold_s == p.switch_pause_s and p.look_s == p.reaction_time_s
@@ -67,10 +67,11 @@ def test_tempo_and_tolerance_are_lognormals_of_median_one_with_their_log_sd() ->
 
 
 def test_the_new_fields_have_ranges_a_sweep_file_is_checked_against() -> None:
-    pop = Population.from_mapping({"practice_gain": 0, "keeps_control_share": 1, "tempo_log_sd": 0}, "f.toml")
-    assert (pop.practice_gain, pop.keeps_control_share) == (0.0, 1.0)
+    pop = Population.from_mapping({"practice_gain": 0, "keeps_control_share": 1, "tempo_log_sd": 0,
+                                   "glance_rate_hz": 0}, "f.toml")
+    assert (pop.practice_gain, pop.keeps_control_share, pop.glance_rate_hz) == (0.0, 1.0, 0.0)
     for name, bad in (("keeps_control_share", 1.2), ("practice_gain", -0.1), ("practice_rate", 0.0),
-                      ("tempo_log_sd", -1.0)):
+                      ("tempo_log_sd", -1.0), ("glance_rate_hz", -0.5)):
         with pytest.raises(ConfigError, match=name):
             Population.from_mapping({name: bad}, "f.toml")
 
@@ -115,6 +116,21 @@ def test_a_slower_tempo_holds_the_stick_still_longer_after_b_and_takes_longer(pi
     # Each pause after B is switch_hold_s long (10 Hz ticks): 2.5 times as long.
     assert np.mean(_pauses_after_b(slow)) > 2.0 * np.mean(_pauses_after_b(base))
     assert slow.result.completion_time_s > base.result.completion_time_s + 5.0
+
+
+def test_glances_mid_motion_stop_it_for_a_look_and_cost_more_at_a_slower_tempo(
+        pick_and_place: KinematicScene) -> None:
+    assert draw_params(1, "P03").glance_hz == 0.0
+    assert draw_params(1, "P03", Population(glance_rate_hz=0.7)).glance_hz == 0.7  # the population's, not a draw
+    p = replace(draw_params(1, "P03"), let_go_propensity=0.0)
+    base = run_double(pick_and_place, "teleop", code="P03", params=p)
+    glancing = run_double(pick_and_place, "teleop", code="P03", params=replace(p, glance_hz=1.0))
+    slow = run_double(pick_and_place, "teleop", code="P03", params=replace(p, glance_hz=1.0, tempo=2.5))
+    assert base.result.success and glancing.result.success and slow.result.success
+    centred = [sum(not any(abs(a) > 0.05 for a in s.axes[:2]) and not any(s.buttons) for s in r.states)
+               for r in (base, glancing)]
+    assert centred[1] > centred[0] + 20  # ticks hands off: its looks, about 1 / s
+    assert base.result.completion_time_s + 5.0 < glancing.result.completion_time_s < slow.result.completion_time_s
 
 
 def test_a_looser_tolerance_makes_fewer_corrections(pick_and_place: KinematicScene) -> None:
