@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from study.errors import UserError
+from study.population_file import PopulationFile, ResponsesTable, response_model
 from study.protocol import Questionnaire
 from study.responses import (
     TreatmentExperience,
@@ -362,45 +363,92 @@ def _population_payload(population: Population) -> dict[str, float]:
     return {f.name: getattr(population, f.name) for f in fields(population)}
 
 
+def _pilot_event(store: StudyStore) -> dict[str, Any] | None:
+    for event in store.events():
+        if event.kind == PILOT_EVENT:
+            return dict(event.payload)
+    return None
+
+
 def pilot_population(store: StudyStore) -> Population:
     """The operator population the pilot in ``store`` was started with (``prepare_pilot``); the default
     population for a pilot that stored none (started before populations could be chosen)."""
-    for event in store.events():
-        if event.kind == PILOT_EVENT:
-            return Population.from_mapping(event.payload.get("population", {}), str(store.path))
-    return Population()
+    payload = _pilot_event(store)
+    if payload is None:
+        return Population()
+    return Population.from_mapping(payload.get("population", {}), str(store.path))
 
 
-def _pilot_settings(store: StudyStore, seed: int, population: Population) -> None:
-    """Store the seed and the population at the first run; refuse others later (the participants would
-    change mid-way)."""
-    for event in store.events():
-        if event.kind == PILOT_EVENT:
-            stored = int(event.payload.get("seed", seed))
-            if stored != seed:
-                raise UserError(
-                    f"{store.path}: this pilot was started with --seed {stored}; run it again with --seed {stored} "
-                    f"to continue, or pass another --db for a new pilot"
-                )
-            before = pilot_population(store)
-            if before != population:
-                changed = [f"{k}: {v:g} -> {getattr(population, k):g}"
-                           for k, v in _population_payload(before).items() if getattr(population, k) != v]
-                raise UserError(f"{store.path}: this pilot was started with another operator population "
-                                f"({'; '.join(changed)}); pass another database for a new pilot")
-            return
-    store.log_event(None, PILOT_EVENT, {"seed": seed, "population": _population_payload(population)})
+def pilot_responses(store: StudyStore) -> ResponsesTable | None:
+    """The response model the pilot in ``store`` was started with: its population file's ``[responses]``
+    (through ``study.population_file.response_model``), None for the hand-set model (no file, or a file
+    without the table)."""
+    payload = _pilot_event(store)
+    if payload is None or payload.get("responses") is None:
+        return None
+    return response_model(payload["responses"], str(store.path))
+
+
+def pilot_population_file(store: StudyStore) -> dict[str, Any] | None:
+    """What the pilot in ``store`` stored of its population file (``PopulationFile.record``: path, SHA-256,
+    source), None when it was started without one."""
+    payload = _pilot_event(store)
+    return None if payload is None else payload.get("population_file")
+
+
+def check_pilot_settings(store: StudyStore, seed: int, population: Population,
+                         population_file: PopulationFile | None) -> bool:
+    """Whether the pilot in ``store`` has stored its settings (``prepare_pilot``); UserError when it was started
+    with another seed, population or response model (the participants would change mid-way). Another file
+    with the same population and response model is the same people: accepted (the first file stays recorded)."""
+    payload = _pilot_event(store)
+    if payload is None:
+        return False
+    stored = int(payload.get("seed", seed))
+    if stored != seed:
+        raise UserError(
+            f"{store.path}: this pilot was started with --seed {stored}; run it again with --seed {stored} "
+            f"to continue, or pass another --db for a new pilot"
+        )
+    before = pilot_population(store)
+    file = (payload.get("population_file") or {}).get("path")
+    started_with = "" if file is None else f" (from {file})"
+    if before != population:
+        changed = [f"{k}: {v:g} -> {getattr(population, k):g}"
+                   for k, v in _population_payload(before).items() if getattr(population, k) != v]
+        raise UserError(f"{store.path}: this pilot was started with another operator population{started_with} "
+                        f"({'; '.join(changed)}); pass another database for a new pilot")
+    if pilot_responses(store) != (None if population_file is None else population_file.responses):
+        raise UserError(f"{store.path}: this pilot was started with another response model{started_with}; pass "
+                        f"another database for a new pilot")
+    return True
+
+
+def _pilot_settings(store: StudyStore, seed: int, population: Population,
+                    population_file: PopulationFile | None) -> None:
+    """Store the seed, the population and where it came from at the first run; refuse others later
+    (``check_pilot_settings``)."""
+    if check_pilot_settings(store, seed, population, population_file):
+        return
+    record: dict[str, Any] = {"seed": seed, "population": _population_payload(population)}
+    if population_file is not None:
+        record["population_file"] = population_file.record()
+        if population_file.responses is not None:
+            record["responses"] = dict(population_file.responses)
+    store.log_event(None, PILOT_EVENT, record)
 
 
 def prepare_pilot(
     db_path: Path, protocol_path: Path, participants: int, seed: int,
-    population: Population | None = None,
+    population: Population | None = None, population_file: PopulationFile | None = None,
 ) -> list[str]:
     """Create (or open) the pilot's database and enroll simulated participants up to ``participants``.
 
-    The seed and the operator ``population`` (default: ``Population()``) are stored with the pilot, so its
-    database says who ran. Returns every participant's code in enrollment order. Refuses (UserError, nothing
-    written) a database holding real participants or started with another seed or population, and a count
+    The seed and the operator ``population`` (default: ``Population()``, the hand-set population) are stored
+    with the pilot, so its database says who ran; with ``population_file`` (the file the population came from,
+    or the base a sweep cell's factors overrode) also the file's path, SHA-256 and source, and its response
+    model. Returns every participant's code in enrollment order. Refuses (UserError, nothing written) a
+    database holding real participants or started with another seed, population or response model, and a count
     below 1.
     """
     from study.protocol import load_protocol
@@ -418,7 +466,7 @@ def prepare_pilot(
                 f"{db_path}: holds real participants ({', '.join(real[:3])}{'...' if len(real) > 3 else ''}); "
                 f"pilot into a database of its own with --db"
             )
-        _pilot_settings(store, seed, population or Population())
+        _pilot_settings(store, seed, population or Population(), population_file)
         while len(store.participants()) < participants:
             store.enroll(None, simulated=True)
         return [p.code for p in store.participants()]
@@ -456,12 +504,15 @@ def run_pilot(
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     analyze: bool = True,
+    population_file: PopulationFile | None = None,
 ) -> PilotSummary:
     """Enroll, run and analyse a pilot (see the module docstring).
 
     participants: how many simulated participants the database should hold. jobs: worker processes (default:
     every core). progress(steps_done, steps_total): called about twice a second. analyze: export and analyse
-    into ``out_dir`` at the end (skipped when not every participant finished). Raises UserError on bad input;
+    into ``out_dir`` at the end (skipped when not every participant finished). population_file: the population
+    and response model to run (``study.population_file``); default the hand-set population, ``Population()``.
+    Raises UserError on bad input;
     a KeyboardInterrupt stops the workers (each stops its arm and keeps its attempt as interrupted) and is
     re-raised: run again to continue.
     """
@@ -476,7 +527,8 @@ def run_pilot(
         # Refused now, not after an hour of sessions: a folder holding files the analysis did not write.
         claim(out_dir, "analysis", "--out")
         claim(out_dir / "export", "export", "--out")
-    codes = prepare_pilot(db_path, protocol_path, participants, seed)
+    codes = prepare_pilot(db_path, protocol_path, participants, seed,
+                          None if population_file is None else population_file.population, population_file)
     log_path = db_path.with_name(f"{db_path.stem}-workers.log")
     with StudyStore.open(db_path, verify=False) as store:
         todo = [c for c in codes if store.progress(c).steps_done < store.progress(c).steps_total]
@@ -569,9 +621,12 @@ __all__ = [
     "SimulatedParticipant",
     "analyse_pilot",
     "check_pilot_database",
+    "check_pilot_settings",
     "default_paths",
     "operator_factory",
     "pilot_population",
+    "pilot_population_file",
+    "pilot_responses",
     "prepare_pilot",
     "run_participant",
     "run_participants",

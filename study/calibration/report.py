@@ -121,7 +121,7 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
     from analysis.figures import render
     from study.calibration.runner import check_folder, write_fitted
 
-    written = write_fitted(spec, out, fitted, samples)
+    written = write_fitted(spec, out, fitted, samples, simulations)
     rows = target_rows(spec, checks)
     fig = figure(rows, checks)
     for fmt, content in render(fig).items():

@@ -30,7 +30,7 @@ import hashlib
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ import numpy as np
 from analysis.io import write_atomic
 from study.calibration.inference import Posterior, draw_prior
 from study.calibration.simulators import run_simulation
-from study.calibration.spec import CalibrationSpec, Target, load_calibration
+from study.calibration.spec import CalibrationSpec, Target, display, load_calibration
 from study.calibration.state import CalibrationState
 from study.calibration.statistics import transformed
 from study.sweeps.backends import Backend, make_backend
@@ -243,14 +243,49 @@ def _check_pilots(spec: CalibrationSpec, state: CalibrationState, out: Path, fit
     return np.array([checks[i] for i in range(k)], dtype=float)
 
 
-def write_fitted(spec: CalibrationSpec, out: Path, fitted: dict[str, float], samples: np.ndarray) -> list[Path]:
-    """``posterior.csv`` (one row per sample) and ``fitted.toml`` (the medians, as a population table whose
-    header says where they came from)."""
+def write_fitted(spec: CalibrationSpec, out: Path, fitted: dict[str, float], samples: np.ndarray,
+                 simulations: int) -> list[Path]:
+    """``posterior.csv`` (one row per sample) and ``fitted.toml``: the medians as a population file
+    (``study.population_file``: the pilot simulator's fitted population over its base population file's, or
+    the hand-set one, every field written out, with the base's response model; ``[source]``: the calibration
+    file, the targets fitted and held out, the seeds, the budget, ``simulations`` run in all, the date). A toy
+    run's file has the same layout with the toy's fields: it is no population of the simulated participants."""
+    from datetime import UTC, datetime
+
+    from study.population_file import population_file_text
+
     header = ",".join(p.name for p in spec.parameters)
     body = "\n".join(",".join(f"{v:.10g}" for v in row) for row in samples)
-    lines = [f"# Fitted by vosa-study calibrate from {spec.path.name} ({spec.source}): the posterior medians",
-             f"# of {len(samples)} samples; fit seed {spec.fit_seed}, {spec.budget.rounds} round(s) of "
-             f"{spec.budget.simulations} simulated pilots of {spec.simulator.participants}.", "", "[population]"]
-    lines += [f"{name.split('.', 1)[1]} = {value:.6g}" for name, value in fitted.items()]
-    return [write_atomic(out / POSTERIOR_FILE, f"{header}\n{body}\n"),
-            write_atomic(out / FITTED_FILE, "\n".join(lines) + "\n")]
+    values = {name.split(".", 1)[1]: float(f"{value:.6g}") for name, value in fitted.items()}
+    base = spec.simulator.population_file()
+    population: Any = values
+    if spec.simulator.kind == "pilot":
+        from study.simulated import Population
+
+        start = base.population if base is not None else Population()
+        population = Population.from_mapping({**asdict(start), **values}, spec.source)
+    source: dict[str, Any] = {
+        "kind": "calibration", "calibration": spec.source,
+        "calibration_sha256": hashlib.sha256(spec.path.read_bytes()).hexdigest(),
+        "fitted_targets": len(spec.targets), "held_out_targets": len(spec.held_out),
+        "fit_seed": spec.fit_seed, "check_seed": spec.check_seed, "rounds": spec.budget.rounds,
+        "simulations": spec.budget.simulations, "simulations_run": simulations,
+        "posterior_samples": len(samples), "check_pilots": spec.budget.check_pilots,
+        "participants": spec.simulator.participants,
+    }
+    if spec.simulator.protocol is not None:
+        source["protocol"] = display(spec.simulator.protocol)
+    if base is not None:
+        source["base_population"] = base.name
+    source.update(doc="docs/calibration.md", date=datetime.now(UTC).replace(microsecond=0))
+    text = population_file_text(
+        f"The population fitted by vosa-study calibrate from {spec.source}: the posterior medians of "
+        f"{len(samples)} samples\n"
+        f"of {spec.budget.rounds} round(s) of {spec.budget.simulations} simulated pilots of "
+        f"{spec.simulator.participants} (fit seed {spec.fit_seed}), fitted on {len(spec.targets)} targets; "
+        f"{len(spec.held_out)} held out (never fitted).\n"
+        + ("" if base is None else f"The free parameters override {base.name}; its other values are kept.\n")
+        + f"Fields not free keep {'the base' if base is not None else 'the hand-set'} values. Read by "
+        "vosa-study pilot --population FILE and a sweep's population key.",
+        source, population, None if base is None else base.responses)
+    return [write_atomic(out / POSTERIOR_FILE, f"{header}\n{body}\n"), write_atomic(out / FITTED_FILE, text)]

@@ -6,10 +6,10 @@ target's statistic from them.
 
 * ``pilot``: ``run_pilot_simulation``, the real simulated participants. The parameters become a sweep cell of one
   combination (``study.sweeps.cells.plan_cells``: the base protocol, its scenes and the population with the
-  parameters' values, validated by the real loaders), written into the simulation's folder as a sweep writes a
-  cell (``materialise``) and run as a pilot (``study.pilot.prepare_pilot`` and ``run_participant`` for each
-  participant, in this process: the simulation is the unit a worker runs). The statistics are read from its
-  database. A simulation killed mid-way resumes in its database like any pilot.
+  parameters' values over the base population file's, validated by the real loaders), written into the
+  simulation's folder as a sweep writes a cell (``materialise``) and run as a pilot (``study.pilot.prepare_pilot``
+  and ``run_participant`` for each participant, in this process: the simulation is the unit a worker runs). The
+  statistics are read from its database. A simulation killed mid-way resumes in its database like any pilot.
 * ``toy``: ``ToySimulator``, a stand-in whose parameters have a known effect on the same statistics (a lognormal
   person effect on time, assistance saving a share of it, failures with a known rate), in milliseconds: the
   parameter-recovery tests and a quick try of the command use it. Its tables have no Likert items.
@@ -142,12 +142,14 @@ def run_pilot_simulation(spec: SimulatorSpec, calibration_path: Path, values: Ma
     from study.sweeps.spec import Factor, SweepSpec
 
     assert spec.protocol is not None
+    base = spec.population_file()
     sweep = SweepSpec(path=calibration_path, protocol_path=spec.protocol, participants=spec.participants, seed=seed,
-                      factors=tuple(Factor(name, (float(v),)) for name, v in values.items()), heatmap=None)
+                      factors=tuple(Factor(name, (float(v),)) for name, v in values.items()), heatmap=None,
+                      population_file=base)
     (cell,) = plan_cells(sweep)
     protocol = materialise(cell, folder, sweep)
     db = folder / DB_FILE
-    codes = prepare_pilot(db, protocol, spec.participants, seed, cell.population)
+    codes = prepare_pilot(db, protocol, spec.participants, seed, cell.population, base)
     for code in codes:
         for _ in range(LOCK_RETRIES):
             _, end, done, total = run_participant(str(db), code, seed)

@@ -7,6 +7,9 @@ A calibration file is TOML (``protocols/calibrations/paper.toml`` is the paper's
     [simulator]
     kind = "pilot"                      # "pilot": study.pilot's sessions; "toy": the cheap stand-in (tests)
     protocol = "../paper.toml"          # pilot only: the protocol each simulated pilot runs, relative to this file
+    population = "../populations/hand-set.toml"   # pilot only, optional: the base population file (relative to
+                                        # this file) whose values the free parameters override; default the
+                                        # hand-set Population()
     participants = 18                   # simulated participants in each simulated pilot
 
     [parameters."population.skill_mean"]   # a free parameter: a population field by its dotted name
@@ -55,6 +58,7 @@ from typing import Any
 from study.calibration.statistics import STATISTICS
 from study.config_file import NAME, NAME_EXPECTED, ConfigTable, parse_toml, read_toml
 from study.errors import ConfigError
+from study.population_file import PopulationFile, load_population_file
 
 SIMULATOR_KINDS: tuple[str, ...] = ("pilot", "toy")
 TARGET_TABLES: tuple[str, ...] = ("targets", "held_out")
@@ -105,13 +109,19 @@ class Target:
 
 @dataclass(frozen=True)
 class SimulatorSpec:
-    """Which simulator: its kind, its protocol (pilot only; absolute), participants per pilot, and for the toy
-    its pause per simulation (s: a test's way to kill a run mid-way)."""
+    """Which simulator: its kind, its protocol (pilot only; absolute), participants per pilot, for the toy
+    its pause per simulation (s: a test's way to kill a run mid-way), and for the pilot its base population
+    file (absolute; None: the hand-set population)."""
 
     kind: str
     participants: int
     protocol: Path | None = None
     delay_s: float = 0.0
+    population: Path | None = None
+
+    def population_file(self) -> PopulationFile | None:
+        """The base population file, read (None without one)."""
+        return None if self.population is None else load_population_file(self.population, display(self.population))
 
 
 @dataclass(frozen=True)
@@ -163,12 +173,17 @@ class CalibrationSpec:
     def fingerprint(self) -> str:
         """A hash of everything that decides the run's results (not the file's comments or layout): a run
         folder holds one calibration, and a different one into it is refused."""
-        content = {"simulator": {**asdict(self.simulator), "protocol": str(self.simulator.protocol)},
+        simulator = asdict(self.simulator)
+        del simulator["population"]  # a run without a base population file keeps the fingerprint it had
+        content = {"simulator": {**simulator, "protocol": str(self.simulator.protocol)},
                    "parameters": [asdict(p) for p in self.parameters],
                    "targets": [{**asdict(t), "keys": dict(t.keys)} for t in self.all_targets],
                    "budget": asdict(self.budget), "seeds": [self.fit_seed, self.check_seed]}
         if self.simulator.protocol is not None:
             content["protocol_text"] = self.simulator.protocol.read_text(encoding="utf-8")
+        base = self.simulator.population_file()
+        if base is not None:  # its values, not its comments or its path
+            content["population"] = {"population": asdict(base.population), "responses": base.responses}
         return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -194,7 +209,7 @@ def _simulator(top: ConfigTable, path: Path) -> SimulatorSpec:
     table = top.table("simulator")
     kind = _choice(table, "kind", SIMULATOR_KINDS, "a simulator kind")
     participants = table.integer("participants", low=2, high=10_000)
-    protocol = None
+    protocol = population = None
     delay = 0.0
     if kind == "pilot":
         rel = table.string("protocol")
@@ -202,11 +217,19 @@ def _simulator(top: ConfigTable, path: Path) -> SimulatorSpec:
         if not protocol.is_file():
             raise table.error("protocol", f"an existing protocol file; no file at {protocol}", rel)
         table.refuse("delay_s", "a key of the toy simulator only")
+        if table.has("population"):
+            rel = table.string("population")
+            population = (path.parent / rel).resolve()
+            if not population.is_file():
+                raise table.error("population", f"an existing population file; no file at {population}", rel)
     else:
         table.refuse("protocol", "a key of the pilot simulator only (the toy simulates no protocol)")
+        table.refuse("population", "a key of the pilot simulator only (the toy has its own population)")
         delay = table.number("delay_s", 0.0, low=0.0, high=60.0)
     table.done()
-    return SimulatorSpec(kind, participants, protocol, delay)
+    spec = SimulatorSpec(kind, participants, protocol, delay, population)
+    spec.population_file()  # a mistake in it is refused now, naming that file and its key
+    return spec
 
 
 def _parameters(top: ConfigTable, ranges: Mapping[str, tuple[float, float]]) -> tuple[Parameter, ...]:

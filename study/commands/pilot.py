@@ -1,7 +1,12 @@
 """``vosa-study pilot``: run the whole protocol with simulated participants, then the analysis (design 3.7).
 
     vosa-study pilot --participants 18 [--protocol protocols/paper.toml] [--seed 0] [--jobs J]
+                     [--population protocols/populations/paper.toml]
                      [--db data/<study>_pilot.db] [--out data/<study>_pilot]
+
+Without ``--population`` the simulated participants are the hand-set population (``Population()``, the same
+as ``protocols/populations/hand-set.toml``): the command's defaults are the code's, so a pilot, a sweep cell
+without a population file and the tests all mean the same people; ``make pilot`` names the fitted file.
 
 Interrupting it (Ctrl-C) stops every worker's arm and keeps the data; the same command continues where it
 stopped. The heavy parts (PyBullet, the analysis) are imported when the command runs.
@@ -33,6 +38,9 @@ def pilot(
     jobs: Annotated[int | None, typer.Option("--jobs", "-j", help="Worker processes (default: all cores).")] = None,
     db: Annotated[Path | None, typer.Option("--db", help="Pilot database (default: data/<study>_pilot.db).")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Analysis folder (default: data/<study>_pilot/).")] = None,
+    population: Annotated[Path | None, typer.Option(
+        "--population", help="A population file (TOML, protocols/populations/): who the simulated participants "
+                             "are (default: the hand-set population).")] = None,
 ) -> None:
     """Enroll N simulated participants, run each through the real session, then export and analyse the data."""
     from rich.progress import (
@@ -44,7 +52,9 @@ def pilot(
         TimeRemainingColumn,
     )
 
-    from study.pilot import MAX_PARTICIPANTS, default_paths, run_pilot
+    from study.pilot import MAX_PARTICIPANTS, check_pilot_settings, default_paths, run_pilot
+    from study.population_file import load_population_file
+    from study.simulated import Population
 
     if not 1 <= participants <= MAX_PARTICIPANTS:
         raise UserError(f"--participants: expected a whole number from 1 to {MAX_PARTICIPANTS:,}, got {participants}")
@@ -52,16 +62,22 @@ def pilot(
         raise UserError(f"--jobs: expected a whole number >= 1, got {jobs}")
     if not protocol.is_file():
         raise UserError(f"--protocol {protocol}: no such file; expected a protocol TOML such as {DEFAULT_PROTOCOL}")
+    population_file = None if population is None else load_population_file(population)
     default_db, default_out = default_paths(protocol)
     db_path, out_dir = db or default_db, out or default_out
     n_jobs = jobs or os.cpu_count() or 1
     if db_path.exists():
         from study.storage import StudyStore
 
-        StudyStore.open(db_path, protocol).close()  # a damaged or foreign database: one line, before the header
+        # A damaged or foreign database, or a pilot started with another seed or population: one line, before
+        # the header.
+        with StudyStore.open(db_path, protocol) as store:
+            check_pilot_settings(store, seed, population_file.population if population_file else Population(),
+                                 population_file)
     console = terminal_console(stderr=True)
-    console.print(f"Pilot of {protocol}: {participants} simulated participant(s), {n_jobs} worker(s), seed {seed}; "
-                  f"database {db_path}, analysis into {out_dir}/", highlight=False)
+    who = "the hand-set population" if population_file is None else f"population {population}"
+    console.print(f"Pilot of {protocol}: {participants} simulated participant(s) of {who}, {n_jobs} worker(s), "
+                  f"seed {seed}; database {db_path}, analysis into {out_dir}/", highlight=False)
     columns = (TextColumn("steps"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("left"),
                TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as bar:
@@ -71,7 +87,8 @@ def pilot(
             bar.update(task, completed=done, total=total)
 
         try:
-            summary = run_pilot(participants, protocol, db_path, out_dir, seed=seed, jobs=n_jobs, progress=show)
+            summary = run_pilot(participants, protocol, db_path, out_dir, seed=seed, jobs=n_jobs, progress=show,
+                                population_file=population_file)
         except KeyboardInterrupt:
             console.print("\nPilot interrupted: every arm is stopped and the data are kept; run the same command "
                           "again to continue.")

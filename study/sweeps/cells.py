@@ -9,8 +9,9 @@ scenes, freezes exactly what ran):
 * ``scenes/<task>.toml``: a copy of each task's scene with the cell's ``scene.<task>.<name>.dx|dy`` shifts
   applied (an object moves, and the SAG oracle entry at its position with it, so SAG's knowledge stays what the
   scene says it is; a fixture moves with its placements);
-* the operator population (``study.simulated.Population``) with the cell's ``population.*`` values, stored
-  with the pilot in its database (``study.pilot.prepare_pilot``) and in ``cell.json``.
+* the operator population (``study.simulated.Population``): the sweep's base population file's (default the
+  hand-set ``Population()``) with the cell's ``population.*`` values, stored with the pilot in its database
+  (``study.pilot.prepare_pilot``, with the base file's path, SHA-256 and response model) and in ``cell.json``.
 
 When a cell sets ``assistance.alpha_function`` to another function than the base protocol's, the base's
 parameters of the other function (``alpha_low`` ... ``alpha_steepness``) are dropped, so the new function
@@ -19,8 +20,11 @@ scene loaders before anything is written: a value they refuse is a ConfigError n
 and the cell.
 
 A cell's id is ``<8 hex digits>-<factor values>``: the digits are the start of a SHA-256 over its inputs (the
-derived protocol and scenes, the population and the seed), so the same inputs are the same cell on every run and
-any change of them is a new cell; the values make it readable.
+derived protocol and scenes, the population, the seed and, when the base population file has one, its response
+model), so the same inputs are the same cell on every run and any change of them is a new cell (a sweep without a
+base population file keeps the ids it had before such files existed; one with a file whose population is the
+hand-set one and no response model has the same ids as without it: the same people); the values make it
+readable.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from typing import Any
 import tomli_w
 
 from study.errors import ConfigError, UserError
+from study.population_file import ResponsesTable
 from study.protocol import load_protocol
 from study.simulated import Population
 from study.sweeps.spec import Factor, SweepSpec
@@ -58,14 +63,16 @@ _UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
 
 @dataclass(frozen=True)
 class Cell:
-    """One cell: its id, its factor values in the sweep's factor order, its population, and the texts of its
-    derived protocol and scenes (scene paths relative to the cell folder)."""
+    """One cell: its id, its factor values in the sweep's factor order, its population, the texts of its
+    derived protocol and scenes (scene paths relative to the cell folder), and the response model of the
+    sweep's base population file (None: the hand-set one)."""
 
     id: str
     settings: tuple[tuple[str, Any], ...]
     population: Population
     protocol_text: str
     scene_texts: tuple[tuple[str, str], ...]
+    responses: ResponsesTable | None = None
 
     def value(self, factor: str) -> Any:
         return dict(self.settings)[factor]
@@ -179,7 +186,8 @@ class _Base:
             rel = f"{SCENES_DIR}/{task}.toml"
             data[table][task]["scene"] = rel
             scenes[rel] = tomli_w.dumps(scene)
-        population = Population.from_mapping(population_values, self.spec.source)
+        base_population = self.spec.population_file.population if self.spec.population_file else Population()
+        population = Population.from_mapping({**asdict(base_population), **population_values}, self.spec.source)
         return tomli_w.dumps(data), scenes, population
 
 
@@ -207,18 +215,21 @@ def plan_cells(spec: SweepSpec) -> list[Cell]:
     """Every cell of the sweep's grid, in the order of ``itertools.product`` over the factors, each validated
     (see the module docstring). Nothing is written."""
     base = _Base(spec)
+    responses = None if spec.population_file is None else spec.population_file.responses
     cells = []
     for combo in itertools.product(*(f.values for f in spec.factors)):
         settings = tuple(zip((f.name for f in spec.factors), combo, strict=True))
         body, scenes, population = base.derive(dict(settings))
-        digest = hashlib.sha256(json.dumps(
-            {"protocol": body, "scenes": scenes, "population": asdict(population), "seed": spec.seed},
-            sort_keys=True).encode()).hexdigest()
+        inputs: dict[str, Any] = {"protocol": body, "scenes": scenes, "population": asdict(population),
+                                  "seed": spec.seed}
+        if responses is not None:
+            inputs["responses"] = dict(responses)  # absent otherwise: the ids of sweeps without one are kept
+        digest = hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
         label = "-".join(f"{_short(name)}={value_text(v)}" for name, v in settings) or "baseline"
         cell_id = f"{digest[:8]}-{_UNSAFE.sub('-', label)[:64]}"
         header = (f"# Derived by vosa-study sweep from {spec.protocol_path.name} ({spec.source}) for the cell "
                   f"{cell_id}:\n# {Cell(cell_id, settings, population, '', ()).describe()}\n\n")
-        cell = Cell(cell_id, settings, population, header + body, tuple(sorted(scenes.items())))
+        cell = Cell(cell_id, settings, population, header + body, tuple(sorted(scenes.items())), responses)
         _validate(spec, cell)
         cells.append(cell)
     return cells
@@ -256,5 +267,6 @@ def materialise(cell: Cell, folder: Path, spec: SweepSpec) -> Path:
         "participants": spec.participants,
         "base_protocol": str(spec.protocol_path),
         "sweep": str(spec.path),
+        **({} if spec.population_file is None else {"population_file": spec.population_file.record()}),
     }, indent=2) + "\n")
     return folder / PROTOCOL_FILE

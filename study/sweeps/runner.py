@@ -152,7 +152,8 @@ def prepare_cells(spec: SweepSpec, out_dir: Path, cells: list[Cell] | None = Non
         folder = cell_folder(out_dir, cell)
         protocol = materialise(cell, folder, spec)
         db = folder / DB_FILE
-        codes[cell.id] = prepare_pilot(db, protocol, spec.participants, spec.seed, cell.population)
+        codes[cell.id] = prepare_pilot(db, protocol, spec.participants, spec.seed, cell.population,
+                                       spec.population_file)
         with StudyStore.open(db, verify=False) as store:
             todo[cell.id] = [c for c in codes[cell.id]
                              if (p := store.progress(c)).steps_done < p.steps_total]

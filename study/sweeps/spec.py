@@ -3,6 +3,7 @@
 A sweep file is TOML (``protocols/sweeps/*.toml`` are examples)::
 
     protocol = "../pilot-short.toml"     # the base protocol, relative to this file
+    population = "../populations/paper.toml"   # optional: the base population file, relative to this file
     participants = 6                     # simulated participants in every cell
     seed = 0                             # the pilot seed of every cell: the same people in every cell
 
@@ -15,10 +16,12 @@ A sweep file is TOML (``protocols/sweeps/*.toml`` are examples)::
     [report]
     heatmap = ["population.skill_mean", "assistance.alpha_max"]   # two factors: a heat map per hypothesis
 
-Factors may also be written as nested tables (``[factors.population] skill_mean = [...]``). Here each value is
-checked for its type and, for the population, its range; whether an assistance, counter or scene value is
-acceptable is for the protocol and scene loaders to say, on every cell's derived files (``study.sweeps.cells``),
-before anything runs. Every mistake is a ``ConfigError`` naming this file and the key.
+Without ``population`` a cell's population is ``Population()`` (the hand-set one) with its ``population.*``
+factors; with it, the file's population (``study.population_file``) with the factors overriding its values, and
+the file's response model. Factors may also be written as nested tables (``[factors.population] skill_mean =
+[...]``). Here each value is checked for its type and, for the population, its range; whether an assistance,
+counter or scene value is acceptable is for the protocol and scene loaders to say, on every cell's derived files
+(``study.sweeps.cells``), before anything runs. Every mistake is a ``ConfigError`` naming this file and the key.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from typing import Any
 
 from study.config_file import ConfigTable, parse_toml, read_toml
 from study.errors import ConfigError
+from study.population_file import PopulationFile, load_population_file
 from study.simulated import Population
 
 FACTOR_KINDS: tuple[str, ...] = ("population", "assistance", "counter", "scene")
@@ -64,7 +68,7 @@ class Factor:
 class SweepSpec:
     """A validated sweep file. path: the file (absolute). protocol_path: the base protocol (absolute).
     participants: per cell. seed: the pilot seed. factors: in the file's order. heatmap: two factor names or
-    None."""
+    None. population_file: the base population file (None: the hand-set population)."""
 
     path: Path
     protocol_path: Path
@@ -72,6 +76,7 @@ class SweepSpec:
     seed: int
     factors: tuple[Factor, ...]
     heatmap: tuple[str, str] | None
+    population_file: PopulationFile | None = None
 
     @property
     def source(self) -> str:
@@ -159,6 +164,14 @@ def load_sweep(path: Path | str) -> SweepSpec:
     protocol_path = (path.parent / rel).resolve()
     if not protocol_path.is_file():
         raise top.error("protocol", f"an existing protocol file; no file at {protocol_path}", rel)
+    population_file = None
+    if top.has("population"):
+        rel_population = top.string("population")
+        population_path = (path.parent / rel_population).resolve()
+        if not population_path.is_file():
+            raise top.error("population", f"an existing population file; no file at {population_path}",
+                            rel_population)
+        population_file = load_population_file(population_path, _display(population_path))
     from study.pilot import MAX_PARTICIPANTS
 
     participants = top.integer("participants", low=1, high=MAX_PARTICIPANTS)
@@ -180,4 +193,4 @@ def load_sweep(path: Path | str) -> SweepSpec:
                 or any(h not in names for h in heatmap)):
             raise report.error("heatmap", f"two different factors of this file ({', '.join(names)})", heatmap)
         heatmap = (str(heatmap[0]), str(heatmap[1]))
-    return SweepSpec(path, protocol_path, participants, seed, factors, heatmap)
+    return SweepSpec(path, protocol_path, participants, seed, factors, heatmap, population_file)

@@ -54,7 +54,10 @@ def test_a_killed_calibration_resumes_to_the_uninterrupted_result(tmp_path: Path
     whole = run_calibration(SLOW, tmp_path / "whole", backend=InlineBackend())
     assert np.array_equal(np.loadtxt(killed / "posterior.csv", delimiter=",", skiprows=1).reshape(-1, 1),
                           np.loadtxt(tmp_path / "whole" / "posterior.csv", delimiter=",", skiprows=1).reshape(-1, 1))
-    assert (killed / "fitted.toml").read_text() == (tmp_path / "whole" / "fitted.toml").read_text()
+    def fitted(folder: Path) -> list[str]:  # the same file but for the date each run wrote it
+        return [line for line in (folder / "fitted.toml").read_text().splitlines() if not line.startswith("date = ")]
+
+    assert fitted(killed) == fitted(tmp_path / "whole") and "[population]" in fitted(killed)
     report = _table((tmp_path / "whole" / "calibration.md").read_text())
     assert _table((killed / "calibration.md").read_text()) == report and report
     assert whole.simulations_run == 124
