@@ -13,9 +13,12 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 .PHONY: pilot demo test lint bench
-# The paper's protocol with 18 simulated participants on every core, then the analysis report.
+# The paper's protocol with 18 simulated participants on every core, then the analysis report. POPULATION is
+# who they are (protocols/populations/: hand-set.toml, the population before any calibration; the fitted one
+# is written by vosa-study calibrate, docs/calibration.md); `make pilot POPULATION=...` runs another.
+POPULATION ?= protocols/populations/hand-set.toml
 pilot: $(STAMP)
-	$(VENV)/bin/vosa-study pilot --participants 18 --protocol protocols/paper.toml
+	$(VENV)/bin/vosa-study pilot --participants 18 --protocol protocols/paper.toml --population $(POPULATION)
 
 demo: $(STAMP)
 	$(VENV)/bin/vosa-study demo
