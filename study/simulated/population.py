@@ -3,8 +3,8 @@
 A participant is an ``OperatorParams`` drawn by ``draw_params(pilot_seed, code, population)`` from a
 ``Population`` (the distributions), with ``numpy.random.default_rng`` seeded by ``stable_seed`` of (pilot seed,
 participant code): the same code and seed are the same person on every machine, different codes different
-people. The defaults are the population of docs/simulated-participants.md section 2; nothing is fitted to the
-paper's results.
+people. The defaults are the population of docs/simulated-participants.md section 2 (written out as the
+population file protocols/populations/hand-set.toml); nothing is fitted to the paper's results.
 
 To vary the population (the calibration, a sweep): a field of ``Population`` (a sweep file's
 ``population.<field>`` factor), the clip ranges below, or the derived quantities of ``OperatorParams`` (each

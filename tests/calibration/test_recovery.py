@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import re
 import sqlite3
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -82,8 +83,12 @@ def test_the_report_lists_every_target_with_the_paper_value_and_the_simulated_in
                  if np.quantile(result.checks[:, j], 0.05) <= t.value <= np.quantile(result.checks[:, j], 0.95))
     assert f"For {inside} of {len(result.spec.targets)} fit targets" in report
     assert (out / "calibration.png").stat().st_size > 10_000 and (out / "calibration.pdf").is_file()
-    fitted = (out / "fitted.toml").read_text()
-    assert "[population]" in fitted and "assist_gain = " in fitted
+    fitted = tomllib.loads((out / "fitted.toml").read_text())  # a population file's layout, the toy's fields
+    assert set(fitted["population"]) == {"time_log_sd", "assist_gain"}
+    assert fitted["population"]["assist_gain"] == pytest.approx(result.fitted["population.assist_gain"], rel=1e-5)
+    budget = result.spec.budget
+    assert fitted["source"]["kind"] == "calibration"
+    assert fitted["source"]["simulations_run"] == budget.rounds * budget.simulations
     samples = np.loadtxt(out / "posterior.csv", delimiter=",", skiprows=1)
     assert samples.shape == (1000, 2) and np.allclose(samples, result.samples, atol=1e-6)
 

@@ -249,3 +249,22 @@ def test_fitted_toml_is_a_population_file_saying_where_it_came_from(tmp_path: Pa
     assert fitted.responses == (None if base is None else {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}})
     header = (tmp_path / FITTED_FILE).read_text().split("\n\n")[0]
     assert "fitted on 1 targets; 1 held out" in header and all(line.startswith("# ") for line in header.splitlines())
+
+
+@pytest.mark.slow
+def test_a_calibration_simulation_runs_the_base_population_under_its_free_parameters(tmp_path: Path) -> None:
+    from study.calibration.simulators import DB_FILE, run_simulation
+    from study.pilot import pilot_population, pilot_population_file, pilot_responses
+    from study.storage import StudyStore
+
+    base = _write(tmp_path / "low.toml", LOW_SKILL + RESPONSES)
+    spec = load_calibration(_calibration(tmp_path, "low.toml"))
+    folder = tmp_path / "r1-0000"
+    stats = run_simulation(spec.simulator, str(spec.path), {"population.skill_mean": 0.7}, 3, str(folder),
+                           [t.mapping() for t in spec.all_targets], True)
+    assert len(stats) == 2
+    with StudyStore.open(folder / DB_FILE, verify=False) as store:
+        assert pilot_population(store) == Population(skill_mean=0.7, trust_mean=0.5)
+        assert pilot_responses(store) == {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}}
+        stored = pilot_population_file(store)
+        assert stored is not None and stored["sha256"] == hashlib.sha256(base.read_bytes()).hexdigest()
