@@ -217,7 +217,7 @@ def _simulator(top: ConfigTable, path: Path) -> SimulatorSpec:
         if not protocol.is_file():
             raise table.error("protocol", f"an existing protocol file; no file at {protocol}", rel)
         table.refuse("delay_s", "a key of the toy simulator only")
-        if table.has("population"):
+        if table.raw("population", None) is not None:  # read even when absent: a misspelt key gets "did you mean"
             rel = table.string("population")
             population = (path.parent / rel).resolve()
             if not population.is_file():

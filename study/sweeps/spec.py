@@ -165,7 +165,7 @@ def load_sweep(path: Path | str) -> SweepSpec:
     if not protocol_path.is_file():
         raise top.error("protocol", f"an existing protocol file; no file at {protocol_path}", rel)
     population_file = None
-    if top.has("population"):
+    if top.raw("population", None) is not None:  # read even when absent: a misspelt key gets "did you mean"
         rel_population = top.string("population")
         population_path = (path.parent / rel_population).resolve()
         if not population_path.is_file():

@@ -209,6 +209,7 @@ def test_a_calibration_may_name_a_base_population_file_which_changes_its_fingerp
     ("calibration", "nope.toml",
      "calibration.toml: simulator.population: expected an existing population file; no file at"),
     ("calibration", "bad.toml", "bad.toml: population.skill_mean: expected a number > 0 and < 1, got 2"),
+    ("sweep", "", "sweep.toml: population: expected a non-empty string, got ''"),
 ])
 def test_a_base_population_file_that_is_missing_or_bad_is_refused(tmp_path: Path, kind: str, population: str,
                                                                   message: str) -> None:
@@ -216,6 +217,18 @@ def test_a_base_population_file_that_is_missing_or_bad_is_refused(tmp_path: Path
     path = (_sweep if kind == "sweep" else _calibration)(tmp_path, population)
     with pytest.raises(ConfigError, match=message):
         (load_sweep if kind == "sweep" else load_calibration)(path)
+
+
+def test_a_misspelt_population_key_gets_did_you_mean(tmp_path: Path) -> None:
+    path = _sweep(tmp_path, str(HAND_SET))
+    _write(path, path.read_text().replace("population =", "populaton ="))
+    with pytest.raises(ConfigError, match=r"populaton: expected no such key \(unknown key; did you mean population\?"):
+        load_sweep(path)
+    path = _calibration(tmp_path, str(HAND_SET))
+    _write(path, path.read_text().replace("population =", "populaton ="))
+    with pytest.raises(ConfigError, match=r"simulator\.populaton: expected no such key \(unknown key; "
+                                          r"did you mean population\?"):
+        load_calibration(path)
 
 
 def test_the_toy_simulator_refuses_a_population_file(tmp_path: Path) -> None:
