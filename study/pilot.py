@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from study.errors import UserError
-from study.population_file import PopulationFile, ResponsesTable, response_model
+from study.population_file import PopulationFile, ResponseModel, response_model
 from study.protocol import Questionnaire
 from study.responses import (
     TreatmentExperience,
@@ -379,7 +379,7 @@ def pilot_population(store: StudyStore) -> Population:
     return Population.from_mapping(payload.get("population", {}), str(store.path))
 
 
-def pilot_responses(store: StudyStore) -> ResponsesTable | None:
+def pilot_responses(store: StudyStore) -> ResponseModel | None:
     """The response model the pilot in ``store`` was started with: its population file's ``[responses]``
     (through ``study.population_file.response_model``), None for the hand-set model (no file, or a file
     without the table)."""
@@ -418,7 +418,7 @@ def check_pilot_settings(store: StudyStore, seed: int, population: Population,
                    for k, v in _population_payload(before).items() if getattr(population, k) != v]
         raise UserError(f"{store.path}: this pilot was started with another operator population{started_with} "
                         f"({'; '.join(changed)}); pass another database for a new pilot")
-    if pilot_responses(store) != (None if population_file is None else population_file.responses):
+    if payload.get("responses") != (None if population_file is None else population_file.responses_table):
         raise UserError(f"{store.path}: this pilot was started with another response model{started_with}; pass "
                         f"another database for a new pilot")
     return True
@@ -433,8 +433,8 @@ def _pilot_settings(store: StudyStore, seed: int, population: Population,
     record: dict[str, Any] = {"seed": seed, "population": _population_payload(population)}
     if population_file is not None:
         record["population_file"] = population_file.record()
-        if population_file.responses is not None:
-            record["responses"] = dict(population_file.responses)
+        if population_file.responses_table is not None:
+            record["responses"] = dict(population_file.responses_table)
     store.log_event(None, PILOT_EVENT, record)
 
 

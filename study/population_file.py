@@ -34,9 +34,10 @@ from, then three tables::
 A hand-set file's ``[source]`` has ``kind = "hand-set"``, ``doc`` and optionally ``date``. ``[population]`` is
 checked by ``Population.from_mapping`` (a missing field takes ``Population()``'s default, but the shipped files
 write every field out, so they do not change when a default does). ``[responses]`` is the response model's
-table: here only checked to be a table of plain values and kept as a mapping (``response_model``, the one place
-that turns it into the model). Every mistake (a missing file, a folder, unreadable or invalid TOML, an unknown
-table or key, a wrong type) is one ``ConfigError`` naming the file and the key, before anything runs.
+table: kept as read (``responses_table``: what a pilot stores, a sweep cell hashes and a calibration writes
+on) and read by ``response_model``, the one place that turns it into the model (``responses``). Every mistake
+(a missing file, a folder, unreadable or invalid TOML, an unknown table or key, a wrong type) is one
+``ConfigError`` naming the file and the key, before anything runs.
 
 ``population_file_text`` writes the format (``vosa-study calibrate``'s ``fitted.toml``).
 """
@@ -68,20 +69,23 @@ CALIBRATION_KEYS: tuple[tuple[str, str, bool], ...] = (
     ("posterior_samples", "integer", True), ("check_pilots", "integer", True),
     ("participants", "integer", True), ("protocol", "string", False), ("base_population", "string", False),
 )
-# What the response model's table is until the model reads it (study.responses.ResponseModel at merge).
-ResponsesTable = Mapping[str, Any]
+# The questionnaire response model a [responses] table gives (response_model): the table itself until
+# study.responses has its ResponseModel; at merge, ResponseModel.
+ResponseModel = Mapping[str, Any]
 
 
 @dataclass(frozen=True)
 class PopulationFile:
     """A validated population file. path: the file (absolute). sha256: of its bytes (hex). population: the
-    ``[population]`` table over ``Population()``'s defaults. responses: the ``[responses]`` table (None when
-    the file has none: the hand-set response model). source: the ``[source]`` table (dates as ISO text)."""
+    ``[population]`` table over ``Population()``'s defaults. responses_table: the ``[responses]`` table as read
+    (plain values; None when the file has none: the hand-set response model), responses: the model it gives
+    (``response_model``). source: the ``[source]`` table (dates as ISO text)."""
 
     path: Path
     sha256: str
     population: Population
-    responses: ResponsesTable | None
+    responses_table: Mapping[str, Any] | None
+    responses: ResponseModel | None
     source: Mapping[str, Any]
 
     @property
@@ -94,25 +98,28 @@ class PopulationFile:
         return {"path": self.name, "sha256": self.sha256, "source": dict(self.source)}
 
 
-def response_model(values: Mapping[str, Any], source: str) -> ResponsesTable:
-    """The response model of a ``[responses]`` table (file ``source``): the one place that reads it.
-
-    Until study.responses has a ``ResponseModel``, this checks only that every value is a number, a string,
-    a boolean, a list or a table (what JSON stores with the pilot) and gives the table back as a plain dict.
-    At merge: ``return ResponseModel.from_mapping(values, source)`` (and ``ResponsesTable`` = ResponseModel).
-    """
-    def check(value: Any, key: str) -> Any:
+def plain_table(values: Mapping[str, Any], source: str, key: str = "responses") -> dict[str, Any]:
+    """``values`` (the table ``key`` of file ``source``) as a dict of numbers, strings, booleans, lists and
+    tables, what JSON stores with a pilot; ConfigError naming the key of anything else (a date, a NaN)."""
+    def check(value: Any, at: str) -> Any:
         if isinstance(value, Mapping):
-            return {str(k): check(v, f"{key}.{k}") for k, v in value.items()}
+            return {str(k): check(v, f"{at}.{k}") for k, v in value.items()}
         if isinstance(value, list):
-            return [check(v, f"{key}[{i}]") for i, v in enumerate(value)]
+            return [check(v, f"{at}[{i}]") for i, v in enumerate(value)]
         if isinstance(value, float) and not math.isfinite(value):
-            raise ConfigError(source, key, "a finite number", value)
+            raise ConfigError(source, at, "a finite number", value)
         if isinstance(value, str | int | float | bool):
             return value
-        raise ConfigError(source, key, "a number, a string, true / false, a list or a table", value)
+        raise ConfigError(source, at, "a number, a string, true / false, a list or a table", value)
 
-    return check(values, "responses")  # type: ignore[no-any-return]  # a Mapping in, a dict out
+    return {str(k): check(v, f"{key}.{k}") for k, v in values.items()}
+
+
+def response_model(table: Mapping[str, Any], source: str) -> ResponseModel:
+    """The response model of a ``[responses]`` table (a ``plain_table``; file ``source``): the one place that
+    reads it. Until study.responses has a ``ResponseModel`` the model is the table itself; at merge this is
+    ``return ResponseModel.from_mapping(table, source)`` (a ConfigError on a bad table)."""
+    return table
 
 
 def _source(table: ConfigTable) -> dict[str, Any]:
@@ -149,12 +156,11 @@ def load_population_file(path: Path | str, file: str | None = None) -> Populatio
     table = top.table("population")
     population = Population.from_mapping(table.data, name)
     table.used.update(table.data)
-    responses = None
-    if top.has("responses"):
-        responses = response_model(top.table("responses").data, name)
+    responses_table = plain_table(top.table("responses").data, name) if top.has("responses") else None
+    responses = None if responses_table is None else response_model(responses_table, name)
     top.done()
     digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
-    return PopulationFile(path.resolve(), digest, population, responses, source)
+    return PopulationFile(path.resolve(), digest, population, responses_table, responses, source)
 
 
 def population_file_text(header: str, source: Mapping[str, Any], population: Population | Mapping[str, float],
@@ -172,8 +178,9 @@ def population_file_text(header: str, source: Mapping[str, Any], population: Pop
 
 __all__ = [
     "PopulationFile",
-    "ResponsesTable",
+    "ResponseModel",
     "load_population_file",
+    "plain_table",
     "population_file_text",
     "response_model",
 ]

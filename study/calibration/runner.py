@@ -287,5 +287,5 @@ def write_fitted(spec: CalibrationSpec, out: Path, fitted: dict[str, float], sam
         + ("" if base is None else f"The free parameters override {base.name}; its other values are kept.\n")
         + f"Fields not free keep {'the base' if base is not None else 'the hand-set'} values. Read by "
         "vosa-study pilot --population FILE and a sweep's population key.",
-        source, population, None if base is None else base.responses)
+        source, population, None if base is None else base.responses_table)
     return [write_atomic(out / POSTERIOR_FILE, f"{header}\n{body}\n"), write_atomic(out / FITTED_FILE, text)]

@@ -183,7 +183,7 @@ class CalibrationSpec:
             content["protocol_text"] = self.simulator.protocol.read_text(encoding="utf-8")
         base = self.simulator.population_file()
         if base is not None:  # its values, not its comments or its path
-            content["population"] = {"population": asdict(base.population), "responses": base.responses}
+            content["population"] = {"population": asdict(base.population), "responses": base.responses_table}
         return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()
 
 

@@ -44,7 +44,6 @@ from typing import Any
 import tomli_w
 
 from study.errors import ConfigError, UserError
-from study.population_file import ResponsesTable
 from study.protocol import load_protocol
 from study.simulated import Population
 from study.sweeps.spec import Factor, SweepSpec
@@ -65,14 +64,14 @@ _UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
 class Cell:
     """One cell: its id, its factor values in the sweep's factor order, its population, the texts of its
     derived protocol and scenes (scene paths relative to the cell folder), and the response model of the
-    sweep's base population file (None: the hand-set one)."""
+    sweep's base population file (its ``[responses]`` table; None: the hand-set one)."""
 
     id: str
     settings: tuple[tuple[str, Any], ...]
     population: Population
     protocol_text: str
     scene_texts: tuple[tuple[str, str], ...]
-    responses: ResponsesTable | None = None
+    responses: Mapping[str, Any] | None = None
 
     def value(self, factor: str) -> Any:
         return dict(self.settings)[factor]
@@ -215,7 +214,7 @@ def plan_cells(spec: SweepSpec) -> list[Cell]:
     """Every cell of the sweep's grid, in the order of ``itertools.product`` over the factors, each validated
     (see the module docstring). Nothing is written."""
     base = _Base(spec)
-    responses = None if spec.population_file is None else spec.population_file.responses
+    responses = None if spec.population_file is None else spec.population_file.responses_table
     cells = []
     for combo in itertools.product(*(f.values for f in spec.factors)):
         settings = tuple(zip((f.name for f in spec.factors), combo, strict=True))

@@ -15,7 +15,7 @@ import pytest
 from study.calibration.runner import FITTED_FILE, write_fitted
 from study.calibration.spec import display, load_calibration
 from study.errors import ConfigError
-from study.population_file import load_population_file, population_file_text
+from study.population_file import load_population_file, population_file_text, response_model
 from study.simulated import Population
 from study.sweeps.cells import CELL_FILE, materialise, plan_cells
 from study.sweeps.runner import prepare_cells
@@ -34,6 +34,7 @@ QUICK_IDS = ["7fc4bf72-skill_mean=0.45-alpha_max=0.6", "5fa9815c-skill_mean=0.45
 TOY_FINGERPRINT = "550be3633c15b3892f42a50d9d148661916ad5f3c29662073c97eef5f78ee1d9"
 
 LOW_SKILL = '[source]\nkind = "hand-set"\ndoc = "a test"\n\n[population]\nskill_mean = 0.3\ntrust_mean = 0.5\n'
+# A [responses] table of plain values (the response model's own keys are study.responses' to check).
 RESPONSES = '\n[responses]\nnoise = 0.8\n[responses.helpfulness]\nweights = [0.5, -0.25]\n'
 
 
@@ -46,7 +47,8 @@ def test_the_hand_set_file_is_the_default_population_with_every_field_written_ou
     loaded = load_population_file(HAND_SET)
     assert loaded.population == Population()
     assert set(tomllib.loads(HAND_SET.read_text())["population"]) == {f.name for f in fields(Population)}
-    assert loaded.responses is None and loaded.source == {"kind": "hand-set", "doc": "docs/simulated-participants.md"}
+    assert loaded.responses_table is None and loaded.responses is None
+    assert loaded.source == {"kind": "hand-set", "doc": "docs/simulated-participants.md"}
     assert loaded.sha256 == hashlib.sha256(HAND_SET.read_bytes()).hexdigest()
     assert (REPO / loaded.source["doc"]).is_file()
 
@@ -54,7 +56,8 @@ def test_the_hand_set_file_is_the_default_population_with_every_field_written_ou
 def test_a_file_overrides_the_defaults_and_keeps_its_responses_table(tmp_path: Path) -> None:
     loaded = load_population_file(_write(tmp_path / "low.toml", LOW_SKILL + RESPONSES))
     assert loaded.population == Population(skill_mean=0.3, trust_mean=0.5)
-    assert loaded.responses == {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}}
+    assert loaded.responses_table == {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}}
+    assert loaded.responses == response_model(loaded.responses_table, loaded.name)
     assert loaded.record()["sha256"] == loaded.sha256 and loaded.record()["source"]["kind"] == "hand-set"
 
 
@@ -64,7 +67,7 @@ def test_the_writer_writes_what_the_reader_reads(tmp_path: Path) -> None:
     text = population_file_text("line one\nline two", source, population, {"noise": 1.0})
     assert text.startswith("# line one\n# line two\n\n[source]\n")
     loaded = load_population_file(_write(tmp_path / "p.toml", text))
-    assert (loaded.population, loaded.responses, loaded.source) == (population, {"noise": 1.0}, source)
+    assert (loaded.population, loaded.responses_table, loaded.source) == (population, {"noise": 1.0}, source)
 
 
 CALIBRATION_SOURCE = ('[source]\nkind = "calibration"\ndoc = "d"\ncalibration = "c.toml"\ncalibration_sha256 = "0"\n'
@@ -169,7 +172,8 @@ def test_a_sweep_cell_stores_its_base_file_with_its_pilot(tmp_path: Path) -> Non
     assert '"sha256": "' + hashlib.sha256(base.read_bytes()).hexdigest() in record
     with StudyStore.open(folder / "pilot.db", verify=False) as store:
         assert pilot_population(store) == Population(skill_mean=0.4, trust_mean=0.5)
-        assert pilot_responses(store) == cells[0].responses
+        assert cells[0].responses is not None
+        assert pilot_responses(store) == response_model(cells[0].responses, "the cell")
         stored = pilot_population_file(store)
         assert stored is not None and stored["path"].endswith("low.toml") and codes[cells[0].id] == ["P01", "P02"]
     materialise(cells[0], folder, spec)  # written again unchanged: kept
@@ -259,7 +263,8 @@ def test_fitted_toml_is_a_population_file_saying_where_it_came_from(tmp_path: Pa
     if base is not None:
         expected["base_population"] = str(tmp_path / "low.toml")
     assert source == expected
-    assert fitted.responses == (None if base is None else {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}})
+    table = {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}}
+    assert fitted.responses_table == (None if base is None else table)
     header = (tmp_path / FITTED_FILE).read_text().split("\n\n")[0]
     assert "fitted on 1 targets; 1 held out" in header and all(line.startswith("# ") for line in header.splitlines())
 
@@ -278,6 +283,6 @@ def test_a_calibration_simulation_runs_the_base_population_under_its_free_parame
     assert len(stats) == 2
     with StudyStore.open(folder / DB_FILE, verify=False) as store:
         assert pilot_population(store) == Population(skill_mean=0.7, trust_mean=0.5)
-        assert pilot_responses(store) == {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}}
+        assert pilot_responses(store) == response_model(load_population_file(base).responses_table or {}, "low")
         stored = pilot_population_file(store)
         assert stored is not None and stored["sha256"] == hashlib.sha256(base.read_bytes()).hexdigest()
