@@ -2,10 +2,10 @@
 
     vosa-study sweep SWEEP.toml --out DIR [--workers N | --scheduler ADDRESS] [--local-pool]
 
-The sweep file names the base protocol, the participants per cell, the seed and the factors
-(docs/sensitivity.md). Participants run on Dask distributed (a local cluster of N worker processes, or an
-existing scheduler; docs/scaling.md), or on the local process pool without Dask. Interrupted, the same command
-continues where it stopped. Heavy imports happen when the command runs.
+The sweep file names the base protocol, optionally a base population file, the participants per cell, the seed
+and the factors (docs/sensitivity.md). Participants run on Dask distributed (a local cluster of N worker
+processes, or an existing scheduler; docs/scaling.md), or on the local process pool without Dask. Interrupted,
+the same command continues where it stopped. Heavy imports happen when the command runs.
 """
 
 from __future__ import annotations
