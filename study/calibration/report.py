@@ -131,17 +131,19 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
     from analysis.figures import render
     from study.calibration.runner import check_folder, write_fitted
 
-    written = write_fitted(spec, out, fitted, samples)
+    written: list[Path] = []
     fits = model = None
     response_lines: list[str] = []
     if spec.response_targets:
         dbs = [check_folder(out, i) / "pilot.db" for i in range(spec.budget.check_pilots)]
         if all(db.is_file() for db in dbs):
-            fits, model, response_lines = _response_fit(spec, dbs, written)
+            fits, model, response_lines = _response_fit(spec, dbs, out, written)
             checks = reanswered_checks(spec, dbs, model, checks)
         else:
             response_lines = ["The response model was not fitted: the simulator stores no simulated answers "
                               "(only the pilot simulator does)."]
+    # fitted.toml carries the fitted response model as its [responses] table: the file is a whole population.
+    written[:0] = write_fitted(spec, out, fitted, samples, simulations, None if not fits else model)
     rows = target_rows(spec, checks)
     fig = figure(rows, checks)
     for fmt, content in render(fig).items():
@@ -202,7 +204,8 @@ def reanswered_checks(spec: CalibrationSpec, dbs: Sequence[Path], model: Any, ch
     return out
 
 
-def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], written: list[Path]) -> tuple[Any, Any, list[str]]:
+def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], out: Path,
+                  written: list[Path]) -> tuple[Any, Any, list[str]]:
     """Fit the response model to the Likert cells of the fit targets on the check pilots' stored features;
     write ``responses.toml``; (the fits, the fitted model, the report's lines). Without Likert cells (answer
     targets of other kinds only) the model is the hand-set one, unfitted."""
@@ -218,7 +221,7 @@ def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], written: list[Path
     header = (f"Fitted by vosa-study calibrate from {spec.path.name}: ordered probit per item on the features of "
               f"the {len(dbs)} check pilots' simulated answers,\nagainst the fit targets' Likert cell means and "
               "standard errors (study.calibration.responses); the [responses] table a pilot reads.")
-    written.append(write_atomic(written[0].parent / RESPONSES_FILE, responses_toml(model, fits, header)))
+    written.append(write_atomic(out / RESPONSES_FILE, responses_toml(model, fits, header)))
     lines = [f"An ordered probit per item on the stored features of the check pilots' simulated answers, fitted "
              f"to the fit targets' Likert cell means (`{RESPONSES_FILE}`: the fitted `[responses]` table). Every "
              "answer target above is computed on the check pilots re-answered with this model. The model's mean "
