@@ -45,6 +45,9 @@ class OperatorParams:
     switch_pause_s: s, the pause after pressing B before it moves in the new mode (at least its reaction time).
     let_go_propensity: [0, 1], the chance that it starts an attempt with its hands off the stick to watch what
     the robot does (what the familiarisation task "let go when it is on its way" teaches); drawn last.
+    stall_patience_s: s without progress toward what it is doing after which it pushes through (full deflection
+    held: no tap-and-look, no let-go); 0: never. wrong_object_notice_m: m, hands off with the gripper open,
+    the arm heading for another object closer than this: it takes the stick; 0: never.
     """
 
     reaction_time_s: float
@@ -53,6 +56,9 @@ class OperatorParams:
     skill: float
     switch_pause_s: float
     let_go_propensity: float = 0.0
+    # How it gets out of trouble (docs/simulated-participants.md section 3.2); population constants, 0: off.
+    stall_patience_s: float = 0.0
+    wrong_object_notice_m: float = 0.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -91,6 +97,9 @@ class OperatorParams:
 LET_GO_MEAN = 0.3
 LET_GO_CONCENTRATION = 4.0
 
+# The recovery mechanisms' fields (docs/simulated-participants.md section 3.2): >= 0, 0 switches one off.
+RECOVERY_FIELDS = ("stall_patience_s", "wrong_object_notice_m")
+
 # Where the lognormal draws are clipped (no person is outside these), in the units of their names.
 REACTION_RANGE_S = (0.15, 0.80)
 NOISE_RANGE_DEG = (3.0, 30.0)
@@ -105,8 +114,9 @@ class Population:
     switch_extra_*: s, the pause after B beyond the reaction time); the betas by their mean in (0, 1) and
     concentration a + b > 0 (a = mean x concentration, b = (1 - mean) x concentration). The defaults are the
     population of docs/simulated-participants.md; ``let_go_*`` is the beta of the let-go propensity (the chance
-    of starting an attempt hands off, to watch the robot). A field's name is the factor name a sweep file varies
-    (``population.<field>``), so a new field is a new factor.
+    of starting an attempt hands off, to watch the robot); ``stall_patience_s`` (s) and ``wrong_object_notice_m``
+    (m) are how people get out of trouble (section 3.2; 0, the default, is off), the same for everyone. A
+    field's name is the factor name a sweep file varies (``population.<field>``), so a new field is a new factor.
     """
 
     reaction_median_s: float = 0.30
@@ -121,10 +131,16 @@ class Population:
     switch_extra_log_sd: float = 0.40
     let_go_mean: float = LET_GO_MEAN
     let_go_concentration: float = LET_GO_CONCENTRATION
+    # How people get out of trouble (docs/simulated-participants.md section 3.2): 0 is off, today's operator.
+    stall_patience_s: float = 0.0
+    wrong_object_notice_m: float = 0.0
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
-        """(low, high, low_open, high_open) of a field's allowed values, from its name's suffix."""
+        """(low, high, low_open, high_open) of a field's allowed values, from its name's suffix (a recovery
+        mechanism's field, ``RECOVERY_FIELDS``, may be 0: off)."""
+        if name in RECOVERY_FIELDS:
+            return 0.0, math.inf, False, True
         if name.endswith("_mean"):
             return 0.0, 1.0, True, True
         if name.endswith("_log_sd"):
@@ -193,4 +209,6 @@ def draw_params(
         skill=skill,
         switch_pause_s=reaction + extra,
         let_go_propensity=let_go,
+        stall_patience_s=pop.stall_patience_s,
+        wrong_object_notice_m=pop.wrong_object_notice_m,
     )

@@ -45,6 +45,8 @@ AVOID_MAX = 0.5  # ... and skill 1
 DRAG_S = 0.5  # s a sideways pull must last before it leans against it (shorter: the arm lagging a turn)
 WATCH_START_S = 3.0  # s it waits, hands off from the start of an attempt, for the robot to start moving
 RECENT_PUSH_S = 0.1  # s before the velocity window whose pushes still explain the arm's motion (the arm lags)
+STALL_STEP_M = 0.003  # m closer to where it is going than ever before in this motion: progress (less: noise)
+NEW_MOTION_M = 0.02  # m farther from where it is going than its best: a new motion (the next leg), not a stall
 
 
 class Trust:
@@ -88,6 +90,10 @@ class Trust:
         self.attractors: dict[str, None] = {}
         self.drag_since = math.inf  # since when it has felt a sideways drag (inf: not now)
         self.evading = False
+        # Noticing that nothing progresses (stall_patience_s): the closest it has come in this motion, since when.
+        self.best_remaining = math.inf
+        self.progress_time = -math.inf
+        self.pushing_through = False
 
     def wary(self) -> bool:
         """Whether it fought the robot recently: FIGHT_MEMORY_S x (2 - belief), longer the less it trusts it."""
@@ -214,6 +220,7 @@ class Trust:
         """
         stick, now = self.stick, self.clock.now
         wary = self.wary()
+        self.pushing_through = self._stalled(remaining_m, stage_since)
         if mode is not stick.mode:
             stick.mode = mode
             self.released = False
@@ -235,6 +242,10 @@ class Trust:
         if self.wary():
             self.note_attractor(snap, pull, own)
         if self.released:
+            if self.pushing_through or self._heads_elsewhere(snap, v, speed, target, own):
+                # Nothing has come of letting it drive, or it drives for something else: it takes the stick.
+                self.take_over(fight=moving and not self.pushing_through)
+                return self._approach(want, mode, remaining_m)
             return self._while_released(moving, heading_cos, want, mode, remaining_m)
         if self._pulled(snap, v, speed, moving, heading_cos):
             self.start_fight(pulled=True)
@@ -253,12 +264,49 @@ class Trust:
             # of the stick): it leans against the drag.
             return stick.push(self.counter_steer(want, sideways, mode), mode)
         dt = self.view.tick_s()
-        settled = now - stage_since > self.params.reaction_time_s and not wary
+        settled = now - stage_since > self.params.reaction_time_s and not wary and not self.pushing_through
         if settled and self.rng.random() < 1.0 - math.exp(-PROBE_RATE_HZ * self.belief * dt):
             self.counts["probes"] += 1
             self.let_go(now)
             return stick.neutral()
         return self._approach(want, mode, remaining_m)
+
+    def _stalled(self, remaining_m: float, stage_since: float) -> bool:
+        """Whether it has seen no progress for ``stall_patience_s`` (0: it never looks): ``remaining_m`` (m, how
+        far it still has to go) came no STALL_STEP_M closer than its best in this motion for that long. A new
+        stage, or a leg NEW_MOTION_M longer than its best (the next leg of the approach), starts afresh.
+        People notice that nothing has changed for a while and change what they do (see section 3.2)."""
+        patience, now = self.params.stall_patience_s, self.clock.now
+        if patience <= 0.0:
+            return False
+        if (stage_since > self.progress_time or remaining_m < self.best_remaining - STALL_STEP_M
+                or remaining_m > self.best_remaining + NEW_MOTION_M):
+            self.best_remaining = remaining_m
+            self.progress_time = now
+            return False
+        return now - self.progress_time > patience
+
+    def _heads_elsewhere(self, snap: Snapshot, v: np.ndarray, speed: float, target: np.ndarray,
+                         own: str | None) -> bool:
+        """Hands off, with the gripper open: whether the arm drives for another object than ``own``, one within
+        ``wrong_object_notice_m`` (horizontally) whose direction from the tool lies closer to the arm's motion
+        than its ``target``'s, and within ATTRACTOR_COS of it (0: it never judges this)."""
+        notice = self.params.wrong_object_notice_m
+        if notice <= 0.0 or snap.gripper_closed or speed <= MOVING_FRACTION * self.speed_m_s:
+            return False
+        flat = np.array([1.0, 1.0, 0.0])
+        heading = unit(v * flat)
+        target_offset = (target - snap.ee) * flat
+        to_target = float(unit(target_offset) @ heading)
+        for name, pos in snap.objects.items():
+            offset = (pos - snap.ee) * flat
+            distance = float(np.linalg.norm(offset))
+            if name == own or distance < 1e-9 or distance > min(notice, float(np.linalg.norm(target_offset))):
+                continue
+            cos = float(offset @ heading) / distance
+            if cos > max(to_target, ATTRACTOR_COS):
+                return True
+        return False
 
     def _pulled(self, snap: Snapshot, v: np.ndarray, speed: float, moving: bool, heading_cos: float) -> bool:
         """Whether the robot pulls: the arm goes elsewhere than it pushed (then, or just before: the arm lags a
@@ -300,7 +348,7 @@ class Trust:
         """Push toward the target; near it, tap the stick and look."""
         reach_per_delay = self.speed_m_s * self.params.reaction_time_s
         wary = self.wary()
-        if remaining_m < reach_per_delay and not wary:
+        if remaining_m < reach_per_delay and not wary and not self.pushing_through:
             # Fine positioning: one tap, then a reaction time's look at where it went (not while the robot pulls:
             # a hand off the stick would give it control).
             self.stick.hold_until = self.clock.now + self.params.reaction_time_s

@@ -1,0 +1,153 @@
+"""How the simulated participant gets out of trouble (docs/simulated-participants.md section 3.2): it notices that
+nothing progresses and pushes through, and, hands off, it takes the stick when the arm drives for another object.
+Each mechanism is a population field, 0 (off) by default: off, the operator does what it did before them."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from study.errors import ConfigError
+from study.simulated import OperatorParams, SimulatedOperator, SubGoal, draw_params
+from study.simulated.population import RECOVERY_FIELDS, Population
+from study.simulated.view import Snapshot
+from study.worlds.gripper import GEN3_GRIPPER
+from vosa.joystick import ControlMode
+
+REPO = Path(__file__).resolve().parents[2]
+TICK_S = 0.1
+# Trust 0: no let-go probes (their rate is proportional to the belief), so every tick is the stick's own choice.
+STILL = OperatorParams(0.3, 1e-9, trust=0.0, skill=0.5, switch_pause_s=0.5)
+
+
+def _operator(params: OperatorParams) -> SimulatedOperator:
+    op = SimulatedOperator(params, 1, GEN3_GRIPPER)
+    op.begin_attempt([SubGoal("can", None)], "k")
+    return op
+
+
+def _see(op: SimulatedOperator, t: float, ee: np.ndarray, objects: dict[str, np.ndarray]) -> Snapshot:
+    op.clock.now = t
+    snap = Snapshot(t, ee.copy(), False, False, objects, op.stick.last_command.copy())
+    op.view.add(snap)
+    return snap
+
+
+def _pushes_against_a_stuck_arm(patience_s: float, remaining: list[float]) -> list[bool]:
+    """Each tick, it wants to go 1 cm forward (``remaining[i]`` m still to go) while the arm stays where it is
+    (an assistance that holds it there): whether its stick was deflected that tick (the operator's own rule:
+    a neutral stick while it looks after a tap)."""
+    op = _operator(dataclasses.replace(STILL, stall_patience_s=patience_s))
+    ee = np.array([0.5, 0.0, 0.1])
+    pushed = []
+    for i, left in enumerate(remaining):
+        t = i * TICK_S
+        snap = _see(op, t, ee, {})
+        if t < op.stick.hold_until:
+            pushed.append(False)
+            op.stick.neutral()
+            continue
+        ahead = ee + np.array([left, 0.0, 0.0])
+        state = op.trust.move(np.array([1.0, 0.0, 0.0]), ControlMode.XY, left, ahead, snap, 0.0, None)
+        pushed.append(abs(state.axes[1]) > 0.5)
+    return pushed
+
+
+def test_off_it_taps_and_looks_at_a_stuck_arm_for_ever() -> None:
+    pushed = _pushes_against_a_stuck_arm(0.0, [0.01] * 100)
+    assert sum(pushed[-30:]) <= 10  # one tap, a reaction time's look: about one tick in four deflected
+
+
+def test_after_its_patience_without_progress_it_pushes_through() -> None:
+    pushed = _pushes_against_a_stuck_arm(2.0, [0.01] * 100)
+    assert sum(pushed[:20]) <= 8  # within its patience it still taps and looks
+    assert all(pushed[-60:])  # then it holds the stick: full deflection, no look, no let-go
+
+
+def test_progress_keeps_it_patient() -> None:
+    # Coming 4 mm closer every 1.5 s (more than noise, STALL_STEP_M) is progress: it goes on tapping and looking.
+    remaining = [0.0149 - 0.004 * (i // 15) for i in range(60)]
+    pushed = _pushes_against_a_stuck_arm(2.0, remaining)
+    assert sum(pushed[-30:]) <= 10
+
+
+def _hands_off_arm_heading(notice_m: float, decoy: np.ndarray) -> SimulatedOperator:
+    """Hands off since t = 0, the arm moving at 5 cm/s along +x from (0.5, 0, 0.1) for 1 s; its target ahead and
+    38 deg to the left (within a trusting person's hand-over cone), ``decoy`` wherever the test puts it."""
+    params = dataclasses.replace(STILL, trust=1.0, wrong_object_notice_m=notice_m)
+    objects = {"can": np.array([0.65, 0.12, 0.05]), "decoy": decoy}
+    op = _operator(params)
+    op.trust.let_go(0.0)
+    snap = None
+    for i in range(11):
+        t = i * TICK_S
+        snap = _see(op, t, np.array([0.5 + 0.05 * t, 0.0, 0.1]), objects)
+    assert snap is not None
+    target = objects["can"]
+    op.trust.move(target - snap.ee, ControlMode.XY, float(np.linalg.norm(target - snap.ee)), target, snap, 0.0, "can")
+    return op
+
+
+def test_off_it_keeps_its_hands_off_while_the_arm_drives_for_a_decoy() -> None:
+    op = _hands_off_arm_heading(0.0, np.array([0.6, 0.0, 0.07]))
+    assert op.trust.released and op.counts["fight_episodes"] == 0
+
+
+def test_on_it_takes_the_stick_when_the_arm_drives_for_another_object() -> None:
+    op = _hands_off_arm_heading(0.1, np.array([0.6, 0.0, 0.07]))
+    assert not op.trust.released and op.counts["fight_episodes"] == 1  # a failed probe against the robot
+    assert op.trust.belief < 1.0
+
+
+@pytest.mark.parametrize("decoy", [np.array([0.75, 0.0, 0.07]),  # straight ahead but beyond notice distance
+                                   np.array([0.55, -0.08, 0.07])])  # near, but not where the arm is going
+def test_on_it_lets_the_robot_drive_past_objects_it_is_not_heading_for(decoy: np.ndarray) -> None:
+    op = _hands_off_arm_heading(0.1, decoy)
+    assert op.trust.released
+
+
+def test_the_recovery_fields_are_off_by_default_and_may_be_zero() -> None:
+    default = draw_params(0, "P01")
+    assert default.stall_patience_s == 0.0 and default.wrong_object_notice_m == 0.0
+    pop = Population.from_mapping({"stall_patience_s": 8.0, "wrong_object_notice_m": 0.0}, "f.toml")
+    on = draw_params(0, "P01", pop)
+    assert on.stall_patience_s == 8.0
+    # The same person otherwise: the mechanisms are not draws.
+    assert dataclasses.replace(on, stall_patience_s=0.0) == default
+    for name in RECOVERY_FIELDS:
+        with pytest.raises(ConfigError):
+            Population.from_mapping({name: -1.0}, "f.toml")
+
+
+@pytest.mark.slow
+def test_the_seed_2_participant_stuck_under_vosa_gets_out_with_stall_patience_on() -> None:
+    """With --seed 2, P05 took 278 s for pick and place under VOSA (everyone else 54-62 s): VOSA held the lifted
+    can about 1 cm below its carry height and it tapped the stick up and looked, for minutes. Noticing that nothing
+    progressed, it pushes through and carries on."""
+    from study.protocol import load_protocol
+    from study.session import attempt_seed, build_policy, protocol_mapper
+    from study.simulated import plan_from_scene, stable_seed
+    from study.trial import run_attempt
+    from study.worlds.from_protocol import simulated_world
+
+    protocol = load_protocol(REPO / "protocols" / "paper.toml")
+    task = next(t for t in protocol.tasks if t.name == "pick_and_place")
+    scene = task.load_scene()
+    key = "task/pick_and_place/vosa/attempt"
+    params = draw_params(2, "P05", Population(stall_patience_s=8.0))
+    world = simulated_world(protocol, seed=stable_seed("world", 2, "P05") % (2**31))
+    try:
+        op = SimulatedOperator(params, stable_seed("operator", 2, "P05"), world.gripper, speed_m_s=protocol.speed_m_s)
+        op.begin_attempt(plan_from_scene(scene), f"{key}/1", table_height_m=scene.table.height)
+        with op:
+            result = run_attempt(world, op, build_policy(protocol, "vosa", scene),
+                                 scene, control_rate_hz=protocol.control_rate_hz,
+                                 perception_rate_hz=protocol.perception_rate_hz, time_limit_s=task.time_limit_s,
+                                 on_sample=lambda row: None, on_intents=lambda t, s: None,
+                                 seed=attempt_seed("P05", key, 1), mapper=protocol_mapper(protocol))
+    finally:
+        world.close()
+    assert result.success and result.completion_time_s < 120.0
