@@ -11,7 +11,10 @@
   fights (docs/simulated-participants.md section 3.1): it feels the pull, its trust drops, it keeps the stick
   deflected while wary, counter-steers and pushes away harder the longer it is dragged, leans against a
   lasting sideways drag, and keeps its stick from pointing at the objects it saw the robot drawn to. Taking the
-  stick back from a robot it had let drive the wrong way is a fight too; every fight starts in ``start_fight``.
+  stick back from a robot it had let drive the wrong way is a fight too; every fight starts in ``start_fight``;
+* getting out of trouble (section 3.2, population fields, 0: off): no progress for ``stall_patience_s``, it
+  pushes through (full deflection, no tap-and-look, no let-go); hands off, the arm driving for another object
+  within ``wrong_object_notice_m``, it takes the stick.
 
 Units: seconds on the world's clock; base-frame unit directions; the felt pull as a fraction of full speed.
 """
