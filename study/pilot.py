@@ -413,10 +413,12 @@ def pilot_population_file(store: StudyStore) -> dict[str, Any] | None:
 
 def check_pilot_settings(store: StudyStore, seed: int, population: Population,
                          population_file: PopulationFile | None,
-                         responses: ResponseModel = HAND_SET_RESPONSES) -> bool:
+                         responses: ResponseModel | None = None) -> bool:
     """Whether the pilot in ``store`` has stored its settings (``prepare_pilot``); UserError when it was started
-    with another seed, population or response model (the participants would change mid-way). Another file
-    with the same population and response model is the same people: accepted (the first file stays recorded)."""
+    with another seed, population or response model (``responses``; default the file's, else the hand-set one:
+    the participants would change mid-way). Another file with the same population and response model is the
+    same people: accepted (the first file stays recorded)."""
+    responses = responses_of(population_file, responses)
     payload = _pilot_event(store)
     if payload is None:
         return False
@@ -440,8 +442,18 @@ def check_pilot_settings(store: StudyStore, seed: int, population: Population,
     return True
 
 
+def responses_of(population_file: PopulationFile | None, responses: ResponseModel | None = None) -> ResponseModel:
+    """The response model a pilot answers with: ``responses`` when given, else the population file's, else the
+    hand-set one."""
+    if responses is not None:
+        return responses
+    if population_file is not None and population_file.responses is not None:
+        return population_file.responses
+    return HAND_SET_RESPONSES
+
+
 def _pilot_settings(store: StudyStore, seed: int, population: Population,
-                    population_file: PopulationFile | None, responses: ResponseModel) -> None:
+                    population_file: PopulationFile | None, responses: ResponseModel | None) -> None:
     """Store the seed, the population, where it came from and the response model at the first run; refuse
     others later (``check_pilot_settings``). The hand-set response model is stored as no table."""
     if check_pilot_settings(store, seed, population, population_file, responses):
@@ -449,8 +461,9 @@ def _pilot_settings(store: StudyStore, seed: int, population: Population,
     record: dict[str, Any] = {"seed": seed, "population": _population_payload(population)}
     if population_file is not None:
         record["population_file"] = population_file.record()
-    if responses != HAND_SET_RESPONSES:
-        record["responses"] = responses.to_mapping()
+    model = responses_of(population_file, responses)
+    if model != HAND_SET_RESPONSES:
+        record["responses"] = model.to_mapping()
     store.log_event(None, PILOT_EVENT, record)
 
 
@@ -485,8 +498,7 @@ def prepare_pilot(
                 f"{db_path}: holds real participants ({', '.join(real[:3])}{'...' if len(real) > 3 else ''}); "
                 f"pilot into a database of its own with --db"
             )
-        model = responses or (population_file.responses if population_file is not None else None)
-        _pilot_settings(store, seed, population or Population(), population_file, model or HAND_SET_RESPONSES)
+        _pilot_settings(store, seed, population or Population(), population_file, responses)
         while len(store.participants()) < participants:
             store.enroll(None, simulated=True)
         return [p.code for p in store.participants()]

@@ -53,6 +53,9 @@ class OperatorParams:
     what the robot does, and fights any motion of the arm it did not push for (``study.simulated.trust``).
     glance_hz: 1/s, how often, pushing toward a target still far off, it stops to look where the arm is (for
     ``look_s``; 0: it never does, it pushes on until the fine positioning).
+    stall_patience_s: s without progress toward what it is doing after which it pushes through (full deflection
+    held: no tap-and-look, no let-go); 0: never. wrong_object_notice_m: m, hands off with the gripper open,
+    the arm heading for another object closer than this: it takes the stick; 0: never.
     """
 
     reaction_time_s: float
@@ -65,6 +68,9 @@ class OperatorParams:
     tolerance_factor: float = 1.0
     keeps_control: bool = False
     glance_hz: float = 0.0
+    # How it gets out of trouble (docs/simulated-participants.md section 3.2); population constants, 0: off.
+    stall_patience_s: float = 0.0
+    wrong_object_notice_m: float = 0.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -120,6 +126,9 @@ class OperatorParams:
 LET_GO_MEAN = 0.3
 LET_GO_CONCENTRATION = 4.0
 
+# The recovery mechanisms' fields (docs/simulated-participants.md section 3.2): >= 0, 0 switches one off.
+RECOVERY_FIELDS = ("stall_patience_s", "wrong_object_notice_m")
+
 # Where the lognormal draws are clipped (no person is outside these), in the units of their names.
 REACTION_RANGE_S = (0.15, 0.80)
 NOISE_RANGE_DEG = (3.0, 30.0)
@@ -146,6 +155,8 @@ class Population:
     ``keeps_control_share``, the share [0, 1] of people who never hand control to the robot (0: none);
     ``glance_rate_hz``, how often (1/s) everyone stops mid-motion to look (0: never; each look lasts its
     ``look_s``, so a slower tempo makes it costlier).
+    ``stall_patience_s`` (s) and ``wrong_object_notice_m`` (m) are how people get out of trouble (section 3.2; 0,
+    the default, is off), the same for everyone.
     """
 
     reaction_median_s: float = 0.30
@@ -166,10 +177,16 @@ class Population:
     practice_rate: float = 0.5
     keeps_control_share: float = 0.0
     glance_rate_hz: float = 0.0
+    # How people get out of trouble (docs/simulated-participants.md section 3.2): 0 is off, today's operator.
+    stall_patience_s: float = 0.0
+    wrong_object_notice_m: float = 0.0
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
-        """(low, high, low_open, high_open) of a field's allowed values, from its name's suffix."""
+        """(low, high, low_open, high_open) of a field's allowed values, from its name's suffix (a recovery
+        mechanism's field, ``RECOVERY_FIELDS``, may be 0: off)."""
+        if name in RECOVERY_FIELDS:
+            return 0.0, math.inf, False, True
         if name.endswith("_mean"):
             return 0.0, 1.0, True, True
         if name.endswith("_log_sd"):
@@ -264,4 +281,6 @@ def draw_params(
         tolerance_factor=tolerance_factor,
         keeps_control=keeps_control,
         glance_hz=pop.glance_rate_hz,  # the population's, not a draw
+        stall_patience_s=pop.stall_patience_s,
+        wrong_object_notice_m=pop.wrong_object_notice_m,
     )

@@ -88,7 +88,7 @@ def test_a_pilot_runs_its_file_and_a_resume_with_other_people_is_refused(tmp_pat
     assert event["population"]["noise_median_deg"] == 10.0  # the defaults under the file's values
     assert event["population_file"] == {"path": "low.toml", "sha256": hashlib.sha256(low.read_bytes()).hexdigest(),
                                         "source": {"kind": "hand-set", "doc": "a test"}}
-    assert event["responses"] == {"noise": 0.8}
+    assert event["responses"]["noise_sd"] == 0.8  # the whole model the table gives, as the pilot answers with it
     assert (tmp_path / "out" / "results.json").is_file()
 
     line = _one_line(_pilot(tmp_path, "--population", str(HAND_SET)))

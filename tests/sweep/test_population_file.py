@@ -25,13 +25,15 @@ REPO = Path(__file__).resolve().parents[2]
 HAND_SET = REPO / "protocols" / "populations" / "hand-set.toml"
 TINY = Path(__file__).parent / "protocols" / "tiny.toml"
 TWO_BY_TWO = Path(__file__).parent / "protocols" / "two_by_two.toml"
-# The cell ids main gave these sweeps before population files existed (commit 975ea7b).
-TWO_BY_TWO_IDS = ["0536ea0b-skill_mean=0.4-alpha_max=0.5", "892984f2-skill_mean=0.4-alpha_max=0.8",
-                  "dfb7f4c4-skill_mean=0.8-alpha_max=0.5", "305499f0-skill_mean=0.8-alpha_max=0.8"]
-QUICK_IDS = ["7fc4bf72-skill_mean=0.45-alpha_max=0.6", "5fa9815c-skill_mean=0.45-alpha_max=0.8",
-             "2e0119f9-skill_mean=0.8-alpha_max=0.6", "d250554e-skill_mean=0.8-alpha_max=0.8"]
-# tests/calibration/files/toy.toml's fingerprint at 975ea7b: a run folder started then is still resumed.
-TOY_FINGERPRINT = "550be3633c15b3892f42a50d9d148661916ad5f3c29662073c97eef5f78ee1d9"
+# The cell ids without a base population file: those of the Population() defaults (issue 21's mechanism fields, off,
+# changed them once, as a new Population field does; a base file of the same values keeps them).
+TWO_BY_TWO_IDS = ["0b3f395b-skill_mean=0.4-alpha_max=0.5", "13b37426-skill_mean=0.4-alpha_max=0.8",
+                  "d4d0a60e-skill_mean=0.8-alpha_max=0.5", "1ed1eca4-skill_mean=0.8-alpha_max=0.8"]
+QUICK_IDS = ["4f8029e5-skill_mean=0.45-alpha_max=0.6", "9f172d54-skill_mean=0.45-alpha_max=0.8",
+             "1c374820-skill_mean=0.8-alpha_max=0.6", "713ffa2d-skill_mean=0.8-alpha_max=0.8"]
+# tests/calibration/files/toy.toml's fingerprint since the targets say which fit takes them (Target.answers): a run folder
+# started since is still resumed.
+TOY_FINGERPRINT = "68416ea09bdfdd4569ddba1177dc2731f71bfb7f84be0a048573249d5f80ef0a"
 
 LOW_SKILL = '[source]\nkind = "hand-set"\ndoc = "a test"\n\n[population]\nskill_mean = 0.3\ntrust_mean = 0.5\n'
 # A [responses] table of plain values (the response model's own keys are study.responses' to check).
@@ -56,7 +58,7 @@ def test_the_hand_set_file_is_the_default_population_with_every_field_written_ou
 def test_a_file_overrides_the_defaults_and_keeps_its_responses_table(tmp_path: Path) -> None:
     loaded = load_population_file(_write(tmp_path / "low.toml", LOW_SKILL + RESPONSES))
     assert loaded.population == Population(skill_mean=0.3, trust_mean=0.5)
-    assert loaded.responses_table == {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}}
+    assert loaded.responses_table == {"noise_sd": 0.8, "items": {"helpfulness": {"weights": {"fight": -0.25}}}}
     assert loaded.responses == response_model(loaded.responses_table, loaded.name)
     assert loaded.record()["sha256"] == loaded.sha256 and loaded.record()["source"]["kind"] == "hand-set"
 
@@ -64,10 +66,10 @@ def test_a_file_overrides_the_defaults_and_keeps_its_responses_table(tmp_path: P
 def test_the_writer_writes_what_the_reader_reads(tmp_path: Path) -> None:
     population = Population(skill_mean=0.41, let_go_concentration=7.5)
     source = {"kind": "hand-set", "doc": "docs/calibration.md"}
-    text = population_file_text("line one\nline two", source, population, {"noise": 1.0})
+    text = population_file_text("line one\nline two", source, population, {"noise_sd": 1.0})
     assert text.startswith("# line one\n# line two\n\n[source]\n")
     loaded = load_population_file(_write(tmp_path / "p.toml", text))
-    assert (loaded.population, loaded.responses_table, loaded.source) == (population, {"noise": 1.0}, source)
+    assert (loaded.population, loaded.responses_table, loaded.source) == (population, {"noise_sd": 1.0}, source)
 
 
 CALIBRATION_SOURCE = ('[source]\nkind = "calibration"\ndoc = "d"\ncalibration = "c.toml"\ncalibration_sha256 = "0"\n'
@@ -156,7 +158,7 @@ def test_a_base_population_file_is_overridden_by_the_factors_and_makes_new_cells
     _write(tmp_path / "low.toml", LOW_SKILL + RESPONSES)
     with_responses = plan_cells(load_sweep(tmp_path / "sweep.toml"))
     assert {c.id for c in with_responses}.isdisjoint({c.id for c in cells})
-    assert with_responses[0].responses == {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}}
+    assert with_responses[0].responses == {"noise_sd": 0.8, "items": {"helpfulness": {"weights": {"fight": -0.25}}}}
 
 
 def test_a_sweep_cell_stores_its_base_file_with_its_pilot(tmp_path: Path) -> None:
@@ -263,7 +265,7 @@ def test_fitted_toml_is_a_population_file_saying_where_it_came_from(tmp_path: Pa
     if base is not None:
         expected["base_population"] = str(tmp_path / "low.toml")
     assert source == expected
-    table = {"noise": 0.8, "helpfulness": {"weights": [0.5, -0.25]}}
+    table = {"noise_sd": 0.8, "items": {"helpfulness": {"weights": {"fight": -0.25}}}}
     assert fitted.responses_table == (None if base is None else table)
     header = (tmp_path / FITTED_FILE).read_text().split("\n\n")[0]
     assert "fitted on 1 targets; 1 held out" in header and all(line.startswith("# ") for line in header.splitlines())
