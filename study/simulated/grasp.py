@@ -66,7 +66,7 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     inside = tips_x > face_x - ENTRY_M and float(ee[0]) < float(pos[0]) + half
     away = recovery.keep_off(snap.objects, ee, goal.object_name, op.gripper, op.table_h)
     if away is not None:
-        return recovery.move_off(op, away, ee, snap)
+        return recovery.move_off(op, away, ee, snap, ahead=ex > 0.0)
     seen_ey = float(target[1] - snap.ee[1])  # what it sees now, not where it expects the tool to be
     if recovery.finger_against(inside, motion.backing, seen_ey, room):
         return recovery.back_out(op, ee, face_x, tips_x, STANDOFF_M, snap)
@@ -116,21 +116,32 @@ def _line_up(op: SimulatedOperator, goal: SubGoal, snap: Snapshot, pos: np.ndarr
             aim = np.array([line_x, target[1], ee[2]])
             d = aim - ee
             return op.move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), target, snap)
-        # Past the line-up point, fingertips still in front of the face: sideways in place.
-        return op.move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
+        # Past the line-up point, fingertips still in front of the face: sideways in place (or, steering
+        # through, sideways as it goes on).
+        return op.move(np.array([_steer_forward(op, ex, ey), ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
     return op.move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), target, snap)
 
 
 def _forward(op: SimulatedOperator, ex: float, ey: float, tol_y: float, target: np.ndarray,
              snap: Snapshot) -> JoystickState:
     """In the x-y mode, one axis at a time as a person nudges a stick: straight on along x, or, once off to
-    one side by its tolerance, sideways until it is within half of it (ex, ey: m, target minus tool)."""
+    one side by its tolerance, sideways until it is within half of it (ex, ey: m, target minus tool). With
+    ``steer_forward_ratio`` > 0 the sideways correction keeps that multiple of its deflection forward (it
+    steers through the lane rather than stopping to square up; docs/simulated-participants.md section 3.2)."""
     motion = op.motion
     if abs(ey) >= (0.5 if motion.squaring else 1.0) * tol_y:
         motion.squaring = True
-        return op.move(np.array([0.0, ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
+        # Stopped beside the decoys, every sideways nudge is one the assistance amplifies toward the decoy on
+        # that side; kept moving forward, the decoys fall behind and the pull fades (section 3.1).
+        return op.move(np.array([_steer_forward(op, ex, ey), ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
     motion.squaring = False
     return op.move(np.array([ex, 0.0, 0.0]), ControlMode.XY, abs(ex), target, snap)
+
+
+def _steer_forward(op: SimulatedOperator, ex: float, ey: float) -> float:
+    """The forward deflection (same units as ``ey``, m) it keeps in a sideways correction of ``ey`` while its
+    object is still ahead (``ex`` > 0, m): ``steer_forward_ratio`` x |ey| (0: a sideways nudge alone)."""
+    return op.params.steer_forward_ratio * abs(ey) if ex > 0.0 else 0.0
 
 
 def _line_up_x(op: SimulatedOperator, snap: Snapshot, goal: SubGoal, pos: np.ndarray) -> float:

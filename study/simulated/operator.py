@@ -210,10 +210,20 @@ class SimulatedOperator(InputDevice):
         if self.clock.first is not None and now - self.clock.first < self.params.reaction_time_s:
             return stick.neutral()  # the attempt has just started: it has not taken in the scene yet
         if now < stick.hold_until:
-            return stick.neutral()
+            if not self._pause_broken(snap):
+                return stick.neutral()
+            # It sees the arm making for something else while its hand is off: it takes the stick again.
+            stick.hold_until = now
         if now < stick.overshoot_until and np.any(stick.overshoot_dir):
             return stick.push(stick.overshoot_dir, stick.mode)
         return HANDLERS[self.progress.stage](self, self.progress.goal, snap)
+
+    def _pause_broken(self, snap: Snapshot) -> bool:
+        """Whether, in a pause of its hand off the stick, it sees the arm drive for another object than its
+        target (``Trust.pause_broken``; never while it places or returns: no object is its target then)."""
+        name = self.progress.goal.object_name if self.progress.stage is Stage.GRASP else None
+        pos = snap.objects.get(name) if name is not None else None
+        return pos is not None and self.trust.pause_broken(snap, pos, name)
 
     def move(self, direction: np.ndarray, mode: ControlMode, remaining_m: float, target: np.ndarray,
              snap: Snapshot) -> JoystickState:

@@ -56,6 +56,10 @@ class OperatorParams:
     stall_patience_s: s without progress toward what it is doing after which it pushes through (full deflection
     held: no tap-and-look, no let-go); 0: never. wrong_object_notice_m: m, hands off with the gripper open,
     the arm heading for another object closer than this: it takes the stick; 0: never.
+    steer_forward_ratio: unitless, going forward to its object, how much forward deflection it keeps in a
+    sideways correction, as a multiple of the sideways deflection (it steers through, not stops to square up);
+    0: a sideways nudge alone. pause_notice_m: m, its hand off the stick for a pause (after B, a look, a
+    glance), the arm heading for another object closer than this: it takes the stick at once; 0: never.
     """
 
     reaction_time_s: float
@@ -71,6 +75,8 @@ class OperatorParams:
     # How it gets out of trouble (docs/simulated-participants.md section 3.2); population constants, 0: off.
     stall_patience_s: float = 0.0
     wrong_object_notice_m: float = 0.0
+    steer_forward_ratio: float = 0.0
+    pause_notice_m: float = 0.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -127,7 +133,7 @@ LET_GO_MEAN = 0.3
 LET_GO_CONCENTRATION = 4.0
 
 # The recovery mechanisms' fields (docs/simulated-participants.md section 3.2): >= 0, 0 switches one off.
-RECOVERY_FIELDS = ("stall_patience_s", "wrong_object_notice_m")
+RECOVERY_FIELDS = ("stall_patience_s", "wrong_object_notice_m", "steer_forward_ratio", "pause_notice_m")
 
 # Where the lognormal draws are clipped (no person is outside these), in the units of their names.
 REACTION_RANGE_S = (0.15, 0.80)
@@ -155,8 +161,9 @@ class Population:
     ``keeps_control_share``, the share [0, 1] of people who never hand control to the robot (0: none);
     ``glance_rate_hz``, how often (1/s) everyone stops mid-motion to look (0: never; each look lasts its
     ``look_s``, so a slower tempo makes it costlier).
-    ``stall_patience_s`` (s) and ``wrong_object_notice_m`` (m) are how people get out of trouble (section 3.2; 0,
-    the default, is off), the same for everyone.
+    ``stall_patience_s`` (s), ``wrong_object_notice_m`` (m), ``steer_forward_ratio`` (unitless) and
+    ``pause_notice_m`` (m) are how people get out of trouble (section 3.2; 0, the default, is off), the same for
+    everyone.
     """
 
     reaction_median_s: float = 0.30
@@ -180,6 +187,8 @@ class Population:
     # How people get out of trouble (docs/simulated-participants.md section 3.2): 0 is off, today's operator.
     stall_patience_s: float = 0.0
     wrong_object_notice_m: float = 0.0
+    steer_forward_ratio: float = 0.0
+    pause_notice_m: float = 0.0
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
@@ -283,4 +292,6 @@ def draw_params(
         glance_hz=pop.glance_rate_hz,  # the population's, not a draw
         stall_patience_s=pop.stall_patience_s,
         wrong_object_notice_m=pop.wrong_object_notice_m,
+        steer_forward_ratio=pop.steer_forward_ratio,
+        pause_notice_m=pop.pause_notice_m,
     )

@@ -37,6 +37,7 @@ import numpy as np
 
 from study.simulated.plan import SubGoal
 from study.simulated.stages import Stage, change_stage
+from study.simulated.stick import unit
 from study.simulated.view import Snapshot
 from study.worlds.gripper import GripperGeometry
 from vosa.joystick import ControlMode, JoystickState
@@ -96,14 +97,17 @@ def keep_off(objects: Mapping[str, np.ndarray], ee: np.ndarray, exclude: str, gr
     return sign
 
 
-def move_off(op: SimulatedOperator, away: float, ee: np.ndarray, snap: Snapshot) -> JoystickState:
+def move_off(op: SimulatedOperator, away: float, ee: np.ndarray, snap: Snapshot, ahead: bool = False) -> JoystickState:
     """The gripper is about to brush against something beside it: away from it first (``away``: the side,
-    +1 toward +y), whatever else, even toward an object the robot pulls to; it takes the stick back."""
+    +1 toward +y), whatever else, even toward an object the robot pulls to; it takes the stick back. ahead:
+    its object is still ahead (+x): with ``steer_forward_ratio`` > 0 it keeps that much forward deflection
+    per unit sideways (it slides past what it keeps off; docs/simulated-participants.md section 3.2)."""
     if op.trust.released:
         op.trust.take_over()
     op.motion.lined_up = False
     op.trust.evading = True
-    aside = np.array([0.0, away, 0.0])
+    forward = op.params.steer_forward_ratio if ahead else 0.0
+    aside = unit(np.array([forward, away, 0.0]))
     return op.move(aside, ControlMode.XY, KEEP_OFF_M, ee + KEEP_OFF_M * aside, snap)
 
 

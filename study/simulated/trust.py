@@ -171,7 +171,22 @@ class Trust:
         dragged = self.clock.now - self.fight_since if self.fighting else 0.0
         k *= 1.0 + min(1.0, dragged / BACKOFF_S)
         against = unit((want - k * pull) * mask)
-        return self.avoid_attractors(against if np.any(against) else want, mode)
+        return self.keep_heading(self.avoid_attractors(against if np.any(against) else want, mode), want)
+
+    def keep_heading(self, stick: np.ndarray, want: np.ndarray) -> np.ndarray:
+        """``stick`` turned back toward ``want`` (both unit, base frame) until its component along ``want`` is
+        at least ``steer_forward_ratio`` times its component across it: it leans against the pull while it
+        keeps going (a person steering through a narrow path corrects sideways without stopping; section
+        3.2). 0: the stick as it is."""
+        ratio = self.params.steer_forward_ratio
+        if ratio <= 0.0:
+            return stick
+        along = float(stick @ want)
+        across = stick - along * want
+        width = float(np.linalg.norm(across))
+        if along >= ratio * width:
+            return stick
+        return unit(ratio * width * want + across)
 
     def note_attractor(self, snap: Snapshot, pull: np.ndarray, own: str | None) -> None:
         """Which object the robot pulls toward: the one (other than ``own``, its own target; None: no target
@@ -293,12 +308,23 @@ class Trust:
             return False
         return now - self.progress_time > patience
 
+    def pause_broken(self, snap: Snapshot, target: np.ndarray, own: str | None) -> bool:
+        """Its hand off the stick for a pause (after B, a look, a glance): whether what it sees makes it take the
+        stick again at once, the arm driving on its own for another object than ``own`` within
+        ``pause_notice_m`` (the judgement of ``_heads_elsewhere``; 0: it sits its pauses out)."""
+        notice = self.params.pause_notice_m
+        if notice <= 0.0:
+            return False
+        v = self.view.velocity(snap)
+        return self._heads_elsewhere(snap, v, float(np.linalg.norm(v)), target, own, notice)
+
     def _heads_elsewhere(self, snap: Snapshot, v: np.ndarray, speed: float, target: np.ndarray,
-                         own: str | None) -> bool:
+                         own: str | None, notice: float | None = None) -> bool:
         """Hands off, with the gripper open: whether the arm drives for another object than ``own``, one within
-        ``wrong_object_notice_m`` (horizontally) whose direction from the tool lies closer to the arm's motion
-        than its ``target``'s, and within ATTRACTOR_COS of it (0: it never judges this)."""
-        notice = self.params.wrong_object_notice_m
+        ``notice`` (m; default ``wrong_object_notice_m``; horizontally) whose direction from the tool lies closer
+        to the arm's motion than its ``target``'s, and within ATTRACTOR_COS of it (0: it never judges this)."""
+        if notice is None:
+            notice = self.params.wrong_object_notice_m
         if notice <= 0.0 or snap.gripper_closed or speed <= MOVING_FRACTION * self.speed_m_s:
             return False
         flat = np.array([1.0, 1.0, 0.0])
