@@ -87,11 +87,14 @@ def test_a_mistake_is_one_line_naming_the_key(tmp_path: Path, old: str, new: str
 
 def test_a_pilot_protocol_must_exist_and_its_names_are_the_protocols(tmp_path: Path) -> None:
     path = tmp_path / "pilot.toml"
-    body = PAPER.read_text().replace('protocol = "../paper.toml"', 'protocol = "missing.toml"')
+    # The paper's file with its base population named absolutely, so that only the protocol is missing.
+    paper = PAPER.read_text().replace('population = "../populations/uncalibrated.toml"',
+                                      f'population = "{REPO / "protocols" / "populations" / "uncalibrated.toml"}"')
+    body = paper.replace('protocol = "../paper.toml"', 'protocol = "missing.toml"')
     path.write_text(body)
     with pytest.raises(ConfigError, match=r"simulator\.protocol: expected an existing protocol file"):
         load_calibration(path)
-    path.write_text(PAPER.read_text().replace('protocol = "../paper.toml"',
+    path.write_text(paper.replace('protocol = "../paper.toml"',
                                               f'protocol = "{REPO / "protocols" / "pilot-short.toml"}"'))
     with pytest.raises(ConfigError, match=r"targets\.sh_time_f\.task: expected a task of the simulator"):
         load_calibration(path)  # pilot-short has no shelving task
