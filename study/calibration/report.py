@@ -31,6 +31,8 @@ import numpy as np
 from analysis.io import write_atomic
 from study.calibration.spec import CalibrationSpec, Target
 
+FIGURE_LIMIT = 10.0  # the figure's x range, in scales either side of the paper's value
+
 REPORT_FILE = "calibration.md"
 FIGURE_STEM = "calibration"
 RESPONSES_FILE = "responses.toml"
@@ -99,25 +101,40 @@ def _table(rows: Sequence[TargetRow]) -> list[str]:
 
 
 def figure(rows: Sequence[TargetRow], checks: np.ndarray) -> Any:
-    """The forest plot of the module docstring (a matplotlib Figure)."""
+    """The forest plot of the module docstring (a matplotlib Figure): each target's 90 % interval and median
+    against the paper's value, on the fit's scale (``transformed``: logarithms of F and p values), divided by
+    the paper's standard error where it gives one, else by the check pilots' SD; clipped at ``FIGURE_LIMIT``
+    (a triangle at the edge), so that one far-off target does not flatten the others."""
     from matplotlib.figure import Figure
+
+    from study.calibration.statistics import transformed
 
     fig = Figure(figsize=(8.0, 1.2 + 0.28 * len(rows)))
     ax = fig.add_subplot()
     colours = {"population": "tab:blue", "responses": "tab:green", "held_out": "tab:orange"}
     for i, r in enumerate(rows):
-        j = i
-        values = checks[:, j][np.isfinite(checks[:, j])] if checks.size else np.empty(0)
-        scale = r.target.se if r.target.se is not None else (float(np.std(values)) if len(values) > 1 else 1.0)
+        stat = r.target.statistic
+        values = checks[:, i][np.isfinite(checks[:, i])] if checks.size else np.empty(0)
+        spread = float(np.std([transformed(stat, v) for v in values])) if len(values) > 1 else 1.0
+        scale = r.target.se if r.target.se is not None else spread
         scale = scale if scale > 0 else 1.0
+        paper = transformed(stat, r.target.value)
+
+        def place(v: float, stat: str = stat, paper: float = paper, scale: float = scale) -> float:
+            return float(np.clip((transformed(stat, v) - paper) / scale, -FIGURE_LIMIT, FIGURE_LIMIT))
+
         y = len(rows) - 1 - i
         if math.isfinite(r.low):
-            ax.plot([(r.low - r.target.value) / scale, (r.high - r.target.value) / scale], [y, y],
-                    color=colours[r.target.fitted_by], linewidth=2.5)
-            ax.plot([(r.median - r.target.value) / scale], [y], "o", color="black", markersize=3.5)
+            ax.plot([place(r.low), place(r.high)], [y, y], color=colours[r.target.fitted_by], linewidth=2.5)
+            median = place(r.median)
+            clipped = abs(median) >= FIGURE_LIMIT
+            ax.plot([median], [y], (">" if median > 0 else "<") if clipped else "o", color="black",
+                    markersize=3.5)
     ax.axvline(0.0, color="grey", linewidth=0.8)
     ax.set_yticks(range(len(rows)), [r.target.id for r in reversed(rows)], fontsize=7)
-    ax.set_xlabel("(simulated - paper) / scale: the paper's SE where given, else the pilots' SD")
+    ax.set_xlim(-FIGURE_LIMIT - 0.5, FIGURE_LIMIT + 0.5)
+    ax.set_xlabel("(simulated - paper) / scale, on the fit's scale (logs of F and p): the paper's SE where given, "
+                  f"else the pilots' SD; clipped at {FIGURE_LIMIT:g}", fontsize=7)
     ax.set_title("90 % interval over the check pilots (blue: population fit, green: response fit, "
                  "orange: held out); dot: median", fontsize=8)
     fig.tight_layout()
