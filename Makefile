@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 # The paper's protocol with 18 simulated participants on every core, then the analysis report. POPULATION is
 # who they are (protocols/populations/: hand-set.toml, the population before any calibration; the fitted one
 # is written by vosa-study calibrate, docs/calibration.md); `make pilot POPULATION=...` runs another.
-POPULATION ?= protocols/populations/hand-set.toml
+POPULATION ?= protocols/populations/paper.toml
 pilot: $(STAMP)
 	$(VENV)/bin/vosa-study pilot --participants 18 --protocol protocols/paper.toml --population $(POPULATION)
 
