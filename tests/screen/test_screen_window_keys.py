@@ -122,7 +122,13 @@ def test_up_held_in_the_window_moves_the_arm_and_it_stops_within_0_3_s_of_the_ke
     print(f"held {held_wall_s:.2f} s ({held_sim_s:.1f} s simulated) of {HOLD_S} s; stopped {stopped_after_s:+.3f} s "
           f"after the key-up; travel {travel.round(4).tolist()} m")
     assert stopped_after_s <= STOP_WITHIN_S, (stopped_after_s, times)
-    assert held_wall_s >= HOLD_S - 0.3, held_wall_s  # moving for the whole hold (wall clock)
+    # Held, not repeated: from the tick the key-down reached the arm to the key-up every tick moved it (a dropped
+    # key or a key-repeat gap would leave a tick without input between them).
+    assert moving == list(range(first, last + 1)), moving
+    # Moving for the whole hold, less the key-down's way to the arm, which a loaded machine lengthens (at load 10 a
+    # hold measured 1.5 s of 2 from the first moving tick): that delay is the machine's, not the hold's.
+    started_after_s = samples[first][0] - times["down"]
+    assert held_wall_s >= HOLD_S - 0.3 - max(0.0, started_after_s), (held_wall_s, started_after_s)
     # Up is +x in the x-y mode: forward at 5 cm/s for every tick it was held, nothing sideways. (A loaded
     # machine may simulate fewer ticks than the wall clock's: the pace falls below real time.)
     assert held_sim_s >= 0.5 and travel[0] == pytest.approx(SPEED_M_S * held_sim_s, abs=0.01), (held_sim_s, travel)
