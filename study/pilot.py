@@ -44,12 +44,11 @@ from study.responses import (
     HAND_SET_RESPONSES,
     ResponseModel,
     TreatmentExperience,
-    answer_items,
-    choose_preference,
+    answer_treatment,
     draw_style,
     features,
     latent_scores,
-    overall_score,
+    preferred_label,
     reference_time,
 )
 from study.simulated import (
@@ -206,7 +205,7 @@ class SimulatedParticipant:
         ]
         feat = features(exp, reference_time(earlier))
         latents = latent_scores(feat, self.responses)
-        answers = answer_items(latents, self.style, questionnaire, f"{step.task}/{step.treatment}", self.responses)
+        answers = answer_treatment(latents, self.style, questionnaire, step.task, step.treatment, self.responses)
         typed = self._type_into([str(answers[i]) for i in questionnaire.item_ids] + ["y"],
                                 lambda t: ask_questionnaire(t, questionnaire, label))
         if typed != answers:
@@ -219,15 +218,10 @@ class SimulatedParticipant:
     def preference(self, question: str, labels: Sequence[str], step: Step) -> PreferenceAnswer:
         from study.survey import ask_preference
 
-        questionnaire = self.store.protocol.questionnaire
-        scores = []
-        for treatment in step.treatments:
-            answers = {
-                a.item: a.value for a in self.store.answers(self.code)
-                if a.task == step.task and a.treatment == treatment
-            }  # fmt: skip
-            scores.append(overall_score(answers, questionnaire))
-        choice = choose_preference(scores, list(labels))
+        stored = self.store.answers(self.code)
+        answers = [{a.item: a.value for a in stored if a.task == step.task and a.treatment == treatment}
+                   for treatment in step.treatments]
+        choice = preferred_label(answers, labels, self.store.protocol.questionnaire)
         answer = self._type_into([choice, "", "y"], lambda t: ask_preference(t, question, labels))
         if answer.choice != choice:
             raise RuntimeError(f"the survey stored preference {answer.choice} for {self.code}, not {choice}")

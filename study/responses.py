@@ -375,6 +375,21 @@ def answer_items(latents: Mapping[str, float], style: ResponseStyle, questionnai
     return answers
 
 
+def answer_treatment(latents: Mapping[str, float], style: ResponseStyle, questionnaire: Questionnaire, task: str,
+                     treatment: str, model: ResponseModel | None = None) -> dict[str, int]:
+    """The participant's answers to the questionnaire on ``treatment`` in ``task`` from that treatment's latent
+    scores (``latent_scores``) under ``model`` (default ``HAND_SET_RESPONSES``): the one place that keys the
+    answers' noise (by "task/treatment"), so the pilot and re-answering a pilot offline draw the same answers."""
+    return answer_items(latents, style, questionnaire, f"{task}/{treatment}", model)
+
+
+def preferred_label(answers: Sequence[Mapping[str, int]], labels: Sequence[str],
+                    questionnaire: Questionnaire) -> str:
+    """The label the participant prefers (``choose_preference`` of the ``overall_score`` of each treatment's
+    answers, in ``labels``' order), or "none"."""
+    return choose_preference([overall_score(a, questionnaire) for a in answers], list(labels))
+
+
 def cut_position(value: float, cut_points: Sequence[float]) -> float:
     """The value (scale points) warped so that the k-th cut point lands on k + 0.5, where rounding changes
     answer: value plus the offset (k + 0.5 - c_k) interpolated between the cut points, constant beyond them.

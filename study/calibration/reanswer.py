@@ -4,11 +4,11 @@ response model, from the features stored with every answer, without running the 
 Each simulated answer is stored with the ``study.responses.Features`` of the treatment it rates (the pilot's
 ``simulated_answers`` event, step ``task/<task>/<treatment>/questionnaire``). ``reanswer`` draws, per stored
 answer event, the answers to the pilot's questionnaire exactly as ``study.pilot.SimulatedParticipant`` draws
-them (``draw_style`` seeded by (seed, code), ``ResponseModel.latent_scores``, ``answer_items`` seeded by the
-task and treatment) under the model given, and per task a participant stated a preference for, the preference
-from those answers as the pilot computes it (``overall_score`` per treatment in the participant's order,
-``choose_preference`` over the blinded labels). The seed is the pilot's own by default, so the model that made
-the answers gives them back exactly; another seed draws other response styles.
+them (``draw_style`` seeded by (seed, code), ``ResponseModel.latent_scores``, ``answer_treatment``) under the
+model given, and per task a participant stated a preference for, the preference from those answers as the pilot
+computes it (``preferred_label`` over the blinded labels, in the participant's order). The seed is the pilot's
+own by default, so the model that made the answers gives them back exactly; another seed draws other response
+styles.
 
 ``with_answers`` puts re-answered answers and preferences into a pilot's ``PilotTables`` in place of the
 stored ones (the Likert measures and the preference table), leaving time, input and failures as they are.
@@ -28,10 +28,9 @@ from study.responses import (
     Features,
     ResponseModel,
     ResponseStyle,
-    answer_items,
-    choose_preference,
+    answer_treatment,
     draw_style,
-    overall_score,
+    preferred_label,
 )
 
 
@@ -72,17 +71,16 @@ def reanswer(db_path: Path | str, model: ResponseModel, seed: int | None = None)
             code, task, treatment = event.participant, parts[1], parts[2]
             if code not in styles:
                 styles[code] = draw_style(seed, code, model)
-            latents = model.latent_scores(Features(**event.payload["features"]))
             # The last event of a step wins: a step answered again after a crash stored its answers again.
-            answers[(code, task, treatment)] = answer_items(latents, styles[code], questionnaire,
-                                                            f"{task}/{treatment}", model)
+            latents = model.latent_scores(Features(**event.payload["features"]))
+            answers[(code, task, treatment)] = answer_treatment(latents, styles[code], questionnaire, task, treatment,
+                                                                model)
         preferences: dict[tuple[str, str], str | None] = {}
         for stated in store.preferences():
             code = stated.participant
             order = store.allocation(code)[stated.task]
-            scores = [overall_score(answers.get((code, stated.task, t), {}), questionnaire) for t in order]
             labels = [roman(i) for i in range(len(order))]
-            choice = choose_preference(scores, labels)
+            choice = preferred_label([answers.get((code, stated.task, t), {}) for t in order], labels, questionnaire)
             preferences[(code, stated.task)] = None if choice == "none" else order[labels.index(choice)]
     return Reanswered(answers, preferences, seed)
 
