@@ -1,6 +1,9 @@
-"""The numpy array types vosa's signatures use (shapes and units are in each function's docstring)."""
+"""The numpy array types vosa's signatures use (shapes and units are in each function's docstring), and the small-vector
+norm the control loop uses."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import numpy.typing as npt
@@ -17,3 +20,12 @@ RGBImage = npt.NDArray[np.uint8]
 """(H, W, 3) colour image."""
 IdImage = npt.NDArray[np.int32]
 """(H, W) integer ids per pixel (segmentation)."""
+
+
+def norm(v: FloatArray) -> float:
+    """The Euclidean norm of the 1-D float64 array ``v``, equal bit for bit to ``np.linalg.norm(v)``.
+
+    The same dot product, then the same correctly rounded square root, without ``np.linalg.norm``'s
+    dispatch (a third of its cost for a 3-vector), which the control loop pays some twenty times a tick.
+    """
+    return math.sqrt(v.dot(v))
