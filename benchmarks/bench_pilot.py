@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_pilot.py                          # pilot, 18 participants, 2 jobs, old and new
     .venv/bin/python benchmarks/bench_pilot.py --participants 4 --jobs 1 # the issue's side-by-side figure
+    .venv/bin/python benchmarks/bench_pilot.py --participants 4 --jobs 1 --baseline c397e18  # and the old code
     .venv/bin/python benchmarks/bench_pilot.py --settings fast           # the FAST world settings only
     .venv/bin/python benchmarks/bench_pilot.py --matrix --codes P01,P02  # every task x treatment, one attempt
     .venv/bin/python benchmarks/bench_pilot.py --profile --code P01      # one participant under cProfile
@@ -15,7 +16,13 @@ wall time that projects to on 2 idle cores (CPU / 2: on a shared machine the wal
 attempts' outcomes, the mean completion time and input magnitude per task and treatment, and the share of Teleop
 time spent switching modes beside Herlant et al.'s 17.4 % (``study.mode_switching``); then the CPU per
 participant of each preset side by side and their ratio (the target: 18 participants, the whole protocol, under
-2 minutes on 2 cores, ``make pilot``). Profile mode runs one participant's whole session in this process under
+2 minutes on 2 cores, ``make pilot``). ``--baseline REV`` first runs the same pilot on the code of git revision
+REV (issue 20's baseline is c397e18, the main before the world settings existed): ``git archive`` unpacks it into
+a temporary folder and its own ``benchmarks/bench_pilot.py`` runs there under this interpreter, so the old code's
+CPU per participant stands beside the presets' in the same run, on the same machine, with the same seed and the
+same (hand-set) people; the ratios are then to it. ``--population FILE`` runs the presets on a population file's
+people instead of the hand-set ones (not with ``--baseline``: the old code has only the hand-set people).
+Profile mode runs one participant's whole session in this process under
 cProfile (CPU time) with the first preset and prints the functions with the most own time, and the share of the
 CPU time spent in the physics step (``stepSimulation``) and in rendering (``getCameraImage``). Matrix mode runs
 one attempt per (task, treatment, participant) in the PyBullet world with the real policies (no database) and
@@ -31,9 +38,11 @@ import cProfile
 import io
 import os
 import pstats
+import re
 import resource
 import sqlite3
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -45,19 +54,53 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
-def bench_pilot(protocol: Path, participants: int, jobs: int, seed: int, settings: list[str]) -> None:
+def bench_pilot(protocol: Path, participants: int, jobs: int, seed: int, settings: list[str],
+                baseline: str | None = None, population: Path | None = None) -> None:
     from study.worlds.sim_settings import SETTINGS_ENV
 
     cpu: dict[str, float] = {}
+    if baseline is not None:
+        print(f"== the code at {baseline} (its own world and benchmark)", flush=True)
+        cpu[f"code at {baseline}"] = bench_baseline(baseline, protocol, participants, jobs, seed)
     for name in settings:
         print(f"== world settings {name!r} ({SETTINGS_ENV}={name})", flush=True)
         with _settings_env(name):
-            cpu[name] = bench_pilot_once(protocol, participants, jobs, seed)
+            cpu[name] = bench_pilot_once(protocol, participants, jobs, seed, population)
     print(f"CPU per participant ({participants} participants, {jobs} job(s), seed {seed}, the same machine): "
-          + ", ".join(f"{name} {cpu[name]:.1f} s" for name in settings))
-    if len(settings) > 1:
-        first, last = settings[0], settings[-1]
-        print(f"ratio {last} / {first}: {cpu[last] / cpu[first]:.2f} ({cpu[first] / cpu[last]:.1f} x less CPU)")
+          + ", ".join(f"{name} {value:.1f} s" for name, value in cpu.items()))
+    names = list(cpu)
+    for name in names[1:]:
+        ratio = cpu[name] / cpu[names[0]]
+        print(f"ratio {name} / {names[0]}: {ratio:.2f} ({1 / ratio:.1f} x less CPU)")
+
+
+def bench_baseline(rev: str, protocol: Path, participants: int, jobs: int, seed: int) -> float:
+    """Run the pilot benchmark of git revision ``rev``'s own code; its workers' CPU s per participant.
+
+    The revision is unpacked with ``git archive`` (nothing in this checkout changes) and its
+    ``benchmarks/bench_pilot.py`` runs under this interpreter with the unpacked folder first on the path; the
+    protocol is the revision's file of the same name. Its output is passed through; its "cpu: workers" line
+    gives the figure.
+    """
+    with tempfile.TemporaryDirectory(prefix="bench_pilot_baseline_") as tmp:
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", "--format=tar", rev], capture_output=True)
+        if archive.returncode != 0:
+            sys.exit(f"--baseline {rev}: git archive failed: {archive.stderr.decode().strip()}")
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
+        script = Path(tmp) / "benchmarks" / "bench_pilot.py"
+        if not script.exists():
+            sys.exit(f"--baseline {rev}: the revision has no benchmarks/bench_pilot.py")
+        env = {k: v for k, v in os.environ.items() if k != "VOSA_SIM_SETTINGS"}
+        env["PYTHONPATH"] = tmp
+        run = subprocess.run(
+            [sys.executable, str(script), "--protocol", str(Path(tmp) / "protocols" / protocol.name),
+             "--participants", str(participants), "--jobs", str(jobs), "--seed", str(seed)],
+            cwd=tmp, env=env, capture_output=True, text=True)
+    print(run.stdout, end="", flush=True)
+    found = re.search(r"cpu: workers [0-9.]+ s user\+sys \(([0-9.]+) s per participant\)", run.stdout)
+    if run.returncode != 0 or found is None:
+        sys.exit(f"--baseline {rev}: its benchmark failed (exit {run.returncode}): {run.stderr.strip()[-2000:]}")
+    return float(found.group(1))
 
 
 @contextlib.contextmanager
@@ -77,9 +120,11 @@ def _settings_env(name: str) -> Iterator[None]:
             os.environ[SETTINGS_ENV] = saved
 
 
-def bench_pilot_once(protocol: Path, participants: int, jobs: int, seed: int) -> float:
-    """One pilot with the world settings of this process's environment; the workers' CPU s per participant."""
+def bench_pilot_once(protocol: Path, participants: int, jobs: int, seed: int, population: Path | None = None) -> float:
+    """One pilot with the world settings of this process's environment (and the people of the population file
+    ``population``, default the hand-set ones); the workers' CPU s per participant."""
     from study.pilot import check_pilot_database, run_pilot
+    from study.population_file import load_population_file
 
     with tempfile.TemporaryDirectory(prefix="bench_pilot_") as tmp:
         db, out = Path(tmp) / "pilot.db", Path(tmp) / "out"
@@ -88,7 +133,8 @@ def bench_pilot_once(protocol: Path, participants: int, jobs: int, seed: int) ->
         before_children = resource.getrusage(resource.RUSAGE_CHILDREN)
         before_self = resource.getrusage(resource.RUSAGE_SELF)
         started = time.perf_counter()
-        summary = run_pilot(participants, protocol, db, out, seed=seed, jobs=jobs)
+        people = None if population is None else load_population_file(population)
+        summary = run_pilot(participants, protocol, db, out, seed=seed, jobs=jobs, population_file=people)
         wall = time.perf_counter() - started
         after_children = resource.getrusage(resource.RUSAGE_CHILDREN)
         after_self = resource.getrusage(resource.RUSAGE_SELF)
@@ -197,7 +243,13 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=25, help="functions --profile lists")
     parser.add_argument("--settings", default="full,fast",
                         help="world settings presets to run side by side (study.worlds.sim_settings), comma-separated")
+    parser.add_argument("--baseline", metavar="REV",
+                        help="first run the pilot on the code of this git revision (issue 20's: c397e18)")
+    parser.add_argument("--population", type=Path, help="a population file for the presets' pilots")
     args = parser.parse_args()
+    if args.baseline and args.population:
+        parser.error("--baseline compares the same people, and the old code has only the hand-set ones: "
+                     "leave out --population")
     settings = [s.strip() for s in args.settings.split(",") if s.strip()]
     if args.profile:
         with _settings_env(settings[0]):
@@ -205,7 +257,7 @@ def main() -> None:
     elif args.matrix:
         bench_matrix(args.protocol, [c.strip() for c in args.codes.split(",") if c.strip()], args.seed)
     else:
-        bench_pilot(args.protocol, args.participants, args.jobs, args.seed, settings)
+        bench_pilot(args.protocol, args.participants, args.jobs, args.seed, settings, args.baseline, args.population)
 
 
 if __name__ == "__main__":
