@@ -7,8 +7,11 @@ with different seeds), whether the paper's value lies inside that interval, and 
 parameters (prior, posterior median and 90 % interval) and, where the run has Likert targets and simulated
 answers, the response-model fit (``study.calibration.responses``). With a response fit, every target that
 depends on the answers (``Target.answers``: Likert items, significant items, preferences) is computed on the
-check pilots re-answered with the fitted model (``study.calibration.reanswer``, each pilot's own seed); time,
-input and failure targets as the pilots ran. The figure ``calibration.png`` (and .pdf)
+check pilots re-answered (``study.calibration.reanswer``, each pilot's own seed) out of sample, by cross-fitting
+(``fold_models``): check pilot i is in fold i mod ``spec.response_folds`` and is re-answered by the model fitted
+on the other folds' pilots, never by one fitted on its own answers; time, input and failure targets as the
+pilots ran. The model written (``responses.toml``, ``fitted.toml``'s ``[responses]``) is the fit on all the
+check pilots. The figure ``calibration.png`` (and .pdf)
 shows each target's interval and median on a common scale: (statistic - paper's value) / scale, the scale
 being the paper's standard error where given, else the check pilots' SD (1 where that is 0).
 
@@ -20,17 +23,22 @@ temporary file and a rename.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
 from analysis.io import write_atomic
 from study.calibration.spec import CalibrationSpec, Target
 
+if TYPE_CHECKING:
+    from study.calibration.responses import ItemFit
+    from study.responses import ResponseModel
+
+Model = TypeVar("Model")
 FIGURE_LIMIT = 10.0  # the figure's x range, in scales either side of the paper's value
 
 REPORT_FILE = "calibration.md"
@@ -59,14 +67,16 @@ class TargetRow:
 
 @dataclass(frozen=True)
 class ReportFiles:
-    """What the report wrote: its files, the response fit (``ItemFit`` per item, or None), the fitted response
-    model (None without a fit) and the check pilots' statistics it reports (rows: pilots; the answer targets'
-    columns re-answered with the fitted model)."""
+    """What the report wrote: its files, the response fit on all the check pilots (``ItemFit`` per item, or
+    None), its model (None without a fit), the check pilots' statistics it reports (rows: pilots; the answer
+    targets' columns re-answered out of sample) and, per check pilot, the model that re-answered it (its
+    fold's; empty without a fit)."""
 
     paths: tuple[Path, ...]
     responses: Any
     model: Any = None
     checks: np.ndarray | None = None
+    answered_by: tuple[Any, ...] = ()
 
 
 def target_rows(spec: CalibrationSpec, checks: np.ndarray) -> list[TargetRow]:
@@ -150,12 +160,16 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
 
     written: list[Path] = []
     fits = model = None
+    answered_by: list[Any] = []
     response_lines: list[str] = []
     if spec.response_targets:
         dbs = [check_folder(out, i) / "pilot.db" for i in range(spec.budget.check_pilots)]
         if all(db.is_file() for db in dbs):
             fits, model, response_lines = _response_fit(spec, dbs, out, written)
-            checks = reanswered_checks(spec, dbs, model, checks)
+            # Unfitted (no Likert cells), the hand-set model saw no pilot: nothing to cross-fit.
+            answered_by = fold_models(dbs, spec.response_folds, lambda train: fit_response_model(spec, train)[1]) \
+                if fits else [model] * len(dbs)
+            checks = reanswered_checks(spec, dbs, answered_by, checks)
         else:
             response_lines = ["The response model was not fitted: the simulator stores no simulated answers "
                               "(only the pilot simulator does)."]
@@ -180,7 +194,9 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
         f"{spec.check_seed + spec.budget.check_pilots - 1}; {wall_s / 60:.1f} min of wall time in the last run.",
         "",
         f"For {len(inside)} of {len(fit_rows)} fit targets the paper's value lies inside the simulated 90 % "
-        "interval (the 5th to 95th percentile over the check pilots).", "",
+        "interval (the 5th to 95th percentile over the check pilots)"
+        + (f"; every answer target out of sample, on pilots re-answered by a response model fitted on other "
+           f"pilots ({spec.response_folds} folds, \"Response model\" below)." if answered_by and fits else "."), "",
         "## Fit targets", "", *_table(fit_rows), "",
     ]
     if held:
@@ -198,12 +214,32 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
     if response_lines:
         lines += ["## Response model", "", *response_lines, ""]
     written.append(write_atomic(out / REPORT_FILE, "\n".join(lines)))
-    return ReportFiles(tuple(written), fits, model, checks)
+    return ReportFiles(tuple(written), fits, model, checks, tuple(answered_by))
 
 
-def reanswered_checks(spec: CalibrationSpec, dbs: Sequence[Path], model: Any, checks: np.ndarray) -> np.ndarray:
+def fit_response_model(spec: CalibrationSpec, dbs: Sequence[Path]) -> tuple[list[ItemFit], ResponseModel]:
+    """The response fit (``study.calibration.responses.fit_responses``) of the fit targets' Likert cells on the
+    stored answers of the pilots in ``dbs``, and its model."""
+    from study.calibration.responses import fit_responses, fitted_model, likert_cells, read_answers
+
+    fits = fit_responses(read_answers(dbs), likert_cells(spec))
+    return fits, fitted_model(fits)
+
+
+def fold_models(dbs: Sequence[Path], folds: int, fit: Callable[[list[Path]], Model]) -> list[Model]:
+    """Per pilot of ``dbs``, the model that re-answers it: pilot i is in fold i mod ``folds`` and is answered
+    by ``fit`` of the pilots of every other fold (one fit per fold), so no pilot is answered by a model fitted
+    on its own answers. 2 <= folds <= len(dbs) (the calibration file's ``[response_fit] folds``)."""
+    if not 2 <= folds <= len(dbs):
+        raise ValueError(f"{folds} folds of {len(dbs)} pilots: expected 2 to {len(dbs)}")
+    by_fold = [fit([db for i, db in enumerate(dbs) if i % folds != f]) for f in range(folds)]
+    return [by_fold[i % folds] for i in range(len(dbs))]
+
+
+def reanswered_checks(spec: CalibrationSpec, dbs: Sequence[Path], models: Sequence[Any],
+                      checks: np.ndarray) -> np.ndarray:
     """``checks`` (rows: the check pilots of ``dbs``; columns: ``spec.all_targets``) with every target that
-    depends on the answers computed on the pilot re-answered with ``model`` (its own seed); the other columns
+    depends on the answers computed on pilot i re-answered with ``models[i]`` (its own seed); the other columns
     as they are."""
     from study.calibration.reanswer import reanswer, with_answers
     from study.calibration.statistics import PilotTables, compute
@@ -211,7 +247,7 @@ def reanswered_checks(spec: CalibrationSpec, dbs: Sequence[Path], model: Any, ch
 
     columns = [j for j, t in enumerate(spec.all_targets) if t.answers]
     out = np.array(checks, dtype=float, copy=True)
-    for i, db in enumerate(dbs):
+    for i, (db, model) in enumerate(zip(dbs, models, strict=True)):
         with StudyStore.open(db, verify=False) as store:
             item_ids = store.protocol.questionnaire.item_ids
         tables = with_answers(PilotTables.from_database(db), reanswer(db, model), item_ids)
@@ -226,23 +262,23 @@ def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], out: Path,
     """Fit the response model to the Likert cells of the fit targets on the check pilots' stored features;
     write ``responses.toml``; (the fits, the fitted model, the report's lines). Without Likert cells (answer
     targets of other kinds only) the model is the hand-set one, unfitted."""
-    from study.calibration.responses import fit_responses, fitted_model, likert_cells, read_answers, responses_toml
+    from study.calibration.responses import likert_cells, responses_toml
     from study.responses import HAND_SET_RESPONSES
 
-    cells = likert_cells(spec)
-    if not cells:
+    if not likert_cells(spec):
         return [], HAND_SET_RESPONSES, ["No Likert cell means among the fit targets: the answer targets are "
                                         "computed with the hand-set response model."]
-    fits = fit_responses(read_answers(dbs), cells)
-    model = fitted_model(fits)
+    fits, model = fit_response_model(spec, dbs)
     header = (f"Fitted by vosa-study calibrate from {spec.path.name}: ordered probit per item on the features of "
               f"the {len(dbs)} check pilots' simulated answers,\nagainst the fit targets' Likert cell means and "
               "standard errors (study.calibration.responses); the [responses] table a pilot reads.")
     written.append(write_atomic(out / RESPONSES_FILE, responses_toml(model, fits, header)))
     lines = [f"An ordered probit per item on the stored features of the check pilots' simulated answers, fitted "
-             f"to the fit targets' Likert cell means (`{RESPONSES_FILE}`: the fitted `[responses]` table). Every "
-             "answer target above is computed on the check pilots re-answered with this model. The model's mean "
-             "answer per cell against the paper's:",
+             f"to the fit targets' Likert cell means (`{RESPONSES_FILE}`: the fitted `[responses]` table, the fit "
+             "on all the check pilots). Every answer target above, fit and held out, is computed out of sample, by "
+             f"cross-fitting over {spec.response_folds} folds of the check pilots ({_folds_text(spec)}): each "
+             "fold's pilots re-answered (each with its own seed) by the model fitted on the other folds' pilots. "
+             "The full fit's mean answer per cell (in sample) against the paper's:",
              "", "| item | task | treatment | paper | fitted model |", "|---|---|---|---|---|"]
     for f in fits:
         for task, treatment, paper, predicted in f.cells:
@@ -254,3 +290,14 @@ def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], out: Path,
               "| item | cut points |", "|---|---|"]
     lines += [f"| {f.item} | {', '.join(f'{c:.2f}' for c in model.cut_points_for(f.item))} |" for f in fits]
     return fits, model, lines
+
+
+def _folds_text(spec: CalibrationSpec) -> str:
+    """The folds in words: "fold 1: c01, c03 (seeds 1000, 1002); fold 2: ..." (``runner.check_folder``'s names)."""
+    k = spec.response_folds
+    parts = []
+    for f in range(k):
+        members = [i for i in range(spec.budget.check_pilots) if i % k == f]
+        parts.append(f"fold {f + 1}: {', '.join(f'c{i + 1:02d}' for i in members)} (seeds "
+                     f"{', '.join(str(spec.check_seed + i) for i in members)})")
+    return "; ".join(parts)

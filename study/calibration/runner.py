@@ -16,7 +16,8 @@
    target's statistic on each, the held-out ones included (only here, never in the fit);
 5. fits the response model against the fit targets' Likert cell means on the check pilots' stored features
    (``study.calibration.responses``; pilot simulator only), recomputes every target that depends on the
-   answers on the check pilots re-answered with the fitted model (``study.calibration.reanswer``), and writes
+   answers on the check pilots re-answered out of sample (``study.calibration.reanswer``; cross-fitted over
+   ``[response_fit] folds`` folds: each pilot by the model fitted on the other folds' pilots), and writes
    ``calibration.md`` with its figure (``study.calibration.report``).
 
 Resuming: every draw and result is in ``calibration.db``; run again, the same command runs only what has no
@@ -69,7 +70,7 @@ class CalibrationProgress:
 class CalibrationResult:
     """What a run gave: the spec, the posterior's samples (rows, parameters in the file's order), the fitted
     values (posterior medians), each check pilot's statistics of every target (rows: pilots; columns:
-    ``spec.all_targets``; the answer targets re-answered with the fitted response model), the response fit
+    ``spec.all_targets``; the answer targets re-answered by their folds' response models), the response fit
     (None without Likert targets or features), the files written, wall seconds, and how many simulations this
     run ran (0 for a finished run run again)."""
 
@@ -207,7 +208,7 @@ def run_calibration(
                              time.perf_counter() - started)
         responses = files.responses
         if files.checks is not None:
-            checks = files.checks  # the answer targets on the pilots re-answered with the fitted model
+            checks = files.checks  # the answer targets on the pilots re-answered out of sample
     finally:
         state.close()
         if backend is None and active:

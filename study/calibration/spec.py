@@ -39,6 +39,11 @@ A calibration file is TOML (``protocols/calibrations/paper.toml`` is the paper's
     fit = 0                             # parameter draws, simulated pilots' seeds, the network's training
     check = 1000                        # the check pilots' seeds: check, check + 1, ...
 
+    [response_fit]
+    folds = 2                           # the report's cross-fitting: check pilot i is in fold i mod folds and
+                                        # is re-answered by a response model fitted on the other folds' pilots
+                                        # (2 to check_pilots; not in the fingerprint: it decides only the report)
+
 Every key is checked before anything runs; a mistake is one ``ConfigError`` line naming the file and the key,
 with "did you mean" for a misspelt key, statistic, task, treatment or measure. A target that depends on the
 answers (``ANSWER_STATISTICS``, or any statistic of a Likert item) is an answer target: the response-model fit
@@ -156,6 +161,7 @@ class CalibrationSpec:
     fit_seed: int
     check_seed: int
     likert: tuple[str, ...] = field(default_factory=tuple)
+    response_folds: int = 2
 
     @property
     def source(self) -> str:
@@ -179,8 +185,10 @@ class CalibrationSpec:
         return self.targets + self.held_out
 
     def fingerprint(self) -> str:
-        """A hash of everything that decides the run's results (not the file's comments or layout): a run
-        folder holds one calibration, and a different one into it is refused."""
+        """A hash of everything that decides the run's stored results, its draws, simulations and check pilots
+        (not the file's comments or layout): a run folder holds one calibration, and a different one into it is
+        refused. ``response_folds`` is left out: it decides only the report, which every run writes anew from
+        the stored check pilots (a folder from before the key resumes; another fold count rewrites the report)."""
         simulator = asdict(self.simulator)
         del simulator["population"]  # a run without a base population file keeps the fingerprint it had
         content = {"simulator": {**simulator, "protocol": str(self.simulator.protocol)},
@@ -339,9 +347,22 @@ def load_calibration(path: Path | str) -> CalibrationSpec:
     fit_seed = seeds.integer("fit", 0, low=0, high=2**31 - 1)
     check_seed = seeds.integer("check", 1000, low=0, high=2**31 - 1)
     seeds.done()
+    folds = _response_folds(top, budget)
     top.done()
     if check_seed <= fit_seed < check_seed + budget.check_pilots:
         raise seeds.error("check", f"seeds that do not include the fit seed {fit_seed}", check_seed)
     return CalibrationSpec(path, title, simulator, parameters, tuple(targets), tuple(held), budget, fit_seed,
-                           check_seed, likert)
+                           check_seed, likert, folds)
+
+
+def _response_folds(top: ConfigTable, budget: Budget) -> int:
+    """``[response_fit] folds``: 2 to ``check_pilots`` (every fold holds a pilot to re-answer, and every fold's
+    model is fitted on at least one other)."""
+    table = top.table("response_fit", required=False)
+    expected = f"an integer from 2 to check_pilots ({budget.check_pilots}): folds of the check pilots"
+    value = table.raw("folds", 2, expected)
+    if isinstance(value, bool) or not isinstance(value, int) or not 2 <= value <= budget.check_pilots:
+        raise table.error("folds", expected, value)
+    table.done()
+    return value
 

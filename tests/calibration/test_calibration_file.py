@@ -76,6 +76,13 @@ def test_the_paper_file_holds_the_fit_targets_and_keeps_deceptive_grasping_held_
     ("check = 1000", "check = 0", "seeds.check: expected seeds that do not include the fit seed 0"),
     ("[held_out.vosa_preferred]", "[held_out.pp_time_f]", "held_out.pp_time_f: expected an id not used by a fit "
                                                           "target"),
+    ("[seeds]", "[response_fit]\nfolds = 1\n\n[seeds]", "response_fit.folds: expected an integer from 2 to "
+                                                          "check_pilots (10)"),
+    ("[seeds]", "[response_fit]\nfolds = 11\n\n[seeds]", "response_fit.folds: expected an integer from 2 to "
+                                                           "check_pilots (10)"),
+    ("[seeds]", "[response_fit]\nfolds = 2.5\n\n[seeds]", "response_fit.folds: expected an integer from 2"),
+    ("[seeds]", "[response_fit]\nfolds = true\n\n[seeds]", "response_fit.folds: expected an integer from 2"),
+    ("[seeds]", "[response_fit]\nfold = 5\n\n[seeds]", "response_fit.fold: expected no such key"),
 ])
 def test_a_mistake_is_one_line_naming_the_key(tmp_path: Path, old: str, new: str, message: str) -> None:
     with pytest.raises(ConfigError) as caught:
@@ -123,6 +130,12 @@ def test_a_run_folder_takes_only_its_own_calibration(tmp_path: Path) -> None:
     commented = tmp_path / "commented.toml"
     commented.write_text("# a note\n" + TOY.read_text())
     assert load_calibration(commented).fingerprint() == spec.fingerprint()
+    # The cross-fitting's folds decide only the report, written anew by every run from the stored check pilots:
+    # a folder from before the key resumes, and another fold count reports the same run again.
+    assert spec.response_folds == 2
+    folded = load_calibration(_variant(tmp_path, "[seeds]", "[response_fit]\nfolds = 5\n\n[seeds]"))
+    assert folded.response_folds == 5 and folded.fingerprint() == spec.fingerprint()
+    CalibrationState.open(out, folded.fingerprint(), folded.source).close()
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "notes.txt").write_text("mine")

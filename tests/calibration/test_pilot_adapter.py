@@ -2,7 +2,8 @@
 run a pilot of protocols/pilot-short.toml (2 participants) exactly as a sweep cell of those values runs, and
 every target's statistic equals what the analysis (and study.mode_switching) compute from its database; the
 response fit reads the features stored with its answers, writes the [responses] table a pilot reads, never takes
-a held-out target, and the report's answer targets are those of the pilots re-answered with the fitted model."""
+a held-out target, and the report's answer targets are those of the pilots re-answered, each by a model fitted
+on the other check pilots (cross-fitting)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ import pytest
 from analysis.pipeline import run_analysis
 from study.calibration.reanswer import reanswer, with_answers
 from study.calibration.simulators import DB_FILE, run_simulation
-from study.calibration.spec import load_calibration
+from study.calibration.spec import CalibrationSpec, load_calibration
 from study.calibration.statistics import PilotTables, compute
 from study.mode_switching import mode_switch_share
 from study.pilot import check_pilot_database, pilot_population
@@ -124,9 +125,12 @@ def test_the_report_fits_the_response_model_on_the_check_pilots_answers(
     assert written == files.model and written.items["helpfulness"] != HAND_SET_RESPONSES.items["helpfulness"]
     line = next(line for line in report.splitlines() if line.startswith("| `helpfulness_sag` |"))
     assert "fitted (responses)" in line
-    # Every answer target is computed on the check pilot re-answered with the fitted model; the others as run.
-    tables = with_answers(PilotTables.from_database(folder / DB_FILE), reanswer(folder / DB_FILE, files.model),
-                          ("helpfulness", "frustration"))
+    # Every answer target is computed on the check pilot re-answered by its fold's model (fitted on the other
+    # pilot, not the full fit the files keep: the next test spies on which fit answers which pilot); the others
+    # as run.
+    assert len(files.answered_by) == 2 and files.answered_by[0] is not files.model
+    tables = with_answers(PilotTables.from_database(folder / DB_FILE),
+                          reanswer(folder / DB_FILE, files.answered_by[0]), ("helpfulness", "frustration"))
     for j, target in enumerate(spec.all_targets):
         expected = compute(target.statistic, target.mapping(), tables) if target.answers else stats[j]
         assert files.checks[0, j] == pytest.approx(expected, nan_ok=True), target.id
@@ -158,3 +162,48 @@ def test_the_response_fit_is_the_same_whatever_the_held_out_targets_say(
         texts.append("\n".join(line for line in (out / "responses.toml").read_text().splitlines()
                                if not line.startswith("# Fitted by")))
     assert texts[0] == texts[1]
+
+
+def test_no_check_pilot_in_the_report_is_answered_by_a_model_fitted_on_it(
+    simulated: tuple[Path, list[float]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import dataclasses
+
+    import study.calibration.reanswer as reanswer_module
+    from study.calibration import report
+    from study.calibration.runner import check_folder
+
+    folder, stats = simulated
+    spec = load_calibration(FILE)
+    out = tmp_path / "run"
+    dbs = [check_folder(out, i) / DB_FILE for i in range(spec.budget.check_pilots)]
+    for db in dbs:
+        db.parent.mkdir(parents=True)
+        shutil.copyfile(folder / DB_FILE, db)
+    real_fit, real_reanswer = report.fit_response_model, reanswer_module.reanswer
+    models: list[ResponseModel] = []  # kept alive, so that no two fits' models share an id
+    fitted_on: dict[int, list[Path]] = {}
+    answered: list[tuple[Path, int]] = []
+
+    def spy_fit(spec: CalibrationSpec, train: list[Path]) -> tuple[object, ResponseModel]:
+        fits, model = real_fit(spec, train)
+        model = dataclasses.replace(model)  # its own object, even where two fits agree
+        models.append(model)
+        fitted_on[id(model)] = [Path(db) for db in train]
+        return fits, model
+
+    def spy_reanswer(db: Path, model: ResponseModel, seed: int | None = None) -> object:
+        answered.append((Path(db), id(model)))
+        return real_reanswer(db, model, seed)
+
+    monkeypatch.setattr(report, "fit_response_model", spy_fit)
+    monkeypatch.setattr(reanswer_module, "reanswer", spy_reanswer)
+    checks = np.array([stats] * spec.budget.check_pilots)
+    files = report.write_report(spec, out, np.full((100, 1), 0.7), {"population.skill_mean": 0.7}, checks, 4, 60.0)
+    # The files keep the fit on every check pilot; it answers none of them in the report.
+    assert fitted_on[id(files.model)] == dbs
+    assert sorted(db for db, _ in answered) == sorted(dbs)  # each pilot re-answered once
+    for db, model_id in answered:
+        assert db not in fitted_on[model_id], db
+        assert model_id != id(files.model)
+    assert [id(m) for m in files.answered_by] == [model_id for _, model_id in answered]
