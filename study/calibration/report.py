@@ -98,15 +98,18 @@ def _num(v: float) -> str:
     return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
 
 
-def _table(rows: Sequence[TargetRow]) -> list[str]:
+def _table(rows: Sequence[TargetRow], pilots: int) -> list[str]:
+    """The report's table of ``rows``; an interval over fewer than all ``pilots`` (a statistic some pilots
+    cannot give, as a mean among people no pilot has) says over how many."""
     out = ["| target | statistic | paper | simulated median | 90 % interval | paper inside | use |",
            "|---|---|---|---|---|---|---|"]
     for r in rows:
         t = r.target
         paper = _num(t.value) + (f" ± {_num(t.se)}" if t.se is not None else "")
         inside = {True: "yes", False: "**no**", None: "n/a"}[r.inside]
-        out.append(f"| `{t.id}` | {t.describe()} | {paper} | {_num(r.median)} | [{_num(r.low)}, {_num(r.high)}] | "
-                   f"{inside} | {USES[t.fitted_by]} |")
+        over = f" ({r.pilots} of {pilots} pilots)" if 0 < r.pilots < pilots else ""
+        out.append(f"| `{t.id}` | {t.describe()} | {paper} | {_num(r.median)} | [{_num(r.low)}, {_num(r.high)}]"
+                   f"{over} | {inside} | {USES[t.fitted_by]} |")
     return out
 
 
@@ -197,12 +200,12 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
         "interval (the 5th to 95th percentile over the check pilots)"
         + (f"; every answer target out of sample, on pilots re-answered by a response model fitted on other "
            f"pilots ({spec.response_folds} folds, \"Response model\" below)." if answered_by and fits else "."), "",
-        "## Fit targets", "", *_table(fit_rows), "",
+        "## Fit targets", "", *_table(fit_rows, len(checks)), "",
     ]
     if held:
         lines += ["## Held-out targets", "",
                   "Never used by the fit: computed once, on the check pilots, and reported as they came out.", "",
-                  *_table(held), ""]
+                  *_table(held, len(checks)), ""]
     lines += [f"![targets]({FIGURE_STEM}.png)", "", "## Free parameters", "",
               "| parameter | prior | posterior median | 90 % interval |", "|---|---|---|---|"]
     for j, p in enumerate(spec.parameters):

@@ -1,6 +1,9 @@
-"""The calibration report's figure: every target on the fit's scale, a far-off one clipped at the edge."""
+"""The calibration report's figure: every target on the fit's scale, a far-off one clipped at the edge; its table
+says over how many pilots an interval is when some pilots cannot give the statistic."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 
@@ -30,3 +33,15 @@ def test_a_p_value_far_below_the_papers_is_clipped_and_the_others_keep_their_sca
     # The mean's interval is (75.45 - 78.8) / 2 to (82.55 - 78.8) / 2 SEs: unclipped.
     mean_line = ax.get_lines()[2].get_xdata()
     assert np.allclose(mean_line, [(np.quantile(means, 0.05) - 78.8) / 2.0, (np.quantile(means, 0.95) - 78.8) / 2.0])
+
+
+def test_an_interval_over_some_of_the_pilots_says_over_how_many() -> None:
+    from study.calibration.report import _table, target_rows
+    from study.calibration.spec import load_calibration
+
+    spec = load_calibration(Path(__file__).parent / "files" / "toy.toml")
+    checks = np.ones((4, len(spec.all_targets)))
+    checks[1:, 0] = np.nan  # one pilot of four gives the first target (no one it is a mean among, elsewhere)
+    lines = _table(target_rows(spec, checks), len(checks))
+    assert "| [1, 1] (1 of 4 pilots) |" in lines[2]
+    assert all("pilots)" not in line for line in lines[3:])
