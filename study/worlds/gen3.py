@@ -26,6 +26,7 @@ from typing import TypedDict, Unpack
 import numpy as np
 
 from study.worlds.gripper import GEN3_GRIPPER
+from vosa.arrays import norm
 
 PI = math.pi
 
@@ -207,10 +208,13 @@ def gen3_jacobian(q: np.ndarray, tool: np.ndarray | None = None) -> np.ndarray:
 def rotation_error(r_desired: np.ndarray, r_actual: np.ndarray) -> np.ndarray:
     """Axis-angle vector (3,) radians, base frame, that rotates ``r_actual`` onto ``r_desired``."""
     r = r_desired @ r_actual.T
-    cos = max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0))
+    # The arm's controller calls this every tick: Python floats for the nine entries, with np.trace's order
+    # of the sum ((r00 + r11) + r22), give numpy's values bit for bit at a fraction of its cost.
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r.tolist()
+    cos = max(-1.0, min(1.0, (r00 + r11 + r22 - 1.0) / 2.0))
     angle = math.acos(cos)
-    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = np.linalg.norm(axis)
+    axis = np.array([r21 - r12, r02 - r20, r10 - r01])
+    s = norm(axis)
     if s < 1e-9:
         if angle < 1e-6:
             return np.zeros(3)
@@ -295,9 +299,9 @@ def gen3_closest_pose(
             break
         jac = gen3_jacobian(q, tool) * weight[:, None]
         step = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err * weight)
-        norm = np.linalg.norm(step)
-        if norm > 0.3:  # keep each step inside the linear region
-            step *= 0.3 / norm
+        step_norm = np.linalg.norm(step)
+        if step_norm > 0.3:  # keep each step inside the linear region
+            step *= 0.3 / step_norm
         q = np.clip(q + step, lower + 1e-3, upper - 1e-3)
     t = gen3_forward_kinematics(q, tool)
     return IKSolution(

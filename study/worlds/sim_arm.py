@@ -26,6 +26,7 @@ import numpy as np
 
 from study.worlds import gen3
 from study.worlds.sim_render import p
+from vosa.arrays import norm
 
 # Control gains (1/s): position feedback on the integrated reference, orientation feedback, posture.
 POSITION_GAIN = 3.0
@@ -42,9 +43,11 @@ BLOCKED_TOLERANCE = 0.25
 ORIENTATION_GAIN = 3.0
 POSTURE_GAIN = 0.5
 DLS_DAMPING = 0.03
+_DAMPING_6 = DLS_DAMPING**2 * np.eye(6)  # the damping term of the 6x6 system every tick solves
 PINV_RCOND = 1e-3  # singular values below this fraction of the largest span no task direction
 JOINT_LIMIT_MARGIN = 0.03  # rad
 JOINT_FORCE = 200.0  # N m: velocity motors strong enough to push objects and hold against gravity
+_JOINT_FORCES = [JOINT_FORCE] * 7
 # The authors' reset: back off toward -x and +z for 3 s (direction unit (-1, 0, 1) / sqrt 2, at the homing
 # speed), then the joint move to the reset angles.
 BACK_OFF_S = 3.0
@@ -58,13 +61,15 @@ JOINT_MOVE_INTEGRAL_GAIN = 4.0
 JOINT_MOVE_INTEGRAL_BAND = 0.05
 JOINT_MOVE_INTEGRAL_LIMIT = 0.01  # rad s
 JOINT_MOVE_SPEED_FRACTION = 0.35
+_JOINT_MOVE_SPEEDS = JOINT_MOVE_SPEED_FRACTION * gen3.GEN3_MAX_JOINT_SPEED  # rad/s, per joint
 JOINT_MOVE_TOLERANCE_RAD = 0.003
 HOMING_TIMEOUT_S = 30.0
 
 
 def quat_matrix(q: tuple[float, ...] | np.ndarray) -> np.ndarray:
     """3x3 rotation of quaternion ``q`` (x, y, z, w)."""
-    return np.array(p.getMatrixFromQuaternion(list(q))).reshape(3, 3)
+    # pybullet takes any sequence; a tuple (what getLinkState gives) is the cheapest to hand it.
+    return np.array(p.getMatrixFromQuaternion(q if isinstance(q, tuple) else list(q))).reshape(3, 3)
 
 
 class ArmController:
@@ -118,13 +123,24 @@ class ArmController:
     # ------------------------------------------------------------------ state
 
     def joint_positions(self) -> np.ndarray:
+        """The seven arm joints' positions (7,) rad."""
         states = p.getJointStates(self.robot, self.arm_joints, physicsClientId=self.client)
         return np.array([s[0] for s in states])
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The TCP's position (3,) m and orientation (4,) xyzw, base frame."""
+        x, quat = self._tcp_state()
+        return x, np.array(quat)
+
+    def _tcp_state(self) -> tuple[np.ndarray, tuple[float, ...]]:
+        """The TCP's position (3,) m and its orientation as pybullet gives it (an xyzw tuple), base frame."""
         ls = p.getLinkState(self.robot, self.tcp_link, computeForwardKinematics=True, physicsClientId=self.client)
-        return np.array(ls[4]), np.array(ls[5])
+        return np.array(ls[4]), ls[5]
+
+    def _movable_positions(self) -> list[float]:
+        """Every movable DoF's position (rad or m), in pybullet's order (``movable``): the Jacobian's input,
+        and the arm joints' positions among them (``_arm_cols``), read once a tick."""
+        return [s[0] for s in p.getJointStates(self.robot, self.movable, physicsClientId=self.client)]
 
     @property
     def homing(self) -> bool:
@@ -134,13 +150,13 @@ class ArmController:
 
     def set_joint_velocities(self, qdot: np.ndarray) -> None:
         """Command the seven joints' velocity motors to ``qdot`` (7,) rad/s (kept as ``commanded``)."""
-        self.commanded = np.asarray(qdot, dtype=float).copy()
+        self.commanded = np.array(qdot, dtype=float)
         p.setJointMotorControlArray(
             self.robot,
             self.arm_joints,
             p.VELOCITY_CONTROL,
-            targetVelocities=np.asarray(qdot, dtype=float).tolist(),
-            forces=[JOINT_FORCE] * 7,
+            targetVelocities=self.commanded.tolist(),
+            forces=_JOINT_FORCES,
             physicsClientId=self.client,
         )
 
@@ -184,29 +200,35 @@ class ArmController:
         """Joint velocities (7,) rad/s toward the sensing posture along a straight line in joint space; None
         once every joint is within ``JOINT_MOVE_TOLERANCE_RAD`` of it."""
         d = self.q_rest - self.joint_positions()
-        if np.max(np.abs(d)) < JOINT_MOVE_TOLERANCE_RAD:
+        worst = np.abs(d).max()
+        if worst < JOINT_MOVE_TOLERANCE_RAD:
             return None
-        if np.max(np.abs(d)) < JOINT_MOVE_INTEGRAL_BAND:
+        if worst < JOINT_MOVE_INTEGRAL_BAND:
             self._joint_integral = np.clip(
                 self._joint_integral + d * self.dt, -JOINT_MOVE_INTEGRAL_LIMIT, JOINT_MOVE_INTEGRAL_LIMIT
             )
         qdot = JOINT_MOVE_GAIN * d + JOINT_MOVE_INTEGRAL_GAIN * self._joint_integral
-        scale = np.max(np.abs(qdot) / (JOINT_MOVE_SPEED_FRACTION * gen3.GEN3_MAX_JOINT_SPEED))
+        scale = (np.abs(qdot) / _JOINT_MOVE_SPEEDS).max()
         limited: np.ndarray = qdot / scale if scale > 1.0 else qdot
         return limited
 
     # ------------------------------------------------------------------ resolved rate
+    # Every tick runs this; it reads the joints once and keeps numpy's own order of floating-point operations
+    # (np.linalg.norm's dot and root in ``norm``, np.trace's left-to-right sum, np.linalg.pinv's steps):
+    # a last bit changed here changes the simulated person's decisions and whole attempts.
 
-    def _jacobian(self) -> np.ndarray:
-        """6x7 TCP Jacobian (linear; angular) from pybullet, for the arm joints only."""
-        all_q = [s[0] for s in p.getJointStates(self.robot, self.movable, physicsClientId=self.client)]
+    def _jacobian(self, movable_q: list[float] | None = None) -> np.ndarray:
+        """6x7 TCP Jacobian (linear; angular) from pybullet, for the arm joints only, at the movable DoFs'
+        positions ``movable_q`` (``_movable_positions``; default: read now)."""
+        all_q = self._movable_positions() if movable_q is None else movable_q
         zeros = [0.0] * len(all_q)
         # The TCP link's centre of mass coincides with its frame (see gen3._dummy_link), so local offset 0.
         lin, ang = p.calculateJacobian(
             self.robot, self.tcp_link, [0.0, 0.0, 0.0], all_q, zeros, zeros, physicsClientId=self.client
         )
-        jac = np.vstack([np.asarray(lin), np.asarray(ang)])
-        return jac[:, self._arm_cols]
+        # Selecting the columns leaves the matrix column-major, as the solve's products have always seen it
+        # (their BLAS paths, and so their last bits, depend on the layout).
+        return np.array(lin + ang)[:, self._arm_cols]
 
     def _resolved_rate(self, v: np.ndarray, cap: float) -> np.ndarray:
         """Joint velocities (7,) rad/s for TCP linear velocity ``v`` (3,) m/s, the tool orientation held.
@@ -216,11 +238,12 @@ class ArmController:
         commanded speed. Where a joint limit blocks the commanded motion (the edge of the workspace for
         this orientation) the arm stops along that direction instead of trading the command for a drift.
         """
-        q = self.joint_positions()
-        x, quat = self.tcp_pose()
+        all_q = self._movable_positions()
+        q = np.array([all_q[c] for c in self._arm_cols])
+        x, quat = self._tcp_state()
         # A blocked arm must not wind up its reference: keep it within 2 cm of where the TCP is.
         lag = self._x_ref - x
-        n = np.linalg.norm(lag)
+        n = norm(lag)
         if n > 0.02:
             self._x_ref = x + lag * (0.02 / n)
         # The error is to the reference now; the feed-forward carries the tick's motion. (Advancing the
@@ -229,33 +252,34 @@ class ArmController:
         self._x_ref = self._x_ref + v * self.dt
         linear = v + POSITION_GAIN * error + INTEGRAL_GAIN * self._integral
         limit = cap * (1.0 + FEEDBACK_HEADROOM)
-        speed = float(np.linalg.norm(linear))
+        speed = norm(linear)
         if speed > limit:
             linear *= limit / speed
-        elif np.linalg.norm(error) < INTEGRAL_BAND:
+            speed = norm(linear)
+        elif norm(error) < INTEGRAL_BAND:
             # Anti-windup: integrate only unsaturated and near the reference. The integral is for the small
             # steady sag; a transient lag (a start from rest) wound it up and the TCP then overshot the command.
             self._integral = self._integral + error * self.dt
-            n = np.linalg.norm(self._integral)
+            n = norm(self._integral)
             if n > INTEGRAL_LIMIT:
                 self._integral *= INTEGRAL_LIMIT / n
-        twist = np.concatenate([linear, ORIENTATION_GAIN * gen3.rotation_error(self.rot_des, quat_matrix(quat))])
-        jac = self._jacobian()
+        twist = np.concatenate((linear, ORIENTATION_GAIN * gen3.rotation_error(self.rot_des, quat_matrix(quat))))
+        jac = self._jacobian(all_q)
         qdot, _ = self._solve(jac, twist, q)
         # Where the arm cannot give the twist (joints locked at a limit, the six left singular) damped least
         # squares answers with motion elsewhere: a held bottle commanded up sank and slid 17 cm sideways. Then
         # the arm stops at the edge: the command's lead is dropped, the rest of the reference is held with all
         # seven joints, and only as far as the limits let that go.
         achieved = jac[:3] @ qdot
-        if np.linalg.norm(achieved - linear) > BLOCKED_TOLERANCE * max(float(np.linalg.norm(linear)), 0.01):
+        if norm(achieved - linear) > BLOCKED_TOLERANCE * max(speed, 0.01):
             lag = self._x_ref - x
-            heading = v / max(float(np.linalg.norm(v)), 1e-12)
+            heading = v / max(norm(v), 1e-12)
             self._x_ref = x + lag - max(0.0, float(lag @ heading)) * heading
             hold = POSITION_GAIN * (self._x_ref - x) + INTEGRAL_GAIN * self._integral
-            twist = np.concatenate([hold, twist[3:]])
+            twist = np.concatenate((hold, twist[3:]))
             free, _ = self._solve(jac, twist, q, lock=False)
             qdot = free * self._limit_fraction(q, free)
-        scale = np.max(np.abs(qdot) / gen3.GEN3_MAX_JOINT_SPEED)
+        scale = (np.abs(qdot) / gen3.GEN3_MAX_JOINT_SPEED).max()
         if scale > 1.0:
             qdot /= scale
         return qdot
@@ -263,11 +287,12 @@ class ArmController:
     def _solve(self, jac: np.ndarray, twist: np.ndarray, q: np.ndarray, lock: bool = True) -> tuple[np.ndarray, bool]:
         """Damped least squares for ``twist`` (6,) plus the posture term: joint velocities (7,) rad/s, and
         whether joints about to pass a limit were locked for the tick (``lock``)."""
-        active = np.ones(7, dtype=bool)
+        active: np.ndarray | None = None  # the joints solved for; None: all seven (no copy of the Jacobian)
+        full_posture = POSTURE_GAIN * (self.q_rest - q)
+        lower, upper = self.lower + JOINT_LIMIT_MARGIN, self.upper - JOINT_LIMIT_MARGIN
         qdot = np.zeros(7)
         for _ in range(2 if lock else 1):
-            ja = jac[:, active]
-            posture = POSTURE_GAIN * (self.q_rest - q)[active]
+            ja, posture = (jac, full_posture) if active is None else (jac[:, active], full_posture[active])
             # Posture in the null space keeps the redundant DoF near the sensing posture, away from limits.
             # The projector comes from the exact pseudo-inverse: the damped one leaks into the task space and
             # would leave a steady offset against the position feedback.
@@ -277,20 +302,20 @@ class ArmController:
                 kept = vt[sv > PINV_RCOND * sv[0]]  # numpy's pinv keeps the same singular values
                 qa += posture - kept.T @ (kept @ posture)
             else:
-                inv = ja.T @ np.linalg.inv(ja @ ja.T + DLS_DAMPING**2 * np.eye(6))
+                inv = ja.T @ np.linalg.inv(ja @ ja.T + _DAMPING_6)
                 qa = inv @ twist
-                null = np.eye(ja.shape[1]) - np.linalg.pinv(ja, rcond=PINV_RCOND) @ ja
-                qa += null @ posture
-            qdot = np.zeros(7)
-            qdot[active] = qa
+                qa += (_identity(ja.shape[1]) - _pinv(ja) @ ja) @ posture
+            if active is None:
+                qdot = qa
+            else:
+                qdot = np.zeros(7)
+                qdot[active] = qa
             nxt = q + qdot * self.dt
-            hitting = ((nxt < self.lower + JOINT_LIMIT_MARGIN) & (qdot < 0)) | (
-                (nxt > self.upper - JOINT_LIMIT_MARGIN) & (qdot > 0)
-            )
+            hitting = ((nxt < lower) & (qdot < 0)) | ((nxt > upper) & (qdot > 0))
             if not hitting.any() or not lock:
                 break
-            active &= ~hitting
-        return qdot, not active.all()
+            active = ~hitting if active is None else active & ~hitting
+        return qdot, active is not None
 
     def _limit_fraction(self, q: np.ndarray, qdot: np.ndarray) -> float:
         """The largest s in [0, 1] for which ``q + s qdot dt`` stays inside the joint limits' margin."""
@@ -303,3 +328,23 @@ class ArmController:
             elif step > 0 and np.isfinite(upper[i]):
                 s = min(s, max(0.0, (upper[i] - q[i]) / step))
         return s
+
+
+_IDENTITY_7 = np.eye(7)
+
+
+def _identity(n: int) -> np.ndarray:
+    """The n x n identity (the seven joints' one made once)."""
+    return _IDENTITY_7 if n == 7 else np.eye(n)
+
+
+def _pinv(a: np.ndarray) -> np.ndarray:
+    """``np.linalg.pinv(a, rcond=PINV_RCOND)`` for a real matrix, its steps in its order (the same matrix to
+    the last bit) without its checks and wrapping, which cost as much as its SVD for the 6x7 Jacobian."""
+    if a.size == 0:  # every joint locked
+        return np.empty(a.shape[::-1])
+    u, s, vt = np.linalg.svd(a, full_matrices=False)
+    large = s > PINV_RCOND * s.max()
+    s = np.divide(1.0, s, where=large, out=np.zeros_like(s))
+    pinv: np.ndarray = vt.T @ (s[:, np.newaxis] * u.T)
+    return pinv

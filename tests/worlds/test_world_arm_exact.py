@@ -1,0 +1,51 @@
+"""The arm controller's cheaper per-tick arithmetic gives numpy's values to the last bit (a changed bit changes
+the simulated person's decisions and whole attempts of a pilot)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from study.worlds import gen3
+from study.worlds.sim_arm import PINV_RCOND, _pinv
+
+
+def test_world_arm_pseudo_inverse_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(5)
+    for i in range(200):
+        a = rng.normal(size=(6, 7 - i % 7))
+        if i % 4 == 0:  # rank-deficient: a row almost repeated, a direction dropped
+            a[5] = a[4] * (1.0 + 1e-6)
+        a = np.asfortranarray(a)  # the Jacobian's layout
+        assert _pinv(a).tobytes() == np.linalg.pinv(a, rcond=PINV_RCOND).tobytes()
+    assert _pinv(np.zeros((6, 0))).shape == (0, 6)  # every joint locked
+
+
+def _numpy_rotation_error(r_desired: np.ndarray, r_actual: np.ndarray) -> np.ndarray:
+    """rotation_error as numpy spells it (np.trace, np.linalg.norm), off the 180-degree case."""
+    r = r_desired @ r_actual.T
+    angle = math.acos(max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0)))
+    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    s = np.linalg.norm(axis)
+    return np.zeros(3) if s < 1e-9 else axis / s * angle
+
+
+def _rotation(rotvec: np.ndarray) -> np.ndarray:
+    """The rotation matrix of axis-angle ``rotvec`` (Rodrigues)."""
+    angle = np.linalg.norm(rotvec)
+    if angle == 0.0:
+        return np.eye(3)
+    k = np.array([[0.0, -rotvec[2], rotvec[1]], [rotvec[2], 0.0, -rotvec[0]], [-rotvec[1], rotvec[0], 0.0]]) / angle
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * k @ k
+
+
+def test_world_rotation_error_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(6)
+    for i in range(2000):
+        # From far apart to the controller's fraction of a degree, and none at all.
+        spread = (1.0, 0.01, 1e-4, 0.0)[i % 4]
+        r_desired = gen3.gen3_forward_kinematics(rng.normal(size=7))[:3, :3]
+        r_actual = _rotation(rng.normal(size=3) * spread) @ r_desired
+        got = gen3.rotation_error(r_desired, r_actual)
+        assert got.tobytes() == _numpy_rotation_error(r_desired, r_actual).tobytes()
