@@ -97,9 +97,13 @@ class ArmController:
         self.one_svd = one_svd
         self.arm_joints, self.tcp_link, self.movable = arm_joints, tcp_link, movable
         self._arm_cols = [movable.index(j) for j in arm_joints]
+        # The arm's columns among the movable DoFs: a slice where they are consecutive (a view, no copy).
+        first = self._arm_cols[0]
+        consecutive = self._arm_cols == list(range(first, first + 7))
+        self._arm_span: slice | list[int] = slice(first, first + 7) if consecutive else self._arm_cols
         self.home_speed_m_s = home_speed_m_s
         self.q_rest = np.zeros(7)
-        self.lower, self.upper = gen3.GEN3_LOWER.copy(), gen3.GEN3_UPPER.copy()
+        self.limits = gen3.GEN3_LOWER.copy(), gen3.GEN3_UPPER.copy()
         self.rot_des = np.eye(3)
         self._integral = np.zeros(3)
         self._x_ref = np.zeros(3)
@@ -113,7 +117,7 @@ class ArmController:
         """Start over at the sensing posture ``sensing_q`` (7,) rad (the arm already there): hold its tool
         orientation, no integral action, not homing."""
         self.q_rest = np.asarray(sensing_q, dtype=float).copy()
-        self.lower, self.upper = gen3.gen3_working_limits(self.q_rest)
+        self.limits = gen3.gen3_working_limits(self.q_rest)
         self.rot_des = gen3.gen3_forward_kinematics(self.q_rest)[:3, :3]
         self._integral = np.zeros(3)
         self._phase = ""
@@ -145,6 +149,18 @@ class ArmController:
     @property
     def homing(self) -> bool:
         return bool(self._phase)
+
+    @property
+    def limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """The joints' (lower, upper) limits, each (7,) rad (infinite: none)."""
+        return self._lower, self._upper
+
+    @limits.setter
+    def limits(self, lower_upper: tuple[np.ndarray, np.ndarray]) -> None:
+        self._lower, self._upper = lower_upper
+        # The limits less the margin, as arrays and as floats, for the solve's check on every tick.
+        self._lower_band, self._upper_band = self._lower + JOINT_LIMIT_MARGIN, self._upper - JOINT_LIMIT_MARGIN
+        self._bands = list(zip(self._lower_band.tolist(), self._upper_band.tolist(), strict=True))
 
     # ------------------------------------------------------------------ commands
 
@@ -226,9 +242,9 @@ class ArmController:
         lin, ang = p.calculateJacobian(
             self.robot, self.tcp_link, [0.0, 0.0, 0.0], all_q, zeros, zeros, physicsClientId=self.client
         )
-        # Selecting the columns leaves the matrix column-major, as the solve's products have always seen it
-        # (their BLAS paths, and so their last bits, depend on the layout).
-        return np.array(lin + ang)[:, self._arm_cols]
+        # Column-major, as the solve's products have always seen it (their BLAS paths, and so their last
+        # bits, depend on the layout).
+        return np.array(lin + ang, order="F")[:, self._arm_span]
 
     def _resolved_rate(self, v: np.ndarray, cap: float) -> np.ndarray:
         """Joint velocities (7,) rad/s for TCP linear velocity ``v`` (3,) m/s, the tool orientation held.
@@ -239,16 +255,17 @@ class ArmController:
         this orientation) the arm stops along that direction instead of trading the command for a drift.
         """
         all_q = self._movable_positions()
-        q = np.array([all_q[c] for c in self._arm_cols])
+        q = np.array(all_q)[self._arm_span]
         x, quat = self._tcp_state()
-        # A blocked arm must not wind up its reference: keep it within 2 cm of where the TCP is.
-        lag = self._x_ref - x
-        n = norm(lag)
-        if n > 0.02:
-            self._x_ref = x + lag * (0.02 / n)
         # The error is to the reference now; the feed-forward carries the tick's motion. (Advancing the
-        # reference first made the feedback add a third of ``v`` again and the TCP ran ahead of it.)
+        # reference first made the feedback add a third of ``v`` again and the TCP ran ahead of it.) A blocked
+        # arm must not wind up its reference: it is kept within 2 cm of where the TCP is.
         error = self._x_ref - x
+        error_norm = norm(error)
+        if error_norm > 0.02:
+            self._x_ref = x + error * (0.02 / error_norm)
+            error = self._x_ref - x
+            error_norm = norm(error)
         self._x_ref = self._x_ref + v * self.dt
         linear = v + POSITION_GAIN * error + INTEGRAL_GAIN * self._integral
         limit = cap * (1.0 + FEEDBACK_HEADROOM)
@@ -256,7 +273,7 @@ class ArmController:
         if speed > limit:
             linear *= limit / speed
             speed = norm(linear)
-        elif norm(error) < INTEGRAL_BAND:
+        elif error_norm < INTEGRAL_BAND:
             # Anti-windup: integrate only unsaturated and near the reference. The integral is for the small
             # steady sag; a transient lag (a start from rest) wound it up and the TCP then overshot the command.
             self._integral = self._integral + error * self.dt
@@ -289,7 +306,6 @@ class ArmController:
         whether joints about to pass a limit were locked for the tick (``lock``)."""
         active: np.ndarray | None = None  # the joints solved for; None: all seven (no copy of the Jacobian)
         full_posture = POSTURE_GAIN * (self.q_rest - q)
-        lower, upper = self.lower + JOINT_LIMIT_MARGIN, self.upper - JOINT_LIMIT_MARGIN
         qdot = np.zeros(7)
         for _ in range(2 if lock else 1):
             ja, posture = (jac, full_posture) if active is None else (jac[:, active], full_posture[active])
@@ -311,8 +327,11 @@ class ArmController:
                 qdot = np.zeros(7)
                 qdot[active] = qa
             nxt = q + qdot * self.dt
-            hitting = ((nxt < lower) & (qdot < 0)) | ((nxt > upper) & (qdot > 0))
-            if not hitting.any() or not lock:
+            # Nearly every tick every joint stays inside its band: floats tell that at a third of the cost.
+            if not lock or not any(n < lo or n > hi for n, (lo, hi) in zip(nxt.tolist(), self._bands, strict=True)):
+                break
+            hitting = ((nxt < self._lower_band) & (qdot < 0)) | ((nxt > self._upper_band) & (qdot > 0))
+            if not hitting.any():
                 break
             active = ~hitting if active is None else active & ~hitting
         return qdot, active is not None
@@ -320,7 +339,7 @@ class ArmController:
     def _limit_fraction(self, q: np.ndarray, qdot: np.ndarray) -> float:
         """The largest s in [0, 1] for which ``q + s qdot dt`` stays inside the joint limits' margin."""
         s = 1.0
-        lower, upper = self.lower + JOINT_LIMIT_MARGIN, self.upper - JOINT_LIMIT_MARGIN
+        lower, upper = self._lower_band, self._upper_band
         for i in range(7):
             step = qdot[i] * self.dt
             if step < 0 and np.isfinite(lower[i]):

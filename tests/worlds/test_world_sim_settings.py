@@ -205,7 +205,7 @@ def test_world_one_svd_solve_equals_the_inverse_and_pseudo_inverse():
     rng = np.random.default_rng(3)
     arm = ArmController.__new__(ArmController)
     arm.dt, arm.q_rest = 0.1, rng.normal(size=7)
-    arm.lower, arm.upper = np.full(7, -10.0), np.full(7, 10.0)
+    arm.limits = np.full(7, -10.0), np.full(7, 10.0)
     for i in range(50):
         jac = rng.normal(size=(6, 7))
         if i % 5 == 0:  # nearly singular: a row almost repeated (the pseudo-inverse drops that direction)
