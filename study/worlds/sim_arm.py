@@ -48,6 +48,7 @@ PINV_RCOND = 1e-3  # singular values below this fraction of the largest span no 
 JOINT_LIMIT_MARGIN = 0.03  # rad
 JOINT_FORCE = 200.0  # N m: velocity motors strong enough to push objects and hold against gravity
 _JOINT_FORCES = [JOINT_FORCE] * 7
+_MAX_JOINT_SPEEDS: list[float] = gen3.GEN3_MAX_JOINT_SPEED.tolist()  # rad/s
 # The authors' reset: back off toward -x and +z for 3 s (direction unit (-1, 0, 1) / sqrt 2, at the homing
 # speed), then the joint move to the reset angles.
 BACK_OFF_S = 3.0
@@ -102,6 +103,7 @@ class ArmController:
         consecutive = self._arm_cols == list(range(first, first + 7))
         self._arm_span: slice | list[int] = slice(first, first + 7) if consecutive else self._arm_cols
         self.home_speed_m_s = home_speed_m_s
+        self._zero_rates = [0.0] * len(movable)  # the Jacobian's joint velocities and accelerations
         self.q_rest = np.zeros(7)
         self.limits = gen3.GEN3_LOWER.copy(), gen3.GEN3_UPPER.copy()
         self.rot_des = np.eye(3)
@@ -237,7 +239,7 @@ class ArmController:
         """6x7 TCP Jacobian (linear; angular) from pybullet, for the arm joints only, at the movable DoFs'
         positions ``movable_q`` (``_movable_positions``; default: read now)."""
         all_q = self._movable_positions() if movable_q is None else movable_q
-        zeros = [0.0] * len(all_q)
+        zeros = self._zero_rates
         # The TCP link's centre of mass coincides with its frame (see gen3._dummy_link), so local offset 0.
         lin, ang = p.calculateJacobian(
             self.robot, self.tcp_link, [0.0, 0.0, 0.0], all_q, zeros, zeros, physicsClientId=self.client
@@ -296,7 +298,7 @@ class ArmController:
             twist = np.concatenate((hold, twist[3:]))
             free, _ = self._solve(jac, twist, q, lock=False)
             qdot = free * self._limit_fraction(q, free)
-        scale = (np.abs(qdot) / gen3.GEN3_MAX_JOINT_SPEED).max()
+        scale = max([abs(w) / top for w, top in zip(qdot.tolist(), _MAX_JOINT_SPEEDS, strict=True)])
         if scale > 1.0:
             qdot /= scale
         return qdot
@@ -315,7 +317,10 @@ class ArmController:
             if self.one_svd:
                 u, sv, vt = np.linalg.svd(ja, full_matrices=False)
                 qa = vt.T @ ((sv / (sv * sv + DLS_DAMPING**2)) * (u.T @ twist))
-                kept = vt[sv > PINV_RCOND * sv[0]]  # numpy's pinv keeps the same singular values
+                # numpy's pinv keeps the same singular values; they come largest first, so the last says
+                # whether all are kept (nearly every tick: then no copy).
+                cutoff = PINV_RCOND * sv[0]
+                kept = vt if sv[-1] > cutoff else vt[sv > cutoff]
                 qa += posture - kept.T @ (kept @ posture)
             else:
                 inv = ja.T @ np.linalg.inv(ja @ ja.T + _DAMPING_6)
@@ -363,7 +368,8 @@ def _pinv(a: np.ndarray) -> np.ndarray:
     if a.size == 0:  # every joint locked
         return np.empty(a.shape[::-1])
     u, s, vt = np.linalg.svd(a, full_matrices=False)
-    large = s > PINV_RCOND * s.max()
-    s = np.divide(1.0, s, where=large, out=np.zeros_like(s))
+    cutoff = PINV_RCOND * s.max()
+    # Largest first: where the last is kept, all are (nearly every tick).
+    s = 1.0 / s if s[-1] > cutoff else np.divide(1.0, s, where=s > cutoff, out=np.zeros_like(s))
     pinv: np.ndarray = vt.T @ (s[:, np.newaxis] * u.T)
     return pinv
