@@ -1,5 +1,5 @@
-"""The arm controller's cheaper per-tick arithmetic gives numpy's values to the last bit (a changed bit changes
-the simulated person's decisions and whole attempts of a pilot)."""
+"""The arm controller's per-tick arithmetic: numpy's values to the last bit (a changed bit changes the simulated
+person's decisions and whole attempts of a pilot), and the joint-limit bands it checks, which follow the limits."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from study.worlds import gen3
-from study.worlds.sim_arm import PINV_RCOND, _pinv
+from study.worlds.sim_arm import JOINT_LIMIT_MARGIN, PINV_RCOND, ArmController, _pinv
 
 
 def test_world_arm_pseudo_inverse_is_numpys_bit_for_bit():
@@ -49,3 +49,24 @@ def test_world_rotation_error_is_numpys_bit_for_bit():
         r_actual = _rotation(rng.normal(size=3) * spread) @ r_desired
         got = gen3.rotation_error(r_desired, r_actual)
         assert got.tobytes() == _numpy_rotation_error(r_desired, r_actual).tobytes()
+
+
+def test_world_arm_locks_a_joint_at_the_limits_set_last():
+    rng = np.random.default_rng(7)
+    arm = ArmController.__new__(ArmController)
+    arm.dt, arm.one_svd = 0.1, True
+    q = rng.normal(size=7)
+    arm.q_rest = q + rng.normal(size=7)
+    jac, twist = rng.normal(size=(6, 7)), rng.normal(size=6)
+    arm.limits = np.full(7, -10.0), np.full(7, 10.0)
+    free, locked = arm._solve(jac, twist, q)
+    assert not locked
+    # New limits: the fastest-rising joint at its upper band now. The solve must check these, not the bands
+    # of the limits before.
+    joint = int(np.argmax(free))
+    assert free[joint] > 0
+    upper = np.full(7, 10.0)
+    upper[joint] = q[joint] + JOINT_LIMIT_MARGIN
+    arm.limits = np.full(7, -10.0), upper
+    qdot, locked = arm._solve(jac, twist, q)
+    assert locked and qdot[joint] == 0.0
