@@ -1,5 +1,5 @@
-"""The numpy array types vosa's signatures use (shapes and units are in each function's docstring), and the small-vector
-norm the control loop uses."""
+"""The numpy array types vosa's signatures use (shapes and units are in each function's docstring), and the
+small-vector helpers the control loop uses (numpy's values without its per-call dispatch)."""
 
 from __future__ import annotations
 
@@ -29,3 +29,15 @@ def norm(v: FloatArray) -> float:
     dispatch (a third of its cost for a 3-vector), which the control loop pays some twenty times a tick.
     """
     return math.sqrt(v.dot(v))
+
+
+def any_nonzero(v: FloatArray) -> bool:
+    """Whether any element of the 1-D array ``v`` is non-zero (NaN counts, as it does for numpy): the value of
+    ``bool(np.any(v))`` without its dispatch (a twentieth of its cost for a 3-vector)."""
+    return any(v.tolist())
+
+
+def all_finite(v: FloatArray) -> bool:
+    """Whether every element of the 1-D array ``v`` is finite: ``bool(np.all(np.isfinite(v)))`` without the
+    two calls' dispatch."""
+    return all(map(math.isfinite, v.tolist()))

@@ -23,6 +23,7 @@ from study.simulated.grasp import ALIGN_M, DRIFT_LIMIT
 from study.simulated.plan import SubGoal
 from study.simulated.stages import Stage, change_stage, finish_subgoal, tolerances
 from study.simulated.view import Snapshot
+from vosa.arrays import all_finite, any_nonzero, norm
 from vosa.joystick import ControlMode, JoystickState
 
 if TYPE_CHECKING:
@@ -80,7 +81,7 @@ def place(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     ee = op.perceived_ee(snap)
     obj = ee - hold.hold_offset  # where it believes the object is now
     err = target - obj
-    exy, ez = float(np.linalg.norm(err[:2])), float(err[2])
+    exy, ez = norm(err[:2]), float(err[2])
     tol_xy, tol_z = tolerances(op)
     resting = _resting(op, pos, exy < 2.0 * tol_xy and ez < NEAR_HEIGHT_M)
     if exy < tol_xy and (abs(ez) < tol_z or resting):
@@ -113,7 +114,7 @@ def _update_xy_stage(op: SimulatedOperator, exy: float, tol_xy: float, z_done: b
     motion, stick = op.motion, op.stick
     if motion.xy_stage:
         motion.xy_stage = exy >= tol_xy
-        arrived = not motion.xy_stage and bool(np.any(stick.last_command[:2]))
+        arrived = not motion.xy_stage and any_nonzero(stick.last_command[:2])
         if arrived and op.rng.random() < op.params.overshoot_probability:
             stick.overshoot_dir = stick.last_command.copy()
             stick.overshoot_until = op.clock.now + float(op.rng.uniform(0.1, 0.3))
@@ -147,14 +148,14 @@ def _clear_height(op: SimulatedOperator, snap: Snapshot, start: np.ndarray, end:
     An upright object's top is judged from its centre: twice its height above the table."""
     a, b = np.asarray(start, dtype=float)[:2], np.asarray(end, dtype=float)[:2]
     ab = b - a
-    length2 = float(ab @ ab)
+    length2 = float(ab.dot(ab))
     best = -math.inf
     for name, pos in snap.objects.items():
-        if name == exclude or not np.all(np.isfinite(pos)):
+        if name == exclude or not all_finite(pos):
             continue
-        raw = 0.0 if length2 < 1e-12 else float((pos[:2] - a) @ ab / length2)
+        raw = 0.0 if length2 < 1e-12 else float((pos[:2] - a).dot(ab) / length2)
         t = min(max(raw, 0.0), 1.0)
-        gap = float(np.linalg.norm(pos[:2] - (a + t * ab)))
+        gap = norm(pos[:2] - (a + t * ab))
         # Moving away from something behind it sweeps nothing into it, unless it is right beside it.
         if raw <= 0.0 and length2 >= 1e-12 and gap >= AHEAD_RADIUS_M:
             continue

@@ -21,6 +21,7 @@ from study.simulated import recovery
 from study.simulated.plan import SubGoal
 from study.simulated.stages import Stage, change_stage, tolerances
 from study.simulated.view import Snapshot
+from vosa.arrays import all_finite, norm
 from vosa.joystick import ControlMode, JoystickState
 
 if TYPE_CHECKING:
@@ -115,7 +116,7 @@ def _line_up(op: SimulatedOperator, goal: SubGoal, snap: Snapshot, pos: np.ndarr
             # line-up point.
             aim = np.array([line_x, target[1], ee[2]])
             d = aim - ee
-            return op.move(np.array([d[0], d[1], 0.0]), ControlMode.XY, float(np.linalg.norm(d[:2])), target, snap)
+            return op.move(np.array([d[0], d[1], 0.0]), ControlMode.XY, norm(d[:2]), target, snap)
         # Past the line-up point, fingertips still in front of the face: sideways in place (or, steering
         # through, sideways as it goes on).
         return op.move(np.array([_steer_forward(op, ex, ey), ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
@@ -150,7 +151,7 @@ def _line_up_x(op: SimulatedOperator, snap: Snapshot, goal: SubGoal, pos: np.nda
     lane = op.gripper.outer_half_width_m + LANE_MARGIN_M
     front = float(pos[0]) - goal.half_width_m
     for name, other in snap.objects.items():
-        if name == goal.object_name or not np.all(np.isfinite(other)):
+        if name == goal.object_name or not all_finite(other):
             continue
         if (abs(float(other[1] - pos[1])) < lane + recovery.NEIGHBOUR_HALF_WIDTH_M
                 and float(other[0]) < float(pos[0])):

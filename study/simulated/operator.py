@@ -48,6 +48,7 @@ from study.simulated.trust import Trust
 from study.simulated.view import Clock, DelayedView, Snapshot
 from study.worlds.base import Observation
 from study.worlds.gripper import GripperGeometry
+from vosa.arrays import any_nonzero
 from vosa.assistance import Diagnostics
 from vosa.joystick import XBOX360_LAYOUT, ControlMode, JoystickLayout, JoystickState
 
@@ -190,7 +191,7 @@ class SimulatedOperator(InputDevice):
         self.counts["ticks"] += 1
         self.stick.advance_noise(dt)
         state = self._decide()
-        if np.any(self.stick.last_command):
+        if any_nonzero(self.stick.last_command):
             self.record.input_integral_s += dt
         return state
 
@@ -199,7 +200,7 @@ class SimulatedOperator(InputDevice):
         self.trust.evading = False
         if stick.pending_release:
             stick.pending_release = False
-            if self.trust.wary() and np.any(stick.last_command):
+            if self.trust.wary() and any_nonzero(stick.last_command):
                 # Fighting, it releases the button but not the stick: a zero-input tick would hand the robot
                 # control (idle takeover).
                 return stick.hold()
@@ -214,7 +215,7 @@ class SimulatedOperator(InputDevice):
                 return stick.neutral()
             # It sees the arm making for something else while its hand is off: it takes the stick again.
             stick.hold_until = now
-        if now < stick.overshoot_until and np.any(stick.overshoot_dir):
+        if now < stick.overshoot_until and any_nonzero(stick.overshoot_dir):
             return stick.push(stick.overshoot_dir, stick.mode)
         return HANDLERS[self.progress.stage](self, self.progress.goal, snap)
 

@@ -60,7 +60,14 @@ def object_positions(ground_truth: ObjectTruth | None) -> dict[str, np.ndarray]:
     if ground_truth is None:
         return {}
     positions = ground_truth.positions(present_only=True) if isinstance(ground_truth, GroundTruth) else ground_truth
-    return {str(name): np.asarray(pos, dtype=float).reshape(3) for name, pos in positions.items() if pos is not None}
+    return {str(name): _position(pos) for name, pos in positions.items() if pos is not None}
+
+
+def _position(pos: npt.ArrayLike) -> np.ndarray:
+    # The simulator's positions are (3,) float64 already (read every tick): used as they are, as asarray would.
+    if isinstance(pos, np.ndarray) and pos.shape == (3,) and pos.dtype == np.float64:
+        return pos
+    return np.asarray(pos, dtype=float).reshape(3)
 
 
 def plan_from_scene(scene: Scene, lift_margin_m: float = 0.03) -> list[SubGoal]:

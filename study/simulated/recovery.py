@@ -40,6 +40,7 @@ from study.simulated.stages import Stage, change_stage
 from study.simulated.stick import unit
 from study.simulated.view import Snapshot
 from study.worlds.gripper import GripperGeometry
+from vosa.arrays import all_finite, norm
 from vosa.joystick import ControlMode, JoystickState
 
 if TYPE_CHECKING:
@@ -66,7 +67,7 @@ def replan_if_moved(op: SimulatedOperator, pos: np.ndarray) -> None:
     if motion.planned_object is None:
         motion.planned_object = pos.copy()
         return
-    if float(np.linalg.norm(pos - motion.planned_object)) > REPLAN_DISTANCE_M:
+    if norm(pos - motion.planned_object) > REPLAN_DISTANCE_M:
         op.counts["replans"] += 1
         motion.planned_object = pos.copy()
         op.trust.released = False
@@ -85,7 +86,7 @@ def keep_off(objects: Mapping[str, np.ndarray], ee: np.ndarray, exclude: str, gr
     tips_x = float(ee[0]) + gripper.fingertip_reach_m
     worst, sign = KEEP_OFF_M, None
     for name, other in objects.items():
-        if name == exclude or not np.all(np.isfinite(other)):
+        if name == exclude or not all_finite(other):
             continue
         ox = float(other[0])
         beside = tips_x > ox - NEIGHBOUR_HALF_WIDTH_M and float(ee[0]) < ox + NEIGHBOUR_HALF_WIDTH_M
@@ -140,7 +141,7 @@ def grasp_failed(rise_m: float, came_along_m: float) -> bool:
 def slipped(ee: np.ndarray, pos: np.ndarray, hold_offset: np.ndarray) -> bool:
     """The held object at ``pos`` is more than SLIP_M from where the hand at ``ee`` holds it (``hold_offset``:
     the tool's offset from the object when it lifted it)."""
-    return float(np.linalg.norm(ee - pos - hold_offset)) > SLIP_M
+    return norm(ee - pos - hold_offset) > SLIP_M
 
 
 def open_to_grasp_again(op: SimulatedOperator, *, failed: bool) -> JoystickState:
@@ -185,5 +186,5 @@ def placed(goal: SubGoal, pos: np.ndarray) -> bool:
     radius horizontally (a margin: it judges by eye) and at its height (within PLACED_Z_M; a fallen
     object is lower)."""
     place = np.asarray(goal.place_at, dtype=float)
-    near = float(np.linalg.norm(pos[:2] - place[:2])) <= PLACED_FRACTION * goal.place_radius_m
+    near = norm(pos[:2] - place[:2]) <= PLACED_FRACTION * goal.place_radius_m
     return bool(near and abs(pos[2] - place[2]) <= PLACED_Z_M)

@@ -18,20 +18,34 @@ import numpy as np
 
 from study.inputs.base import N_AXES, N_BUTTONS, TRIGGER_PRESSED, TRIGGER_RELEASED
 from study.simulated.view import Clock
+from vosa.arrays import any_nonzero, norm
 from vosa.joystick import ControlMode, JoystickLayout, JoystickState
 
 NOISE_TIME_CONSTANT_S = 0.5  # correlation time of the angular stick error
 
 
+def _constant(values: tuple[float, ...]) -> np.ndarray:
+    # Shared by every caller, so read-only: a caller writing into it would raise instead of changing the others'.
+    a = np.array(values)
+    a.setflags(write=False)
+    return a
+
+
+_XY_AXES = _constant((1.0, 1.0, 0.0))
+_Z_AXES = _constant((0.0, 0.0, 1.0))
+HANDS_OFF = _constant((0.0, 0.0, 0.0))
+"""(3,) the command of a hand off the stick (read-only: ``Stick.last_command`` is replaced, never written)."""
+
+
 def unit(v: np.ndarray) -> np.ndarray:
-    """``v`` scaled to length 1 (zeros for a zero vector)."""
-    n = float(np.linalg.norm(v))
+    """``v`` (1-D float64) scaled to length 1 (zeros for a zero vector)."""
+    n = norm(v)
     return v / n if n > 1e-12 else np.zeros_like(v)
 
 
 def mode_axes(mode: ControlMode) -> np.ndarray:
-    """(3,) the base-frame axes a push moves along in ``mode`` (1) and those it cannot (0)."""
-    return np.array([1.0, 1.0, 0.0]) if mode is ControlMode.XY else np.array([0.0, 0.0, 1.0])
+    """(3,) the base-frame axes a push moves along in ``mode`` (1) and those it cannot (0); read-only."""
+    return _XY_AXES if mode is ControlMode.XY else _Z_AXES
 
 
 class Stick:
@@ -59,29 +73,36 @@ class Stick:
         self.hold_until = -math.inf
         self.pending_release = False
         self.overshoot_until = -math.inf
-        self.overshoot_dir = np.zeros(3)
+        self.overshoot_dir = HANDS_OFF
         self.noise_angle = 0.0
-        self.last_command = np.zeros(3)
+        self.last_command = HANDS_OFF
         self.last_axes = (0.0, 0.0)
+        # What every state of this layout shares (the state is built every tick): the axes it does not use, and
+        # no button pressed.
+        self._idle_axes = [0.0] * max(N_AXES, layout.min_axes)
+        self._no_buttons = (False,) * max(N_BUTTONS, layout.min_buttons)
 
     def state(self, stick: tuple[float, float] = (0.0, 0.0), *, lt: bool = False, rt: bool = False,
               buttons: Sequence[int] = ()) -> JoystickState:
         """The raw controller state with the stick at ``stick`` (SDL axes), the triggers and ``buttons`` held."""
-        n_axes = max(N_AXES, self.layout.min_axes)
-        n_buttons = max(N_BUTTONS, self.layout.min_buttons)
-        axes = [0.0] * n_axes
-        axes[self.layout.axis_stick_x] = float(np.clip(stick[0], -1.0, 1.0))
-        axes[self.layout.axis_stick_y] = float(np.clip(stick[1], -1.0, 1.0))
-        axes[self.layout.axis_left_trigger] = TRIGGER_PRESSED if lt else TRIGGER_RELEASED
-        axes[self.layout.axis_right_trigger] = TRIGGER_PRESSED if rt else TRIGGER_RELEASED
-        pressed = [False] * n_buttons
-        for b in buttons:
-            pressed[b] = True
-        return JoystickState(axes=tuple(axes), buttons=tuple(pressed), time=self.clock.now, connected=True)
+        lay = self.layout
+        axes = self._idle_axes.copy()
+        # min/max clip a float as np.clip does (NaN passes through both), at a tenth of its cost.
+        axes[lay.axis_stick_x] = min(max(float(stick[0]), -1.0), 1.0)
+        axes[lay.axis_stick_y] = min(max(float(stick[1]), -1.0), 1.0)
+        axes[lay.axis_left_trigger] = TRIGGER_PRESSED if lt else TRIGGER_RELEASED
+        axes[lay.axis_right_trigger] = TRIGGER_PRESSED if rt else TRIGGER_RELEASED
+        pressed = self._no_buttons
+        if buttons:
+            held = list(pressed)
+            for b in buttons:
+                held[b] = True
+            pressed = tuple(held)
+        return JoystickState(axes=tuple(axes), buttons=pressed, time=self.clock.now, connected=True)
 
     def neutral(self) -> JoystickState:
         """Hands off: the stick centred, nothing pressed."""
-        self.last_command = np.zeros(3)
+        self.last_command = HANDS_OFF
         return self.state()
 
     def hold(self) -> JoystickState:
@@ -94,11 +115,11 @@ class Stick:
         """A momentary press: this read pressed, the next one released (so the mapper sees an edge).
         keep_stick: closing (LT) with the thumb still on the stick, where it last pushed."""
         self.pending_release = True
-        if lt and keep_stick and np.any(self.last_command):
+        if lt and keep_stick and any_nonzero(self.last_command):
             self.counts["gripper_presses"] += 1
             self.counts["active_ticks"] += 1
             return self.state(self.last_axes, lt=True)
-        self.last_command = np.zeros(3)
+        self.last_command = HANDS_OFF
         if button is not None:
             if button == self.layout.button_b:
                 self.counts["mode_switches"] += 1
@@ -116,15 +137,15 @@ class Stick:
             sx, sy = direction[1] * lay.y_sign, direction[0] * lay.x_sign
         else:
             sx, sy = 0.0, direction[2] * lay.z_sign
-        vec = np.array([sx, sy])
-        norm = float(np.linalg.norm(vec))
-        if norm < 1e-9:
+        length = norm(np.array([sx, sy]))
+        if length < 1e-9:
             return self.neutral()
-        vec /= norm
+        # The unit deflection turned by its angular error, on floats: the same operations numpy did elementwise.
+        ux, uy = float(sx) / length, float(sy) / length
         c, s = math.cos(self.noise_angle), math.sin(self.noise_angle)
-        vec = np.array([c * vec[0] - s * vec[1], s * vec[0] + c * vec[1]]) * deflection
-        self.last_command = self.base_direction(vec, mode)
-        self.last_axes = (float(vec[0]), float(vec[1]))
+        ax, ay = (c * ux - s * uy) * deflection, (s * ux + c * uy) * deflection
+        self.last_command = self._base_direction(ax, ay, mode)
+        self.last_axes = (ax, ay)
         self.counts["active_ticks"] += 1
         return self.state(self.last_axes)
 
@@ -140,11 +161,14 @@ class Stick:
 
     def base_direction(self, stick: np.ndarray, mode: ControlMode) -> np.ndarray:
         """The base-frame unit direction the layout makes of ``stick`` (its own expectation of the motion)."""
+        return self._base_direction(float(stick[0]), float(stick[1]), mode)
+
+    def _base_direction(self, stick_x: float, stick_y: float, mode: ControlMode) -> np.ndarray:
         lay = self.layout
         if mode is ControlMode.XY:
-            v = np.array([lay.x_sign * stick[1], lay.y_sign * stick[0], 0.0])
+            v = np.array((lay.x_sign * stick_y, lay.y_sign * stick_x, 0.0))
         else:
-            v = np.array([0.0, 0.0, lay.z_sign * stick[1]])
+            v = np.array((0.0, 0.0, lay.z_sign * stick_y))
         return unit(v)
 
     def advance_noise(self, dt: float) -> None:

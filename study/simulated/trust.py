@@ -29,6 +29,7 @@ import numpy as np
 from study.simulated.population import OperatorParams
 from study.simulated.stick import Stick, mode_axes, unit
 from study.simulated.view import VELOCITY_WINDOW_S, Clock, DelayedView, Snapshot
+from vosa.arrays import any_nonzero, norm
 from vosa.joystick import ControlMode, JoystickState
 
 # Fixed constants of the model (not per participant); each is documented in docs/simulated-participants.md.
@@ -51,6 +52,11 @@ WATCH_START_S = 3.0  # s it waits, hands off from the start of an attempt, for t
 RECENT_PUSH_S = 0.1  # s before the velocity window whose pushes still explain the arm's motion (the arm lags)
 STALL_STEP_M = 0.003  # m closer to where it is going than ever before in this motion: progress (less: noise)
 NEW_MOTION_M = 0.02  # m farther from where it is going than its best: a new motion (the next leg), not a stall
+
+_HORIZONTAL = np.array([1.0, 1.0, 0.0])  # keeps the x-y part of a base-frame vector
+_HORIZONTAL.setflags(write=False)
+_ZERO = np.zeros(3)
+_ZERO.setflags(write=False)
 
 
 class Trust:
@@ -154,7 +160,7 @@ class Trust:
         earlier = self.view.before(snap.time - VELOCITY_WINDOW_S)
         if earlier is not None:
             other = u - earlier.command
-            if float(other @ other) < float(residual @ residual):
+            if float(other.dot(other)) < float(residual.dot(residual)):
                 residual = other
         dt = snap.time - self.pull_time if math.isfinite(self.pull_time) else 0.1
         rho = math.exp(-max(dt, 1e-3) / max(self.params.reaction_time_s, 0.05))
@@ -171,7 +177,7 @@ class Trust:
         dragged = self.clock.now - self.fight_since if self.fighting else 0.0
         k *= 1.0 + min(1.0, dragged / BACKOFF_S)
         against = unit((want - k * pull) * mask)
-        return self.keep_heading(self.avoid_attractors(against if np.any(against) else want, mode), want)
+        return self.keep_heading(self.avoid_attractors(against if any_nonzero(against) else want, mode), want)
 
     def keep_heading(self, stick: np.ndarray, want: np.ndarray) -> np.ndarray:
         """``stick`` turned back toward ``want`` (both unit, base frame) until its component along ``want`` is
@@ -181,9 +187,9 @@ class Trust:
         ratio = self.params.steer_forward_ratio
         if ratio <= 0.0:
             return stick
-        along = float(stick @ want)
+        along = float(stick.dot(want))
         across = stick - along * want
-        width = float(np.linalg.norm(across))
+        width = norm(across)
         if along >= ratio * width:
             return stick
         return unit(ratio * width * want + across)
@@ -192,14 +198,14 @@ class Trust:
         """Which object the robot pulls toward: the one (other than ``own``, its own target; None: no target
         now) whose direction from the tool lies within ATTRACTOR_COS of the felt pull. A person sees the arm
         veer toward that object."""
-        n = float(np.linalg.norm(pull))
+        n = norm(pull)
         if n < PULL_FELT or own is None:
             return
         best, best_cos = None, ATTRACTOR_COS
         for name, pos in snap.objects.items():
             if name == own or name in self.attractors:
                 continue
-            cos = float(unit(pos - snap.ee) @ pull) / n
+            cos = float(unit(pos - snap.ee).dot(pull)) / n
             if cos > best_cos:
                 best, best_cos = name, cos
         if best is not None:
@@ -215,20 +221,20 @@ class Trust:
         snap = self.view.history[-1]
         mask = mode_axes(mode)
         avoid = AVOID_MIN + (AVOID_MAX - AVOID_MIN) * self.params.skill
+        # Each object's direction (within the mode's axes) once: both passes turn against the same ones.
+        away = [a for a in (unit((pos - snap.ee) * mask) for pos in
+                            (snap.objects.get(name) for name in self.attractors) if pos is not None)
+                if any_nonzero(a)]
         out = stick
         for _ in range(2):
-            for name in self.attractors:
-                pos = snap.objects.get(name)
-                if pos is None:
-                    continue
-                a = unit((pos - snap.ee) * mask)
-                excess = float(out @ a) + avoid
-                if np.any(a) and excess > 0.0:
+            for a in away:
+                excess = float(out.dot(a)) + avoid
+                if excess > 0.0:
                     turned = unit(out - excess * a)
-                    if np.any(turned):
+                    if any_nonzero(turned):
                         out = turned
         # Never turned so far that it pushes away from where it has to go.
-        return out if float(out @ stick) > 0.0 or not np.any(stick) else stick
+        return out if float(out.dot(stick)) > 0.0 or not any_nonzero(stick) else stick
 
     def move(self, direction: np.ndarray, mode: ControlMode, remaining_m: float, target: np.ndarray,
              snap: Snapshot, stage_since: float, own: str | None) -> JoystickState:
@@ -253,10 +259,10 @@ class Trust:
             return stick.press(button=stick.layout.button_b)
         want = unit(direction)
         v = self.view.velocity(snap)
-        speed = float(np.linalg.norm(v))
+        speed = norm(v)
         to_target = unit(target - snap.ee)
         moving = speed > MOVING_FRACTION * self.speed_m_s
-        heading_cos = float(v @ to_target) / speed if moving else -1.0
+        heading_cos = float(v.dot(to_target)) / speed if moving else -1.0
         pull = self.felt_pull(snap, v)
         if self.wary():
             self.note_attractor(snap, pull, own)
@@ -270,11 +276,11 @@ class Trust:
             self.start_fight(pulled=True)
             return stick.push(self.counter_steer(want, pull, mode), mode)
         self.fighting = False
-        if wary and float(np.linalg.norm(pull)) > PULL_FELT and float(pull @ to_target) < 0.0:
+        if wary and norm(pull) > PULL_FELT and float(pull.dot(to_target)) < 0.0:
             # The arm goes where it pushes, but only because it keeps leaning against the pull it still feels.
             return stick.push(self.counter_steer(want, pull, mode), mode)
-        sideways = (pull - float(pull @ want) * want) * mode_axes(mode)
-        if float(np.linalg.norm(sideways)) <= PULL_FELT:
+        sideways = (pull - float(pull.dot(want)) * want) * mode_axes(mode)
+        if norm(sideways) <= PULL_FELT:
             self.drag_since = math.inf
         elif not math.isfinite(self.drag_since):
             self.drag_since = now
@@ -316,7 +322,7 @@ class Trust:
         if notice <= 0.0:
             return False
         v = self.view.velocity(snap)
-        return self._heads_elsewhere(snap, v, float(np.linalg.norm(v)), target, own, notice)
+        return self._heads_elsewhere(snap, v, norm(v), target, own, notice)
 
     def _heads_elsewhere(self, snap: Snapshot, v: np.ndarray, speed: float, target: np.ndarray,
                          own: str | None, notice: float | None = None) -> bool:
@@ -327,16 +333,17 @@ class Trust:
             notice = self.params.wrong_object_notice_m
         if notice <= 0.0 or snap.gripper_closed or speed <= MOVING_FRACTION * self.speed_m_s:
             return False
-        flat = np.array([1.0, 1.0, 0.0])
+        flat = _HORIZONTAL
         heading = unit(v * flat)
         target_offset = (target - snap.ee) * flat
-        to_target = float(unit(target_offset) @ heading)
+        to_target = float(unit(target_offset).dot(heading))
+        reach = min(notice, norm(target_offset))
         for name, pos in snap.objects.items():
             offset = (pos - snap.ee) * flat
-            distance = float(np.linalg.norm(offset))
-            if name == own or distance < 1e-9 or distance > min(notice, float(np.linalg.norm(target_offset))):
+            distance = norm(offset)
+            if name == own or distance < 1e-9 or distance > reach:
                 continue
-            cos = float(offset @ heading) / distance
+            cos = float(offset.dot(heading)) / distance
             if cos > max(to_target, ATTRACTOR_COS):
                 return True
         return False
@@ -349,15 +356,22 @@ class Trust:
         # blends a turn of its own stick is not a pull.
         recent = [h.command for h in self.view.history
                   if snap.time - VELOCITY_WINDOW_S - RECENT_PUSH_S - 1e-9 <= h.time <= snap.time + 1e-9]
-        if self.params.keeps_control and moving and not any(np.any(c) for c in (snap.command, *recent)):
+        if self.params.keeps_control and moving and not any(any_nonzero(c) for c in (snap.command, *recent)):
             return True  # the arm drives while its hands were off: the robot took over
-        if not (moving and np.any(snap.command)):
+        if not (moving and any_nonzero(snap.command)):
             return False
-        pushed = [snap.command, *recent, unit(np.sum(recent, axis=0)) if recent else snap.command]
+        blended = snap.command
+        if recent:
+            # np.sum(recent, axis=0)'s additions in its order (from +0), without stacking the list into an array.
+            total = _ZERO
+            for c in recent:
+                total = total + c
+            blended = unit(total)
+        pushed = [snap.command, *recent, blended]
         if self.params.keeps_control:
             # With no hand-over cone to forgive it, it knows the blend of two successive pushes as its own too.
             pushed += [unit(a + b) for a, b in itertools.pairwise(recent)]
-        off = all(float(v @ c) / speed < FIGHT_COS for c in pushed if np.any(c))
+        off = all(float(v.dot(c)) / speed < FIGHT_COS for c in pushed if any_nonzero(c))
         return off and (self.params.keeps_control or heading_cos < self.params.handover_cos)
 
     def _while_released(self, moving: bool, heading_cos: float, want: np.ndarray, mode: ControlMode,

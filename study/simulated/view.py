@@ -46,11 +46,15 @@ class DelayedView:
     def __init__(self, reaction_time_s: float) -> None:
         self.reaction_time_s = reaction_time_s
         self.history: deque[Snapshot] = deque()
+        # The last velocity judged and the snapshot it was judged around: a tick judges the same delayed
+        # snapshot several times, and only a new snapshot changes what ``before`` finds.
+        self._velocity: tuple[Snapshot, np.ndarray] | None = None
 
     def add(self, snap: Snapshot) -> None:
         """See ``snap`` (this tick). A clock that went back (the world was reset) starts the view afresh; the
         same tick shown twice keeps the newer view; what the delay and the velocity no longer need is dropped."""
         t = snap.time
+        self._velocity = None
         if self.history and t < self.history[-1].time - 1e-9:
             self.history.clear()
         if self.history and abs(t - self.history[-1].time) < 1e-9:
@@ -90,11 +94,18 @@ class DelayedView:
         return chosen
 
     def velocity(self, snap: Snapshot) -> np.ndarray:
-        """(3,) m/s: the arm's velocity around ``snap`` as the operator judges it (over VELOCITY_WINDOW_S)."""
+        """(3,) m/s: the arm's velocity around ``snap`` as the operator judges it (over VELOCITY_WINDOW_S).
+        Read-only (it is shared by the tick's judgements)."""
+        cached = self._velocity
+        if cached is not None and cached[0] is snap:
+            return cached[1]
         earlier = self.before(snap.time - VELOCITY_WINDOW_S)
         if earlier is None or snap.time - earlier.time <= 1e-9:
-            return np.zeros(3)
-        velocity: np.ndarray = (snap.ee - earlier.ee) / (snap.time - earlier.time)
+            velocity = np.zeros(3)
+        else:
+            velocity = (snap.ee - earlier.ee) / (snap.time - earlier.time)
+        velocity.setflags(write=False)
+        self._velocity = (snap, velocity)
         return velocity
 
     def perceived_ee(self, snap: Snapshot, now: float, anticipation: float) -> np.ndarray:
