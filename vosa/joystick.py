@@ -8,11 +8,13 @@ produces a ``JoystickState`` in the controller's own terms; this module alone tu
 from __future__ import annotations
 
 import enum
+import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from vosa.arrays import FloatArray
+from vosa.arrays import FloatArray, norm
 
 
 @dataclass(frozen=True)
@@ -63,7 +65,10 @@ class HumanCommand:
     @property
     def magnitude(self) -> float:
         """||u_h||: 0 or 1 with normalisation on."""
-        return float(np.linalg.norm(self.direction))
+        direction = self.direction
+        if isinstance(direction, np.ndarray) and direction.dtype == np.float64 and direction.ndim == 1:
+            return norm(direction)  # np.linalg.norm's value; the loop asks every tick
+        return float(np.linalg.norm(direction))
 
 
 class DeadZone(enum.Enum):
@@ -131,12 +136,14 @@ class JoystickLayout:
         if self.z_gain_open <= 0.0 or self.z_gain_closed <= 0.0:
             raise ValueError("JoystickLayout.z_gain_open and z_gain_closed must be positive")
 
-    @property
+    # Cached (the mapping checks every state against them): a frozen dataclass's cached_property writes the
+    # instance's __dict__ directly, leaving the fields, equality and hashing as they are.
+    @functools.cached_property
     def min_axes(self) -> int:
         """How many axes a state must report for this layout."""
         return 1 + max(self.axis_stick_x, self.axis_stick_y, self.axis_left_trigger, self.axis_right_trigger)
 
-    @property
+    @functools.cached_property
     def min_buttons(self) -> int:
         """How many buttons a state must report for this layout."""
         return 1 + max(self.button_a, self.button_b, self.button_x, self.button_y)
@@ -185,7 +192,7 @@ def stick_direction(
     else:
         gain = layout.z_gain_closed if gripper_closed else layout.z_gain_open
         v = np.array([0.0, 0.0, layout.z_sign * sy * gain])
-    n = float(np.sqrt(v @ v))
+    n = math.sqrt(v.dot(v))  # np.sqrt(v @ v)'s value: the same dot product, the same correctly rounded root
     if n == 0.0:
         return v
     if layout.normalise or n > 1.0:
@@ -218,23 +225,19 @@ def map_joystick(
     else:
         prev = state  # no edges on the first tick or after a reconnect
 
-    def edge(now: bool, before: bool) -> bool:
-        return now and not before
-
-    switched = edge(_button(state, layout.button_b), _button(prev, layout.button_b))
+    # A press edge: pressed now, not the tick before.
+    switched = _button(state, layout.button_b) and not _button(prev, layout.button_b)
     if switched:
         mode = ControlMode.Z if mode is ControlMode.XY else ControlMode.XY
-    def trigger_edge(axis: int) -> bool:
-        return edge(_trigger_pressed(state, axis, layout), _trigger_pressed(prev, axis, layout))
-
-    close = trigger_edge(layout.axis_left_trigger)
-    open_ = trigger_edge(layout.axis_right_trigger)
+    left, right = layout.axis_left_trigger, layout.axis_right_trigger
+    close = _trigger_pressed(state, left, layout) and not _trigger_pressed(prev, left, layout)
+    open_ = _trigger_pressed(state, right, layout) and not _trigger_pressed(prev, right, layout)
     gripper = GripperAction.NONE
     if close and not open_:
         gripper = GripperAction.CLOSE
     elif open_ and not close:
         gripper = GripperAction.OPEN
-    home = edge(_button(state, layout.button_y), _button(prev, layout.button_y))
+    home = _button(state, layout.button_y) and not _button(prev, layout.button_y)
     return HumanCommand(
         direction=stick_direction(state, mode, layout, gripper_closed),
         mode=mode,

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vosa.arrays import norm
 from vosa.assistance import Diagnostics
 
 GOAL_MATCH_M = 0.06  # the robot's predicted goal this close to its true target counts as "the right one"
@@ -115,7 +116,7 @@ class Experience:
             return
         point, horizontal = target
         diff = np.asarray(goal, dtype=float) - point
-        if float(np.linalg.norm(diff[:2] if horizontal else diff)) < GOAL_MATCH_M:
+        if norm(diff[:2] if horizontal else diff) < GOAL_MATCH_M:
             self.counts["goal_match_ticks"] += 1
 
     def experience(self, duration_s: float, belief_end: float) -> AttemptExperience:

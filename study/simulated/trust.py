@@ -98,6 +98,8 @@ class Trust:
         # Objects it has seen the robot pull toward (this attempt), in the order it noticed them (a set would
         # iterate in a per-process hash order, and the turning below depends on the order).
         self.attractors: dict[str, None] = {}
+        # (snapshot, mode, attractors, their directions) of the last avoid_attractors (_attractor_directions).
+        self._directions: tuple[Snapshot, ControlMode, int, list[np.ndarray]] | None = None
         self.drag_since = math.inf  # since when it has felt a sideways drag (inf: not now)
         self.evading = False
         # Noticing that nothing progresses (stall_patience_s): the closest it has come in this motion, since when.
@@ -218,13 +220,8 @@ class Trust:
         Two passes over the (few) objects; when the objects surround it, the last direction stands."""
         if not self.attractors or not self.view.history or self.evading:
             return stick
-        snap = self.view.history[-1]
-        mask = mode_axes(mode)
         avoid = AVOID_MIN + (AVOID_MAX - AVOID_MIN) * self.params.skill
-        # Each object's direction (within the mode's axes) once: both passes turn against the same ones.
-        away = [a for a in (unit((pos - snap.ee) * mask) for pos in
-                            (snap.objects.get(name) for name in self.attractors) if pos is not None)
-                if any_nonzero(a)]
+        away = self._attractor_directions(self.view.history[-1], mode)
         out = stick
         for _ in range(2):
             for a in away:
@@ -235,6 +232,25 @@ class Trust:
                         out = turned
         # Never turned so far that it pushes away from where it has to go.
         return out if float(out.dot(stick)) > 0.0 or not any_nonzero(stick) else stick
+
+    def _attractor_directions(self, snap: Snapshot, mode: ControlMode) -> list[np.ndarray]:
+        """The unit directions (within ``mode``'s axes) from the tool to each attractor on the table in ``snap``,
+        in the order it noticed them (zero ones left out). Kept for the snapshot: a tick that pushes and
+        counter-steers turns against the same directions twice, and only a new snapshot, mode or attractor
+        changes them."""
+        cached = self._directions
+        if cached is not None and cached[0] is snap and cached[1] is mode and cached[2] == len(self.attractors):
+            return cached[3]
+        mask = mode_axes(mode)
+        away = []
+        for name in self.attractors:
+            pos = snap.objects.get(name)
+            if pos is not None:
+                a = unit((pos - snap.ee) * mask)
+                if any_nonzero(a):
+                    away.append(a)
+        self._directions = (snap, mode, len(self.attractors), away)
+        return away
 
     def move(self, direction: np.ndarray, mode: ControlMode, remaining_m: float, target: np.ndarray,
              snap: Snapshot, stage_since: float, own: str | None) -> JoystickState:
