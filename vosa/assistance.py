@@ -213,6 +213,8 @@ class AssistancePolicy:
             sensing_exit_m=config.sensing_exit_m,
         )
         self._alpha = make_alpha_function(config.alpha_function, config.alpha_max, **dict(config.alpha_params))
+        # The last placement goals built (_placement_goals): the phase's (used flags, height) and the goals.
+        self._placements: tuple[tuple[tuple[bool, ...], float | None], np.ndarray] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -236,14 +238,12 @@ class AssistancePolicy:
         u_h = np.asarray(human.direction, dtype=float)
         active = bool(u_h[0] or u_h[1] or u_h[2])
         ee = np.asarray(inp.ee_position, dtype=float)
+        x, y, z = ee.tolist()  # the same floats as float(ee[i]), at a third of the cost
         self._phase = phase = transition(
             self._phase,
-            PhaseObservation(
-                (float(ee[0]), float(ee[1]), float(ee[2])), bool(inp.gripper_closed), bool(inp.homing), active,
-                bool(human.home),
-            ),
+            PhaseObservation((x, y, z), bool(inp.gripper_closed), bool(inp.homing), active, bool(human.home)),
             self.phase_config,
-        )  # fmt: skip
+        )
         if phase.gripper_changed:
             # The authors reset the remembered direction at every open/close: a new target begins.
             self._u_h_memory = np.zeros(3)
@@ -260,7 +260,7 @@ class AssistancePolicy:
             notes.append(note)
         goal_kind = "objects" if phase.phase in _OBJECT_PHASES and self.assisted else "none"
         if phase.phase is Phase.PLACING and self.assisted:
-            goals, _ = placement_goals(phase, self.phase_config)
+            goals = self._placement_goals(phase)
             goal_kind = "placements"
         if not self.assisted:
             goals = _NO_GOALS
@@ -301,6 +301,16 @@ class AssistancePolicy:
             phase.placement_used,
         )  # fmt: skip
         return AssistanceOutput(b.velocity, human.gripper, False, diagnostics)
+
+    def _placement_goals(self, phase: PhaseState) -> np.ndarray:
+        """``placement_goals``' (P', 3) goals for ``phase``, read-only, built again only when a placement intent
+        was used up or the grasp-height rule moved them (every placing tick asks)."""
+        key = (phase.placement_used, phase.placement_height)
+        if self._placements is None or self._placements[0] != key:
+            goals, _ = placement_goals(phase, self.phase_config)
+            goals.setflags(write=False)
+            self._placements = (key, goals)
+        return self._placements[1]
 
     def _latest_intents(self) -> IntentSet | None:
         return None

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -368,27 +369,40 @@ class Trust:
         """Whether the robot pulls: the arm goes elsewhere than it pushed (then, or just before: the arm lags a
         change of direction), and not toward its target. One who keeps control has no hand-over cone: any
         motion it did not push for is a pull, toward its target or not, its hands on the stick or off."""
-        # What it pushed over the window the velocity is judged on (and the tick before it): a motion that
-        # blends a turn of its own stick is not a pull.
-        recent = [h.command for h in self.view.history
-                  if snap.time - VELOCITY_WINDOW_S - RECENT_PUSH_S - 1e-9 <= h.time <= snap.time + 1e-9]
-        if self.params.keeps_control and moving and not any(any_nonzero(c) for c in (snap.command, *recent)):
+        keeps_control = self.params.keeps_control
+        if keeps_control and moving and not any(any_nonzero(c) for c in (snap.command, *self._recent(snap))):
             return True  # the arm drives while its hands were off: the robot took over
         if not (moving and any_nonzero(snap.command)):
             return False
-        blended = snap.command
-        if recent:
-            # np.sum(recent, axis=0)'s additions in its order (from +0), without stacking the list into an array.
-            total = _ZERO
-            for c in recent:
-                total = total + c
-            blended = unit(total)
-        pushed = [snap.command, *recent, blended]
+        if not (keeps_control or heading_cos < self.params.handover_cos):
+            return False  # the arm heads within its hand-over cone: whatever it pushed, not a pull
+        return all(float(v.dot(c)) / speed < FIGHT_COS for c in self._pushed(snap) if any_nonzero(c))
+
+    def _recent(self, snap: Snapshot) -> list[np.ndarray]:
+        """What it pushed over the window the velocity is judged on (and the tick before it), oldest first: a
+        motion that blends a turn of its own stick is not a pull."""
+        return [h.command for h in self.view.history
+                if snap.time - VELOCITY_WINDOW_S - RECENT_PUSH_S - 1e-9 <= h.time <= snap.time + 1e-9]
+
+    def _pushed(self, snap: Snapshot) -> Iterator[np.ndarray]:
+        """The pushes it knows as its own at ``snap``, in the order it checks them against the arm's motion: the
+        push then, the recent ones, their blend, and (keeping control) the blend of each two successive ones.
+        A generator: the first that explains the motion ends the check, most ticks the push then."""
+        yield snap.command
+        recent = self._recent(snap)
+        yield from recent
+        if not recent:
+            yield snap.command
+            return
+        # np.sum(recent, axis=0)'s additions in its order (from +0), without stacking the list into an array.
+        total = _ZERO
+        for c in recent:
+            total = total + c
+        yield unit(total)
         if self.params.keeps_control:
             # With no hand-over cone to forgive it, it knows the blend of two successive pushes as its own too.
-            pushed += [unit(a + b) for a, b in itertools.pairwise(recent)]
-        off = all(float(v.dot(c)) / speed < FIGHT_COS for c in pushed if any_nonzero(c))
-        return off and (self.params.keeps_control or heading_cos < self.params.handover_cos)
+            for a, b in itertools.pairwise(recent):
+                yield unit(a + b)
 
     def _while_released(self, moving: bool, heading_cos: float, want: np.ndarray, mode: ControlMode,
                         remaining_m: float) -> JoystickState:
