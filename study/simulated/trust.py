@@ -160,7 +160,7 @@ class Trust:
             return self.pull
         u = v / self.speed_m_s
         residual = u - snap.command
-        earlier = self.view.before(snap.time - VELOCITY_WINDOW_S)
+        earlier = self.view.window_start(snap)
         if earlier is not None:
             other = u - earlier.command
             if float(other.dot(other)) < float(residual.dot(residual)):
@@ -281,7 +281,7 @@ class Trust:
         moving = speed > MOVING_FRACTION * self.speed_m_s
         heading_cos = float(v.dot(to_target)) / speed if moving else -1.0
         pull = self.felt_pull(snap, v)
-        if self.wary():
+        if wary:  # nothing since it was judged above has changed its fights or its belief
             self.note_attractor(snap, pull, own)
         if self.released:
             if self.pushing_through or self._heads_elsewhere(snap, v, speed, target, own):

@@ -49,12 +49,13 @@ class DelayedView:
         # The last velocity judged and the snapshot it was judged around: a tick judges the same delayed
         # snapshot several times, and only a new snapshot changes what ``before`` finds.
         self._velocity: tuple[Snapshot, np.ndarray] | None = None
+        self._window_start: tuple[Snapshot, Snapshot | None] | None = None
 
     def add(self, snap: Snapshot) -> None:
         """See ``snap`` (this tick). A clock that went back (the world was reset) starts the view afresh; the
         same tick shown twice keeps the newer view; what the delay and the velocity no longer need is dropped."""
         t = snap.time
-        self._velocity = None
+        self._velocity = self._window_start = None
         if self.history and t < self.history[-1].time - 1e-9:
             self.history.clear()
         if self.history and abs(t - self.history[-1].time) < 1e-9:
@@ -93,13 +94,23 @@ class DelayedView:
                 break
         return chosen
 
+    def window_start(self, snap: Snapshot) -> Snapshot | None:
+        """The snapshot VELOCITY_WINDOW_S before ``snap`` (``before``), the start of the window its velocity is
+        judged over; kept for the snapshot (the tick asks for it more than once)."""
+        cached = self._window_start
+        if cached is not None and cached[0] is snap:
+            return cached[1]
+        earlier = self.before(snap.time - VELOCITY_WINDOW_S)
+        self._window_start = (snap, earlier)
+        return earlier
+
     def velocity(self, snap: Snapshot) -> np.ndarray:
         """(3,) m/s: the arm's velocity around ``snap`` as the operator judges it (over VELOCITY_WINDOW_S).
         Read-only (it is shared by the tick's judgements)."""
         cached = self._velocity
         if cached is not None and cached[0] is snap:
             return cached[1]
-        earlier = self.before(snap.time - VELOCITY_WINDOW_S)
+        earlier = self.window_start(snap)
         if earlier is None or snap.time - earlier.time <= 1e-9:
             velocity = np.zeros(3)
         else:
@@ -111,5 +122,7 @@ class DelayedView:
     def perceived_ee(self, snap: Snapshot, now: float, anticipation: float) -> np.ndarray:
         """Where it believes the end effector is at ``now``: ``snap`` extrapolated by ``anticipation`` (the
         fraction of its delay it anticipates the arm's motion over)."""
-        v = self.velocity(snap)
-        return snap.ee + v * (now - snap.time) * anticipation
+        # snap.ee + v * dt * anticipation element by element on floats: numpy's operations, in its order.
+        dt = now - snap.time
+        (x, y, z), (vx, vy, vz) = snap.ee.tolist(), self.velocity(snap).tolist()
+        return np.array((x + vx * dt * anticipation, y + vy * dt * anticipation, z + vz * dt * anticipation))
