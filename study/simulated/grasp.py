@@ -54,7 +54,7 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     target = pos + goal.grasp_offset + motion.judgement
     ee = op.perceived_ee(snap)
     err = target - ee
-    ex, ey, ez = float(err[0]), float(err[1]), float(err[2])
+    ex, ey, ez = err.tolist()
     tol_xy, tol_z = tolerances(op)
     if op.trust.wary():
         # Fighting the robot, it settles for the pads anywhere across the middle part of the object.
@@ -149,13 +149,14 @@ def _line_up_x(op: SimulatedOperator, snap: Snapshot, goal: SubGoal, pos: np.nda
     """m, base x: where it lines its fingertips up, STANDOFF_M in front of the nearest front face of the object
     and of anything standing beside the lane the open gripper sweeps to it (within LANE_MARGIN_M of it)."""
     lane = op.gripper.outer_half_width_m + LANE_MARGIN_M
-    front = float(pos[0]) - goal.half_width_m
+    x, y = float(pos[0]), float(pos[1])
+    front = x - goal.half_width_m
     for name, other in snap.objects.items():
         if name == goal.object_name or not all_finite(other):
             continue
-        if (abs(float(other[1] - pos[1])) < lane + recovery.NEIGHBOUR_HALF_WIDTH_M
-                and float(other[0]) < float(pos[0])):
-            front = min(front, float(other[0]) - recovery.NEIGHBOUR_HALF_WIDTH_M)
+        ox, oy, _ = other.tolist()  # floats: the same differences as numpy's, without a numpy scalar each
+        if abs(oy - y) < lane + recovery.NEIGHBOUR_HALF_WIDTH_M and ox < x:
+            front = min(front, ox - recovery.NEIGHBOUR_HALF_WIDTH_M)
     return front - STANDOFF_M - op.gripper.fingertip_reach_m
 
 

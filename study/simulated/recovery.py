@@ -83,15 +83,16 @@ def keep_off(objects: Mapping[str, np.ndarray], ee: np.ndarray, exclude: str, gr
     It sees the objects' positions and allows NEIGHBOUR_HALF_WIDTH_M for their size; of the ``gripper``, the
     outer faces of its open fingers and the fingertips (the tool point at ``ee``, m)."""
     outer = gripper.outer_half_width_m
-    tips_x = float(ee[0]) + gripper.fingertip_reach_m
+    x, y, z = ee.tolist()  # floats: the same differences as numpy's, without a numpy scalar each
+    tips_x = x + gripper.fingertip_reach_m
     worst, sign = KEEP_OFF_M, None
     for name, other in objects.items():
         if name == exclude or not all_finite(other):
             continue
-        ox = float(other[0])
-        beside = tips_x > ox - NEIGHBOUR_HALF_WIDTH_M and float(ee[0]) < ox + NEIGHBOUR_HALF_WIDTH_M
-        below_top = float(ee[2]) < 2.0 * float(other[2]) - table_height_m
-        dy = float(ee[1] - other[1])
+        ox, oy, oz = other.tolist()
+        beside = tips_x > ox - NEIGHBOUR_HALF_WIDTH_M and x < ox + NEIGHBOUR_HALF_WIDTH_M
+        below_top = z < 2.0 * oz - table_height_m
+        dy = y - oy
         gap = abs(dy) - outer - NEIGHBOUR_HALF_WIDTH_M
         if beside and below_top and abs(dy) > outer and gap < worst:
             worst, sign = gap, (1.0 if dy >= 0.0 else -1.0)
