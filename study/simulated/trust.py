@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator
 
 import numpy as np
 
 from study.simulated.population import OperatorParams
 from study.simulated.stick import Stick, mode_axes, unit
 from study.simulated.view import VELOCITY_WINDOW_S, Clock, DelayedView, Snapshot
+from vosa.arrays import any_nonzero, norm
 from vosa.joystick import ControlMode, JoystickState
 
 # Fixed constants of the model (not per participant); each is documented in docs/simulated-participants.md.
@@ -51,6 +53,11 @@ WATCH_START_S = 3.0  # s it waits, hands off from the start of an attempt, for t
 RECENT_PUSH_S = 0.1  # s before the velocity window whose pushes still explain the arm's motion (the arm lags)
 STALL_STEP_M = 0.003  # m closer to where it is going than ever before in this motion: progress (less: noise)
 NEW_MOTION_M = 0.02  # m farther from where it is going than its best: a new motion (the next leg), not a stall
+
+_HORIZONTAL = np.array([1.0, 1.0, 0.0])  # keeps the x-y part of a base-frame vector
+_HORIZONTAL.setflags(write=False)
+_ZERO = np.zeros(3)
+_ZERO.setflags(write=False)
 
 
 class Trust:
@@ -92,6 +99,8 @@ class Trust:
         # Objects it has seen the robot pull toward (this attempt), in the order it noticed them (a set would
         # iterate in a per-process hash order, and the turning below depends on the order).
         self.attractors: dict[str, None] = {}
+        # (snapshot, mode, attractors, their directions) of the last avoid_attractors (_attractor_directions).
+        self._directions: tuple[Snapshot, ControlMode, int, list[np.ndarray]] | None = None
         self.drag_since = math.inf  # since when it has felt a sideways drag (inf: not now)
         self.evading = False
         # Noticing that nothing progresses (stall_patience_s): the closest it has come in this motion, since when.
@@ -151,10 +160,10 @@ class Trust:
             return self.pull
         u = v / self.speed_m_s
         residual = u - snap.command
-        earlier = self.view.before(snap.time - VELOCITY_WINDOW_S)
+        earlier = self.view.window_start(snap)
         if earlier is not None:
             other = u - earlier.command
-            if float(other @ other) < float(residual @ residual):
+            if float(other.dot(other)) < float(residual.dot(residual)):
                 residual = other
         dt = snap.time - self.pull_time if math.isfinite(self.pull_time) else 0.1
         rho = math.exp(-max(dt, 1e-3) / max(self.params.reaction_time_s, 0.05))
@@ -171,7 +180,7 @@ class Trust:
         dragged = self.clock.now - self.fight_since if self.fighting else 0.0
         k *= 1.0 + min(1.0, dragged / BACKOFF_S)
         against = unit((want - k * pull) * mask)
-        return self.keep_heading(self.avoid_attractors(against if np.any(against) else want, mode), want)
+        return self.keep_heading(self.avoid_attractors(against if any_nonzero(against) else want, mode), want)
 
     def keep_heading(self, stick: np.ndarray, want: np.ndarray) -> np.ndarray:
         """``stick`` turned back toward ``want`` (both unit, base frame) until its component along ``want`` is
@@ -181,9 +190,9 @@ class Trust:
         ratio = self.params.steer_forward_ratio
         if ratio <= 0.0:
             return stick
-        along = float(stick @ want)
+        along = float(stick.dot(want))
         across = stick - along * want
-        width = float(np.linalg.norm(across))
+        width = norm(across)
         if along >= ratio * width:
             return stick
         return unit(ratio * width * want + across)
@@ -192,14 +201,14 @@ class Trust:
         """Which object the robot pulls toward: the one (other than ``own``, its own target; None: no target
         now) whose direction from the tool lies within ATTRACTOR_COS of the felt pull. A person sees the arm
         veer toward that object."""
-        n = float(np.linalg.norm(pull))
+        n = norm(pull)
         if n < PULL_FELT or own is None:
             return
         best, best_cos = None, ATTRACTOR_COS
         for name, pos in snap.objects.items():
             if name == own or name in self.attractors:
                 continue
-            cos = float(unit(pos - snap.ee) @ pull) / n
+            cos = float(unit(pos - snap.ee).dot(pull)) / n
             if cos > best_cos:
                 best, best_cos = name, cos
         if best is not None:
@@ -212,23 +221,37 @@ class Trust:
         Two passes over the (few) objects; when the objects surround it, the last direction stands."""
         if not self.attractors or not self.view.history or self.evading:
             return stick
-        snap = self.view.history[-1]
-        mask = mode_axes(mode)
         avoid = AVOID_MIN + (AVOID_MAX - AVOID_MIN) * self.params.skill
+        away = self._attractor_directions(self.view.history[-1], mode)
         out = stick
         for _ in range(2):
-            for name in self.attractors:
-                pos = snap.objects.get(name)
-                if pos is None:
-                    continue
-                a = unit((pos - snap.ee) * mask)
-                excess = float(out @ a) + avoid
-                if np.any(a) and excess > 0.0:
+            for a in away:
+                excess = float(out.dot(a)) + avoid
+                if excess > 0.0:
                     turned = unit(out - excess * a)
-                    if np.any(turned):
+                    if any_nonzero(turned):
                         out = turned
         # Never turned so far that it pushes away from where it has to go.
-        return out if float(out @ stick) > 0.0 or not np.any(stick) else stick
+        return out if float(out.dot(stick)) > 0.0 or not any_nonzero(stick) else stick
+
+    def _attractor_directions(self, snap: Snapshot, mode: ControlMode) -> list[np.ndarray]:
+        """The unit directions (within ``mode``'s axes) from the tool to each attractor on the table in ``snap``,
+        in the order it noticed them (zero ones left out). Kept for the snapshot: a tick that pushes and
+        counter-steers turns against the same directions twice, and only a new snapshot, mode or attractor
+        changes them."""
+        cached = self._directions
+        if cached is not None and cached[0] is snap and cached[1] is mode and cached[2] == len(self.attractors):
+            return cached[3]
+        mask = mode_axes(mode)
+        away = []
+        for name in self.attractors:
+            pos = snap.objects.get(name)
+            if pos is not None:
+                a = unit((pos - snap.ee) * mask)
+                if any_nonzero(a):
+                    away.append(a)
+        self._directions = (snap, mode, len(self.attractors), away)
+        return away
 
     def move(self, direction: np.ndarray, mode: ControlMode, remaining_m: float, target: np.ndarray,
              snap: Snapshot, stage_since: float, own: str | None) -> JoystickState:
@@ -253,12 +276,12 @@ class Trust:
             return stick.press(button=stick.layout.button_b)
         want = unit(direction)
         v = self.view.velocity(snap)
-        speed = float(np.linalg.norm(v))
+        speed = norm(v)
         to_target = unit(target - snap.ee)
         moving = speed > MOVING_FRACTION * self.speed_m_s
-        heading_cos = float(v @ to_target) / speed if moving else -1.0
+        heading_cos = float(v.dot(to_target)) / speed if moving else -1.0
         pull = self.felt_pull(snap, v)
-        if self.wary():
+        if wary:  # nothing since it was judged above has changed its fights or its belief
             self.note_attractor(snap, pull, own)
         if self.released:
             if self.pushing_through or self._heads_elsewhere(snap, v, speed, target, own):
@@ -270,11 +293,11 @@ class Trust:
             self.start_fight(pulled=True)
             return stick.push(self.counter_steer(want, pull, mode), mode)
         self.fighting = False
-        if wary and float(np.linalg.norm(pull)) > PULL_FELT and float(pull @ to_target) < 0.0:
+        if wary and norm(pull) > PULL_FELT and float(pull.dot(to_target)) < 0.0:
             # The arm goes where it pushes, but only because it keeps leaning against the pull it still feels.
             return stick.push(self.counter_steer(want, pull, mode), mode)
-        sideways = (pull - float(pull @ want) * want) * mode_axes(mode)
-        if float(np.linalg.norm(sideways)) <= PULL_FELT:
+        sideways = (pull - float(pull.dot(want)) * want) * mode_axes(mode)
+        if norm(sideways) <= PULL_FELT:
             self.drag_since = math.inf
         elif not math.isfinite(self.drag_since):
             self.drag_since = now
@@ -316,7 +339,7 @@ class Trust:
         if notice <= 0.0:
             return False
         v = self.view.velocity(snap)
-        return self._heads_elsewhere(snap, v, float(np.linalg.norm(v)), target, own, notice)
+        return self._heads_elsewhere(snap, v, norm(v), target, own, notice)
 
     def _heads_elsewhere(self, snap: Snapshot, v: np.ndarray, speed: float, target: np.ndarray,
                          own: str | None, notice: float | None = None) -> bool:
@@ -327,16 +350,17 @@ class Trust:
             notice = self.params.wrong_object_notice_m
         if notice <= 0.0 or snap.gripper_closed or speed <= MOVING_FRACTION * self.speed_m_s:
             return False
-        flat = np.array([1.0, 1.0, 0.0])
+        flat = _HORIZONTAL
         heading = unit(v * flat)
         target_offset = (target - snap.ee) * flat
-        to_target = float(unit(target_offset) @ heading)
+        to_target = float(unit(target_offset).dot(heading))
+        reach = min(notice, norm(target_offset))
         for name, pos in snap.objects.items():
             offset = (pos - snap.ee) * flat
-            distance = float(np.linalg.norm(offset))
-            if name == own or distance < 1e-9 or distance > min(notice, float(np.linalg.norm(target_offset))):
+            distance = norm(offset)
+            if name == own or distance < 1e-9 or distance > reach:
                 continue
-            cos = float(offset @ heading) / distance
+            cos = float(offset.dot(heading)) / distance
             if cos > max(to_target, ATTRACTOR_COS):
                 return True
         return False
@@ -345,20 +369,40 @@ class Trust:
         """Whether the robot pulls: the arm goes elsewhere than it pushed (then, or just before: the arm lags a
         change of direction), and not toward its target. One who keeps control has no hand-over cone: any
         motion it did not push for is a pull, toward its target or not, its hands on the stick or off."""
-        # What it pushed over the window the velocity is judged on (and the tick before it): a motion that
-        # blends a turn of its own stick is not a pull.
-        recent = [h.command for h in self.view.history
-                  if snap.time - VELOCITY_WINDOW_S - RECENT_PUSH_S - 1e-9 <= h.time <= snap.time + 1e-9]
-        if self.params.keeps_control and moving and not any(np.any(c) for c in (snap.command, *recent)):
+        keeps_control = self.params.keeps_control
+        if keeps_control and moving and not any(any_nonzero(c) for c in (snap.command, *self._recent(snap))):
             return True  # the arm drives while its hands were off: the robot took over
-        if not (moving and np.any(snap.command)):
+        if not (moving and any_nonzero(snap.command)):
             return False
-        pushed = [snap.command, *recent, unit(np.sum(recent, axis=0)) if recent else snap.command]
+        if not (keeps_control or heading_cos < self.params.handover_cos):
+            return False  # the arm heads within its hand-over cone: whatever it pushed, not a pull
+        return all(float(v.dot(c)) / speed < FIGHT_COS for c in self._pushed(snap) if any_nonzero(c))
+
+    def _recent(self, snap: Snapshot) -> list[np.ndarray]:
+        """What it pushed over the window the velocity is judged on (and the tick before it), oldest first: a
+        motion that blends a turn of its own stick is not a pull."""
+        return [h.command for h in self.view.history
+                if snap.time - VELOCITY_WINDOW_S - RECENT_PUSH_S - 1e-9 <= h.time <= snap.time + 1e-9]
+
+    def _pushed(self, snap: Snapshot) -> Iterator[np.ndarray]:
+        """The pushes it knows as its own at ``snap``, in the order it checks them against the arm's motion: the
+        push then, the recent ones, their blend, and (keeping control) the blend of each two successive ones.
+        A generator: the first that explains the motion ends the check, most ticks the push then."""
+        yield snap.command
+        recent = self._recent(snap)
+        yield from recent
+        if not recent:
+            yield snap.command
+            return
+        # np.sum(recent, axis=0)'s additions in its order (from +0), without stacking the list into an array.
+        total = _ZERO
+        for c in recent:
+            total = total + c
+        yield unit(total)
         if self.params.keeps_control:
             # With no hand-over cone to forgive it, it knows the blend of two successive pushes as its own too.
-            pushed += [unit(a + b) for a, b in itertools.pairwise(recent)]
-        off = all(float(v @ c) / speed < FIGHT_COS for c in pushed if np.any(c))
-        return off and (self.params.keeps_control or heading_cos < self.params.handover_cos)
+            for a, b in itertools.pairwise(recent):
+                yield unit(a + b)
 
     def _while_released(self, moving: bool, heading_cos: float, want: np.ndarray, mode: ControlMode,
                         remaining_m: float) -> JoystickState:
