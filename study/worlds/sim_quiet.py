@@ -16,6 +16,19 @@ short enough that its chord is its length (0.1 s at the study's speeds: a few mi
 The free objects must each have ended ``rest_ticks`` consecutive dynamic ticks at rest (``count_rest``);
 one that something moved (the roommate) counts from 0 again (``disturbed``).
 
+Two things make a run of quiet ticks cheap without changing any decision or any number:
+
+* The link frames before a tick are those after the last quiet tick when the joints stand where that tick
+  left them (forward kinematics is a function of the joint positions alone): they are not computed again.
+* The clearance is bounded instead of queried every tick. A tick that queries measures the true clearance
+  out to ``CLEARANCE_LOOKAHEAD_M`` beyond the margin (one ``getClosestPoints`` per body, as the exact check
+  makes, at a larger distance). While the arm's points have moved in all, since that posture, less than that
+  clearance allows (``Clearance.holds``), no point can be within the margin plus the tick's motion of
+  anything, so the exact check would pass and is not made. The bound holds only while nothing else moved:
+  the joints and the free objects' poses are those the measured tick left, the same object is held, and no
+  dynamic tick came between (``count_rest`` and ``disturbed`` drop it). A clearance measured within
+  ``CLEARANCE_TOLERANCE_M`` of the margin is not trusted: today's exact check decides that tick.
+
 Frames: the robot's base frame (x forward, y left, z up); metres, seconds, radians.
 """
 
@@ -33,6 +46,12 @@ from study.worlds.sim_settings import SimSettings
 
 # The farthest (m) a held object of the study's scenes reaches beyond the hand (a 0.2 m bottle held low).
 HELD_REACH_M = 0.3
+# How far (m) beyond the tick's margin a measuring query looks: a query costs about the same out to 0.2 m, and
+# 10 cm of clearance lets the arm travel 5 cm (10 ticks at the study's 5 cm/s) before it is measured again.
+CLEARANCE_LOOKAHEAD_M = 0.1
+# The slack (m) kept between a measured clearance and the exact check's threshold: Bullet's GJK distances agree
+# to about 1e-7 m from query to query; this is a thousand times that.
+CLEARANCE_TOLERANCE_M = 1e-4
 
 
 @dataclass(frozen=True)
@@ -47,6 +66,37 @@ class Held:
     orientation: tuple[float, ...]
     reach_m: float
     gripper_links: frozenset[int]
+
+
+@dataclass
+class Clearance:
+    """The clearances measured in a run of quiet ticks, per body and part of the arm, and the motion since.
+
+    The parts: the base (which never moves), each link of ``KinematicTicks.links``, and the held object. The
+    rows: the static bodies and the free objects (``KinematicTicks.bodies``), which do not move in quiet
+    ticks. fixed_m (rows, parts): each part's least distance (m) to that body (the base's to the table does
+    not count, as in the exact check); held_m (parts,): each link's but the gripper's to the held object, which
+    moves with the arm (``CLEARANCE_LOOKAHEAD_M`` beyond the margin where nothing is nearer). travel_m
+    (rows + 1, parts): the sums of each part's motion bounds since each row (the last: ``held_m``) was
+    measured. key: the joint positions, the free objects and their poses and the grasp that the last tick of
+    the run left.
+    """
+
+    fixed_m: np.ndarray
+    held_m: np.ndarray
+    travel_m: np.ndarray
+    key: tuple[object, ...]
+
+    def short(self, motion: np.ndarray, moved: float, margin: float) -> tuple[np.ndarray, bool]:
+        """After a tick moving each part's points at most ``motion`` (parts,) m, none more than ``moved``: the
+        rows (a mask) and whether ``held_m``, whose bound no longer keeps the exact check's clearance
+        ``margin + moved``. A part's points are at most its travel from where a row saw them, a link and the
+        held object at most the two summed closer together."""
+        travel = self.travel_m + motion
+        need = margin + moved + CLEARANCE_TOLERANCE_M
+        rows = np.min(self.fixed_m - travel[:-1], axis=1) < need
+        held = bool(np.min(self.held_m - travel[-1] - travel[-1, -1]) < need)
+        return rows, held
 
 
 def _angles(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
@@ -92,6 +142,13 @@ class KinematicTicks:
         reach = float(np.sum(np.linalg.norm(np.diff(chain, axis=0), axis=1)) + np.max(self.extent)) + HELD_REACH_M
         self.static_uids = [uid for uid in static_uids if self._distance(uid, base) <= reach]
         self.rest: dict[int, int] = {}  # body id -> consecutive dynamic ticks it ended at rest
+        # The joints whose positions fix every link frame (the arm's and the fingers'), and the arm's among them.
+        self.movable = list(arm.movable)
+        self.arm_cols = [self.movable.index(j) for j in arm.arm_joints]
+        # After the last quiet tick: its joint positions, its getLinkStates rows and their frames (positions,
+        # orientations), which are the next tick's "before" while the joints stand there.
+        self._last: tuple[tuple[float, ...], list[tuple[tuple[float, ...], ...]], np.ndarray, np.ndarray] | None = None
+        self.clearance: Clearance | None = None  # the bound of the current run of quiet ticks, if any
 
     def _distance(self, uid: int, point: np.ndarray) -> float:
         """m: from ``point`` to the nearest corner-clamped point of body ``uid``'s bounding box."""
@@ -101,10 +158,12 @@ class KinematicTicks:
     def disturbed(self, uid: int) -> None:
         """Something other than the physics moved body ``uid``: it must come to rest again."""
         self.rest[uid] = 0
+        self.clearance = None
 
     def count_rest(self, free: list[int]) -> None:
         """After a dynamic tick: count, for each free object's body id in ``free``, the consecutive dynamic
         ticks it has ended at rest; an object not free (held) starts from 0 when it is free again."""
+        self.clearance = None  # the physics may have moved anything
         s = self.settings
         counts = {}
         for uid in free:
@@ -122,26 +181,36 @@ class KinematicTicks:
             return False
         c, robot = self.client, self.robot
         arm = self.arm.arm_joints
-        joints = p.getJointStates(robot, arm, physicsClientId=c)
-        q0, qdot0 = [s[0] for s in joints], [s[1] for s in joints]
-        before = p.getLinkStates(robot, self.links, computeForwardKinematics=True, physicsClientId=c)
+        joints = p.getJointStates(robot, self.movable, physicsClientId=c)
+        positions = tuple(s[0] for s in joints)
+        q0, qdot0 = [positions[i] for i in self.arm_cols], [joints[i][1] for i in self.arm_cols]
+        last = self._last
+        if last is not None and last[0] == positions:
+            before, p0, r0 = last[1], last[2], last[3]
+        else:
+            before = p.getLinkStates(robot, self.links, computeForwardKinematics=True, physicsClientId=c)
+            p0, r0 = _frames(before, 4)
         qdot = self.arm.commanded.copy()
         q = np.asarray(q0) + qdot * self.dt
         within = np.clip(q, gen3.GEN3_LOWER, gen3.GEN3_UPPER)
         qdot[within != q] = 0.0  # stopped at a hard limit, as the joint's limit constraint would stop it
-        p.resetJointStatesMultiDof(robot, arm, targetValues=[[float(a)] for a in within],
+        targets = within.tolist()
+        p.resetJointStatesMultiDof(robot, arm, targetValues=[[a] for a in targets],
                                    targetVelocities=[[float(w)] for w in qdot], physicsClientId=c)
         after = p.getLinkStates(robot, self.links, computeLinkVelocity=held is not None,
                                 computeForwardKinematics=True, physicsClientId=c)
-        (p0, r0), (p1, r1) = _frames(before, 4), _frames(after, 4)
+        p1, r1 = _frames(after, 4)
         turned = _angles(r0, r1)
-        moved = float(np.max(np.linalg.norm(p1 - p0, axis=1) + turned * self.extent))
+        link_motion = np.linalg.norm(p1 - p0, axis=1) + turned * self.extent
+        moved = float(np.max(link_motion))
+        held_motion = 0.0
         held_before = None
         if held is not None:
             i = self.links.index(held.link)
             a, b = before[i], after[i]
             # The held object turns with its link; its reach is from the link's COM frame (the constraint's).
-            moved = max(moved, float(np.linalg.norm(np.subtract(b[0], a[0]))) + float(turned[i]) * held.reach_m)
+            held_motion = float(np.linalg.norm(np.subtract(b[0], a[0]))) + float(turned[i]) * held.reach_m
+            moved = max(moved, held_motion)
             held_before = (p.getBasePositionAndOrientation(held.uid, physicsClientId=c),
                            p.getBaseVelocity(held.uid, physicsClientId=c))
             pos, orn = p.multiplyTransforms(b[0], b[1], held.position, held.orientation)
@@ -151,7 +220,16 @@ class KinematicTicks:
             omega = np.array(b[7])
             linear = np.array(b[6]) + np.cross(omega, np.subtract(pos, b[0]))
             p.resetBaseVelocity(held.uid, linear.tolist(), omega.tolist(), physicsClientId=c)
-        if self._clear(self.settings.contact_margin_m + moved, free, held):
+        settled = list(positions)
+        for k, i in enumerate(self.arm_cols):
+            settled[i] = targets[k]
+        now = tuple(settled)
+        # What the clearance bound must find unchanged at the next tick: the joints, the free objects, the grasp.
+        key = (now, tuple(free), tuple(p.getBasePositionAndOrientation(uid, physicsClientId=c) for uid in free),
+               held)
+        motion = np.concatenate(((0.0,), link_motion, (held_motion,)))  # the parts of ``Clearance``
+        if self._quiet_clearance(motion, moved, free, held, (positions, *key[1:]), key):
+            self._last = (now, after, p1, r1)
             return True
         p.resetJointStatesMultiDof(robot, arm, targetValues=[[a] for a in q0], targetVelocities=[[w] for w in qdot0],
                                    physicsClientId=c)
@@ -160,6 +238,65 @@ class KinematicTicks:
             p.resetBasePositionAndOrientation(held.uid, pos, orn, physicsClientId=c)
             p.resetBaseVelocity(held.uid, lin, ang, physicsClientId=c)
         return False
+
+    def _quiet_clearance(self, motion: np.ndarray, moved: float, free: list[int], held: Held | None,
+                         start: tuple[object, ...], end: tuple[object, ...]) -> bool:
+        """Whether the arm, whose parts moved at most ``motion`` (``Clearance``'s parts) m this tick, none more
+        than ``moved``, is clear: farther than the margin plus ``moved`` from every other body (``_clear``).
+        Decided by the run's bound where it holds (``Clearance``), by measuring again the bodies where it does
+        not, and by the exact check where a measured clearance is within ``CLEARANCE_TOLERANCE_M`` of the
+        threshold. ``start``, ``end``: the joint positions, free objects, their poses and the grasp at the
+        tick's start and end (the bound's key)."""
+        margin = self.settings.contact_margin_m
+        threshold = margin + moved
+        reach, need = threshold + CLEARANCE_LOOKAHEAD_M, threshold + CLEARANCE_TOLERANCE_M
+        bodies = [*self.static_uids, *free]
+        bound = self.clearance
+        if bound is None or bound.key != start:
+            parts = len(self.links) + 2
+            bound = Clearance(np.full((len(bodies), parts), reach), np.full(parts, reach),
+                              np.zeros((len(bodies) + 1, parts)), end)
+            rows, held_short = np.ones(len(bodies), dtype=bool), held is not None
+        else:
+            rows, held_short = bound.short(motion, moved, margin)
+            bound.travel_m = bound.travel_m + motion
+        self.clearance = None
+        for r in np.flatnonzero(rows):
+            bound.fixed_m[r] = self._measure(bodies[r], bool(r < len(self.static_uids)), reach, held)
+            bound.travel_m[r] = 0.0
+            if np.min(bound.fixed_m[r]) < need:
+                return self._clear(threshold, free, held)
+        if held_short and held is not None:
+            bound.held_m = self._measure_held(held, reach)
+            bound.travel_m[-1] = 0.0
+            if np.min(bound.held_m) < need:
+                return self._clear(threshold, free, held)
+        bound.key = end
+        self.clearance = bound
+        return True
+
+    def _measure(self, uid: int, static: bool, reach: float, held: Held | None) -> np.ndarray:
+        """The clearances (m, per part of ``Clearance``) from the arm and the held object to body ``uid`` (a
+        static body, or a free object), out to ``reach`` (``reach`` where nothing is nearer), as ``_clear``
+        checks them."""
+        c = self.client
+        out = np.full(len(self.links) + 2, reach)
+        for pt in p.getClosestPoints(self.robot, uid, reach, physicsClientId=c):
+            # pt[3]: the robot's link, -1 its base (part 0), which stands on the table (as in _clear).
+            if (pt[3] != -1 or not static) and pt[8] < out[pt[3] + 1]:
+                out[pt[3] + 1] = pt[8]
+        if held is not None:
+            for pt in p.getClosestPoints(held.uid, uid, reach, physicsClientId=c):
+                out[-1] = min(out[-1], pt[8])
+        return out
+
+    def _measure_held(self, held: Held, reach: float) -> np.ndarray:
+        """The clearances (m, per part) from the arm's links other than the gripper's to the held object."""
+        out = np.full(len(self.links) + 2, reach)
+        for pt in p.getClosestPoints(self.robot, held.uid, reach, physicsClientId=self.client):
+            if pt[3] not in held.gripper_links and pt[8] < out[pt[3] + 1]:
+                out[pt[3] + 1] = pt[8]
+        return out
 
     def _clear(self, margin: float, free: list[int], held: Held | None) -> bool:
         """Whether the arm and the held object are farther than ``margin`` (m) from every other body."""

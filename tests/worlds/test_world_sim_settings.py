@@ -2,7 +2,8 @@
 
 FULL (the default) is the world of c397e18; FAST moves the arm kinematically in quiet ticks, renders the
 perception frames without a segmentation mask and solves the resolved rate with one SVD. The grasp, tip and
-placement tests of test_world_sim.py run with FAST; here each setting is held against FULL.
+placement tests of test_world_sim.py run with FAST; here each setting is held against FULL, and the quiet
+ticks' cheap bookkeeping (the clearance bound, the cached link frames) against the exact check it stands for.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from study.scenes import load_scene, scene_path
 from study.worlds.base import GripperCommand, Observation, TaskState, WorldCommand
 from study.worlds.pybullet_world import PyBulletWorld
 from study.worlds.sim_arm import ArmController
+from study.worlds.sim_quiet import KinematicTicks
 from study.worlds.sim_render import p
 from study.worlds.sim_settings import FAST, FULL, SETTINGS_ENV, default_settings, preset
 
@@ -216,3 +218,89 @@ def test_world_one_svd_solve_equals_the_inverse_and_pseudo_inverse():
         arm.one_svd = True
         one, _ = arm._solve(jac, twist, q)
         np.testing.assert_allclose(one, reference, atol=1e-9)
+
+
+def test_world_the_clearance_bound_declares_quiet_only_what_the_exact_check_would(monkeypatch):
+    # Every tick the bound (or a measuring query) declares clear is checked again exactly, at the same posture:
+    # a grasp approached to the can, carried up and lowered onto the table (contact), then released.
+    decided = {"bound": 0, "checked": 0}
+    original = KinematicTicks._quiet_clearance
+
+    def checked(self, motion, moved, free, held, start, end):
+        bound = self.clearance
+        by_bound = bound is not None and bound.key == start and not any(bound.short(motion, moved, 0.01)[0])
+        clear = original(self, motion, moved, free, held, start, end)
+        if clear:
+            assert self._clear(self.settings.contact_margin_m + moved, free, held), "passed what the check fails"
+            decided["checked"] += 1
+            decided["bound"] += by_bound
+        return clear
+
+    monkeypatch.setattr(KinematicTicks, "_quiet_clearance", checked)
+    scene = _scene("practice_teleop_grasp")
+    grasp = scene.object("soup_can").grasp_point(scene.table.height)
+    with PyBulletWorld(renderer="tiny", settings=FAST) as world:
+        obs = world.reset(scene, seed=0)
+        obs = _drive(world, obs, grasp - np.array([0.10, 0.0, 0.0]), speed=0.1)
+        obs = _drive(world, obs, grasp, speed=0.05)
+        obs = world.step(WorldCommand(gripper=GripperCommand.CLOSE))
+        assert world.held_object == "soup_can"
+        obs = _drive(world, obs, grasp + np.array([-0.05, 0.10, 0.15]))
+        for _ in range(40):
+            obs = world.step(WorldCommand(velocity=np.array([0.0, 0.0, -0.05])))
+        world.step(WorldCommand(gripper=GripperCommand.OPEN))
+        for _ in range(15):
+            world.step(WorldCommand(velocity=np.array([-0.05, 0.0, 0.0])))
+        assert decided["checked"] == world.quiet_ticks and world.dynamic_ticks > 30
+    # Most quiet ticks were passed by the bound alone (the test is not vacuous).
+    assert decided["bound"] > 0.5 * decided["checked"] > 20
+
+
+def _quiet_run(world: PyBulletWorld) -> Observation:
+    obs = world.reset(_scene("practice_teleop_grasp"), seed=0)
+    for _ in range(8):
+        obs = world.step(WorldCommand(velocity=np.array([0.0, 0.0, 0.03])))
+    assert world._kinematic is not None and world._kinematic.clearance is not None
+    return obs
+
+
+def test_world_an_object_moved_into_the_arm_ends_the_bound_even_unannounced():
+    with PyBulletWorld(renderer="tiny", settings=FAST) as world:
+        obs = _quiet_run(world)
+        kinematic = world._kinematic
+        assert kinematic is not None
+        # The can put in the gripper's way (white-box), without telling the quiet ticks (no disturbed()): its new
+        # pose is not the one the bound was measured with, so the clearance is measured again, and fails.
+        uid = world._bodies["soup_can"].uid
+        p.resetBasePositionAndOrientation(uid, obs.ee_position.tolist(), [0, 0, 0, 1], physicsClientId=world.client)
+        dynamic = world.dynamic_ticks
+        world.step(WorldCommand(velocity=np.array([0.0, 0.0, 0.03])))
+        assert world.dynamic_ticks == dynamic + 1 and kinematic.clearance is None
+        # Announced (the roommate's way), the bound is dropped at once.
+        obs = _quiet_run(world)
+        kinematic = world._kinematic
+        assert kinematic is not None and kinematic.clearance is not None
+        kinematic.disturbed(world._bodies["soup_can"].uid)
+        assert kinematic.clearance is None
+
+
+def test_world_cached_link_frames_stand_in_only_while_the_joints_are_where_the_last_quiet_tick_left_them():
+    # Two worlds on one path; the arm's first joint is turned aside (white-box) between two quiet ticks. The
+    # tick after must measure its motion from where the arm is (a few millimetres: quiet), not from the cached
+    # frames (30 cm: not clear of the table): bit for bit what a world does with its cache emptied by hand.
+    runs = []
+    for forget in (False, True):
+        with PyBulletWorld(renderer="tiny", settings=FAST) as world:
+            _quiet_run(world)
+            kinematic = world._kinematic
+            assert kinematic is not None and kinematic._last is not None
+            q = p.getJointState(world.robot, world._arm[0], physicsClientId=world.client)[0]
+            p.resetJointState(world.robot, world._arm[0], q + 0.3, physicsClientId=world.client)
+            if forget:
+                kinematic._last = None
+                kinematic.clearance = None
+            quiet = world.quiet_ticks
+            path = [world.step(WorldCommand(velocity=np.array([0.0, 0.0, 0.03]))) for _ in range(10)]
+            assert world.quiet_ticks == quiet + 10
+            runs.append(np.array([np.concatenate([o.ee_position, o.joint_positions]) for o in path]))
+    np.testing.assert_array_equal(runs[0], runs[1])
