@@ -23,6 +23,7 @@ import numpy as np
 
 from study.scenes import Scene
 from study.worlds.base import TaskState, TaskStatus
+from vosa.arrays import norm
 
 TIP_LIMIT_DEG = 45.0
 PLACED_TOLERANCE_M = 0.015
@@ -70,15 +71,21 @@ class TaskJudge:
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
+        # What the rules read of the scene every tick, looked up once: each placement's surface height (m),
+        # each object's height (m), the workspace box's corners (m, as floats).
+        self._surfaces = [scene.placement_surface(pl) for pl in scene.placements]
+        self._heights = {o.name: o.height for o in scene.objects}
+        self._workspace_min = tuple(float(v) for v in scene.workspace_min)
+        self._workspace_max = tuple(float(v) for v in scene.workspace_max)
 
     def on_placement(self, state: ObjectState, placement_index: int) -> bool:
         """Whether ``state``'s object rests on placement ``placement_index`` (see the module docstring)."""
+        if state.held or not state.tilt_deg <= PLACED_TILT_DEG:
+            return False
         pl = self.scene.placements[placement_index]
-        surface = self.scene.placement_surface(pl)
-        h = self.scene.object(state.name).height
-        resting = abs(state.position[2] - (surface + h / 2.0)) <= PLACED_TOLERANCE_M
-        near = float(np.linalg.norm(state.position[:2] - pl.position[:2])) <= pl.radius
-        return (not state.held) and state.tilt_deg <= PLACED_TILT_DEG and resting and near
+        h = self._heights[state.name]
+        resting = abs(state.position[2] - (self._surfaces[placement_index] + h / 2.0)) <= PLACED_TOLERANCE_M
+        return bool(resting and norm(state.position[:2] - pl.position[:2]) <= pl.radius)
 
     def succeeded(self, states: dict[str, ObjectState], start_positions: dict[str, np.ndarray]) -> bool:
         rule = self.scene.success
@@ -107,11 +114,12 @@ class TaskJudge:
         """Success, failure with its reason, or running, at simulated time ``time_s`` (seconds)."""
         if self.succeeded(states, start_positions):
             return TaskStatus(TaskState.SUCCESS)
-        lo, hi = self.scene.workspace_min, self.scene.workspace_max
+        lo, hi = self._workspace_min, self._workspace_max
         for st in states.values():
             if not st.present:
                 continue
-            if np.any(st.position < lo) or np.any(st.position > hi):
+            x, y, z = st.position.tolist()
+            if x < lo[0] or y < lo[1] or z < lo[2] or x > hi[0] or y > hi[1] or z > hi[2]:
                 where = ", ".join(f"{v:.2f}" for v in st.position)
                 return TaskStatus(TaskState.FAILURE, f"out of workspace: {st.name} at ({where}) m")
             if not st.held and st.tilt_deg > TIP_LIMIT_DEG:
