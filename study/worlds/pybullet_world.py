@@ -55,6 +55,7 @@ from study.worlds.sim_render import (
 from study.worlds.sim_scene import build_static, spawn_object
 from study.worlds.sim_settings import SimSettings, default_settings
 from study.worlds.task_judge import GroundTruth, ObjectState, TaskJudge, tilt_from_quaternion
+from vosa.arrays import norm
 from vosa.camera import CameraIntrinsics, RGBDFrame
 
 if TYPE_CHECKING:
@@ -318,6 +319,7 @@ class PyBulletWorld(World):
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
         # The held object's pose in the end-effector link's COM frame (the grasp constraint's), for quiet ticks.
         self._held_offset: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+        self._held_quiet: tuple[tuple[tuple[float, ...], tuple[float, ...]], Held] | None = None  # offset, its Held
         # Quiet ticks (settings.kinematic_free_space): consecutive dynamic ticks each object ended at rest.
         self._kinematic = None
         self._states = None
@@ -537,7 +539,7 @@ class PyBulletWorld(World):
             self.arm.start_homing(self.time)
             self.events.append((self.time, "homing started"))
         v = np.asarray(command.velocity, dtype=float).reshape(3)
-        speed = float(np.linalg.norm(v))
+        speed = norm(v)
         if speed > self.speed_limit_m_s:
             v = v * (self.speed_limit_m_s / speed)
         event = self.arm.step(v, self.speed_limit_m_s, self.time)
@@ -580,11 +582,14 @@ class PyBulletWorld(World):
                 return False
         if self._held is None or self._held_offset is None:
             return self._kinematic.try_tick(self._free_objects())
-        body = self._bodies[self._held]
-        reach = float(np.linalg.norm(self._held_offset[0]) + np.linalg.norm(body.spec.size) / 2.0)
-        held = Held(body.uid, self._ee_link, *self._held_offset, reach,
-                    frozenset({*self._gripper_links, self._tcp_link, self._cam_link}))
-        return self._kinematic.try_tick(self._free_objects(), held)
+        # One Held per grasp: made on the grasp's first quiet tick, for the offset that grasp recorded.
+        if self._held_quiet is None or self._held_quiet[0] is not self._held_offset:
+            body = self._bodies[self._held]
+            reach = float(np.linalg.norm(self._held_offset[0]) + np.linalg.norm(body.spec.size) / 2.0)
+            held = Held(body.uid, self._ee_link, *self._held_offset, reach,
+                        frozenset({*self._gripper_links, self._tcp_link, self._cam_link}))
+            self._held_quiet = (self._held_offset, held)
+        return self._kinematic.try_tick(self._free_objects(), self._held_quiet[1])
 
     def _pace(self) -> None:
         """Hold simulated time to the wall clock (``realtime``): sleep until the tick's wall time comes."""
