@@ -323,6 +323,8 @@ class PyBulletWorld(World):
         # Quiet ticks (settings.kinematic_free_space): consecutive dynamic ticks each object ended at rest.
         self._kinematic = None
         self._states = None
+        # After a quiet tick: the TCP pose and joint positions it left (KinematicTicks.settled), for _observe.
+        self._settled: tuple[tuple[float, ...], tuple[float, ...], list[float]] | None = None
         self.quiet_ticks = 0
         self.dynamic_ticks = 0
         # The arm controller and the judge are not cleared here: reset makes them anew for each attempt's robot
@@ -546,8 +548,11 @@ class PyBulletWorld(World):
         if event is not None:
             self.events.append((self.time, event))
         self._states = None
+        self._settled = None
         if self._quiet_tick():
             self.quiet_ticks += 1
+            assert self._kinematic is not None
+            self._settled = self._kinematic.settled()
         else:
             for _ in range(self.substeps):
                 p.stepSimulation(physicsClientId=self.client)
@@ -603,7 +608,11 @@ class PyBulletWorld(World):
             self._wall_origin = now - self.time
 
     def _observe(self, want_frame: bool) -> Observation:
-        x, quat = self._tcp_pose()
+        # After a quiet tick the arm stands where it left it (nothing since moves the arm): its pose is known.
+        if self._settled is not None:
+            x, quat, q = np.array(self._settled[0]), np.array(self._settled[1]), np.array(self._settled[2])
+        else:
+            (x, quat), q = self._tcp_pose(), self.arm.joint_positions()
         frame = self.render_wrist(segmentation=self.settings.wrist_segmentation) if want_frame else None
         return Observation(
             time=self.time,
@@ -612,7 +621,7 @@ class PyBulletWorld(World):
             gripper_closed=self._gripper_closed,
             homing=self.arm.homing,
             frame=frame,
-            joint_positions=self.arm.joint_positions(),
+            joint_positions=q,
         )
 
     def status(self) -> TaskStatus:

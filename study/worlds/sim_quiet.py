@@ -43,6 +43,7 @@ from study.worlds import gen3
 from study.worlds.sim_arm import ArmController
 from study.worlds.sim_render import p
 from study.worlds.sim_settings import SimSettings
+from vosa.arrays import norm
 
 # The farthest (m) a held object of the study's scenes reaches beyond the hand (a 0.2 m bottle held low).
 HELD_REACH_M = 0.3
@@ -196,7 +197,7 @@ class KinematicTicks:
         qdot[within != q] = 0.0  # stopped at a hard limit, as the joint's limit constraint would stop it
         targets = within.tolist()
         p.resetJointStatesMultiDof(robot, arm, targetValues=[[a] for a in targets],
-                                   targetVelocities=[[float(w)] for w in qdot], physicsClientId=c)
+                                   targetVelocities=[[w] for w in qdot.tolist()], physicsClientId=c)
         after = p.getLinkStates(robot, self.links, computeLinkVelocity=held is not None,
                                 computeForwardKinematics=True, physicsClientId=c)
         p1, r1 = _frames(after, 4)
@@ -209,7 +210,7 @@ class KinematicTicks:
             i = self.links.index(held.link)
             a, b = before[i], after[i]
             # The held object turns with its link; its reach is from the link's COM frame (the constraint's).
-            held_motion = float(np.linalg.norm(np.subtract(b[0], a[0]))) + float(turned[i]) * held.reach_m
+            held_motion = norm(np.subtract(b[0], a[0])) + float(turned[i]) * held.reach_m
             moved = max(moved, held_motion)
             held_before = (p.getBasePositionAndOrientation(held.uid, physicsClientId=c),
                            p.getBaseVelocity(held.uid, physicsClientId=c))
@@ -217,9 +218,11 @@ class KinematicTicks:
             p.resetBasePositionAndOrientation(held.uid, pos, orn, physicsClientId=c)
             # With the hand's velocity at the object's centre: a dynamic tick after this one starts with the
             # constraint satisfied and the object at rest relative to the hand.
-            omega = np.array(b[7])
-            linear = np.array(b[6]) + np.cross(omega, np.subtract(pos, b[0]))
-            p.resetBaseVelocity(held.uid, linear.tolist(), omega.tolist(), physicsClientId=c)
+            # In floats, as np.cross computes it (each product rounded, then the difference): the same bits.
+            (w0, w1, w2), (ox, oy, oz) = b[7], (pos[0] - b[0][0], pos[1] - b[0][1], pos[2] - b[0][2])
+            cross = (w1 * oz - w2 * oy, w2 * ox - w0 * oz, w0 * oy - w1 * ox)
+            linear = [v + w for v, w in zip(b[6], cross, strict=True)]
+            p.resetBaseVelocity(held.uid, linear, list(b[7]), physicsClientId=c)
         settled = list(positions)
         for k, i in enumerate(self.arm_cols):
             settled[i] = targets[k]
@@ -238,6 +241,14 @@ class KinematicTicks:
             p.resetBasePositionAndOrientation(held.uid, pos, orn, physicsClientId=c)
             p.resetBaseVelocity(held.uid, lin, ang, physicsClientId=c)
         return False
+
+    def settled(self) -> tuple[tuple[float, ...], tuple[float, ...], list[float]]:
+        """Where the last quiet tick left the arm (read back from the physics, it is the same): the TCP's
+        position (3,) m and orientation (4,) xyzw and the arm's joint positions (7,) rad, base frame."""
+        assert self._last is not None, "no quiet tick yet"
+        positions, after = self._last[0], self._last[1]
+        tcp = after[self.links.index(self.arm.tcp_link)]
+        return tcp[4], tcp[5], [positions[i] for i in self.arm_cols]
 
     def _quiet_clearance(self, motion: np.ndarray, moved: float, free: list[int], held: Held | None,
                          start: tuple[object, ...], end: tuple[object, ...]) -> bool:

@@ -304,3 +304,24 @@ def test_world_cached_link_frames_stand_in_only_while_the_joints_are_where_the_l
             assert world.quiet_ticks == quiet + 10
             runs.append(np.array([np.concatenate([o.ee_position, o.joint_positions]) for o in path]))
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_world_a_quiet_ticks_observation_is_the_physics_read_back_bit_for_bit():
+    # After a quiet tick the observation takes the TCP pose and the joints from the tick (not read again):
+    # they must be what the physics reports, also while an object is carried.
+    scene = _scene("practice_teleop_grasp")
+    grasp = scene.object("soup_can").grasp_point(scene.table.height)
+    with PyBulletWorld(renderer="tiny", settings=FAST) as world:
+        obs = _drive(world, world.reset(scene, seed=0), grasp, speed=0.1)
+        world.step(WorldCommand(gripper=GripperCommand.CLOSE))
+        assert world.held_object == "soup_can"
+        compared = 0
+        for _ in range(20):
+            quiet = world.quiet_ticks
+            obs = world.step(WorldCommand(velocity=np.array([-0.02, 0.02, 0.04])))
+            compared += world.quiet_ticks - quiet
+            x, quat = world.arm.tcp_pose()
+            np.testing.assert_array_equal(obs.ee_position, x)
+            np.testing.assert_array_equal(obs.ee_orientation, quat)
+            np.testing.assert_array_equal(obs.joint_positions, world.arm.joint_positions())
+        assert compared > 10
