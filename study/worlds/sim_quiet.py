@@ -75,29 +75,25 @@ class Clearance:
 
     The parts: the base (which never moves), each link of ``KinematicTicks.links``, and the held object. The
     rows: the static bodies and the free objects (``KinematicTicks.bodies``), which do not move in quiet
-    ticks. fixed_m (rows, parts): each part's least distance (m) to that body (the base's to the table does
-    not count, as in the exact check); held_m (parts,): each link's but the gripper's to the held object, which
-    moves with the arm (``CLEARANCE_LOOKAHEAD_M`` beyond the margin where nothing is nearer). travel_m
-    (rows + 1, parts): the sums of each part's motion bounds since each row (the last: ``held_m``) was
-    measured. key: the joint positions, the free objects and their poses and the grasp that the last tick of
-    the run left.
+    ticks, and last the held object, which moves with the arm. clear_m (rows, parts): each part's least
+    distance (m) to that row's body (the base's to the table does not count, as in the exact check; in the last
+    row each link's but the gripper's, infinite when nothing is held), ``CLEARANCE_LOOKAHEAD_M`` beyond the
+    margin where nothing is nearer. travel_m (rows, parts): the sums of each part's motion bounds since its row
+    was measured (in the last row the part's and the held object's summed: both move). key: the joint
+    positions, the free objects and their poses and the grasp that the last tick of the run left.
     """
 
-    fixed_m: np.ndarray
-    held_m: np.ndarray
+    clear_m: np.ndarray
     travel_m: np.ndarray
     key: tuple[object, ...]
 
-    def short(self, motion: np.ndarray, moved: float, margin: float) -> tuple[np.ndarray, bool]:
-        """After a tick moving each part's points at most ``motion`` (parts,) m, none more than ``moved``: the
-        rows (a mask) and whether ``held_m``, whose bound no longer keeps the exact check's clearance
-        ``margin + moved``. A part's points are at most its travel from where a row saw them, a link and the
-        held object at most the two summed closer together."""
-        travel = self.travel_m + motion
-        need = margin + moved + CLEARANCE_TOLERANCE_M
-        rows = np.min(self.fixed_m - travel[:-1], axis=1) < need
-        held = bool(np.min(self.held_m - travel[-1] - travel[-1, -1]) < need)
-        return rows, held
+    def advance(self, motion: np.ndarray, moved: float, margin: float) -> np.ndarray:
+        """Add a tick that moved each part's points at most ``motion`` (parts,) m, none more than ``moved``; the
+        rows (a mask) whose bound no longer keeps the exact check's clearance ``margin + moved``."""
+        self.travel_m += motion
+        self.travel_m[-1] += motion[-1]
+        short: np.ndarray = np.min(self.clear_m - self.travel_m, axis=1) < margin + moved + CLEARANCE_TOLERANCE_M
+        return short
 
 
 def _angles(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
@@ -202,8 +198,10 @@ class KinematicTicks:
                                 computeForwardKinematics=True, physicsClientId=c)
         p1, r1 = _frames(after, 4)
         turned = _angles(r0, r1)
-        link_motion = np.linalg.norm(p1 - p0, axis=1) + turned * self.extent
-        moved = float(np.max(link_motion))
+        # np.linalg.norm(p1 - p0, axis=1) as it computes it, without its dispatch.
+        shift = p1 - p0
+        link_motion = np.sqrt(np.add.reduce(shift * shift, axis=1)) + turned * self.extent
+        moved = float(link_motion.max())
         held_motion = 0.0
         held_before = None
         if held is not None:
@@ -264,23 +262,22 @@ class KinematicTicks:
         bodies = [*self.static_uids, *free]
         bound = self.clearance
         if bound is None or bound.key != start:
-            parts = len(self.links) + 2
-            bound = Clearance(np.full((len(bodies), parts), reach), np.full(parts, reach),
-                              np.zeros((len(bodies) + 1, parts)), end)
-            rows, held_short = np.ones(len(bodies), dtype=bool), held is not None
+            shape = (len(bodies) + 1, len(self.links) + 2)
+            bound = Clearance(np.full(shape, reach), np.zeros(shape), end)
+            rows = np.ones(len(bodies) + 1, dtype=bool)
+            if held is None:
+                bound.clear_m[-1] = np.inf
+                rows[-1] = False
         else:
-            rows, held_short = bound.short(motion, moved, margin)
-            bound.travel_m = bound.travel_m + motion
+            rows = bound.advance(motion, moved, margin)
         self.clearance = None
         for r in np.flatnonzero(rows):
-            bound.fixed_m[r] = self._measure(bodies[r], bool(r < len(self.static_uids)), reach, held)
+            if r < len(bodies):
+                bound.clear_m[r] = self._measure(bodies[r], bool(r < len(self.static_uids)), reach, held)
+            elif held is not None:
+                bound.clear_m[r] = self._measure_held(held, reach)
             bound.travel_m[r] = 0.0
-            if np.min(bound.fixed_m[r]) < need:
-                return self._clear(threshold, free, held)
-        if held_short and held is not None:
-            bound.held_m = self._measure_held(held, reach)
-            bound.travel_m[-1] = 0.0
-            if np.min(bound.held_m) < need:
+            if np.min(bound.clear_m[r]) < need:
                 return self._clear(threshold, free, held)
         bound.key = end
         self.clearance = bound

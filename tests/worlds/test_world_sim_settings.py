@@ -8,6 +8,7 @@ ticks' cheap bookkeeping (the clearance bound, the cached link frames) against t
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -228,7 +229,8 @@ def test_world_the_clearance_bound_declares_quiet_only_what_the_exact_check_woul
 
     def checked(self, motion, moved, free, held, start, end):
         bound = self.clearance
-        by_bound = bound is not None and bound.key == start and not any(bound.short(motion, moved, 0.01)[0])
+        by_bound = bound is not None and bound.key == start
+        by_bound = by_bound and not copy.deepcopy(bound).advance(motion, moved, self.settings.contact_margin_m).any()
         clear = original(self, motion, moved, free, held, start, end)
         if clear:
             assert self._clear(self.settings.contact_margin_m + moved, free, held), "passed what the check fails"
