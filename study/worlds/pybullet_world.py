@@ -78,6 +78,13 @@ class _Body:
     start_position: np.ndarray | None = None
 
 
+def _frozen(values: tuple[float, ...] | np.ndarray) -> np.ndarray:
+    """A read-only float array of ``values``: an ``ObjectState`` is shared by the ticks its object stands still."""
+    out = np.array(values, dtype=float)
+    out.flags.writeable = False
+    return out
+
+
 def _release(client: int, tmpdir: str) -> None:
     """Disconnect a world's physics client (quietly) and remove its temporary files."""
     disconnect(client)
@@ -323,6 +330,8 @@ class PyBulletWorld(World):
         # Quiet ticks (settings.kinematic_free_space): consecutive dynamic ticks each object ended at rest.
         self._kinematic = None
         self._states = None
+        # Per object: the pose and grasp its last ObjectState was made for, and that state (_object_states).
+        self._state_memo: dict[str, tuple[object, bool, ObjectState]] = {}
         # After a quiet tick: the TCP pose and joint positions it left (KinematicTicks.settled), for _observe.
         self._settled: tuple[tuple[float, ...], tuple[float, ...], list[float]] | None = None
         self.quiet_ticks = 0
@@ -653,15 +662,23 @@ class PyBulletWorld(World):
             return self._states
         out = {}
         for name, body in self._bodies.items():
-            if body.uid >= 0:
-                pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client)
-                held = self._held == name
-                out[name] = ObjectState(
-                    name, body.spec.kind, np.array(pos), np.array(orn), tilt_from_quaternion(orn), True, held
-                )
+            pose = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client) if body.uid >= 0 else None
+            held = self._held == name
+            known = self._state_memo.get(name)
+            # An object that has not moved (frozen in quiet ticks, at rest, absent) keeps its state object: the
+            # same values, and the judge's verdicts on it are kept with it.
+            if known is not None and known[0] == pose and known[1] == held:
+                out[name] = known[2]
+                continue
+            if pose is not None:
+                pos, orn = pose
+                state = ObjectState(name, body.spec.kind, _frozen(pos), _frozen(orn), tilt_from_quaternion(orn), True,
+                                    held)
             else:
-                absent = np.full(3, np.nan)
-                out[name] = ObjectState(name, body.spec.kind, absent, np.array([0, 0, 0, 1.0]), 0.0, False, False)
+                state = ObjectState(name, body.spec.kind, _frozen(np.full(3, np.nan)), _frozen((0, 0, 0, 1.0)), 0.0,
+                                    False, False)
+            self._state_memo[name] = (pose, held, state)
+            out[name] = state
         self._states = out
         return out
 

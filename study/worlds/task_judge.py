@@ -17,13 +17,17 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
 from study.scenes import Scene
 from study.worlds.base import TaskState, TaskStatus
 from vosa.arrays import norm
+
+_T = TypeVar("_T")
 
 TIP_LIMIT_DEG = 45.0
 PLACED_TOLERANCE_M = 0.015
@@ -77,6 +81,9 @@ class TaskJudge:
         self._heights = {o.name: o.height for o in scene.objects}
         self._workspace_min = tuple(float(v) for v in scene.workspace_min)
         self._workspace_max = tuple(float(v) for v in scene.workspace_max)
+        # Per object: its last read-only state and what it gave (``_remembered``).
+        self._placed: dict[str, tuple[ObjectState, list[int]]] = {}
+        self._failed: dict[str, tuple[ObjectState, TaskStatus | None]] = {}
 
     def on_placement(self, state: ObjectState, placement_index: int) -> bool:
         """Whether ``state``'s object rests on placement ``placement_index`` (see the module docstring)."""
@@ -86,6 +93,39 @@ class TaskJudge:
         h = self._heights[state.name]
         resting = abs(state.position[2] - (self._surfaces[placement_index] + h / 2.0)) <= PLACED_TOLERANCE_M
         return bool(resting and norm(state.position[:2] - pl.position[:2]) <= pl.radius)
+
+    def _remembered(self, memo: dict[str, tuple[ObjectState, _T]], state: ObjectState,
+                    verdict: Callable[[ObjectState], _T]) -> _T:
+        """``verdict(state)``, kept for the same ``state`` while it is that very object and its arrays are read-only
+        (the world's states, reused while an object does not move; a state that could change is not kept)."""
+        known = memo.get(state.name)
+        if known is not None and known[0] is state:
+            return known[1]
+        out = verdict(state)
+        if not (state.position.flags.writeable or state.orientation.flags.writeable):
+            memo[state.name] = (state, out)
+        return out
+
+    def _placements_of(self, state: ObjectState) -> list[int]:
+        """The placements (indices) ``state``'s object rests on."""
+        return self._remembered(self._placed, state, lambda st: [
+            i for i in range(len(self.scene.placements)) if self.on_placement(st, i)])
+
+    def _failure_of(self, state: ObjectState) -> TaskStatus | None:
+        """The failure ``state`` alone makes (out of the workspace, tipped), or None."""
+        return self._remembered(self._failed, state, self._failure)
+
+    def _failure(self, st: ObjectState) -> TaskStatus | None:
+        if not st.present:
+            return None
+        lo, hi = self._workspace_min, self._workspace_max
+        x, y, z = st.position.tolist()
+        if x < lo[0] or y < lo[1] or z < lo[2] or x > hi[0] or y > hi[1] or z > hi[2]:
+            where = ", ".join(f"{v:.2f}" for v in st.position)
+            return TaskStatus(TaskState.FAILURE, f"out of workspace: {st.name} at ({where}) m")
+        if not st.held and st.tilt_deg > TIP_LIMIT_DEG:
+            return TaskStatus(TaskState.FAILURE, f"tipped: {st.name} {st.tilt_deg:.0f} deg")
+        return None
 
     def succeeded(self, states: dict[str, ObjectState], start_positions: dict[str, np.ndarray]) -> bool:
         rule = self.scene.success
@@ -97,7 +137,9 @@ class TaskJudge:
         if not all(states[n].present for n in names):
             return False
         n_pl = len(self.scene.placements)
-        ok = {n: [i for i in range(n_pl) if self.on_placement(states[n], i)] for n in names}
+        ok = {n: self._placements_of(states[n]) for n in names}
+        if not all(ok.values()):  # an object on no placement: no matching can succeed
+            return False
         # Each object on its own placement: a matching of distinct placements (a handful at most).
         return any(
             all(assign[k] in ok[n] for k, n in enumerate(names))
@@ -114,16 +156,10 @@ class TaskJudge:
         """Success, failure with its reason, or running, at simulated time ``time_s`` (seconds)."""
         if self.succeeded(states, start_positions):
             return TaskStatus(TaskState.SUCCESS)
-        lo, hi = self._workspace_min, self._workspace_max
         for st in states.values():
-            if not st.present:
-                continue
-            x, y, z = st.position.tolist()
-            if x < lo[0] or y < lo[1] or z < lo[2] or x > hi[0] or y > hi[1] or z > hi[2]:
-                where = ", ".join(f"{v:.2f}" for v in st.position)
-                return TaskStatus(TaskState.FAILURE, f"out of workspace: {st.name} at ({where}) m")
-            if not st.held and st.tilt_deg > TIP_LIMIT_DEG:
-                return TaskStatus(TaskState.FAILURE, f"tipped: {st.name} {st.tilt_deg:.0f} deg")
+            failure = self._failure_of(st)
+            if failure is not None:
+                return failure
         if time_s >= time_limit_s - 1e-9:
             return TaskStatus(TaskState.FAILURE, f"time limit {time_limit_s:g} s reached")
         return TaskStatus(TaskState.RUNNING)

@@ -327,3 +327,21 @@ def test_world_a_quiet_ticks_observation_is_the_physics_read_back_bit_for_bit():
             np.testing.assert_array_equal(obs.ee_orientation, quat)
             np.testing.assert_array_equal(obs.joint_positions, world.arm.joint_positions())
         assert compared > 10
+
+
+def test_world_an_objects_state_is_kept_while_it_stands_still_and_renewed_when_anything_moves_it():
+    with PyBulletWorld(renderer="tiny", settings=FAST) as world:
+        _quiet_run(world)
+        first = world.ground_truth().objects["soup_can"]
+        world.step(WorldCommand(velocity=np.array([0.0, 0.0, 0.03])))
+        kept = world.ground_truth().objects["soup_can"]
+        assert kept is first and not kept.position.flags.writeable and not kept.orientation.flags.writeable
+        # Moved by something other than the physics (white-box, unannounced): a new state, where it now is, and the
+        # judge decides on it (out of the workspace) rather than on the remembered one.
+        uid = world._bodies["soup_can"].uid
+        p.resetBasePositionAndOrientation(uid, [3.0, 0.0, 0.5], [0, 0, 0, 1], physicsClientId=world.client)
+        world.step(WorldCommand())
+        moved = world.ground_truth().objects["soup_can"]
+        assert moved is not first
+        np.testing.assert_array_equal(moved.position, [3.0, 0.0, 0.5])
+        assert world.status().reason.startswith("out of workspace: soup_can")

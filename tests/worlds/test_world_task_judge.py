@@ -116,3 +116,33 @@ def test_world_tilt_from_quaternion():
     assert tilt_from_quaternion(_tilted(120.0)) == pytest.approx(120.0)
     # A turn about z alone keeps it upright.
     assert tilt_from_quaternion([0.0, 0.0, math.sin(0.6), math.cos(0.6)]) == pytest.approx(0.0, abs=1e-6)
+
+
+def _read_only(state: ObjectState) -> ObjectState:
+    for array in (state.position, state.orientation):
+        array.flags.writeable = False
+    return state
+
+
+def test_world_judge_keeps_a_verdict_only_for_the_very_state_it_was_given_and_only_if_it_cannot_change(pick):
+    judge = TaskJudge(pick)
+    drink = _read_only(_state("sports_drink", _on(pick, "pedestal_front", "sports_drink")))
+    # A writable state changed in place between two ticks (as a test may): judged anew, not remembered.
+    can = _state("soup_can", _on(pick, "pedestal_right", "soup_can"))
+    states = {"soup_can": can, "sports_drink": drink}
+    assert judge.judge(states, {}, 1.0, 300.0).state is TaskState.SUCCESS
+    can.position[2] += 0.1
+    assert judge.judge(states, {}, 1.1, 300.0).state is TaskState.RUNNING
+    can.position[0] = 5.0
+    assert judge.judge(states, {}, 1.2, 300.0).reason.startswith("out of workspace: soup_can")
+    # A read-only state is remembered while it is that object; another one with new values is judged anew.
+    resting = _read_only(_state("soup_can", _on(pick, "pedestal_right", "soup_can")))
+    states = {"soup_can": resting, "sports_drink": drink}
+    assert judge.judge(states, {}, 1.3, 300.0).state is TaskState.SUCCESS
+    assert judge.judge(states, {}, 1.4, 300.0).state is TaskState.SUCCESS
+    tipped = _read_only(_state("soup_can", _on(pick, "pedestal_right", "soup_can"), tilt=TIP_LIMIT_DEG + 5))
+    assert judge.judge({"soup_can": tipped, "sports_drink": drink}, {}, 1.5, 300.0).reason.startswith("tipped")
+    # The time limit still decides on a tick whose states were all seen before.
+    running = {"soup_can": _read_only(_state("soup_can", [0.627, 0.314, 0.05])), "sports_drink": drink}
+    assert judge.judge(running, {}, 2.0, 300.0).state is TaskState.RUNNING
+    assert judge.judge(running, {}, 300.0, 300.0).reason == "time limit 300 s reached"
