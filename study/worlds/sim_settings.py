@@ -10,12 +10,13 @@ A ``SimSettings`` is a plain, frozen value; two presets are named:
   A tick is *quiet* when no object can come into contact during it: every free object has been at rest for
   ``rest_ticks`` dynamic ticks, the fingers stand at their target, no released object is still between the
   fingers, and no part of the arm (nor the object it holds) is within ``contact_margin_m`` plus the farthest
-  any of its points can move in the tick of anything else. A quiet tick moves the arm kinematically: its
-  joints advance by exactly the commanded joint velocities (the velocity motors' sag under gravity is not
-  simulated there) and a held object is carried rigidly with the gripper, as the grasp constraint holds it;
-  nothing else moves, as nothing else would. Every other tick is the full physics step. Wrist frames
-  rendered for perception carry no segmentation mask (VOSA never reads it; ``render_wrist`` called
-  directly still renders it). The arm's resolved-rate solve takes its two matrices from one SVD.
+  any of its points can move in the tick of anything else (a run of quiet ticks bounds that clearance from the
+  one it last measured instead of querying it every tick, deciding as the query would: ``study.worlds.sim_quiet``).
+  A quiet tick moves the arm kinematically: its joints advance by exactly the commanded joint velocities (the
+  velocity motors' sag under gravity is not simulated there) and a held object is carried rigidly with the
+  gripper, as the grasp constraint holds it; nothing else moves, as nothing else would. Every other tick is the
+  full physics step. Wrist frames rendered for perception carry no segmentation mask (VOSA never reads it;
+  ``render_wrist`` called directly still renders it). The arm's resolved-rate solve takes its two matrices from one SVD.
 
 The world's clock, the control period and every dynamic step are the same in both. Select a preset by name
 with ``preset`` (``VOSA_SIM_SETTINGS=fast`` in the environment makes ``default_settings`` return ``FAST``:

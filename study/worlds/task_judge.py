@@ -2,7 +2,9 @@
 
 ``TaskJudge.judge`` reads the scene's rules and one snapshot of every object's state (``ObjectState``) and
 says whether the attempt succeeded, failed (with the reason) or runs on. The simulation world calls it
-every control tick with its privileged object states; it is pure, so tests run it on made-up states.
+every control tick with its privileged object states; it is pure, so tests run it on made-up states. What it
+found for an object it keeps for that very state object while the state's arrays are read-only (the world's
+states are, and an object standing still keeps its state from tick to tick), so a still object costs nothing.
 
 Rules (the same for every world):
 - success, ``all_on_placements`` / ``all_on_slots``: each named object resting, not held, upright within
@@ -37,7 +39,8 @@ PLACED_TILT_DEG = 20.0
 @dataclass(frozen=True, eq=False)
 class ObjectState:
     """Privileged state of one object: position (3,) m (centre, base frame), orientation (4,) xyzw, tilt from
-    upright in degrees, present (on the table; False until the roommate brings it), held by the gripper."""
+    upright in degrees, present (on the table; False until the roommate brings it), held by the gripper. The
+    simulation's states have read-only arrays: one state serves every tick its object stands still."""
 
     name: str
     kind: str
