@@ -55,6 +55,7 @@ from study.worlds.sim_render import (
 from study.worlds.sim_scene import build_static, spawn_object
 from study.worlds.sim_settings import SimSettings, default_settings
 from study.worlds.task_judge import GroundTruth, ObjectState, TaskJudge, tilt_from_quaternion
+from vosa.arrays import norm
 from vosa.camera import CameraIntrinsics, RGBDFrame
 
 if TYPE_CHECKING:
@@ -75,6 +76,13 @@ class _Body:
     spec: SceneObject
     uid: int = -1
     start_position: np.ndarray | None = None
+
+
+def _frozen(values: tuple[float, ...] | np.ndarray) -> np.ndarray:
+    """A read-only float array of ``values``: an ``ObjectState`` is shared by the ticks its object stands still."""
+    out = np.array(values, dtype=float)
+    out.flags.writeable = False
+    return out
 
 
 def _release(client: int, tmpdir: str) -> None:
@@ -318,9 +326,14 @@ class PyBulletWorld(World):
         self._finger_target = gen3.GRIPPER_MAX_HALF_OPENING
         # The held object's pose in the end-effector link's COM frame (the grasp constraint's), for quiet ticks.
         self._held_offset: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+        self._held_quiet: tuple[tuple[tuple[float, ...], tuple[float, ...]], Held] | None = None  # offset, its Held
         # Quiet ticks (settings.kinematic_free_space): consecutive dynamic ticks each object ended at rest.
         self._kinematic = None
         self._states = None
+        # Per object: the pose and grasp its last ObjectState was made for, and that state (_object_states).
+        self._state_memo: dict[str, tuple[object, bool, ObjectState]] = {}
+        # After a quiet tick: the TCP pose and joint positions it left (KinematicTicks.settled), for _observe.
+        self._settled: tuple[tuple[float, ...], tuple[float, ...], list[float]] | None = None
         self.quiet_ticks = 0
         self.dynamic_ticks = 0
         # The arm controller and the judge are not cleared here: reset makes them anew for each attempt's robot
@@ -537,15 +550,18 @@ class PyBulletWorld(World):
             self.arm.start_homing(self.time)
             self.events.append((self.time, "homing started"))
         v = np.asarray(command.velocity, dtype=float).reshape(3)
-        speed = float(np.linalg.norm(v))
+        speed = norm(v)
         if speed > self.speed_limit_m_s:
             v = v * (self.speed_limit_m_s / speed)
         event = self.arm.step(v, self.speed_limit_m_s, self.time)
         if event is not None:
             self.events.append((self.time, event))
         self._states = None
+        self._settled = None
         if self._quiet_tick():
             self.quiet_ticks += 1
+            assert self._kinematic is not None
+            self._settled = self._kinematic.settled()
         else:
             for _ in range(self.substeps):
                 p.stepSimulation(physicsClientId=self.client)
@@ -580,11 +596,14 @@ class PyBulletWorld(World):
                 return False
         if self._held is None or self._held_offset is None:
             return self._kinematic.try_tick(self._free_objects())
-        body = self._bodies[self._held]
-        reach = float(np.linalg.norm(self._held_offset[0]) + np.linalg.norm(body.spec.size) / 2.0)
-        held = Held(body.uid, self._ee_link, *self._held_offset, reach,
-                    frozenset({*self._gripper_links, self._tcp_link, self._cam_link}))
-        return self._kinematic.try_tick(self._free_objects(), held)
+        # One Held per grasp: made on the grasp's first quiet tick, for the offset that grasp recorded.
+        if self._held_quiet is None or self._held_quiet[0] is not self._held_offset:
+            body = self._bodies[self._held]
+            reach = float(np.linalg.norm(self._held_offset[0]) + np.linalg.norm(body.spec.size) / 2.0)
+            held = Held(body.uid, self._ee_link, *self._held_offset, reach,
+                        frozenset({*self._gripper_links, self._tcp_link, self._cam_link}))
+            self._held_quiet = (self._held_offset, held)
+        return self._kinematic.try_tick(self._free_objects(), self._held_quiet[1])
 
     def _pace(self) -> None:
         """Hold simulated time to the wall clock (``realtime``): sleep until the tick's wall time comes."""
@@ -598,7 +617,11 @@ class PyBulletWorld(World):
             self._wall_origin = now - self.time
 
     def _observe(self, want_frame: bool) -> Observation:
-        x, quat = self._tcp_pose()
+        # After a quiet tick the arm stands where it left it (nothing since moves the arm): its pose is known.
+        if self._settled is not None:
+            x, quat, q = np.array(self._settled[0]), np.array(self._settled[1]), np.array(self._settled[2])
+        else:
+            (x, quat), q = self._tcp_pose(), self.arm.joint_positions()
         frame = self.render_wrist(segmentation=self.settings.wrist_segmentation) if want_frame else None
         return Observation(
             time=self.time,
@@ -607,7 +630,7 @@ class PyBulletWorld(World):
             gripper_closed=self._gripper_closed,
             homing=self.arm.homing,
             frame=frame,
-            joint_positions=self.arm.joint_positions(),
+            joint_positions=q,
         )
 
     def status(self) -> TaskStatus:
@@ -639,15 +662,23 @@ class PyBulletWorld(World):
             return self._states
         out = {}
         for name, body in self._bodies.items():
-            if body.uid >= 0:
-                pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client)
-                held = self._held == name
-                out[name] = ObjectState(
-                    name, body.spec.kind, np.array(pos), np.array(orn), tilt_from_quaternion(orn), True, held
-                )
+            pose = p.getBasePositionAndOrientation(body.uid, physicsClientId=self.client) if body.uid >= 0 else None
+            held = self._held == name
+            known = self._state_memo.get(name)
+            # An object that has not moved (frozen in quiet ticks, at rest, absent) keeps its state object: the
+            # same values, and the judge's verdicts on it are kept with it.
+            if known is not None and known[0] == pose and known[1] == held:
+                out[name] = known[2]
+                continue
+            if pose is not None:
+                pos, orn = pose
+                state = ObjectState(name, body.spec.kind, _frozen(pos), _frozen(orn), tilt_from_quaternion(orn), True,
+                                    held)
             else:
-                absent = np.full(3, np.nan)
-                out[name] = ObjectState(name, body.spec.kind, absent, np.array([0, 0, 0, 1.0]), 0.0, False, False)
+                state = ObjectState(name, body.spec.kind, _frozen(np.full(3, np.nan)), _frozen((0, 0, 0, 1.0)), 0.0,
+                                    False, False)
+            self._state_memo[name] = (pose, held, state)
+            out[name] = state
         self._states = out
         return out
 
