@@ -30,7 +30,7 @@ import io
 import os
 import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, fields
 from multiprocessing import get_context
@@ -41,7 +41,9 @@ from study.errors import UserError
 from study.population_file import PopulationFile, response_model
 from study.protocol import Questionnaire
 from study.responses import (
+    FEATURE_NAMES,
     HAND_SET_RESPONSES,
+    Features,
     ResponseModel,
     TreatmentExperience,
     answer_treatment,
@@ -162,6 +164,15 @@ def attempts_done(store: StudyStore, code: str) -> int:
 def _treatment_experience(store: StudyStore, code: str, task: str, treatment: str) -> TreatmentExperience:
     """The treatment's attempts in the task (finished ones: interrupted attempts were repeated) pooled with the
     experiences the operator stored for them (the last one stored for each attempt number)."""
+    experiences, times, outcomes = _treatment_attempts(store, code, task, treatment)
+    return TreatmentExperience.combine(experiences, times, outcomes)
+
+
+def _treatment_attempts(store: StudyStore, code: str, task: str, treatment: str
+                        ) -> tuple[list[AttemptExperience], list[float], list[str]]:
+    """(the experiences, completion times in s, outcomes) ``_treatment_experience`` pools: one time and outcome
+    per finished attempt, and the experiences stored for the last as many attempt numbers (fewer where the
+    pilot stored fewer)."""
     attempts = [
         a for a in store.attempts(code)
         if a.phase == "task" and a.task == task and a.treatment == treatment
@@ -174,9 +185,28 @@ def _treatment_experience(store: StudyStore, code: str, task: str, treatment: st
                 and p.get("treatment") == treatment:
             by_number[int(p["attempt_number"])] = AttemptExperience(**p["experience"])
     experiences = [by_number[n] for n in sorted(by_number)][-len(attempts):] if attempts else []
-    times = [float(a.completion_time_s or 0.0) for a in attempts]
-    outcomes = [str(a.outcome) for a in attempts]
-    return TreatmentExperience.combine(experiences, times, outcomes)
+    return experiences, [float(a.completion_time_s or 0.0) for a in attempts], [str(a.outcome) for a in attempts]
+
+
+def stored_features(store: StudyStore, code: str, task: str, treatment: str,
+                    stored: Mapping[str, float]) -> Features:
+    """The ``Features`` of a stored ``simulated_answers`` event (``stored``: its "features") of participant
+    ``code`` on ``treatment`` in ``task``. A pilot stored before ``robot_share`` existed lacks it: it is derived
+    from the operator's stored experiences of the treatment's attempts exactly as the pilot computes it
+    (``TreatmentExperience.assisted_fraction``: ticks with alpha > ``ASSISTED_ALPHA`` over all the attempts'
+    ticks). UserError when a feature is missing and cannot be derived (no experience stored for each attempt)."""
+    values = dict(stored)
+    if "robot_share" not in values:
+        experiences, _, outcomes = _treatment_attempts(store, code, task, treatment)
+        if not outcomes or len(experiences) != len(outcomes):
+            raise UserError(f"{code} {task} {treatment}: the stored answers have no robot_share and the pilot "
+                            f"stored {len(experiences)} operator experiences for {len(outcomes)} finished "
+                            "attempts to derive it from")
+        values["robot_share"] = TreatmentExperience.combine(experiences, [], outcomes).assisted_fraction
+    missing = [name for name in FEATURE_NAMES if name not in values]
+    if missing:
+        raise UserError(f"{code} {task} {treatment}: the stored answers lack the features {', '.join(missing)}")
+    return Features(**{name: float(values[name]) for name in FEATURE_NAMES})
 
 
 class SimulatedParticipant:

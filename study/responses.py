@@ -7,7 +7,8 @@ one ``ResponseModel`` (data: ``from_mapping`` / ``to_mapping``, a population fil
 1. ``Features`` of the treatment's experience (``features``), each on a fixed range: the completion time
    relative to the treatments it already did in this task, its effort at the stick, how much it fought the
    robot, whether the robot's help went to the right goal, how much the robot drove alone, its belief in the
-   robot at the end, its failed attempts, and whether it never succeeded (units on each field).
+   robot at the end, its failed attempts, whether it never succeeded, and how much the robot took part at all
+   (units on each field).
 2. A latent score per item the model knows on the 1-7 scale (``latent_scores``): 4 plus a weighted sum of the
    features (``ItemResponse.weights``: the change in scale points for a full-range change of the feature) and
    of other items' latents' distances from 4 (``ItemResponse.combines``: collaboration).
@@ -58,7 +59,11 @@ class Features:
     fraction of assisted ticks the predicted goal matched its target). robot_alone: [0, 1], the fraction of ticks
     the robot drove alone toward its target. belief: [-0.5, 0.5], its belief in the robot at the end minus 0.5
     (the belief starts at its trust). failures_before: failed attempts before the one that counted (a count).
-    never_succeeded: 1 when no attempt succeeded, else 0.
+    never_succeeded: 1 when no attempt succeeded, else 0. robot_share: [0, 1], a: the fraction of ticks the robot
+    took part (``TreatmentExperience.assisted_fraction``), whatever goal it aimed at: people credit a robot
+    they see take part with recognising and helping even when it is not always right, which right_goal_help
+    (about 0 both for a robot that did nothing and for one half right) cannot tell apart. Last, so that the
+    hand-set model's sums (weight 0.0 on it) are those of the code before it.
     """
 
     log_time_ratio: float
@@ -69,6 +74,7 @@ class Features:
     belief: float
     failures_before: float
     never_succeeded: float
+    robot_share: float
 
     def as_dict(self) -> dict[str, float]:
         """{feature name: value}, as the ``simulated_answers`` event stores them."""
@@ -76,21 +82,27 @@ class Features:
 
 
 # Latent score = 4 + sum(weight x feature), per item the model knows.
+# robot_share, the robot's share of the motion whatever goal it aimed at, weighs 0.0 in every hand-set item (so
+# the hand-set answers are those of the code before it: last in each item, and x + 0.0 is x exactly); the response
+# fit frees the features an item has a weight for (study.calibration.responses.item_features), so it weighs it.
 WEIGHTS: dict[str, dict[str, float]] = {
     # "How confident are you that the robot recognized the objective?": it aimed right and drove there.
-    "recognition": {"right_goal_help": 2.0, "robot_alone": 1.5, "fight": -1.5, "failures_before": -0.5},
+    "recognition": {"right_goal_help": 2.0, "robot_alone": 1.5, "fight": -1.5, "failures_before": -0.5,
+                    "robot_share": 0.0},
     # "How in control did you feel?": fighting takes control away; the robot driving alone a little too.
-    "control": {"fight": -2.5, "robot_alone": -0.5, "failures_before": -0.5, "never_succeeded": -1.0},
+    "control": {"fight": -2.5, "robot_alone": -0.5, "failures_before": -0.5, "never_succeeded": -1.0,
+                "robot_share": 0.0},
     # "How quickly was the robot able to accomplish the task?": relative time, failures, the robot's pace.
-    "speed": {"log_time_ratio": -2.0, "robot_alone": 1.0, "failures_before": -0.5, "never_succeeded": -1.5},
+    "speed": {"log_time_ratio": -2.0, "robot_alone": 1.0, "failures_before": -0.5, "never_succeeded": -1.5,
+              "robot_share": 0.0},
     # "How helpful was the robot's behavior?": right-goal assistance and hand-overs; fights.
-    "helpfulness": {"right_goal_help": 2.5, "robot_alone": 1.0, "fight": -1.0},
+    "helpfulness": {"right_goal_help": 2.5, "robot_alone": 1.0, "fight": -1.0, "robot_share": 0.0},
     # "How trustworthy was the robot's behavior?": its belief after the attempt, fights, failures.
-    "trust": {"belief": 3.0, "fight": -1.5, "failures_before": -0.5},
+    "trust": {"belief": 3.0, "fight": -1.5, "failures_before": -0.5, "robot_share": 0.0},
     # "How frustrating was this task for you?" (a high score is a bad experience): slow, fighting, failing,
     # effort.
     "frustration": {"log_time_ratio": 2.0, "fight": 3.0, "failures_before": 1.0, "never_succeeded": 1.5,
-                    "stick_effort": 1.0},
+                    "stick_effort": 1.0, "robot_share": 0.0},
 }
 # "How interested are you in collaborating with the robot again?": what it made of helpfulness, trust and
 # frustration (deviations from the scale's middle).
@@ -335,6 +347,7 @@ def features(exp: TreatmentExperience, reference_time_s: float | None) -> Featur
         belief=exp.belief_end - 0.5,
         failures_before=float(max(0, failures_before)),
         never_succeeded=0.0 if exp.succeeded else 1.0,
+        robot_share=exp.assisted_fraction,
     )
 
 

@@ -8,7 +8,8 @@ them (``draw_style`` seeded by (seed, code), ``ResponseModel.latent_scores``, ``
 model given, and per task a participant stated a preference for, the preference from those answers as the pilot
 computes it (``preferred_label`` over the blinded labels, in the participant's order). The seed is the pilot's
 own by default, so the model that made the answers gives them back exactly; another seed draws other response
-styles.
+styles. A feature a pilot stored before it existed (``robot_share``) is derived from what it stored
+(``study.pilot.stored_features``).
 
 ``with_answers`` puts re-answered answers and preferences into a pilot's ``PilotTables`` in place of the
 stored ones (the Likert measures and the preference table), leaving time, input and failures as they are.
@@ -25,7 +26,6 @@ import pandas as pd
 from study.calibration.statistics import PilotTables
 from study.errors import UserError
 from study.responses import (
-    Features,
     ResponseModel,
     ResponseStyle,
     answer_treatment,
@@ -50,7 +50,7 @@ def reanswer(db_path: Path | str, model: ResponseModel, seed: int | None = None)
     preference chosen anew from those answers (module docstring); ``seed``: the response styles' seed, the
     pilot's own when None. UserError for a file that is not a pilot's database."""
     from study.design import roman  # the blinded labels the session asks with
-    from study.pilot import ANSWER_EVENT
+    from study.pilot import ANSWER_EVENT, stored_features
     from study.storage import PILOT_EVENT, StudyStore
 
     if not Path(db_path).is_file():
@@ -72,7 +72,7 @@ def reanswer(db_path: Path | str, model: ResponseModel, seed: int | None = None)
             if code not in styles:
                 styles[code] = draw_style(seed, code, model)
             # The last event of a step wins: a step answered again after a crash stored its answers again.
-            latents = model.latent_scores(Features(**event.payload["features"]))
+            latents = model.latent_scores(stored_features(store, code, task, treatment, event.payload["features"]))
             answers[(code, task, treatment)] = answer_treatment(latents, styles[code], questionnaire, task, treatment,
                                                                 model)
         preferences: dict[tuple[str, str], str | None] = {}

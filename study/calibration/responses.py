@@ -248,8 +248,11 @@ def fit_individual(features: np.ndarray, answers: Sequence[int], levels: int) ->
 
 def read_answers(db_paths: Sequence[Path | str]) -> list[AnswerRecord]:
     """Every simulated answer stored in the pilot databases, with its features (participant codes prefixed by
-    the database's index: P01 of two pilots are two people)."""
-    from study.pilot import ANSWER_EVENT
+    the database's index: P01 of two pilots are two people); a feature the pilot stored before it existed
+    (``robot_share``) derived from what it stored (``study.pilot.stored_features``)."""
+    from study.pilot import ANSWER_EVENT, stored_features
+    from study.responses import FEATURE_NAMES
+    from study.storage import StudyStore
 
     records = []
     for index, db in enumerate(db_paths):
@@ -263,12 +266,20 @@ def read_answers(db_paths: Sequence[Path | str]) -> list[AnswerRecord]:
             raise UserError(f"{db}: not a study database ({exc})") from None
         finally:
             conn.close()
+        answers = []
         for code, payload in rows:
             data = json.loads(payload)
             parts = str(data.get("step", "")).split("/")
-            if len(parts) != 4 or parts[0] != "task":
-                continue
-            records.append(AnswerRecord(f"{index}:{code}", parts[1], parts[2], data["features"], data["answers"]))
+            if len(parts) == 4 and parts[0] == "task":
+                answers.append((str(code), parts[1], parts[2], data))
+        if any(set(FEATURE_NAMES) - set(data["features"]) for *_, data in answers):
+            with StudyStore.open(Path(db), verify=False) as store:
+                features = [stored_features(store, code, task, treatment, data["features"]).as_dict()
+                            for code, task, treatment, data in answers]
+        else:
+            features = [data["features"] for *_, data in answers]
+        records += [AnswerRecord(f"{index}:{code}", task, treatment, feats, data["answers"])
+                    for (code, task, treatment, data), feats in zip(answers, features, strict=True)]
     return records
 
 
@@ -306,7 +317,10 @@ def fit_responses(records: Sequence[AnswerRecord], cells: Sequence[LikertCell], 
         for index, cell in enumerate(mine):
             for r in records:
                 if r.task == cell.task and r.treatment == cell.treatment:
-                    rows.append([float(r.features.get(f, 0.0)) for f in wanted])
+                    if any(f not in r.features for f in wanted):  # never a silent 0 for a feature not stored
+                        raise UserError(f"{r.participant} {r.task} {r.treatment}: the answer's features lack "
+                                        f"{', '.join(f for f in wanted if f not in r.features)}")
+                    rows.append([float(r.features[f]) for f in wanted])
                     cell_of_row.append(index)
         if not rows:
             raise UserError(f"no simulated answers for item {item} in the targets' tasks and treatments")

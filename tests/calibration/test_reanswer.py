@@ -1,21 +1,26 @@
 """Re-answering a pilot offline (study.calibration.reanswer): a pilot run with a response model of its own
 (not the hand-set one) is re-answered from its stored features; with the model that made them the answers and
 preferences come back exactly, with another model or seed they change, deterministically, and the re-answered
-tables carry them in place of the stored ones while time and input stay."""
+tables carry them in place of the stored ones while time and input stay; the stored robot_share is the robot's
+share of the trajectory's ticks, and a pilot stored without it is answered as it was."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
+import sqlite3
 from pathlib import Path
 
 import pytest
 
 from study.calibration.reanswer import reanswer, with_answers
+from study.calibration.responses import read_answers
 from study.calibration.statistics import PilotTables
 from study.errors import UserError
-from study.pilot import pilot_responses, prepare_pilot, run_participant
-from study.responses import HAND_SET_RESPONSES, ItemResponse, ResponseModel
+from study.pilot import ANSWER_EVENT, EXPERIENCE_EVENT, pilot_responses, prepare_pilot, run_participant, stored_features
+from study.responses import HAND_SET_RESPONSES, Features, ItemResponse, ResponseModel
+from study.simulated.experience import ASSISTED_ALPHA
 from study.storage import StudyStore
 
 pytestmark = pytest.mark.slow
@@ -92,3 +97,61 @@ def test_the_reanswered_tables_replace_answers_and_preferences_only(pilot: Path)
 def test_a_file_that_is_not_a_pilot_is_refused(tmp_path: Path) -> None:
     with pytest.raises(UserError, match="no such pilot database"):
         reanswer(tmp_path / "none.db", HAND_SET_RESPONSES)
+
+
+def _strip_robot_share(db: Path, drop_experiences: bool = False) -> None:
+    """Make ``db`` a pilot stored before robot_share existed (and, with ``drop_experiences``, one without the
+    operator's experiences to derive it from)."""
+    conn = sqlite3.connect(db)
+    try:
+        conn.execute("UPDATE events SET payload = json_remove(payload, '$.features.robot_share') WHERE kind = ?",
+                     (ANSWER_EVENT,))
+        if drop_experiences:
+            conn.execute("DELETE FROM events WHERE kind = ?", (EXPERIENCE_EVENT,))
+        conn.commit()
+    finally:
+        conn.close()
+
+
+def test_the_stored_robot_share_is_the_robots_share_of_the_trajectory(pilot: Path) -> None:
+    # Per answered treatment: the finished task attempts' trajectory rows are its ticks, and the operator counts
+    # a tick assisted when it sees that tick's alpha > ASSISTED_ALPHA at the next tick (the last tick's is never
+    # seen); their ratio is the stored robot_share, and the share derived from the stored experiences.
+    conn = sqlite3.connect(f"file:{pilot}?mode=ro", uri=True)
+    try:
+        events = [json.loads(p) for (p,) in conn.execute("SELECT payload FROM events WHERE kind = ?", (ANSWER_EVENT,))]
+        codes = [c for (c,) in conn.execute("SELECT code FROM events WHERE kind = ?", (ANSWER_EVENT,))]
+        shares = []
+        for code, event in zip(codes, events, strict=True):
+            _, task, treatment, _ = event["step"].split("/")
+            ticks = assisted = 0
+            for (attempt_id,) in conn.execute(
+                    "SELECT id FROM attempts WHERE code = ? AND block = 'task' AND task = ? AND treatment = ? "
+                    "AND outcome IS NOT NULL AND outcome != 'interrupted'", (code, task, treatment)):
+                alphas = [a for (a,) in conn.execute("SELECT alpha FROM trajectory WHERE attempt_id = ? ORDER BY seq",
+                                                     (attempt_id,))]
+                ticks += len(alphas)
+                assisted += sum(a > ASSISTED_ALPHA for a in alphas[:-1])
+            assert event["features"]["robot_share"] == assisted / ticks, (code, task, treatment)
+            shares.append(assisted / ticks)
+    finally:
+        conn.close()
+    with StudyStore.open(pilot, verify=False) as store:
+        for code, event in zip(codes, events, strict=True):
+            _, task, treatment, _ = event["step"].split("/")
+            stored = {k: v for k, v in event["features"].items() if k != "robot_share"}
+            assert stored_features(store, code, task, treatment, stored) == Features(**event["features"])
+    assert len(shares) == 9 and 0.0 in shares and max(shares) > 0.2  # teleop's none, the assisted ones' some
+
+
+def test_a_pilot_stored_without_robot_share_is_answered_as_it_was(pilot: Path, tmp_path: Path) -> None:
+    old = tmp_path / "old.db"
+    shutil.copy(pilot, old)
+    _strip_robot_share(old)
+    assert reanswer(old, _own_model()) == reanswer(pilot, _own_model())
+    assert read_answers([old]) == read_answers([pilot])
+    _strip_robot_share(old, drop_experiences=True)
+    with pytest.raises(UserError) as caught:
+        reanswer(old, _own_model())
+    assert "the stored answers have no robot_share and the pilot stored 0 operator experiences for 1 finished " \
+           "attempts to derive it from" in str(caught.value) and "\n" not in str(caught.value)

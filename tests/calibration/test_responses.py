@@ -87,13 +87,13 @@ def test_the_fit_on_stored_answers_moves_each_cell_toward_the_paper() -> None:
     for treatment, fight in (("teleop", 0.0), ("sag", 0.5), ("vosa", 0.9)):
         for i in range(30):
             f = {"fight": float(np.clip(fight + 0.1 * rng.standard_normal(), 0, 1)), "robot_alone": 0.2,
-                 "failures_before": 0.0, "never_succeeded": 0.0}
+                 "failures_before": 0.0, "never_succeeded": 0.0, "robot_share": 0.6}
             records.append(AnswerRecord(f"P{i}", "shelving", treatment, f, {"control": 4}))
     # "control" falls with fighting; the paper's cells say it falls faster than the hand-set weight (-2.5).
     cells = [LikertCell("shelving", "teleop", "control", 6.2, 0.3), LikertCell("shelving", "sag", "control", 3.5, 0.3),
              LikertCell("shelving", "vosa", "control", 1.8, 0.3)]
     (fit,) = fit_responses(records, cells, prior_sd=3.0)
-    assert set(fit.fixed) == {"robot_alone", "failures_before", "never_succeeded"}  # constant: not fitted
+    assert set(fit.fixed) == {"robot_alone", "failures_before", "never_succeeded", "robot_share"}  # constant
     assert fit.coefficients[fit.features.index("robot_alone")] == pytest.approx(-0.5 / 0.837, abs=1e-3)
     fight = fit.coefficients[fit.features.index("fight")]
     assert fight < -2.5 / 0.837  # steeper than the hand-set prior, in probit units
@@ -112,7 +112,7 @@ def _answers_of_the_model(model: ResponseModel, cells: int = 12, per_cell: int =
     for c in range(cells):
         for i in range(per_cell):
             fight, log_time = np.clip(centres[c] + 0.1 * rng.standard_normal(2), [0.0, -1.5], [1.0, 1.5])
-            feat = Features(float(log_time), 0.5, float(fight), 0.0, 0.0, 0.0, 0.0, 0.0)
+            feat = Features(float(log_time), 0.5, float(fight), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             code = f"C{c}P{i}"
             got = answer_items(model.latent_scores(feat), draw_style(seed, code, model), questionnaire,
                                f"t/{c}", model)
@@ -150,8 +150,9 @@ def test_known_weights_and_cut_points_of_the_answer_model_are_recovered_in_scale
 
 
 def test_the_fitted_model_is_the_table_a_pilot_reads() -> None:
-    records = [AnswerRecord(f"P{i}", "shelving", t, {"fight": f + 0.05 * (i % 5), "robot_alone": 0.1 * (i % 3)},
-                            {"control": 4})
+    records = [AnswerRecord(f"P{i}", "shelving", t, {"fight": f + 0.05 * (i % 5), "robot_alone": 0.1 * (i % 3),
+                                                     "failures_before": 0.0, "never_succeeded": 0.0,
+                                                     "robot_share": 0.2 * (i % 2)}, {"control": 4})
                for t, f in (("teleop", 0.0), ("sag", 0.4), ("vosa", 0.8)) for i in range(20)]
     cells = [LikertCell("shelving", "teleop", "control", 6.2, 0.3), LikertCell("shelving", "sag", "control", 3.5, 0.3),
              LikertCell("shelving", "vosa", "control", 2.0, 0.3)]

@@ -50,7 +50,8 @@ def test_the_hand_set_model_gives_the_answers_of_the_code_before_it() -> None:
     cases = json.loads(Path(__file__).with_name("hand_set_answers.json").read_text())
     assert len(cases) == 36
     for case in cases:
-        feat = Features(**case["features"])
+        # robot_share came later and weighs 0.0 in every hand-set item: any value gives the same answers.
+        feat = Features(**case["features"], robot_share=0.7)
         style = draw_style(case["seed"], case["code"], HAND_SET_RESPONSES)
         latents = latent_scores(feat, HAND_SET_RESPONSES)
         got = answer_items(latents, style, QUESTIONNAIRES[case["questionnaire"]], case["key"], HAND_SET_RESPONSES)
@@ -96,6 +97,37 @@ def test_keys_left_out_keep_the_hand_set_values_and_new_items_come_last() -> Non
     assert ResponseModel.from_mapping({}, "f.toml") == HAND_SET_RESPONSES
 
 
+def test_robot_share_weighs_nothing_by_hand_and_what_a_fit_gives_it() -> None:
+    # Hand-set, every item has robot_share at weight 0.0 (so the response fit frees it for each) and no answer
+    # depends on it; a fitted item's weight on it moves the latent by weight x share.
+    base = Features(0.1, 0.4, 0.05, 0.2, 0.1, 0.0, 0.0, 0.0, 0.0)
+    assert all(HAND_SET_RESPONSES.feature_weights(item)["robot_share"] == 0.0 for item in MODELLED_ITEMS)
+    for share in (0.0, 0.5, 1.0):
+        assert latent_scores(dataclasses.replace(base, robot_share=share)) == latent_scores(base)
+    fitted = ResponseModel.from_mapping({"items": {"recognition": {"weights": {"robot_share": 2.0}}}}, "f.toml")
+    moved = fitted.latent_scores(dataclasses.replace(base, robot_share=0.75))
+    assert moved["recognition"] - fitted.latent_scores(base)["recognition"] == pytest.approx(1.5)
+
+
+def test_an_old_responses_table_without_robot_share_loads_with_weight_0(tmp_path: Path) -> None:
+    # A population file written before robot_share existed (its items' weights name the other features only).
+    from study.population_file import load_population_file
+
+    old = {"items": {"recognition": {"weights": {"right_goal_help": 1.35, "robot_alone": 2.58, "fight": 0.88,
+                                                 "failures_before": -0.36},
+                                     "cut_points": [3.6, 3.75, 3.98, 4.36, 4.85, 5.39]},
+                     "collaboration": {"weights": {"belief": 1.2, "fight": -0.4}, "combines": {}}}}
+    path = tmp_path / "old.toml"
+    path.write_text('[source]\nkind = "hand-set"\ndoc = "a test"\n\n[population]\n\n'
+                    + tomli_w.dumps({"responses": old}))
+    model = load_population_file(path).responses
+    assert model is not None and model == ResponseModel.from_mapping(old, "old.toml")
+    assert "robot_share" not in model.items["recognition"].weights
+    base = Features(0.1, 0.4, 0.05, 0.2, 0.1, 0.2, 0.0, 0.0, 0.0)
+    for share in (0.5, 1.0):
+        assert model.latent_scores(dataclasses.replace(base, robot_share=share)) == model.latent_scores(base)
+
+
 @pytest.mark.parametrize(("table", "message"), [
     ({"bias": 0.5}, "f.toml: responses.bias: expected no such key (unknown key; did you mean bias_sd?)"),
     ({"noise_sd": "0.6"}, "f.toml: responses.noise_sd: expected a number >= 0, got '0.6'"),
@@ -138,7 +170,7 @@ def test_raised_cut_points_pile_easy_experiences_up_at_the_scales_end() -> None:
     # Frustration after a calm, quick treatment: latent 4.1 (the stick's effort); the hand-set model's answers
     # spread around the middle, and the first cut point raised to 4.6 (anything not bad is "1", as the paper's
     # people rated shelving 1.6-2.6) puts most of them at 1.
-    calm = Features(-0.2, 0.5, 0.0, 0.3, 0.1, 0.1, 0.0, 0.0)
+    calm = Features(-0.2, 0.5, 0.0, 0.3, 0.1, 0.1, 0.0, 0.0, 0.3)
     items = dict(HAND_SET_RESPONSES.items)
     items["frustration"] = dataclasses.replace(items["frustration"], cut_points=(4.6, 5.0, 5.4, 5.8, 6.2, 6.6))
     raised = dataclasses.replace(HAND_SET_RESPONSES, items=items)
