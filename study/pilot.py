@@ -63,6 +63,7 @@ from study.simulated import (
     stable_seed,
 )
 from study.storage import PILOT_EVENT  # the pilot's mark, which the default database search skips
+from study.worlds.sim_settings import SimSettings, default_settings, preset
 
 if TYPE_CHECKING:
     from study.protocol import Protocol
@@ -300,8 +301,10 @@ def run_participant(db_path: str, code: str, pilot_seed: int) -> tuple[str, str,
         protocol = store.protocol
         population = pilot_population(store)
 
+        settings = pilot_world_settings(store)
+
         def world_factory(p: Protocol) -> PyBulletWorld:
-            return simulated_world(p, seed=stable_seed("world", pilot_seed, code) % (2**31))
+            return simulated_world(p, seed=stable_seed("world", pilot_seed, code) % (2**31), settings=settings)
 
         with open(os.devnull, "w") as sink:
             terminal = TerminalIO(stdin=io.StringIO(""), stdout=sink)
@@ -428,6 +431,14 @@ def pilot_responses(store: StudyStore) -> ResponseModel:
     return response_model(payload["responses"], str(store.path))
 
 
+def pilot_world_settings(store: StudyStore) -> SimSettings:
+    """The world settings the pilot in ``store`` was started with (``prepare_pilot``), which every worker builds
+    its world from, wherever it runs; ``default_settings()`` for a pilot started before they were stored."""
+    payload = _pilot_event(store)
+    name = None if payload is None else payload.get("world_settings")
+    return default_settings() if name is None else preset(str(name), f"{store.path}: the stored world settings")
+
+
 def pilot_population_file(store: StudyStore) -> dict[str, Any] | None:
     """What the pilot in ``store`` stored of its population file (``PopulationFile.record``: path, SHA-256,
     source), None when it was started without one."""
@@ -437,15 +448,23 @@ def pilot_population_file(store: StudyStore) -> dict[str, Any] | None:
 
 def check_pilot_settings(store: StudyStore, seed: int, population: Population,
                          population_file: PopulationFile | None,
-                         responses: ResponseModel | None = None) -> bool:
+                         responses: ResponseModel | None = None, world: SimSettings | None = None) -> bool:
     """Whether the pilot in ``store`` has stored its settings (``prepare_pilot``); UserError when it was started
-    with another seed, population or response model (``responses``; default the file's, else the hand-set one:
-    the participants would change mid-way). Another file with the same population and response model is the
+    with another seed, population, response model (``responses``; default the file's, else the hand-set one:
+    the participants would change mid-way) or world settings (``world``; default ``default_settings()``: the
+    attempts would change world mid-way). Another file with the same population and response model is the
     same people: accepted (the first file stays recorded)."""
     responses = responses_of(population_file, responses)
+    world = default_settings() if world is None else world
     payload = _pilot_event(store)
     if payload is None:
         return False
+    stored_world = payload.get("world_settings")
+    if stored_world is not None and stored_world != world.name:
+        raise UserError(
+            f"{store.path}: this pilot was started in the {stored_world!r} world settings, not {world.name!r}; run "
+            f"it again with --world-settings {stored_world} to continue, or pass another --db for a new pilot"
+        )
     stored = int(payload.get("seed", seed))
     if stored != seed:
         raise UserError(
@@ -477,12 +496,15 @@ def responses_of(population_file: PopulationFile | None, responses: ResponseMode
 
 
 def _pilot_settings(store: StudyStore, seed: int, population: Population,
-                    population_file: PopulationFile | None, responses: ResponseModel | None) -> None:
-    """Store the seed, the population, where it came from and the response model at the first run; refuse
-    others later (``check_pilot_settings``). The hand-set response model is stored as no table."""
-    if check_pilot_settings(store, seed, population, population_file, responses):
+                    population_file: PopulationFile | None, responses: ResponseModel | None,
+                    world: SimSettings) -> None:
+    """Store the seed, the population, where it came from, the response model and the world settings' name at
+    the first run; refuse others later (``check_pilot_settings``). The hand-set response model is stored as no
+    table."""
+    if check_pilot_settings(store, seed, population, population_file, responses, world):
         return
-    record: dict[str, Any] = {"seed": seed, "population": _population_payload(population)}
+    record: dict[str, Any] = {"seed": seed, "population": _population_payload(population),
+                              "world_settings": world.name}
     if population_file is not None:
         record["population_file"] = population_file.record()
     model = responses_of(population_file, responses)
@@ -494,7 +516,7 @@ def _pilot_settings(store: StudyStore, seed: int, population: Population,
 def prepare_pilot(
     db_path: Path, protocol_path: Path, participants: int, seed: int,
     population: Population | None = None, population_file: PopulationFile | None = None,
-    responses: ResponseModel | None = None,
+    responses: ResponseModel | None = None, world: SimSettings | None = None,
 ) -> list[str]:
     """Create (or open) the pilot's database and enroll simulated participants up to ``participants``.
 
@@ -502,10 +524,10 @@ def prepare_pilot(
     with the pilot, so its database says who ran; with ``population_file`` (the file the population came from,
     or the base a sweep cell's factors overrode) also the file's path, SHA-256 and source. The ``responses``
     model of the answers (default: the population file's, else ``HAND_SET_RESPONSES``) is stored too, so a
-    resumed pilot answers as it began. Returns every participant's code in enrollment order. Refuses (UserError,
-    nothing written) a database holding real participants or started with another seed, population or response
-    model, and a count
-    below 1.
+    resumed pilot answers as it began, and so is the name of the ``world`` settings (default
+    ``default_settings()``), which ``run_participant`` builds every participant's world from. Returns every
+    participant's code in enrollment order. Refuses (UserError, nothing written) a database holding real
+    participants or started with another seed, population, response model or world settings, and a count below 1.
     """
     from study.protocol import load_protocol
     from study.storage import StudyStore
@@ -522,7 +544,8 @@ def prepare_pilot(
                 f"{db_path}: holds real participants ({', '.join(real[:3])}{'...' if len(real) > 3 else ''}); "
                 f"pilot into a database of its own with --db"
             )
-        _pilot_settings(store, seed, population or Population(), population_file, responses)
+        _pilot_settings(store, seed, population or Population(), population_file, responses,
+                        default_settings() if world is None else world)
         while len(store.participants()) < participants:
             store.enroll(None, simulated=True)
         return [p.code for p in store.participants()]
@@ -562,6 +585,7 @@ def run_pilot(
     analyze: bool = True,
     population_file: PopulationFile | None = None,
     responses: ResponseModel | None = None,
+    world: SimSettings | None = None,
 ) -> PilotSummary:
     """Enroll, run and analyse a pilot (see the module docstring).
 
@@ -570,7 +594,8 @@ def run_pilot(
     into ``out_dir`` at the end (skipped when not every participant finished). population_file: the population
     and response model to run (``study.population_file``); default the hand-set population, ``Population()``.
     responses: a response model instead of the file's (default: the file's, else ``HAND_SET_RESPONSES``).
-    Raises UserError on bad input;
+    world: the world settings (``study.worlds.sim_settings``; default ``default_settings()``), stored with the
+    pilot and used by every worker. Raises UserError on bad input;
     a KeyboardInterrupt stops the workers (each stops its arm and keeps its attempt as interrupted) and is
     re-raised: run again to continue.
     """
@@ -587,7 +612,7 @@ def run_pilot(
         claim(out_dir / "export", "export", "--out")
     codes = prepare_pilot(db_path, protocol_path, participants, seed,
                           None if population_file is None else population_file.population, population_file,
-                          responses)
+                          responses, world)
     log_path = db_path.with_name(f"{db_path.stem}-workers.log")
     with StudyStore.open(db_path, verify=False) as store:
         todo = [c for c in codes if store.progress(c).steps_done < store.progress(c).steps_total]

@@ -1,0 +1,104 @@
+"""A pilot's world settings (``study.worlds.sim_settings``) are part of the pilot: ``--world-settings`` (or the
+environment's ``VOSA_SIM_SETTINGS``) chooses them when the pilot starts, the pilot stores their name, every worker
+builds its world from the stored name whatever its own environment says (a Dask worker on another machine), and a
+resume in other settings is refused in one line, as one with another seed or population is."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from study.pilot import pilot_world_settings, prepare_pilot, run_participant
+from study.storage import StudyStore
+from study.worlds.sim_settings import FAST, FULL, SETTINGS_ENV
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = REPO / "tests" / "sweep" / "protocols" / "tiny.toml"  # one grasp, three treatments: seconds a participant
+
+
+def _pilot(cwd: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "study", "pilot", "--participants", "1", "--jobs", "1",
+                           "--protocol", str(TINY), "--db", "p.db", "--out", "out", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300,
+                          env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", **(env or {})})
+
+
+def _stored_world(db: Path) -> Any:
+    conn = sqlite3.connect(db)
+    try:
+        (payload,) = conn.execute("SELECT payload FROM events WHERE kind = 'pilot_started'").fetchone()
+    finally:
+        conn.close()
+    return json.loads(payload).get("world_settings")
+
+
+def test_every_worker_builds_the_world_the_pilot_stored_not_the_one_its_environment_names(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    db = tmp_path / "p.db"
+    (code,) = prepare_pilot(db, TINY, 1, seed=0, world=FAST)
+    assert _stored_world(db) == "fast"
+    monkeypatch.setenv(SETTINGS_ENV, "full")  # this worker's own environment says otherwise
+    import study.worlds.from_protocol as from_protocol
+
+    built: list[Any] = []
+    real = from_protocol.simulated_world
+
+    def spy(protocol: Any, **kwargs: Any) -> Any:
+        built.append(kwargs.get("settings"))
+        return real(protocol, **kwargs)
+
+    monkeypatch.setattr(from_protocol, "simulated_world", spy)
+    _, end, done, total = run_participant(str(db), code, 0)
+    assert (end, done) == ("completed", total)
+    assert built and all(settings is FAST for settings in built)
+
+
+def test_a_pilot_started_before_world_settings_were_stored_runs_in_the_default(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    db = tmp_path / "p.db"
+    prepare_pilot(db, TINY, 1, seed=0)
+    conn = sqlite3.connect(db)
+    with conn:
+        (payload,) = conn.execute("SELECT payload FROM events WHERE kind = 'pilot_started'").fetchone()
+        old = {k: v for k, v in json.loads(payload).items() if k != "world_settings"}
+        conn.execute("UPDATE events SET payload = ? WHERE kind = 'pilot_started'", (json.dumps(old),))
+    conn.close()
+    monkeypatch.delenv(SETTINGS_ENV, raising=False)
+    with StudyStore.open(db) as store:
+        assert pilot_world_settings(store) is FULL
+    monkeypatch.setenv(SETTINGS_ENV, "fast")
+    with StudyStore.open(db) as store:
+        assert pilot_world_settings(store) is FAST
+    prepare_pilot(db, TINY, 1, seed=0)  # nothing stored to disagree with: it goes on
+
+
+@pytest.mark.slow
+def test_the_command_stores_its_settings_and_refuses_a_resume_in_others(tmp_path: Path) -> None:
+    first = _pilot(tmp_path, "--world-settings", "fast")
+    assert first.returncode == 0, first.stderr
+    assert "world settings fast" in first.stderr
+    assert _stored_world(tmp_path / "p.db") == "fast"
+    for args, env in ((("--world-settings", "full"), None), ((), {SETTINGS_ENV: "full"}), ((), None)):
+        again = _pilot(tmp_path, *args, env=env)
+        assert again.returncode == 2, again.stderr
+        lines = [line for line in again.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1, again.stderr
+        assert lines[0].endswith("p.db: this pilot was started in the 'fast' world settings, not 'full'; run it "
+                                 "again with --world-settings fast to continue, or pass another --db for a new "
+                                 "pilot")
+    same = _pilot(tmp_path, env={SETTINGS_ENV: "fast"})  # the same settings by the environment: it goes on
+    assert same.returncode == 0, same.stderr
+
+
+def test_an_unknown_preset_is_one_line_and_nothing_written(tmp_path: Path) -> None:
+    result = _pilot(tmp_path, "--world-settings", "quick")
+    assert result.returncode == 2, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].endswith("--world-settings: no preset 'quick'; expected one of fast, full")
+    assert not (tmp_path / "p.db").exists() and not (tmp_path / "out").exists()
