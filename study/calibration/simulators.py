@@ -140,6 +140,7 @@ def run_pilot_simulation(spec: SimulatorSpec, calibration_path: Path, values: Ma
     from study.pilot import prepare_pilot, run_participant
     from study.sweeps.cells import materialise, plan_cells
     from study.sweeps.spec import Factor, SweepSpec
+    from study.worlds.sim_settings import preset
 
     assert spec.protocol is not None
     base = spec.population_file()
@@ -149,7 +150,8 @@ def run_pilot_simulation(spec: SimulatorSpec, calibration_path: Path, values: Ma
     (cell,) = plan_cells(sweep)
     protocol = materialise(cell, folder, sweep)
     db = folder / DB_FILE
-    codes = prepare_pilot(db, protocol, spec.participants, seed, cell.population, base)
+    codes = prepare_pilot(db, protocol, spec.participants, seed, cell.population, base,
+                          world=preset(spec.world_settings))
     for code in codes:
         for _ in range(LOCK_RETRIES):
             _, end, done, total = run_participant(str(db), code, seed)

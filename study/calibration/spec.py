@@ -11,6 +11,8 @@ A calibration file is TOML (``protocols/calibrations/paper.toml`` is the paper's
                                         # this file) whose values the free parameters override; default the
                                         # hand-set Population()
     participants = 18                   # simulated participants in each simulated pilot
+    world_settings = "full"             # pilot only, optional: the world's settings preset (study.worlds.sim_settings)
+                                        # every simulated pilot runs in, whatever a worker's environment says
 
     [parameters."population.skill_mean"]   # a free parameter: a population field by its dotted name
     low = 0.4                           # its prior: uniform on [low, high], inside the field's allowed range
@@ -66,6 +68,7 @@ from study.calibration.statistics import STATISTICS
 from study.config_file import NAME, NAME_EXPECTED, ConfigTable, parse_toml, read_toml
 from study.errors import ConfigError
 from study.population_file import PopulationFile, load_population_file
+from study.worlds.sim_settings import PRESETS
 
 SIMULATOR_KINDS: tuple[str, ...] = ("pilot", "toy")
 TARGET_TABLES: tuple[str, ...] = ("targets", "held_out")
@@ -122,13 +125,15 @@ class Target:
 class SimulatorSpec:
     """Which simulator: its kind, its protocol (pilot only; absolute), participants per pilot, for the toy
     its pause per simulation (s: a test's way to kill a run mid-way), and for the pilot its base population
-    file (absolute; None: the hand-set population)."""
+    file (absolute; None: the hand-set population) and the name of its world settings preset (``FULL``, the
+    world the calibrations before the key ran in, by default)."""
 
     kind: str
     participants: int
     protocol: Path | None = None
     delay_s: float = 0.0
     population: Path | None = None
+    world_settings: str = "full"
 
     def population_file(self) -> PopulationFile | None:
         """The base population file, read (None without one)."""
@@ -191,6 +196,8 @@ class CalibrationSpec:
         the stored check pilots (a folder from before the key resumes; another fold count rewrites the report)."""
         simulator = asdict(self.simulator)
         del simulator["population"]  # a run without a base population file keeps the fingerprint it had
+        if simulator["world_settings"] == "full":  # a run from before the key (it ran in FULL) keeps its fingerprint
+            del simulator["world_settings"]
         content = {"simulator": {**simulator, "protocol": str(self.simulator.protocol)},
                    "parameters": [asdict(p) for p in self.parameters],
                    "targets": [{**asdict(t), "keys": dict(t.keys)} for t in self.all_targets],
@@ -227,6 +234,7 @@ def _simulator(top: ConfigTable, path: Path) -> SimulatorSpec:
     participants = table.integer("participants", low=2, high=10_000)
     protocol = population = None
     delay = 0.0
+    world = "full"
     if kind == "pilot":
         rel = table.string("protocol")
         protocol = (path.parent / rel).resolve()
@@ -238,12 +246,15 @@ def _simulator(top: ConfigTable, path: Path) -> SimulatorSpec:
             population = (path.parent / rel).resolve()
             if not population.is_file():
                 raise table.error("population", f"an existing population file; no file at {population}", rel)
+        if table.raw("world_settings", None) is not None:
+            world = _choice(table, "world_settings", sorted(PRESETS), "a world settings preset")
     else:
+        table.refuse("world_settings", "a key of the pilot simulator only (the toy has no world)")
         table.refuse("protocol", "a key of the pilot simulator only (the toy simulates no protocol)")
         table.refuse("population", "a key of the pilot simulator only (the toy has its own population)")
         delay = table.number("delay_s", 0.0, low=0.0, high=60.0)
     table.done()
-    spec = SimulatorSpec(kind, participants, protocol, delay, population)
+    spec = SimulatorSpec(kind, participants, protocol, delay, population, world)
     spec.population_file()  # a mistake in it is refused now, naming that file and its key
     return spec
 

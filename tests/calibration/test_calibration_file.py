@@ -175,3 +175,32 @@ value = 6.5
     cells = likert_cells(spec)
     assert [(c.task, c.treatment, c.item, c.mean, c.se) for c in cells] == [
         ("pick_and_place", "sag", "helpfulness", 5.0, 0.3)]
+
+
+def _paper_variant(tmp_path: Path, old: str, new: str) -> Path:
+    """The paper's file with its protocol and base population named absolutely, one line changed."""
+    text = PAPER.read_text().replace('population = "../populations/uncalibrated.toml"',
+                                     f'population = "{REPO / "protocols" / "populations" / "uncalibrated.toml"}"')
+    text = text.replace('protocol = "../paper.toml"', f'protocol = "{REPO / "protocols" / "paper.toml"}"')
+    assert old in text
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def test_the_world_settings_are_a_pilot_simulator_key_that_decides_the_run(tmp_path: Path) -> None:
+    paper = load_calibration(PAPER)
+    assert paper.simulator.world_settings == "full"  # the world the paper's calibration ran in, said in its file
+    line = 'world_settings = "full"'
+    fast = load_calibration(_paper_variant(tmp_path, line, 'world_settings = "fast"'))
+    assert fast.simulator.world_settings == "fast" and fast.fingerprint() != paper.fingerprint()
+    # No key is "full", and "full" is left out of the fingerprint: a run folder from before the key resumes.
+    unsaid = load_calibration(_paper_variant(tmp_path, line, ""))
+    assert unsaid.simulator.world_settings == "full" and unsaid.fingerprint() == paper.fingerprint()
+    with pytest.raises(ConfigError) as caught:
+        load_calibration(_paper_variant(tmp_path, line, 'world_settings = "fats"'))
+    assert "simulator.world_settings: expected a world settings preset (did you mean fast? one of fast, full)" in str(
+        caught.value) and "\n" not in str(caught.value)
+    with pytest.raises(ConfigError, match=r"simulator\.world_settings: expected a key of the pilot simulator only "
+                                          r"\(the toy has no world\)"):
+        load_calibration(_variant(tmp_path, 'kind = "toy"', 'kind = "toy"\nworld_settings = "fast"'))

@@ -207,3 +207,29 @@ def test_no_check_pilot_in_the_report_is_answered_by_a_model_fitted_on_it(
         assert db not in fitted_on[model_id], db
         assert model_id != id(files.model)
     assert [id(m) for m in files.answered_by] == [model_id for _, model_id in answered]
+
+
+def test_a_simulated_pilot_runs_in_the_world_settings_of_the_calibration_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import dataclasses
+
+    import study.pilot
+    from study.calibration.simulators import run_pilot_simulation
+    from study.worlds.sim_settings import FAST, SETTINGS_ENV
+
+    spec = load_calibration(FILE)
+    simulator = dataclasses.replace(spec.simulator, world_settings="fast")
+    monkeypatch.setenv(SETTINGS_ENV, "full")  # the worker's own environment says otherwise
+    asked: list[object] = []
+
+    class Prepared(Exception):
+        pass
+
+    def prepare(*args: object, **kwargs: object) -> list[str]:
+        asked.append(kwargs.get("world"))
+        raise Prepared
+
+    monkeypatch.setattr(study.pilot, "prepare_pilot", prepare)
+    with pytest.raises(Prepared):
+        run_pilot_simulation(simulator, spec.path, {"population.skill_mean": 0.7}, 3, tmp_path / "r1-0000")
+    assert asked == [FAST]
