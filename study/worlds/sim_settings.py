@@ -5,8 +5,9 @@ A ``SimSettings`` is a plain, frozen value; two presets are named:
 * ``FULL`` (the default): the world as it was before these settings existed (c397e18): every tick steps the
   physics at 240 Hz (10 solver iterations, 50 while an object is held) and every wrist frame carries a
   segmentation mask.
-* ``FAST`` (selectable; not the default: its pilot outcomes do not yet match FULL's, docs/pilot-findings.md): the
-  same physics wherever something can touch something, none where nothing can.
+* ``FAST`` (selectable; not the default: with the fitted people its pilots' outcomes match FULL's in distribution,
+  but one seeded hand-set participant gets stuck in it, docs/pilot-findings.md): the same physics wherever
+  something can touch something, none where nothing can.
   A tick is *quiet* when no object can come into contact during it: every free object has been at rest for
   ``rest_ticks`` dynamic ticks, the fingers stand at their target, no released object is still between the
   fingers, and no part of the arm (nor the object it holds) is within ``contact_margin_m`` plus the farthest
@@ -19,8 +20,9 @@ A ``SimSettings`` is a plain, frozen value; two presets are named:
   ``render_wrist`` called directly still renders it). The arm's resolved-rate solve takes its two matrices from one SVD.
 
 The world's clock, the control period and every dynamic step are the same in both. Select a preset by name
-with ``preset`` (``VOSA_SIM_SETTINGS=fast`` in the environment makes ``default_settings`` return ``FAST``:
-how a pilot's worker processes are switched; ``benchmarks/bench_pilot.py`` runs both side by side).
+with ``preset`` (``VOSA_SIM_SETTINGS=fast`` in the environment makes ``default_settings`` return ``FAST``; a pilot
+stores the name of the preset it started in and its workers build their worlds from it, ``study.pilot``;
+``benchmarks/bench_pilot.py`` runs both side by side).
 """
 
 from __future__ import annotations
