@@ -314,7 +314,9 @@ class ArmController:
             # Posture in the null space keeps the redundant DoF near the sensing posture, away from limits.
             # The projector comes from the exact pseudo-inverse: the damped one leaks into the task space and
             # would leave a steady offset against the position feedback.
-            if self.one_svd:
+            if ja.shape[1] == 0:
+                qa = np.zeros(0)  # every joint locked at a limit: nothing left to move (an SVD has no sv[0] here)
+            elif self.one_svd:
                 u, sv, vt = np.linalg.svd(ja, full_matrices=False)
                 qa = vt.T @ ((sv / (sv * sv + DLS_DAMPING**2)) * (u.T @ twist))
                 # numpy's pinv keeps the same singular values; they come largest first, so the last says

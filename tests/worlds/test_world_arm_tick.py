@@ -70,3 +70,23 @@ def test_world_arm_locks_a_joint_at_the_limits_set_last():
     arm.limits = np.full(7, -10.0), upper
     qdot, locked = arm._solve(jac, twist, q)
     assert locked and qdot[joint] == 0.0
+
+
+def test_world_arm_with_every_joint_at_a_limit_stands_still_under_both_solves():
+    # Every joint at its band, each pushed outward by the solve: all seven lock, and both solves command
+    # nothing (the one-SVD solve raised IndexError here: an SVD of no columns has no largest value).
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=7)
+    jac, twist = rng.normal(size=(6, 7)), rng.normal(size=6)
+    for one_svd in (True, False):
+        arm = ArmController.__new__(ArmController)
+        arm.dt, arm.one_svd = 0.1, one_svd
+        arm.q_rest = q.copy()
+        arm.limits = np.full(7, -10.0), np.full(7, 10.0)
+        free, _ = arm._solve(jac, twist, q)
+        lower = np.where(free < 0, q - JOINT_LIMIT_MARGIN, -10.0)
+        upper = np.where(free > 0, q + JOINT_LIMIT_MARGIN, 10.0)
+        arm.limits = lower, upper
+        qdot, locked = arm._solve(jac, twist, q)
+        assert locked
+        assert not qdot.any()
