@@ -59,6 +59,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -192,13 +193,25 @@ class CalibrationSpec:
     def fingerprint(self) -> str:
         """A hash of everything that decides the run's stored results, its draws, simulations and check pilots
         (not the file's comments or layout): a run folder holds one calibration, and a different one into it is
-        refused. ``response_folds`` is left out: it decides only the report, which every run writes anew from
-        the stored check pilots (a folder from before the key resumes; another fold count rewrites the report)."""
+        refused. The protocol is named by its path from the calibration file's folder, so a checkout moved or
+        copied elsewhere (the same files) keeps the fingerprint. ``response_folds`` is left out: it decides only
+        the report, which every run writes anew from the stored check pilots (a folder from before the key
+        resumes; another fold count rewrites the report)."""
+        return self._fingerprint(None if self.simulator.protocol is None
+                                 else os.path.relpath(self.simulator.protocol, self.path.parent))
+
+    def earlier_fingerprints(self) -> tuple[str, ...]:
+        """Fingerprints this calibration had in earlier versions of the code, which ``CalibrationState.open``
+        accepts (and replaces by ``fingerprint()``): the protocol named by its absolute path (a folder that only
+        the checkout it was made in could resume)."""
+        return (self._fingerprint(str(self.simulator.protocol)),)
+
+    def _fingerprint(self, protocol: str | None) -> str:
         simulator = asdict(self.simulator)
         del simulator["population"]  # a run without a base population file keeps the fingerprint it had
         if simulator["world_settings"] == "full":  # a run from before the key (it ran in FULL) keeps its fingerprint
             del simulator["world_settings"]
-        content = {"simulator": {**simulator, "protocol": str(self.simulator.protocol)},
+        content = {"simulator": {**simulator, "protocol": str(protocol)},
                    "parameters": [asdict(p) for p in self.parameters],
                    "targets": [{**asdict(t), "keys": dict(t.keys)} for t in self.all_targets],
                    "budget": asdict(self.budget), "seeds": [self.fit_seed, self.check_seed]}

@@ -48,9 +48,11 @@ class CalibrationState:
         self.conn, self.path = conn, path
 
     @classmethod
-    def open(cls, folder: Path, fingerprint: str, source: str) -> CalibrationState:
+    def open(cls, folder: Path, fingerprint: str, source: str, earlier: Sequence[str] = ()) -> CalibrationState:
         """Open or create the run's state in ``folder`` for the calibration with ``fingerprint`` (from the file
-        ``source``). UserError for a folder holding another calibration or files that are not a run's."""
+        ``source``); a folder stored under one of the ``earlier`` fingerprints of the same calibration (an
+        earlier version of the code's) is taken and given ``fingerprint``. UserError for a folder holding another
+        calibration or files that are not a run's."""
         if folder.exists() and not folder.is_dir():
             raise UserError(f"--out {folder}: exists and is not a folder; expected a folder for the calibration")
         path = folder / STATE_FILE
@@ -66,6 +68,9 @@ class CalibrationState:
         if row is None:
             with conn:
                 conn.execute("INSERT INTO meta VALUES ('fingerprint', ?), ('file', ?)", (fingerprint, source))
+        elif row[0] in earlier:
+            with conn:
+                conn.execute("UPDATE meta SET value = ? WHERE key = 'fingerprint'", (fingerprint,))
         elif row[0] != fingerprint:
             before = conn.execute("SELECT value FROM meta WHERE key = 'file'").fetchone()
             conn.close()

@@ -192,11 +192,12 @@ def test_the_world_settings_are_a_pilot_simulator_key_that_decides_the_run(tmp_p
     paper = load_calibration(PAPER)
     assert paper.simulator.world_settings == "full"  # the world the paper's calibration ran in, said in its file
     line = 'world_settings = "full"'
+    said = load_calibration(_paper_variant(tmp_path, line, line)).fingerprint()
     fast = load_calibration(_paper_variant(tmp_path, line, 'world_settings = "fast"'))
-    assert fast.simulator.world_settings == "fast" and fast.fingerprint() != paper.fingerprint()
+    assert fast.simulator.world_settings == "fast" and fast.fingerprint() != said
     # No key is "full", and "full" is left out of the fingerprint: a run folder from before the key resumes.
     unsaid = load_calibration(_paper_variant(tmp_path, line, ""))
-    assert unsaid.simulator.world_settings == "full" and unsaid.fingerprint() == paper.fingerprint()
+    assert unsaid.simulator.world_settings == "full" and unsaid.fingerprint() == said
     with pytest.raises(ConfigError) as caught:
         load_calibration(_paper_variant(tmp_path, line, 'world_settings = "fats"'))
     assert "simulator.world_settings: expected a world settings preset (did you mean fast? one of fast, full)" in str(
@@ -204,3 +205,30 @@ def test_the_world_settings_are_a_pilot_simulator_key_that_decides_the_run(tmp_p
     with pytest.raises(ConfigError, match=r"simulator\.world_settings: expected a key of the pilot simulator only "
                                           r"\(the toy has no world\)"):
         load_calibration(_variant(tmp_path, 'kind = "toy"', 'kind = "toy"\nworld_settings = "fast"'))
+
+
+def test_a_run_folder_follows_its_checkout_when_it_is_moved(tmp_path: Path) -> None:
+    import shutil
+
+    specs = []
+    for place in ("here", "elsewhere"):
+        shutil.copytree(REPO / "protocols", tmp_path / place / "protocols")
+        specs.append(load_calibration(tmp_path / place / "protocols" / "calibrations" / "paper.toml"))
+    here, elsewhere = specs
+    assert here.fingerprint() == elsewhere.fingerprint()  # the same files, named from the calibration file
+    out = tmp_path / "here" / "run"
+    CalibrationState.open(out, here.fingerprint(), here.source).close()
+    shutil.move(out, tmp_path / "elsewhere" / "run")
+    CalibrationState.open(tmp_path / "elsewhere" / "run", elsewhere.fingerprint(), elsewhere.source).close()
+
+
+def test_a_folder_from_the_code_that_fingerprinted_absolute_paths_resumes(tmp_path: Path) -> None:
+    spec = load_calibration(PAPER)
+    (earlier,) = spec.earlier_fingerprints()
+    assert earlier != spec.fingerprint()
+    out = tmp_path / "run"
+    CalibrationState.open(out, earlier, spec.source).close()  # as the earlier code stored it
+    CalibrationState.open(out, spec.fingerprint(), spec.source, spec.earlier_fingerprints()).close()
+    CalibrationState.open(out, spec.fingerprint(), spec.source).close()  # now stored as today's
+    with pytest.raises(UserError, match="holds a run of another calibration"):
+        CalibrationState.open(out, earlier, spec.source)
