@@ -190,16 +190,16 @@ def _paper_variant(tmp_path: Path, old: str, new: str) -> Path:
 
 def test_the_world_settings_are_a_pilot_simulator_key_that_decides_the_run(tmp_path: Path) -> None:
     paper = load_calibration(PAPER)
-    assert paper.simulator.world_settings == "full"  # the world the paper's calibration ran in, said in its file
-    line = 'world_settings = "full"'
-    said = load_calibration(_paper_variant(tmp_path, line, line)).fingerprint()
-    fast = load_calibration(_paper_variant(tmp_path, line, 'world_settings = "fast"'))
-    assert fast.simulator.world_settings == "fast" and fast.fingerprint() != said
-    # No key is "full", and "full" is left out of the fingerprint: a run folder from before the key resumes.
-    unsaid = load_calibration(_paper_variant(tmp_path, line, ""))
-    assert unsaid.simulator.world_settings == "full" and unsaid.fingerprint() == said
+    assert paper.simulator.world_settings == "full"  # the default: the world the paper's calibration ran in
+    line = "participants = 18"
+    unsaid = load_calibration(_paper_variant(tmp_path, line, line)).fingerprint()
+    fast = load_calibration(_paper_variant(tmp_path, line, line + '\nworld_settings = "fast"'))
+    assert fast.simulator.world_settings == "fast" and fast.fingerprint() != unsaid
+    # "full" said is "full" unsaid, left out of the fingerprint: a run folder from before the key resumes.
+    said = load_calibration(_paper_variant(tmp_path, line, line + '\nworld_settings = "full"'))
+    assert said.simulator.world_settings == "full" and said.fingerprint() == unsaid
     with pytest.raises(ConfigError) as caught:
-        load_calibration(_paper_variant(tmp_path, line, 'world_settings = "fats"'))
+        load_calibration(_paper_variant(tmp_path, line, line + '\nworld_settings = "fats"'))
     assert "simulator.world_settings: expected a world settings preset (did you mean fast? one of fast, full)" in str(
         caught.value) and "\n" not in str(caught.value)
     with pytest.raises(ConfigError, match=r"simulator\.world_settings: expected a key of the pilot simulator only "
@@ -232,3 +232,13 @@ def test_a_folder_from_the_code_that_fingerprinted_absolute_paths_resumes(tmp_pa
     CalibrationState.open(out, spec.fingerprint(), spec.source).close()  # now stored as today's
     with pytest.raises(UserError, match="holds a run of another calibration"):
         CalibrationState.open(out, earlier, spec.source)
+
+
+def test_the_shipped_fitted_population_names_the_calibration_file_as_it_is() -> None:
+    # Its [source] is the provenance a lab reads: a calibration file edited after the run breaks it.
+    import hashlib
+    import tomllib
+
+    source = tomllib.loads((REPO / "protocols" / "populations" / "paper.toml").read_text())["source"]
+    assert source["calibration"] == "protocols/calibrations/paper.toml"
+    assert source["calibration_sha256"] == hashlib.sha256(PAPER.read_bytes()).hexdigest()
