@@ -48,6 +48,7 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
         return op.stick.neutral()  # not on the table (yet): wait for the roommate
     recovery.replan_if_moved(op, pos)
     motion = op.motion
+    op.trust.passed_over = recovery.attractors_passed_over(op, snap, pos)
     if snap.gripper_closed:
         # Closed on nothing from an earlier try or a leftover: open before approaching.
         return recovery.open_to_grasp_again(op, failed=False)
@@ -100,6 +101,7 @@ def _line_up(op: SimulatedOperator, goal: SubGoal, snap: Snapshot, pos: np.ndarr
     tol_lane = tol_y + LANE_FUNNEL * max(0.0, face_x - ENTRY_M - tips_x)
     if motion.lined_up and (abs(ey) > max(tol_lane, room) or abs(ez) > 2.0 * tol_z):
         motion.lined_up = False
+        motion.lost_line_ups += 1
     if not motion.lined_up and abs(ey) < tol_lane and abs(ez) < tol_z:
         motion.lined_up = True
     if motion.lined_up:

@@ -198,6 +198,7 @@ class SimulatedOperator(InputDevice):
     def _decide(self) -> JoystickState:
         stick, now = self.stick, self.clock.now
         self.trust.evading = False
+        self.trust.passed_over = frozenset()
         if stick.pending_release:
             stick.pending_release = False
             if self.trust.wary() and any_nonzero(stick.last_command):

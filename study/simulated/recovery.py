@@ -20,6 +20,10 @@ What it notices, and what it does then (docs/simulated-participants.md section 3
   (``grasp_again``);
 * a press of the gripper did not take within ``GRIPPER_RETRY_S`` + its reaction time: it presses again
   (``wait_for_gripper``, the one wait of the stages that begin with a press of the gripper);
+* going in to grasp, it has lost its line-up in front of the object ``LINE_UP_TRIES`` times in this sub-goal
+  (each push in drifted off its lane and the correction back did not hold): it stops steering its pushes around
+  the objects it saw the robot drawn to that lie beyond its object, within ``BEYOND_COS`` of its direction
+  (``attractors_passed_over``);
 * the robot's own return to the sensing pose does not start within ``RETURN_WAIT_S`` + its reaction time after
   the release: it presses Y (``return_overdue``);
 * back at the sensing pose, the object is not within ``PLACED_FRACTION`` of its placement's radius and at its
@@ -30,6 +34,7 @@ Units: metres in the robot's base frame; seconds.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
@@ -58,6 +63,8 @@ GRIPPER_RETRY_S = 1.5  # s (plus its reaction time) after a press of the gripper
 RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return before pressing Y
 PLACED_FRACTION = 0.8  # of a placement's radius: a released object this close is placed; farther, it redoes it
 PLACED_Z_M = 0.025  # m: and at the placement's height within this (lower: it fell off)
+LINE_UP_TRIES = 10  # line-ups lost in front of its object in one sub-goal before it re-judges the attractors
+BEYOND_COS = math.cos(math.radians(45.0))  # an attractor past its object and this close to its direction is beyond it
 
 
 def replan_if_moved(op: SimulatedOperator, pos: np.ndarray) -> None:
@@ -131,6 +138,32 @@ def back_out(op: SimulatedOperator, ee: np.ndarray, face_x: float, tips_x: float
     op.motion.lined_up = False
     out = np.array([face_x - standoff_m - op.gripper.fingertip_reach_m, ee[1], ee[2]])
     return op.move(np.array([-1.0, 0.0, 0.0]), ControlMode.XY, float(ee[0]) - out[0], out, snap)
+
+
+def attractors_passed_over(op: SimulatedOperator, snap: Snapshot, pos: np.ndarray) -> frozenset[str]:
+    """The attractors (objects it saw the robot drawn to, study.simulated.trust) it no longer steers its stick
+    around while it grasps its object at ``pos`` (m, base frame): none until it has lost its line-up in front of
+    the object LINE_UP_TRIES times in this sub-goal; then those that lie beyond its object as it sees them from
+    the tool (horizontally: past it along its direction, and within BEYOND_COS of that direction). Steering
+    around such an attractor turns every correction toward the object's lane into a move back along -x, and each
+    push in drifts off the lane again; a person who sees the same correction fail that often sees that pushing
+    for its own object points at what lies behind it, and pushes for its object (docs/simulated-participants.md
+    section 3)."""
+    if op.motion.lost_line_ups < LINE_UP_TRIES or not op.trust.attractors:
+        return frozenset()
+    own = (pos - snap.ee)[:2]
+    own_distance = norm(own)
+    beyond = set()
+    for name in op.trust.attractors:
+        other = snap.objects.get(name)
+        if other is None or not all_finite(other):
+            continue
+        offset = (other - snap.ee)[:2]
+        along = float(offset.dot(own))  # how far it reaches along the object's direction, times own_distance
+        past = along > own_distance * own_distance
+        if own_distance > 1e-9 and past and along > BEYOND_COS * norm(offset) * own_distance:
+            beyond.add(name)
+    return frozenset(beyond)
 
 
 def grasp_failed(rise_m: float, came_along_m: float) -> bool:

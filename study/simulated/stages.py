@@ -73,7 +73,8 @@ class Motion:
     backing: a finger was against the object: backing out. squaring: going forward, it corrects a sideways
     error. rising: it goes up before it moves sideways. stall_z / stall_since: the lowest the held object got
     (m) and when (s), to see it rest. planned_object: (3,) m, where its target object was when it planned the
-    approach (None: not yet).
+    approach (None: not yet). lost_line_ups: how often in this sub-goal its line-up in front of the object was
+    lost on the way in (study.simulated.recovery.LINE_UP_TRIES).
     """
 
     judgement: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -85,6 +86,7 @@ class Motion:
     stall_z: float = math.inf
     stall_since: float = 0.0
     planned_object: np.ndarray | None = None
+    lost_line_ups: int = 0
 
 
 @dataclass
@@ -140,6 +142,7 @@ def finish_subgoal(op: SimulatedOperator) -> None:
     progress.index += 1
     progress.subgoal_since = None
     op.motion.planned_object = None
+    op.motion.lost_line_ups = 0
     if progress.index >= len(progress.plan):
         change_stage(op, Stage.DONE)
     else:

@@ -73,7 +73,8 @@ class Trust:
     ``last_fight``), ``pull`` (the felt pull, smoothed, last updated from the snapshot at ``pull_time``),
     ``attractors`` (objects it saw the robot pull toward, in the order it noticed them), ``drag_since`` (a
     sideways drag felt since then; inf: none), ``evading`` (this tick it moves away from something beside the
-    gripper, even toward an attractor).
+    gripper, even toward an attractor), ``passed_over`` (the attractors it does not steer around this tick: they
+    lie beyond its object and it has seen steering around them fail, study.simulated.recovery.LINE_UP_TRIES).
     """
 
     def __init__(self, params: OperatorParams, speed_m_s: float, clock: Clock, view: DelayedView, stick: Stick,
@@ -99,10 +100,12 @@ class Trust:
         # Objects it has seen the robot pull toward (this attempt), in the order it noticed them (a set would
         # iterate in a per-process hash order, and the turning below depends on the order).
         self.attractors: dict[str, None] = {}
-        # (snapshot, mode, attractors, their directions) of the last avoid_attractors (_attractor_directions).
-        self._directions: tuple[Snapshot, ControlMode, int, list[np.ndarray]] | None = None
+        # (snapshot, mode, attractors, their names and directions) of the last avoid_attractors
+        # (_attractor_directions).
+        self._directions: tuple[Snapshot, ControlMode, int, list[tuple[str, np.ndarray]]] | None = None
         self.drag_since = math.inf  # since when it has felt a sideways drag (inf: not now)
         self.evading = False
+        self.passed_over: frozenset[str] = frozenset()
         # Noticing that nothing progresses (stall_patience_s): the closest it has come in this motion, since when.
         self.best_remaining = math.inf
         self.progress_time = -math.inf
@@ -218,14 +221,17 @@ class Trust:
         """Its stick direction turned so that it does not point toward any object it has seen the robot drawn
         to (pushing toward one raises the robot's confidence in it, eq. 2): the component along each such
         object's direction (within the mode's axes) is kept at or below -avoid, avoid growing with skill.
-        Two passes over the (few) objects; when the objects surround it, the last direction stands."""
+        Two passes over the (few) objects; when the objects surround it, the last direction stands. The
+        attractors in ``passed_over`` are left out."""
         if not self.attractors or not self.view.history or self.evading:
             return stick
         avoid = AVOID_MIN + (AVOID_MAX - AVOID_MIN) * self.params.skill
         away = self._attractor_directions(self.view.history[-1], mode)
         out = stick
         for _ in range(2):
-            for a in away:
+            for name, a in away:
+                if name in self.passed_over:
+                    continue
                 excess = float(out.dot(a)) + avoid
                 if excess > 0.0:
                     turned = unit(out - excess * a)
@@ -234,11 +240,11 @@ class Trust:
         # Never turned so far that it pushes away from where it has to go.
         return out if float(out.dot(stick)) > 0.0 or not any_nonzero(stick) else stick
 
-    def _attractor_directions(self, snap: Snapshot, mode: ControlMode) -> list[np.ndarray]:
-        """The unit directions (within ``mode``'s axes) from the tool to each attractor on the table in ``snap``,
-        in the order it noticed them (zero ones left out). Kept for the snapshot: a tick that pushes and
-        counter-steers turns against the same directions twice, and only a new snapshot, mode or attractor
-        changes them."""
+    def _attractor_directions(self, snap: Snapshot, mode: ControlMode) -> list[tuple[str, np.ndarray]]:
+        """Each attractor on the table in ``snap``: its name and the unit direction (within ``mode``'s axes) from
+        the tool to it, in the order it noticed them (zero ones left out). Kept for the snapshot: a tick that
+        pushes and counter-steers turns against the same directions twice, and only a new snapshot, mode or
+        attractor changes them."""
         cached = self._directions
         if cached is not None and cached[0] is snap and cached[1] is mode and cached[2] == len(self.attractors):
             return cached[3]
@@ -249,7 +255,7 @@ class Trust:
             if pos is not None:
                 a = unit((pos - snap.ee) * mask)
                 if any_nonzero(a):
-                    away.append(a)
+                    away.append((name, a))
         self._directions = (snap, mode, len(self.attractors), away)
         return away
 

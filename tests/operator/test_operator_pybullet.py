@@ -21,6 +21,7 @@ from study.session import build_policy
 from study.simulated import SimulatedOperator, draw_params, plan_from_scene, stable_seed
 from study.trial import AttemptResult, run_attempt
 from study.worlds.gripper import GEN3_GRIPPER
+from study.worlds.sim_settings import FAST, FULL, SimSettings
 
 REPO = Path(__file__).resolve().parents[2]
 PROTOCOL = load_protocol(REPO / "protocols" / "paper.toml")
@@ -33,9 +34,10 @@ CASES = [(task, treatment, CODES.get((task, treatment), "P01")) for task, treatm
 
 
 def _attempt(protocol: Protocol, task: str, treatment: str, operator: SimulatedOperator,
-             rows: list[dict]) -> tuple[AttemptResult, list[str], dict]:
-    """One attempt of ``task`` under ``treatment`` in the PyBullet world: its result, the world's event texts
-    and the objects' final states (name -> GroundTruth entry)."""
+             rows: list[dict], settings: SimSettings | None = None) -> tuple[AttemptResult, list[str], dict]:
+    """One attempt of ``task`` under ``treatment`` in the PyBullet world (``settings``: its world settings,
+    default the environment's): its result, the world's event texts and the objects' final states (name ->
+    GroundTruth entry)."""
     from study.worlds.pybullet_world import PyBulletWorld
 
     practice = {p.name: p for p in protocol.practice}
@@ -45,7 +47,7 @@ def _attempt(protocol: Protocol, task: str, treatment: str, operator: SimulatedO
                            table_height_m=scene.table.height)
     width, height = protocol.camera_resolution
     with PyBulletWorld(control_rate_hz=protocol.control_rate_hz, speed_limit_m_s=protocol.speed_m_s,
-                       camera_width=width, camera_height=height) as world, operator:
+                       camera_width=width, camera_height=height, settings=settings) as world, operator:
         result = run_attempt(world, operator, build_policy(protocol, treatment, scene), scene,
                              control_rate_hz=protocol.control_rate_hz, perception_rate_hz=protocol.perception_rate_hz,
                              time_limit_s=source.time_limit_s, on_sample=rows.append,
@@ -107,3 +109,19 @@ def test_letting_go_at_the_start_under_sag_the_robot_carries_on_and_tips_nothing
     assert not any("tipped" in e for e in events), events
     assert result.outcome == "success", f"{result.reason}; {events[-4:]}"
     assert max(o.tilt_deg for o in objects.values() if o.present) < 10.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("settings", [FULL, FAST], ids=lambda s: s.name)
+def test_the_seeded_shelving_attempt_under_sag_takes_the_second_drink_in_either_world(
+        protocol: Protocol, settings: SimSettings) -> None:
+    """P01's first shelving attempt under SAG went back and forth in front of the second drink until the 420 s
+    limit in the FAST world (issue 20): each push in drifted off its lane toward SAG's stale goal, and keeping
+    its stick off the first drink on the shelf behind it turned each correction into a move back. Having lost
+    its line-up LINE_UP_TRIES times it stops steering around what lies beyond its object, and takes the drink."""
+    operator = SimulatedOperator(draw_params(0, "P01"), stable_seed("operator", 0, "P01"), GEN3_GRIPPER,
+                                 speed_m_s=protocol.speed_m_s)
+    rows: list[dict] = []
+    result, events, _ = _attempt(protocol, "shelving", "sag", operator, rows, settings)
+    assert result.outcome == "success", f"{result.reason}; {events[-4:]}"
+    assert result.completion_time_s < 120.0  # FULL 68.5 s, FAST 89.6 s; the loop ran to the limit

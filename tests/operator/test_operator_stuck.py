@@ -1,6 +1,8 @@
 """How the simulated participant gets out of trouble (docs/simulated-participants.md section 3.2): it notices that
 nothing progresses and pushes through, and, hands off, it takes the stick when the arm drives for another object.
-Each mechanism is a population field, 0 (off) by default: off, the operator does what it did before them."""
+Each mechanism is a population field, 0 (off) by default: off, the operator does what it did before them. And
+one rule everyone has (section 3): having lost its line-up in front of its object LINE_UP_TRIES times, it stops
+steering its corrections around the objects it saw the robot drawn to."""
 
 from __future__ import annotations
 
@@ -11,8 +13,9 @@ import numpy as np
 import pytest
 
 from study.errors import ConfigError
-from study.simulated import OperatorParams, SimulatedOperator, SubGoal, draw_params
+from study.simulated import OperatorParams, SimulatedOperator, SubGoal, draw_params, grasp, recovery
 from study.simulated.population import RECOVERY_FIELDS, Population
+from study.simulated.stages import finish_subgoal
 from study.simulated.view import Snapshot
 from study.worlds.gripper import GEN3_GRIPPER
 from vosa.joystick import ControlMode
@@ -151,3 +154,72 @@ def test_the_seed_2_participant_stuck_under_vosa_gets_out_with_stall_patience_on
     finally:
         world.close()
     assert result.success and result.completion_time_s < 120.0
+
+
+# The second drink of shelving (P01's FAST attempt that ran into the time limit, issue 20): the tool 3.7 cm to
+# the left of the drink's lane, 5 mm past the line-up point, the first drink on the shelf to the right and
+# beyond it, the crackers to the left; it had seen the robot drawn to both.
+DRINK_B = np.array([0.66, 0.30, 0.07])
+SHELVING = {"drink_a": np.array([0.916, -0.166, 0.32]), "crackers": np.array([0.64, 0.60, 0.10]),
+            "drink_b": DRINK_B}
+
+
+def _line_up_correction(lost_line_ups: int) -> np.ndarray:
+    """Its stick direction (base frame) going back to its lane in front of the second drink, having lost its
+    line-up ``lost_line_ups`` times in this sub-goal."""
+    op = SimulatedOperator(STILL, 1, GEN3_GRIPPER)
+    op.begin_attempt([SubGoal("drink_b", np.array([0.898, -0.029, 0.32]), half_width_m=0.035,
+                              half_height_m=0.07)], "k")
+    op.motion.judgement = np.zeros(3)
+    op.trust.attractors = {"crackers": None, "drink_a": None}
+    op.motion.lost_line_ups = lost_line_ups
+    ee = np.array([0.58, 0.337, 0.07])
+    snap = None
+    for i in range(5):  # the arm at rest
+        snap = _see(op, i * TICK_S, ee, SHELVING)
+    assert snap is not None
+    grasp.grasp(op, op.progress.goal, snap)
+    return op.stick.last_command.copy()
+
+
+def test_in_front_of_the_second_drink_it_backs_off_instead_of_correcting_toward_the_shelved_drink() -> None:
+    # The half of the loop: the correction to its lane (mostly -y) points at the first drink too, so it is turned
+    # into a move back along -x; each push in then drifts off the lane again (SAG's stale goal to the left).
+    command = _line_up_correction(0)
+    assert command[0] < -0.9 and abs(command[1]) < 0.3
+
+
+def test_having_lost_its_line_up_that_often_it_corrects_straight_for_its_lane() -> None:
+    assert _line_up_correction(recovery.LINE_UP_TRIES - 1)[0] < -0.9  # not yet
+    command = _line_up_correction(recovery.LINE_UP_TRIES)
+    assert command[1] < -0.9  # toward the drink's lane, where the robot's pull does not follow
+
+
+def test_it_still_steers_around_an_attractor_beside_its_object() -> None:
+    # The same, but the attractor stands beside the drink's lane and in front of it (a decoy of deceptive
+    # grasping): it keeps its stick off it however often it lost its line-up.
+    op = SimulatedOperator(STILL, 1, GEN3_GRIPPER)
+    op.begin_attempt([SubGoal("drink_b", None, half_width_m=0.035, half_height_m=0.07)], "k")
+    op.trust.attractors = {"crackers": None, "drink_a": None}
+    op.motion.lost_line_ups = recovery.LINE_UP_TRIES
+    ee = np.array([0.58, 0.337, 0.07])
+    beside = dict(SHELVING, drink_a=np.array([0.62, 0.22, 0.07]))
+    snap = _see(op, 0.0, ee, beside)
+    assert recovery.attractors_passed_over(op, snap, DRINK_B) == frozenset()
+    assert recovery.attractors_passed_over(op, _see(op, 0.1, ee, SHELVING), DRINK_B) == {"drink_a"}
+
+
+def test_it_counts_the_line_ups_it_loses_and_starts_afresh_with_the_next_sub_goal() -> None:
+    op = SimulatedOperator(STILL, 1, GEN3_GRIPPER)
+    goal = SubGoal("drink_b", None, half_width_m=0.035, half_height_m=0.07)
+    op.begin_attempt([goal, goal], "k")
+    op.motion.judgement = np.zeros(3)
+    lane = np.array([0.57, 0.30, 0.07])  # on the lane at the line-up point
+    t = 0.0
+    for k in range(3):
+        for ee in (lane, lane + np.array([0.0, 0.04, 0.0])):  # lined up, then 4 cm off the lane
+            t += TICK_S
+            grasp.grasp(op, goal, _see(op, t, ee, {"drink_b": DRINK_B}))
+        assert op.motion.lost_line_ups == k + 1
+    finish_subgoal(op)
+    assert op.motion.lost_line_ups == 0
