@@ -48,7 +48,7 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
         return op.stick.neutral()  # not on the table (yet): wait for the roommate
     recovery.replan_if_moved(op, pos)
     motion = op.motion
-    op.trust.passed_over = recovery.attractors_passed_over(op, snap, pos)
+    op.trust.passed_over = recovery.attractors_passed_over(op, snap, pos, goal.half_width_m)
     if snap.gripper_closed:
         # Closed on nothing from an earlier try or a leftover: open before approaching.
         return recovery.open_to_grasp_again(op, failed=False)

@@ -64,7 +64,7 @@ RETURN_WAIT_S = 1.0  # s after the release it waits for the robot's own return b
 PLACED_FRACTION = 0.8  # of a placement's radius: a released object this close is placed; farther, it redoes it
 PLACED_Z_M = 0.025  # m: and at the placement's height within this (lower: it fell off)
 LINE_UP_TRIES = 10  # line-ups lost in front of its object in one sub-goal before it re-judges the attractors
-BEYOND_COS = math.cos(math.radians(45.0))  # an attractor past its object and this close to its direction is beyond it
+BEYOND_COS = math.cos(math.radians(45.0))  # an attractor behind its object and this close to its direction
 
 
 def replan_if_moved(op: SimulatedOperator, pos: np.ndarray) -> None:
@@ -140,11 +140,13 @@ def back_out(op: SimulatedOperator, ee: np.ndarray, face_x: float, tips_x: float
     return op.move(np.array([-1.0, 0.0, 0.0]), ControlMode.XY, float(ee[0]) - out[0], out, snap)
 
 
-def attractors_passed_over(op: SimulatedOperator, snap: Snapshot, pos: np.ndarray) -> frozenset[str]:
+def attractors_passed_over(op: SimulatedOperator, snap: Snapshot, pos: np.ndarray,
+                           half_width_m: float) -> frozenset[str]:
     """The attractors (objects it saw the robot drawn to, study.simulated.trust) it no longer steers its stick
-    around while it grasps its object at ``pos`` (m, base frame): none until it has lost its line-up in front of
-    the object LINE_UP_TRIES times in this sub-goal; then those that lie beyond its object as it sees them from
-    the tool (horizontally: past it along its direction, and within BEYOND_COS of that direction). Steering
+    around while it grasps its object at ``pos`` (m, base frame; ``half_width_m``, m, its half width): none until
+    it has lost its line-up in front of the object LINE_UP_TRIES times in this sub-goal; then those that lie
+    beyond its object as it sees them from the tool (behind its far side along +x, the way it goes in, and
+    horizontally within BEYOND_COS of the object's direction). Steering
     around such an attractor turns every correction toward the object's lane into a move back along -x, and each
     push in drifts off the lane again; a person who sees the same correction fail that often sees that pushing
     for its own object points at what lies behind it, and pushes for its object (docs/simulated-participants.md
@@ -159,9 +161,8 @@ def attractors_passed_over(op: SimulatedOperator, snap: Snapshot, pos: np.ndarra
         if other is None or not all_finite(other):
             continue
         offset = (other - snap.ee)[:2]
-        along = float(offset.dot(own))  # how far it reaches along the object's direction, times own_distance
-        past = along > own_distance * own_distance
-        if own_distance > 1e-9 and past and along > BEYOND_COS * norm(offset) * own_distance:
+        behind = float(other[0]) > float(pos[0]) + half_width_m  # past the object's far side, along the approach
+        if own_distance > 1e-9 and behind and float(offset.dot(own)) > BEYOND_COS * norm(offset) * own_distance:
             beyond.add(name)
     return frozenset(beyond)
 

@@ -205,8 +205,8 @@ def test_it_still_steers_around_an_attractor_beside_its_object() -> None:
     ee = np.array([0.58, 0.337, 0.07])
     beside = dict(SHELVING, drink_a=np.array([0.62, 0.22, 0.07]))
     snap = _see(op, 0.0, ee, beside)
-    assert recovery.attractors_passed_over(op, snap, DRINK_B) == frozenset()
-    assert recovery.attractors_passed_over(op, _see(op, 0.1, ee, SHELVING), DRINK_B) == {"drink_a"}
+    assert recovery.attractors_passed_over(op, snap, DRINK_B, 0.035) == frozenset()
+    assert recovery.attractors_passed_over(op, _see(op, 0.1, ee, SHELVING), DRINK_B, 0.035) == {"drink_a"}
 
 
 def test_it_counts_the_line_ups_it_loses_and_starts_afresh_with_the_next_sub_goal() -> None:
