@@ -6,7 +6,7 @@ A ``SimSettings`` is a plain, frozen value; two presets are named:
   physics at 240 Hz (10 solver iterations, 50 while an object is held) and every wrist frame carries a
   segmentation mask.
 * ``FAST`` (selectable; not the default: with the fitted people its pilots' outcomes match FULL's in distribution,
-  but one seeded hand-set participant gets stuck in it, docs/pilot-findings.md): the same physics wherever
+  but hand-set participants still get stuck in it more often, docs/pilot-findings.md): the same physics wherever
   something can touch something, none where nothing can.
   A tick is *quiet* when no object can come into contact during it: every free object has been at rest for
   ``rest_ticks`` dynamic ticks, the fingers stand at their target, no released object is still between the
