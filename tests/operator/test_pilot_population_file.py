@@ -6,26 +6,17 @@ refused in one line, one with the same people from another file continues."""
 from __future__ import annotations
 
 import hashlib
-import json
-import sqlite3
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests.support.tiny_pilot import pilot_event, run_tiny_pilot
+
 REPO = Path(__file__).resolve().parents[2]
-TINY = REPO / "tests" / "sweep" / "protocols" / "tiny.toml"  # one grasp, three treatments: seconds a participant
 HAND_SET = REPO / "protocols" / "populations" / "hand-set.toml"
 LOW_SKILL = '[source]\nkind = "hand-set"\ndoc = "a test"\n\n[population]\nskill_mean = 0.3\ntrust_mean = 0.5\n'
 RESPONSES = "\n[responses]\nnoise_sd = 0.8\n"
-
-
-def _pilot(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "study", "pilot", "--participants", "1", "--jobs", "1",
-                           "--protocol", str(TINY), "--db", "p.db", "--out", "out", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300,
-                          env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
 
 
 def _one_line(result: subprocess.CompletedProcess[str]) -> str:
@@ -33,15 +24,6 @@ def _one_line(result: subprocess.CompletedProcess[str]) -> str:
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, result.stderr
     return lines[0]
-
-
-def _pilot_event(db: Path) -> dict:
-    conn = sqlite3.connect(db)
-    try:
-        (payload,) = conn.execute("SELECT payload FROM events WHERE kind = 'pilot_started'").fetchone()
-    finally:
-        conn.close()
-    return dict(json.loads(payload))
 
 
 @pytest.mark.parametrize(("name", "text", "expected"), [
@@ -59,7 +41,7 @@ def test_a_bad_population_file_is_one_line_exit_2_and_nothing_written(tmp_path: 
     elif text is not None:
         (tmp_path / name).write_text(text)
     before = sorted(tmp_path.iterdir())
-    assert expected in _one_line(_pilot(tmp_path, "--population", name))
+    assert expected in _one_line(run_tiny_pilot(tmp_path, "--population", name))
     assert sorted(tmp_path.iterdir()) == before
 
 
@@ -67,12 +49,12 @@ def test_a_bad_population_file_is_one_line_exit_2_and_nothing_written(tmp_path: 
 def test_the_hand_set_file_is_the_default_pilot_byte_for_byte(tmp_path: Path) -> None:
     for folder, extra in (("default", ()), ("hand-set", ("--population", str(HAND_SET)))):
         (tmp_path / folder).mkdir()
-        result = _pilot(tmp_path / folder, *extra)
+        result = run_tiny_pilot(tmp_path / folder, *extra)
         assert result.returncode == 0, result.stderr
     default, hand_set = (tmp_path / f / "out" / "results.json" for f in ("default", "hand-set"))
     assert default.read_bytes() == hand_set.read_bytes()
-    assert "population_file" not in _pilot_event(tmp_path / "default" / "p.db")
-    assert _pilot_event(tmp_path / "hand-set" / "p.db")["population_file"]["sha256"] == hashlib.sha256(
+    assert "population_file" not in pilot_event(tmp_path / "default" / "p.db")
+    assert pilot_event(tmp_path / "hand-set" / "p.db")["population_file"]["sha256"] == hashlib.sha256(
         HAND_SET.read_bytes()).hexdigest()
 
 
@@ -80,10 +62,10 @@ def test_the_hand_set_file_is_the_default_pilot_byte_for_byte(tmp_path: Path) ->
 def test_a_pilot_runs_its_file_and_a_resume_with_other_people_is_refused(tmp_path: Path) -> None:
     low = tmp_path / "low.toml"
     low.write_text(LOW_SKILL + RESPONSES)
-    first = _pilot(tmp_path, "--population", "low.toml")
+    first = run_tiny_pilot(tmp_path, "--population", "low.toml")
     assert first.returncode == 0, first.stderr
     assert "1 simulated participant(s) of population low.toml" in first.stderr
-    event = _pilot_event(tmp_path / "p.db")
+    event = pilot_event(tmp_path / "p.db")
     assert event["population"]["skill_mean"] == 0.3 and event["population"]["trust_mean"] == 0.5
     assert event["population"]["noise_median_deg"] == 10.0  # the defaults under the file's values
     assert event["population_file"] == {"path": "low.toml", "sha256": hashlib.sha256(low.read_bytes()).hexdigest(),
@@ -91,17 +73,17 @@ def test_a_pilot_runs_its_file_and_a_resume_with_other_people_is_refused(tmp_pat
     assert event["responses"]["noise_sd"] == 0.8  # the whole model the table gives, as the pilot answers with it
     assert (tmp_path / "out" / "results.json").is_file()
 
-    line = _one_line(_pilot(tmp_path, "--population", str(HAND_SET)))
+    line = _one_line(run_tiny_pilot(tmp_path, "--population", str(HAND_SET)))
     assert line.endswith("p.db: this pilot was started with another operator population (from low.toml) "
                          "(trust_mean: 0.5 -> 0.666667; skill_mean: 0.3 -> 0.625); pass another database for a "
                          "new pilot")
-    assert "another operator population (from low.toml)" in _one_line(_pilot(tmp_path))
+    assert "another operator population (from low.toml)" in _one_line(run_tiny_pilot(tmp_path))
     (tmp_path / "no-responses.toml").write_text(LOW_SKILL)
-    assert "another response model (from low.toml)" in _one_line(_pilot(tmp_path, "--population",
+    assert "another response model (from low.toml)" in _one_line(run_tiny_pilot(tmp_path, "--population",
                                                                           "no-responses.toml"))
     # The same people from another file (a comment added): continued, the first file stays recorded.
     (tmp_path / "same.toml").write_text("# the same people\n" + LOW_SKILL + RESPONSES)
-    again = _pilot(tmp_path, "--population", "same.toml", "--out", "again")
+    again = run_tiny_pilot(tmp_path, "--population", "same.toml", "--out", "again")
     assert again.returncode == 0, again.stderr
-    assert _pilot_event(tmp_path / "p.db") == event
+    assert pilot_event(tmp_path / "p.db") == event
     assert (tmp_path / "again" / "results.json").read_bytes() == (tmp_path / "out" / "results.json").read_bytes()

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import json
 import sqlite3
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -17,25 +15,11 @@ import pytest
 from study.pilot import pilot_world_settings, prepare_pilot, run_participant
 from study.storage import StudyStore
 from study.worlds.sim_settings import FAST, FULL, SETTINGS_ENV
-
-REPO = Path(__file__).resolve().parents[2]
-TINY = REPO / "tests" / "sweep" / "protocols" / "tiny.toml"  # one grasp, three treatments: seconds a participant
-
-
-def _pilot(cwd: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "study", "pilot", "--participants", "1", "--jobs", "1",
-                           "--protocol", str(TINY), "--db", "p.db", "--out", "out", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300,
-                          env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", **(env or {})})
+from tests.support.tiny_pilot import TINY, pilot_event, run_tiny_pilot
 
 
 def _stored_world(db: Path) -> Any:
-    conn = sqlite3.connect(db)
-    try:
-        (payload,) = conn.execute("SELECT payload FROM events WHERE kind = 'pilot_started'").fetchone()
-    finally:
-        conn.close()
-    return json.loads(payload).get("world_settings")
+    return pilot_event(db).get("world_settings")
 
 
 def test_every_worker_builds_the_world_the_pilot_stored_not_the_one_its_environment_names(
@@ -80,24 +64,24 @@ def test_a_pilot_started_before_world_settings_were_stored_runs_in_the_default(
 
 @pytest.mark.slow
 def test_the_command_stores_its_settings_and_refuses_a_resume_in_others(tmp_path: Path) -> None:
-    first = _pilot(tmp_path, "--world-settings", "fast")
+    first = run_tiny_pilot(tmp_path, "--world-settings", "fast")
     assert first.returncode == 0, first.stderr
     assert "world settings fast" in first.stderr
     assert _stored_world(tmp_path / "p.db") == "fast"
     for args, env in ((("--world-settings", "full"), None), ((), {SETTINGS_ENV: "full"}), ((), None)):
-        again = _pilot(tmp_path, *args, env=env)
+        again = run_tiny_pilot(tmp_path, *args, env=env)
         assert again.returncode == 2, again.stderr
         lines = [line for line in again.stderr.splitlines() if line.strip()]
         assert len(lines) == 1, again.stderr
         assert lines[0].endswith("p.db: this pilot was started in the 'fast' world settings, not 'full'; run it "
                                  "again with --world-settings fast to continue, or pass another --db for a new "
                                  "pilot")
-    same = _pilot(tmp_path, env={SETTINGS_ENV: "fast"})  # the same settings by the environment: it goes on
+    same = run_tiny_pilot(tmp_path, env={SETTINGS_ENV: "fast"})  # the same settings by the environment: it goes on
     assert same.returncode == 0, same.stderr
 
 
 def test_an_unknown_preset_is_one_line_and_nothing_written(tmp_path: Path) -> None:
-    result = _pilot(tmp_path, "--world-settings", "quick")
+    result = run_tiny_pilot(tmp_path, "--world-settings", "quick")
     assert result.returncode == 2, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].endswith("--world-settings: no preset 'quick'; expected one of fast, full")
