@@ -225,7 +225,7 @@ def fit_response_model(spec: CalibrationSpec, dbs: Sequence[Path]) -> tuple[list
     stored answers of the pilots in ``dbs``, and its model."""
     from study.calibration.responses import fit_responses, fitted_model, likert_cells, read_answers
 
-    fits = fit_responses(read_answers(dbs), likert_cells(spec))
+    fits = fit_responses(read_answers(dbs), likert_cells(spec), prior_sd=spec.response_prior_sd)
     return fits, fitted_model(fits)
 
 
@@ -277,8 +277,10 @@ def _response_fit(spec: CalibrationSpec, dbs: Sequence[Path], out: Path,
               "standard errors (study.calibration.responses); the [responses] table a pilot reads.")
     written.append(write_atomic(out / RESPONSES_FILE, responses_toml(model, fits, header)))
     lines = [f"An ordered probit per item on the stored features of the check pilots' simulated answers, fitted "
-             f"to the fit targets' Likert cell means (`{RESPONSES_FILE}`: the fitted `[responses]` table, the fit "
-             "on all the check pilots). Every answer target above, fit and held out, is computed out of sample, by "
+             f"to the fit targets' Likert cell means, each weight and cut point with a normal prior of SD "
+             f"{spec.response_prior_sd:g} probit units around the hand-set model's (`{RESPONSES_FILE}`: the "
+             "fitted `[responses]` table, the fit on all the check pilots). Every answer target above, fit and "
+             "held out, is computed out of sample, by "
              f"cross-fitting over {spec.response_folds} folds of the check pilots ({_folds_text(spec)}): each "
              "fold's pilots re-answered (each with its own seed) by the model fitted on the other folds' pilots. "
              "The full fit's mean answer per cell (in sample) against the paper's:",

@@ -45,6 +45,9 @@ A calibration file is TOML (``protocols/calibrations/paper.toml`` is the paper's
     folds = 2                           # the report's cross-fitting: check pilot i is in fold i mod folds and
                                         # is re-answered by a response model fitted on the other folds' pilots
                                         # (2 to check_pilots; not in the fingerprint: it decides only the report)
+    prior_sd = 1.0                      # probit units: the SD of the response fit's normal prior on each weight
+                                        # and cut point around the hand-set model's (> 0 and <= 10; not in the
+                                        # fingerprint either)
 
 Every key is checked before anything runs; a mistake is one ``ConfigError`` line naming the file and the key,
 with "did you mean" for a misspelt key, statistic, task, treatment or measure. A target that depends on the
@@ -59,6 +62,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -77,6 +81,7 @@ TARGET_TABLES: tuple[str, ...] = ("targets", "held_out")
 NAME_KEYS: dict[str, str] = {"task": "tasks", "treatment": "treatments", "reference": "treatments",
                              "preferred": "treatments", "measure": "measures"}
 MAX_SIMULATIONS = 100_000
+MAX_PRIOR_SD = 10.0  # probit units: wider is no prior at all for a 7-point scale (its 6 cut points span about 6)
 # Statistics of the answers whatever their measure: the items' tests and the preferences (chosen from answers).
 ANSWER_STATISTICS: tuple[str, ...] = ("significant_items", "preference_share", "always_preferred_mean")
 
@@ -168,6 +173,7 @@ class CalibrationSpec:
     check_seed: int
     likert: tuple[str, ...] = field(default_factory=tuple)
     response_folds: int = 2
+    response_prior_sd: float = 1.0
 
     @property
     def source(self) -> str:
@@ -194,9 +200,9 @@ class CalibrationSpec:
         """A hash of everything that decides the run's stored results, its draws, simulations and check pilots
         (not the file's comments or layout): a run folder holds one calibration, and a different one into it is
         refused. The protocol is named by its path from the calibration file's folder, so a checkout moved or
-        copied elsewhere (the same files) keeps the fingerprint. ``response_folds`` is left out: it decides only
-        the report, which every run writes anew from the stored check pilots (a folder from before the key
-        resumes; another fold count rewrites the report)."""
+        copied elsewhere (the same files) keeps the fingerprint. ``response_folds`` and
+        ``response_prior_sd`` are left out: they decide only the report, which every run writes anew from the
+        stored check pilots (a folder from before the keys resumes; other values rewrite the report)."""
         return self._fingerprint(None if self.simulator.protocol is None
                                  else os.path.relpath(self.simulator.protocol, self.path.parent))
 
@@ -371,22 +377,26 @@ def load_calibration(path: Path | str) -> CalibrationSpec:
     fit_seed = seeds.integer("fit", 0, low=0, high=2**31 - 1)
     check_seed = seeds.integer("check", 1000, low=0, high=2**31 - 1)
     seeds.done()
-    folds = _response_folds(top, budget)
+    folds, prior_sd = _response_fit(top, budget)
     top.done()
     if check_seed <= fit_seed < check_seed + budget.check_pilots:
         raise seeds.error("check", f"seeds that do not include the fit seed {fit_seed}", check_seed)
     return CalibrationSpec(path, title, simulator, parameters, tuple(targets), tuple(held), budget, fit_seed,
-                           check_seed, likert, folds)
+                           check_seed, likert, folds, prior_sd)
 
 
-def _response_folds(top: ConfigTable, budget: Budget) -> int:
-    """``[response_fit] folds``: 2 to ``check_pilots`` (every fold holds a pilot to re-answer, and every fold's
-    model is fitted on at least one other)."""
+def _response_fit(top: ConfigTable, budget: Budget) -> tuple[int, float]:
+    """``[response_fit]``: ``folds``, 2 to ``check_pilots`` (every fold holds a pilot to re-answer, and every
+    fold's model is fitted on at least one other), and ``prior_sd``, > 0 and <= MAX_PRIOR_SD probit units."""
     table = top.table("response_fit", required=False)
     expected = f"an integer from 2 to check_pilots ({budget.check_pilots}): folds of the check pilots"
     value = table.raw("folds", 2, expected)
     if isinstance(value, bool) or not isinstance(value, int) or not 2 <= value <= budget.check_pilots:
         raise table.error("folds", expected, value)
+    expected_sd = f"a number > 0 and <= {MAX_PRIOR_SD:g}: probit units of the response fit's prior"
+    prior_sd = table.raw("prior_sd", 1.0, expected_sd)
+    if (isinstance(prior_sd, bool) or not isinstance(prior_sd, int | float) or not math.isfinite(prior_sd)
+            or not 0.0 < prior_sd <= MAX_PRIOR_SD):
+        raise table.error("prior_sd", expected_sd, prior_sd)
     table.done()
-    return value
-
+    return value, float(prior_sd)

@@ -102,7 +102,7 @@ def fit_responses_command(
     records = read_answers(databases)
     if not records:
         raise UserError(f"{databases[0]}: holds no simulated answers (a pilot database has them)")
-    fits = fit_responses(records, cells)
+    fits = fit_responses(records, cells, prior_sd=spec.response_prior_sd)
     header = (f"Fitted by vosa-study fit-responses from {spec.path.name} on {len(databases)} pilot database(s), "
               f"{len(records)} simulated answers: the [responses] table a pilot reads.")
     write_atomic(out, responses_toml(fitted_model(fits), fits, header))

@@ -83,6 +83,11 @@ def test_the_paper_file_holds_the_fit_targets_and_keeps_deceptive_grasping_held_
     ("[seeds]", "[response_fit]\nfolds = 2.5\n\n[seeds]", "response_fit.folds: expected an integer from 2"),
     ("[seeds]", "[response_fit]\nfolds = true\n\n[seeds]", "response_fit.folds: expected an integer from 2"),
     ("[seeds]", "[response_fit]\nfold = 5\n\n[seeds]", "response_fit.fold: expected no such key"),
+    ("[seeds]", "[response_fit]\nprior_sd = 0\n\n[seeds]", "response_fit.prior_sd: expected a number > 0 and "
+                                                            "<= 10: probit units of the response fit's prior"),
+    ("[seeds]", "[response_fit]\nprior_sd = 11\n\n[seeds]", "response_fit.prior_sd: expected a number > 0"),
+    ("[seeds]", "[response_fit]\nprior_sd = \"wide\"\n\n[seeds]", "response_fit.prior_sd: expected a number > 0"),
+    ("[seeds]", "[response_fit]\nprior_sd = true\n\n[seeds]", "response_fit.prior_sd: expected a number > 0"),
 ])
 def test_a_mistake_is_one_line_naming_the_key(tmp_path: Path, old: str, new: str, message: str) -> None:
     with pytest.raises(ConfigError) as caught:
@@ -136,6 +141,10 @@ def test_a_run_folder_takes_only_its_own_calibration(tmp_path: Path) -> None:
     folded = load_calibration(_variant(tmp_path, "[seeds]", "[response_fit]\nfolds = 5\n\n[seeds]"))
     assert folded.response_folds == 5 and folded.fingerprint() == spec.fingerprint()
     CalibrationState.open(out, folded.fingerprint(), folded.source).close()
+    # So does the response fit's prior: the same stored pilots, another fit of their answers.
+    assert spec.response_prior_sd == 1.0
+    widened = load_calibration(_variant(tmp_path, "[seeds]", "[response_fit]\nprior_sd = 2.5\n\n[seeds]"))
+    assert widened.response_prior_sd == 2.5 and widened.fingerprint() == spec.fingerprint()
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "notes.txt").write_text("mine")

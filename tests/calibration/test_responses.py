@@ -9,11 +9,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from study.calibration.responses import (
+    HAND_SET_NOISE,
     AnswerRecord,
     ItemFit,
     LikertCell,
@@ -30,6 +32,7 @@ from study.errors import UserError
 from study.protocol import LikertItem, Questionnaire
 from study.responses import HAND_SET_RESPONSES, Features, ItemResponse, ResponseModel, answer_items, draw_style
 
+PAPER = Path(__file__).resolve().parents[2] / "protocols" / "calibrations" / "paper.toml"
 BETA = np.array([1.2, -0.8])
 TAU = np.array([-2.0, -1.2, -0.4, 0.4, 1.2, 2.0])
 
@@ -99,6 +102,45 @@ def test_the_fit_on_stored_answers_moves_each_cell_toward_the_paper() -> None:
     assert fight < -2.5 / 0.837  # steeper than the hand-set prior, in probit units
     for _, _, paper, model in fit.cells:
         assert model == pytest.approx(paper, abs=0.4)
+
+
+def test_a_narrow_prior_holds_the_fit_at_the_hand_set_model_and_a_wide_one_lets_the_cells_move_it() -> None:
+    rng = np.random.default_rng(4)
+    records = []
+    for treatment, fight in (("teleop", 0.0), ("sag", 0.5), ("vosa", 0.9)):
+        for i in range(30):
+            f = {"fight": float(np.clip(fight + 0.1 * rng.standard_normal(), 0, 1)), "robot_alone": 0.2,
+                 "failures_before": 0.0, "never_succeeded": 0.0, "robot_share": 0.6}
+            records.append(AnswerRecord(f"P{i}", "shelving", treatment, f, {"control": 4}))
+    cells = [LikertCell("shelving", "teleop", "control", 6.2, 0.3), LikertCell("shelving", "sag", "control", 3.5, 0.3),
+             LikertCell("shelving", "vosa", "control", 1.8, 0.3)]
+    prior = HAND_SET_RESPONSES.items["control"].weights["fight"] / HAND_SET_NOISE
+    misses = {}
+    for prior_sd in (0.05, 1.0, 3.0):
+        (fit,) = fit_responses(records, cells, prior_sd=prior_sd)
+        fight = fit.coefficients[fit.features.index("fight")]
+        misses[prior_sd] = max(abs(paper - model) for _, _, paper, model in fit.cells)
+        if prior_sd == 0.05:
+            assert fight == pytest.approx(prior, abs=0.15)  # held near the hand-set weight
+    assert misses[0.05] > misses[1.0] > misses[3.0]
+
+
+def test_the_calibration_files_prior_sd_is_the_one_the_report_fits_with(monkeypatch: pytest.MonkeyPatch,
+                                                                         tmp_path: Path) -> None:
+    import study.calibration.responses as responses
+    from study.calibration.report import fit_response_model
+    from study.calibration.spec import load_calibration
+
+    text = (PAPER.read_text().replace("[seeds]", "[response_fit]\nprior_sd = 2.5\n\n[seeds]", 1)
+            .replace('"../', f'"{PAPER.parent.parent}/'))  # the copy names the protocol and population absolutely
+    copy = tmp_path / "paper.toml"
+    copy.write_text(text)
+    seen: list[float] = []
+    monkeypatch.setattr(responses, "read_answers", lambda dbs: [])
+    monkeypatch.setattr(responses, "fit_responses", lambda records, cells, **kw: seen.append(kw["prior_sd"]) or [])
+    monkeypatch.setattr(responses, "fitted_model", lambda fits: HAND_SET_RESPONSES)
+    fit_response_model(load_calibration(copy), [tmp_path / "c01.db"])
+    assert seen == [2.5]
 
 
 def _answers_of_the_model(model: ResponseModel, cells: int = 12, per_cell: int = 200,
