@@ -155,9 +155,11 @@ def figure(rows: Sequence[TargetRow], checks: np.ndarray) -> Any:
 
 
 def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: dict[str, float],
-                 checks: np.ndarray, simulations: int, wall_s: float) -> ReportFiles:
+                 checks: np.ndarray, simulations: int, wall_s: float,
+                 total_wall_s: float | None = None) -> ReportFiles:
     """Write calibration.md, its figure, fitted.toml, posterior.csv and (with Likert targets and simulated
-    answers) responses.toml into ``out``."""
+    answers) responses.toml into ``out``. wall_s: s, this run's wall time until the report; total_wall_s: s,
+    the calibration's over all its runs (None: this run is all of it)."""
     from analysis.figures import render
     from study.calibration.runner import check_folder, write_fitted
 
@@ -194,7 +196,8 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
         + f", {sim.participants} participants per simulated pilot; {spec.budget.rounds} round(s) of "
         f"{spec.budget.simulations} simulated pilots ({simulations} run in all), fit seed {spec.fit_seed}; "
         f"{spec.budget.check_pilots} check pilots at the fitted parameters with seeds {spec.check_seed} to "
-        f"{spec.check_seed + spec.budget.check_pilots - 1}; {wall_s / 60:.1f} min of wall time in the last run.",
+        f"{spec.check_seed + spec.budget.check_pilots - 1}; {(total_wall_s or wall_s) / 60:.1f} min of wall time in "
+        f"all its runs ({wall_s / 60:.1f} min in the last, until this report).",
         "",
         f"For {len(inside)} of {len(fit_rows)} fit targets the paper's value lies inside the simulated 90 % "
         "interval (the 5th to 95th percentile over the check pilots)"

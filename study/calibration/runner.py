@@ -204,8 +204,9 @@ def run_calibration(
         fitted = {p.name: float(np.median(samples[:, j])) for j, p in enumerate(spec.parameters)}
 
         checks = _check_pilots(spec, state, out, fitted, get_backend, on, ran)
-        files = write_report(spec, out, samples, fitted, checks, state.count()[0],
-                             time.perf_counter() - started)
+        this_run_s = time.perf_counter() - started
+        files = write_report(spec, out, samples, fitted, checks, state.count()[0], this_run_s,
+                             state.add_wall_s(this_run_s))
         responses = files.responses
         if files.checks is not None:
             checks = files.checks  # the answer targets on the pilots re-answered out of sample

@@ -1,10 +1,12 @@
 """A calibration run's record on disk, ``DIR/calibration.db`` (SQLite): what makes a killed run resumable.
 
-Tables: ``meta`` (the calibration's fingerprint and file), ``simulations`` (round, index, pilot seed, the
-parameters drawn, and the statistics once the simulation finished: NULL until then) and ``checks`` (the check
-pilots at the fitted parameters: index, seed, statistics). A round's parameters are stored, all at once, before
-any of its simulations starts, and each result as it arrives (one transaction each): a run killed at any moment
-loses at most the simulations in flight, and run again it draws nothing anew, only runs what has no result.
+Tables: ``meta`` (the calibration's fingerprint and file, and the wall seconds of its runs so far),
+``simulations`` (round, index, pilot seed, the parameters drawn, and the statistics once the simulation finished:
+NULL until then) and ``checks`` (the check pilots at the fitted parameters: index, seed, statistics). A round's
+parameters are stored, all at once, before any of its simulations starts, and each result as it arrives (one
+transaction each): a run killed at any moment loses at most the simulations in flight, and run again it draws
+nothing anew, only runs what has no result. The wall seconds are added when a run reaches its report (a killed
+run's are lost).
 
 A folder is a run's only when its database's fingerprint is the calibration's (``study.calibration.spec``): a
 different calibration into the same folder, or a folder holding other files, is refused.
@@ -117,6 +119,15 @@ class CalibrationState:
         done = self.conn.execute("SELECT count(*) FROM simulations WHERE stats IS NOT NULL").fetchone()[0]
         drawn = self.conn.execute("SELECT count(*) FROM simulations").fetchone()[0]
         return int(done), int(drawn)
+
+    def add_wall_s(self, seconds: float) -> float:
+        """Add a run's wall ``seconds`` to the calibration's total (meta ``wall_s``) and return the total: what
+        the calibration took over all the runs that reached their report (a killed run's time is not counted)."""
+        row = self.conn.execute("SELECT value FROM meta WHERE key = 'wall_s'").fetchone()
+        total = (float(row[0]) if row is not None else 0.0) + float(seconds)
+        with self.conn:
+            self.conn.execute("INSERT OR REPLACE INTO meta VALUES ('wall_s', ?)", (repr(total),))
+        return total
 
     def checks(self) -> dict[int, list[float]]:
         """{check index: statistics} of the check pilots done."""

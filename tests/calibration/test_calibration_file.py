@@ -4,6 +4,7 @@ folder takes only its own calibration."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -251,3 +252,34 @@ def test_the_shipped_fitted_population_names_the_calibration_file_as_it_is() -> 
     source = tomllib.loads((REPO / "protocols" / "populations" / "paper.toml").read_text())["source"]
     assert source["calibration"] == "protocols/calibrations/paper.toml"
     assert source["calibration_sha256"] == hashlib.sha256(PAPER.read_bytes()).hexdigest()
+
+
+def test_a_calibrations_wall_time_adds_up_over_its_runs(tmp_path: Path) -> None:
+    # The report names the calibration's wall time over all its runs, not only the last (a resumed run that only
+    # rewrites the report takes seconds of a run that took an hour).
+    spec = load_calibration(TOY)
+    state = CalibrationState.open(tmp_path / "run", spec.fingerprint(), spec.source)
+    assert state.add_wall_s(3000.0) == 3000.0
+    state.close()
+    state = CalibrationState.open(tmp_path / "run", spec.fingerprint(), spec.source)
+    assert state.add_wall_s(30.0) == 3030.0
+    state.close()
+
+
+def test_the_report_gives_the_wall_time_of_all_runs_and_of_the_last(tmp_path: Path) -> None:
+    from study.calibration.runner import run_calibration
+    from tests.calibration.inline import InlineBackend
+
+    path = tmp_path / "toy.toml"
+    path.write_text(TOY.read_text().replace("simulations = 300", "simulations = 40"))
+    out = tmp_path / "run"
+    run_calibration(path, out, backend=InlineBackend())
+    first = (out / "calibration.md").read_text()
+    state = CalibrationState.open(out, load_calibration(path).fingerprint(), str(path))
+    state.add_wall_s(3600.0)  # as if the first run had taken an hour more
+    state.close()
+    run_calibration(path, out, backend=InlineBackend())
+    header = (out / "calibration.md").read_text().splitlines()[2]
+    assert "min of wall time in all its runs" in first
+    total, last = (float(v) for v in re.findall(r"([0-9.]+) min", header))
+    assert total >= 60.0 and last < 1.0
