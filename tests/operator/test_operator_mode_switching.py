@@ -30,6 +30,29 @@ def test_a_pause_runs_from_the_last_input_before_a_switch_to_the_first_after_it(
     assert switch_pauses([]) == (0, 0.0)
 
 
+def test_a_gripper_action_or_the_robots_homing_in_a_pause_is_not_switching_time() -> None:
+    def rows(pattern: list[tuple[float, str, bool, bool, bool]]) -> list[dict]:
+        return [{"t": t, "mode": m, "uh_x": 1.0 if pushed else 0.0, "uh_y": 0.0, "uh_z": 0.0, "gripper_closed": g,
+                 "homing": h} for t, m, pushed, g, h in pattern]
+
+    # Pushed until 0.1 s, the gripper closes at 0.5 s (the trigger), B at 0.8 s, pushes again at 1.0 s: the
+    # switch took 0.5 -> 1.0 s, not 0.1 -> 1.0 s.
+    closing = rows([(0.0, "xy", True, False, False), (0.1, "xy", True, False, False), (0.3, "xy", False, False, False),
+                    (0.5, "xy", False, True, False), (0.8, "z", False, True, False), (1.0, "z", True, True, False)])
+    assert switch_pauses(closing) == (1, pytest.approx(0.5))
+    # Released, the robot homes until 5.0 s; B at 5.5 s, a push at 6.0 s: 5.0 -> 6.0 s.
+    homing = rows([(0.0, "z", True, True, False), (0.2, "z", False, False, False), (1.0, "z", False, False, True),
+                   (5.0, "z", False, False, True), (5.5, "xy", False, False, False), (6.0, "xy", True, False, False)])
+    assert switch_pauses(homing) == (1, pytest.approx(1.0))
+    # After the switch, a gripper action before the next push ends the pause too.
+    opening = rows([(0.0, "xy", True, True, False), (0.4, "z", False, True, False), (0.7, "z", False, False, False),
+                    (2.0, "z", True, False, False)])
+    assert switch_pauses(opening) == (1, pytest.approx(0.7))
+    # Without the gripper and homing columns (an older database's rows), pushes alone bound a pause, as before.
+    bare = [{k: v for k, v in r.items() if k not in ("gripper_closed", "homing")} for r in closing]
+    assert switch_pauses(bare) == (1, pytest.approx(0.9))
+
+
 def test_share_is_pauses_over_the_treatments_attempt_time(tmp_path: Path) -> None:
     db = tmp_path / "study.db"
     with StudyStore.create(db, load_protocol(REPO / "protocols" / "paper.toml")) as store:
