@@ -144,7 +144,7 @@ def operator_factory(
     seed = stable_seed("operator", pilot_seed, code)
 
     def factory(context: AttemptContext) -> PilotOperator:
-        practised = params.practised(practice_factor(population, attempts_done(store, code)))
+        practised = params.practised(practice_factor(population, attempts_done(store, code), params.practice_scale))
         device = PilotOperator(store, code, context, params=practised, seed=seed, gripper=gripper,
                                speed_m_s=speed_m_s)
         scene = context.scene

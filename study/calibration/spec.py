@@ -73,6 +73,7 @@ from study.calibration.statistics import STATISTICS
 from study.config_file import NAME, NAME_EXPECTED, ConfigTable, parse_toml, read_toml
 from study.errors import ConfigError
 from study.population_file import PopulationFile, load_population_file
+from study.simulated.population import population_identity
 from study.worlds.sim_settings import PRESETS
 
 SIMULATOR_KINDS: tuple[str, ...] = ("pilot", "toy")
@@ -225,7 +226,8 @@ class CalibrationSpec:
             content["protocol_text"] = self.simulator.protocol.read_text(encoding="utf-8")
         base = self.simulator.population_file()
         if base is not None:  # its values, not its comments or its path
-            content["population"] = {"population": asdict(base.population), "responses": base.responses_table}
+            content["population"] = {"population": population_identity(base.population),
+                                     "responses": base.responses_table}
         return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()
 
 

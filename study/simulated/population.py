@@ -9,7 +9,8 @@ population file protocols/populations/hand-set.toml); nothing is fitted to the p
 To vary the population (the calibration, a sweep): a field of ``Population`` (a sweep file's
 ``population.<field>`` factor), the clip ranges below, or the derived quantities of ``OperatorParams`` (each
 formula is documented in docs/simulated-participants.md). A field added to ``Population`` is a new sweep
-factor and changes every sweep cell's id (the cell hashes the population).
+factor; off by default and listed in ``FIELDS_LEFT_OUT_AT_DEFAULT``, it leaves the sweep cells' ids and the
+calibrations' fingerprints as they were while it is off.
 
 Units: seconds, radians (degrees where a name says so), metres.
 """
@@ -60,6 +61,8 @@ class OperatorParams:
     sideways correction, as a multiple of the sideways deflection (it steers through, not stops to square up);
     0: a sideways nudge alone. pause_notice_m: m, its hand off the stick for a pause (after B, a look, a
     glance), the arm heading for another object closer than this: it takes the stick at once; 0: never.
+    practice_scale: > 0, unitless, how much more than the population's ``practice_gain`` its first attempts
+    are slowed by unfamiliarity (1: as much; ``practice_factor``'s ``scale``).
     """
 
     reaction_time_s: float
@@ -77,6 +80,7 @@ class OperatorParams:
     wrong_object_notice_m: float = 0.0
     steer_forward_ratio: float = 0.0
     pause_notice_m: float = 0.0
+    practice_scale: float = 1.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -141,6 +145,7 @@ NOISE_RANGE_DEG = (3.0, 30.0)
 SWITCH_EXTRA_RANGE_S = (0.05, 1.5)
 TEMPO_RANGE = (0.4, 3.0)
 TOLERANCE_FACTOR_RANGE = (0.4, 3.0)
+PRACTICE_SCALE_RANGE = (0.1, 5.0)
 
 
 @dataclass(frozen=True)
@@ -158,6 +163,8 @@ class Population:
     default population acts as it did before them: ``tempo_log_sd`` / ``tolerance_log_sd``, the log-sd of
     lognormals of median 1 of a person's ``tempo`` and ``tolerance_factor`` (0: everyone 1); ``practice_gain``
     / ``practice_rate``, the power law of practice of ``practice_factor`` (gain 0: off); and
+    ``practice_gain_log_sd``, the log-sd of a lognormal of median 1 of a person's ``practice_scale`` (people
+    differ in how unfamiliar they are at first; 0: everyone the population's gain);
     ``keeps_control_share``, the share [0, 1] of people who never hand control to the robot (0: none);
     ``glance_rate_hz``, how often (1/s) everyone stops mid-motion to look (0: never; each look lasts its
     ``look_s``, so a slower tempo makes it costlier).
@@ -182,6 +189,7 @@ class Population:
     tolerance_log_sd: float = 0.0
     practice_gain: float = 0.0
     practice_rate: float = 0.5
+    practice_gain_log_sd: float = 0.0
     keeps_control_share: float = 0.0
     glance_rate_hz: float = 0.0
     # How people get out of trouble (docs/simulated-participants.md section 3.2): 0 is off, today's operator.
@@ -226,6 +234,20 @@ class Population:
         return replace(cls(), **{k: float(v) for k, v in values.items()})
 
 
+# Fields added after sweep folders and calibration runs were first kept: each is left out of a sweep cell's id
+# and a calibration's fingerprint while it has its default value (the mechanism off), so a folder made before
+# the field existed resumes with it off. A new field off by default belongs here.
+FIELDS_LEFT_OUT_AT_DEFAULT = ("practice_gain_log_sd",)
+
+
+def population_identity(population: Population) -> dict[str, float]:
+    """The population's fields as a sweep cell's id and a calibration's fingerprint hash them: every field but
+    those of ``FIELDS_LEFT_OUT_AT_DEFAULT`` that have their default value."""
+    default = Population()
+    return {f.name: getattr(population, f.name) for f in fields(population)
+            if not (f.name in FIELDS_LEFT_OUT_AT_DEFAULT and getattr(population, f.name) == getattr(default, f.name))}
+
+
 def _beta(rng: np.random.Generator, mean: float, concentration: float) -> float:
     return float(rng.beta(mean * concentration, (1.0 - mean) * concentration))
 
@@ -234,14 +256,16 @@ def _lognormal(rng: np.random.Generator, median: float, log_sd: float, clip: tup
     return float(np.clip(median * math.exp(log_sd * rng.standard_normal()), *clip))
 
 
-def practice_factor(population: Population, attempts_done: int) -> float:
+def practice_factor(population: Population, attempts_done: int, scale: float = 1.0) -> float:
     """Unitless: how much longer its pauses and how much larger its stick's angular error are in an attempt
     after ``attempts_done`` attempts of the session (any task, practice included), than once fully practised:
-    1 + practice_gain x (attempts_done + 1) ^ -practice_rate, a power law of practice (Newell and Rosenbloom
-    1981, with one attempt of prior experience); exactly 1 at gain 0."""
+    1 + practice_gain x scale x (attempts_done + 1) ^ -practice_rate, a power law of practice (Newell and
+    Rosenbloom 1981, with one attempt of prior experience); scale: the person's ``practice_scale``; exactly 1
+    at gain 0."""
     if population.practice_gain == 0.0:
         return 1.0
-    return 1.0 + population.practice_gain * math.pow(attempts_done + 1, -population.practice_rate)
+    gain = population.practice_gain if scale == 1.0 else population.practice_gain * scale
+    return 1.0 + gain * math.pow(attempts_done + 1, -population.practice_rate)
 
 
 PARAMETER_DISTRIBUTIONS: dict[str, str] = {
@@ -253,7 +277,9 @@ PARAMETER_DISTRIBUTIONS: dict[str, str] = {
     "let_go_propensity": "beta with mean LET_GO_MEAN (0.3) and concentration LET_GO_CONCENTRATION (4): beta(1.2, 2.8)",
     "tempo": "lognormal, median 1, log-sd tempo_log_sd (default 0: everyone 1), clipped to [0.4, 3]",
     "tolerance_factor": "lognormal, median 1, log-sd tolerance_log_sd (default 0: everyone 1), clipped to [0.4, 3]",
-    "keeps_control": "true with probability keeps_control_share (default 0: nobody); drawn last",
+    "keeps_control": "true with probability keeps_control_share (default 0: nobody)",
+    "practice_scale": "lognormal, median 1, log-sd practice_gain_log_sd (default 0: everyone 1), clipped to "
+                      "[0.1, 5]; drawn last",
 }
 
 
@@ -275,10 +301,11 @@ def draw_params(
     # Drawn after every other parameter, so adding it left everyone's other parameters as they were.
     let_go = _beta(rng, pop.let_go_mean, pop.let_go_concentration)
     # Issue 21's per-person mechanisms, after the let-go propensity (at their defaults each draw is exactly the
-    # neutral value, so everyone's behaviour is as before them); keeps_control last of all.
+    # neutral value, so everyone's behaviour is as before them); keeps_control, then the practice scale, last.
     tempo = _lognormal(rng, 1.0, pop.tempo_log_sd, TEMPO_RANGE)
     tolerance_factor = _lognormal(rng, 1.0, pop.tolerance_log_sd, TOLERANCE_FACTOR_RANGE)
     keeps_control = bool(rng.random() < pop.keeps_control_share)
+    practice_scale = _lognormal(rng, 1.0, pop.practice_gain_log_sd, PRACTICE_SCALE_RANGE)
     return OperatorParams(
         reaction_time_s=reaction,
         direction_noise_rad=math.radians(noise_deg),
@@ -294,4 +321,5 @@ def draw_params(
         wrong_object_notice_m=pop.wrong_object_notice_m,
         steer_forward_ratio=pop.steer_forward_ratio,
         pause_notice_m=pop.pause_notice_m,
+        practice_scale=practice_scale,
     )

@@ -46,6 +46,7 @@ import tomli_w
 from study.errors import ConfigError, UserError
 from study.protocol import load_protocol
 from study.simulated import Population
+from study.simulated.population import population_identity
 from study.sweeps.spec import Factor, SweepSpec
 from vosa.arbitration import ALPHA_FUNCTIONS, DEFAULT_ALPHA_FUNCTION
 
@@ -219,7 +220,7 @@ def plan_cells(spec: SweepSpec) -> list[Cell]:
     for combo in itertools.product(*(f.values for f in spec.factors)):
         settings = tuple(zip((f.name for f in spec.factors), combo, strict=True))
         body, scenes, population = base.derive(dict(settings))
-        inputs: dict[str, Any] = {"protocol": body, "scenes": scenes, "population": asdict(population),
+        inputs: dict[str, Any] = {"protocol": body, "scenes": scenes, "population": population_identity(population),
                                   "seed": spec.seed}
         if responses is not None:
             inputs["responses"] = dict(responses)  # absent otherwise: the ids of sweeps without one are kept

@@ -96,6 +96,26 @@ def test_practice_factor_is_a_power_law_in_the_attempts_done() -> None:
     assert practised.reaction_time_s == p.reaction_time_s and practised.tolerance_xy_m == p.tolerance_xy_m
 
 
+def test_people_differ_in_how_unfamiliar_they_are_at_first_when_the_practice_gain_spreads() -> None:
+    spread = Population(practice_gain=0.8, practice_gain_log_sd=0.6)
+    people = [draw_params(3, code, spread) for code in _codes(600)]
+    logs = np.log([p.practice_scale for p in people])
+    assert abs(float(np.median(logs))) < 0.06 and abs(float(np.std(logs)) - 0.6) < 0.05
+    assert all(0.1 <= p.practice_scale <= 5.0 for p in people)  # the clip range
+    # Drawn last: every other parameter is the person's without the spread.
+    for code in _codes(30):
+        same = draw_params(3, code, replace(spread, practice_gain_log_sd=0.0))
+        assert same.practice_scale == 1.0
+        assert replace(draw_params(3, code, spread), practice_scale=1.0) == same
+    # Its scale multiplies the population's gain, first attempt and later alike; 1 is the population's factor.
+    assert practice_factor(spread, 0, 2.0) == pytest.approx(1.0 + 1.6)
+    assert practice_factor(spread, 3, 0.5) == pytest.approx(1.0 + 0.4 * 0.5)
+    assert practice_factor(spread, 5, 1.0) == practice_factor(spread, 5)
+    assert practice_factor(Population(practice_gain_log_sd=0.6), 0, 3.0) == 1.0  # no gain, no practice effect
+    with pytest.raises(ConfigError, match="practice_gain_log_sd"):
+        Population.from_mapping({"practice_gain_log_sd": -0.2}, "f.toml")
+
+
 def _pauses_after_b(run: Run) -> list[int]:
     """Ticks the stick stays centred after each press of B (button 1) that leaves it centred."""
     states, gaps = run.states, []
@@ -193,3 +213,9 @@ def test_the_practice_count_is_the_finished_attempts_in_the_store_and_survives_a
         assert later.params.tempo == pytest.approx(person.tempo * (1.0 + 1.0 / math.sqrt(5.0)))
         off = operator_factory(store, "P01", 0, 0.05, GEN3_GRIPPER)(context)  # type: ignore[arg-type]
         assert off.params == draw_params(0, "P01")
+        # With the gain spread, the person's own scale multiplies the gain.
+        spread = replace(population, practice_gain_log_sd=0.8)
+        scale = draw_params(0, "P01", spread).practice_scale
+        assert scale != 1.0
+        own = operator_factory(store, "P01", 0, 0.05, GEN3_GRIPPER, spread)(context)  # type: ignore[arg-type]
+        assert own.params.tempo == pytest.approx(person.tempo * (1.0 + scale / math.sqrt(5.0)))

@@ -288,3 +288,16 @@ def test_a_calibration_simulation_runs_the_base_population_under_its_free_parame
         assert pilot_responses(store) == response_model(load_population_file(base).responses_table or {}, "low")
         stored = pilot_population_file(store)
         assert stored is not None and stored["sha256"] == hashlib.sha256(base.read_bytes()).hexdigest()
+
+
+def test_a_field_added_later_is_out_of_the_ids_while_off_and_in_them_when_on() -> None:
+    from dataclasses import replace
+
+    from study.simulated.population import FIELDS_LEFT_OUT_AT_DEFAULT, population_identity
+
+    base = Population()
+    for name in FIELDS_LEFT_OUT_AT_DEFAULT:
+        assert name not in population_identity(base)  # off: the ids and fingerprints of before
+        on = replace(base, **{name: 0.5})
+        assert population_identity(on)[name] == 0.5  # on: another cell, another run
+    assert set(population_identity(base)) == {f.name for f in fields(Population)} - set(FIELDS_LEFT_OUT_AT_DEFAULT)
