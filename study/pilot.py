@@ -32,7 +32,7 @@ import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from multiprocessing import get_context
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -125,7 +125,7 @@ class PilotOperator(SimulatedOperator):
                 "task": step.task,
                 "treatment": step.treatment,
                 "attempt_number": self.context.attempt_number,
-                "experience": asdict(self.experience()),
+                "experience": self.experience().payload(),
             },
         )
 

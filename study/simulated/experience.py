@@ -11,7 +11,8 @@ Units: seconds; positions (the goal match) in metres, base frame.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +39,8 @@ class AttemptExperience:
     mode_switches / gripper_presses / home_presses:
     B, trigger and Y presses. subgoals_done / subgoals_total: sub-goals completed of the plan.
     belief_end: [0, 1], its belief that the robot helps at the end of the attempt (it starts at its trust).
+    resume_pauses: how often, taking the stick back from a robot that drove alone, it held the stick still to
+    see where the arm was (``resume_pause_s``; stored only when above 0, see ``payload``).
     """
 
     duration_s: float = 0.0
@@ -60,6 +63,16 @@ class AttemptExperience:
     home_presses: int = 0
     subgoals_done: int = 0
     subgoals_total: int = 0
+    resume_pauses: int = 0
+
+    def payload(self) -> dict[str, Any]:
+        """What the pilot stores of it (its fields; those of ``STORED_WHEN_COUNTED`` only when above 0, so a
+        pilot with their mechanism off stores what it stored before the counter existed)."""
+        values = asdict(self)
+        for name in STORED_WHEN_COUNTED:
+            if values[name] == 0:
+                del values[name]
+        return values
 
     @property
     def fight_fraction(self) -> float:
@@ -86,6 +99,9 @@ class AttemptExperience:
         """Of the assisted ticks, the fraction the robot aimed at its true target, [0, 1] (0.5 if none)."""
         return self.goal_match_ticks / self.assisted_ticks if self.assisted_ticks else 0.5
 
+
+# Counters of a mechanism that is off by default (a field's default of 0 fills them in when read back).
+STORED_WHEN_COUNTED = ("resume_pauses",)
 
 COUNTERS = tuple(
     k for k in AttemptExperience.__dataclass_fields__ if k not in ("duration_s", "input_integral_s", "belief_end")

@@ -77,6 +77,7 @@ class OperatorParams:
     wrong_object_notice_m: float = 0.0
     steer_forward_ratio: float = 0.0
     pause_notice_m: float = 0.0
+    resume_pause_s: float = 0.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -120,6 +121,12 @@ class OperatorParams:
         """s: how long it looks after a tap of the stick near the target (its reaction time at its tempo)."""
         return self.reaction_time_s * self.tempo
 
+    @property
+    def resume_hold_s(self) -> float:
+        """s: how long it holds the stick still when it takes it back from a robot that drove alone (the
+        population's resume pause at its tempo: one slower at the stick re-orients slower)."""
+        return self.resume_pause_s * self.tempo
+
     def practised(self, factor: float) -> OperatorParams:
         """This person after practice: its pauses (``tempo``) and the angular error of its stick direction
         times ``factor`` (``practice_factor``; 1: itself, unchanged)."""
@@ -132,8 +139,10 @@ class OperatorParams:
 LET_GO_MEAN = 0.3
 LET_GO_CONCENTRATION = 4.0
 
-# The recovery mechanisms' fields (docs/simulated-participants.md section 3.2): >= 0, 0 switches one off.
-RECOVERY_FIELDS = ("stall_patience_s", "wrong_object_notice_m", "steer_forward_ratio", "pause_notice_m")
+# The recovery mechanisms' fields and the pause on taking the stick back (docs/simulated-participants.md section
+# 3.2): >= 0, 0 switches one off.
+RECOVERY_FIELDS = ("stall_patience_s", "wrong_object_notice_m", "steer_forward_ratio", "pause_notice_m",
+                   "resume_pause_s")
 
 # Where the lognormal draws are clipped (no person is outside these), in the units of their names.
 REACTION_RANGE_S = (0.15, 0.80)
@@ -162,8 +171,9 @@ class Population:
     ``glance_rate_hz``, how often (1/s) everyone stops mid-motion to look (0: never; each look lasts its
     ``look_s``, so a slower tempo makes it costlier).
     ``stall_patience_s`` (s), ``wrong_object_notice_m`` (m), ``steer_forward_ratio`` (unitless) and
-    ``pause_notice_m`` (m) are how people get out of trouble (section 3.2; 0, the default, is off), the same for
-    everyone.
+    ``pause_notice_m`` (m) are how people get out of trouble, and ``resume_pause_s`` (s, at tempo 1) how long
+    they hold the stick still on taking it back from a robot that drove alone (section 3.2; 0, the default, is
+    off), the same for everyone.
     """
 
     reaction_median_s: float = 0.30
@@ -189,6 +199,7 @@ class Population:
     wrong_object_notice_m: float = 0.0
     steer_forward_ratio: float = 0.0
     pause_notice_m: float = 0.0
+    resume_pause_s: float = 0.0
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
@@ -294,4 +305,5 @@ def draw_params(
         wrong_object_notice_m=pop.wrong_object_notice_m,
         steer_forward_ratio=pop.steer_forward_ratio,
         pause_notice_m=pop.pause_notice_m,
+        resume_pause_s=pop.resume_pause_s,
     )

@@ -14,7 +14,9 @@
   stick back from a robot it had let drive the wrong way is a fight too; every fight starts in ``start_fight``;
 * getting out of trouble (section 3.2, population fields, 0: off): no progress for ``stall_patience_s``, it
   pushes through (full deflection, no tap-and-look, no let-go); hands off, the arm driving for another object
-  within ``wrong_object_notice_m``, it takes the stick.
+  within ``wrong_object_notice_m``, it takes the stick; taking the stick back from a robot that drove alone and
+  stopped (or pushing through its stall), it first holds the stick still for ``resume_hold_s`` to see where the
+  arm is (out of the loop; not after a fight, nor when the arm never moved).
 
 Units: seconds on the world's clock; base-frame unit directions; the felt pull as a fraction of full speed.
 """
@@ -69,7 +71,8 @@ class Trust:
 
     State: ``belief`` ([0, 1], starts at its trust), ``released`` (hands off by choice) since ``release_time``,
     ``watching`` (hands off from the start), ``probe_open`` (a let-go probe not judged yet; it went well since
-    ``probe_good_since``), ``fighting`` (this fight began at ``fight_since``; the last fight tick was
+    ``probe_good_since``), ``driven_alone_s`` (s the arm has moved within its hand-over cone since it let go),
+    ``fighting`` (this fight began at ``fight_since``; the last fight tick was
     ``last_fight``), ``pull`` (the felt pull, smoothed, last updated from the snapshot at ``pull_time``),
     ``attractors`` (objects it saw the robot pull toward, in the order it noticed them), ``drag_since`` (a
     sideways drag felt since then; inf: none), ``evading`` (this tick it moves away from something beside the
@@ -92,6 +95,7 @@ class Trust:
         self.watching = watching
         self.probe_open = False
         self.probe_good_since: float | None = None
+        self.driven_alone_s = 0.0
         self.fighting = False
         self.fight_since = 0.0
         self.last_fight = -math.inf
@@ -119,6 +123,7 @@ class Trust:
         """It takes its hands off the stick at ``t`` (s) to see what the robot does: a probe."""
         self.released, self.probe_open = True, True
         self.release_time, self.probe_good_since = t, None
+        self.driven_alone_s = 0.0
 
     def start_watching(self, t: float) -> None:
         """At the attempt's first observation (``t``, s): hands off from the start, when it watches."""
@@ -292,8 +297,9 @@ class Trust:
         if self.released:
             if self.pushing_through or self._heads_elsewhere(snap, v, speed, target, own):
                 # Nothing has come of letting it drive, or it drives for something else: it takes the stick.
-                self.take_over(fight=moving and not self.pushing_through)
-                return self._approach(want, mode, remaining_m)
+                fight = moving and not self.pushing_through
+                self.take_over(fight=fight)
+                return self._approach(want, mode, remaining_m) if fight else self._resume(want, mode, remaining_m)
             return self._while_released(moving, heading_cos, want, mode, remaining_m)
         if self._pulled(snap, v, speed, moving, heading_cos):
             self.start_fight(pulled=True)
@@ -421,6 +427,7 @@ class Trust:
         self.watching = False
         if moving and heading_cos >= self.params.handover_cos:
             self.counts["handover_ticks"] += 1
+            self.driven_alone_s += self.view.tick_s()
             if self.probe_open:
                 if self.probe_good_since is None:
                     self.probe_good_since = now
@@ -431,7 +438,22 @@ class Trust:
             return self.stick.neutral()
         # The arm stopped, or drove off the wrong way while it trusted it (that is a fight too).
         self.take_over(fight=moving)
-        return self._approach(want, mode, remaining_m)
+        return self._approach(want, mode, remaining_m) if moving else self._resume(want, mode, remaining_m)
+
+    def _resume(self, want: np.ndarray, mode: ControlMode, remaining_m: float) -> JoystickState:
+        """It has taken the stick back from a robot that stopped by itself (not a fight). Having watched it drive
+        alone for at least its reaction time since it let go, it is out of the loop: it holds the stick still
+        for ``resume_hold_s`` to see where the arm is before it pushes (a pause like the look after a tap,
+        which ``pause_broken`` ends too); 0, or an arm that never moved (a Teleop attempt started hands off):
+        it pushes at once."""
+        hold = self.params.resume_hold_s
+        driven = self.driven_alone_s
+        self.driven_alone_s = 0.0
+        if hold <= 0.0 or driven < self.params.reaction_time_s:
+            return self._approach(want, mode, remaining_m)
+        self.counts["resume_pauses"] += 1
+        self.stick.hold_until = self.clock.now + hold
+        return self.stick.neutral()
 
     def _approach(self, want: np.ndarray, mode: ControlMode, remaining_m: float) -> JoystickState:
         """Push toward the target; near it, tap the stick and look."""

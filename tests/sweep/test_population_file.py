@@ -26,11 +26,11 @@ HAND_SET = REPO / "protocols" / "populations" / "hand-set.toml"
 TINY = Path(__file__).parent / "protocols" / "tiny.toml"
 TWO_BY_TWO = Path(__file__).parent / "protocols" / "two_by_two.toml"
 # The cell ids without a base population file: those of the Population() defaults (issue 21's mechanism fields, off,
-# changed them once, as a new Population field does; a base file of the same values keeps them).
-TWO_BY_TWO_IDS = ["9a0c073f-skill_mean=0.4-alpha_max=0.5", "e805c84c-skill_mean=0.4-alpha_max=0.8",
-                  "c7a19cca-skill_mean=0.8-alpha_max=0.5", "64644ab7-skill_mean=0.8-alpha_max=0.8"]
-QUICK_IDS = ["8c38619d-skill_mean=0.45-alpha_max=0.6", "3c21e8c5-skill_mean=0.45-alpha_max=0.8",
-             "b0ae200d-skill_mean=0.8-alpha_max=0.6", "6aecfa17-skill_mean=0.8-alpha_max=0.8"]
+# changed them, as a new Population field does: the last resume_pause_s; a base file of the same values keeps them).
+TWO_BY_TWO_IDS = ["1e201b52-skill_mean=0.4-alpha_max=0.5", "1876b771-skill_mean=0.4-alpha_max=0.8",
+                  "2ca9bdae-skill_mean=0.8-alpha_max=0.5", "ed7170ea-skill_mean=0.8-alpha_max=0.8"]
+QUICK_IDS = ["02981bff-skill_mean=0.45-alpha_max=0.6", "7c7957e5-skill_mean=0.45-alpha_max=0.8",
+             "5c50aa70-skill_mean=0.8-alpha_max=0.6", "b156ee37-skill_mean=0.8-alpha_max=0.8"]
 # tests/calibration/files/toy.toml's fingerprint since the targets say which fit takes them (Target.answers): a run
 # folder started since is still resumed.
 TOY_FINGERPRINT = "68416ea09bdfdd4569ddba1177dc2731f71bfb7f84be0a048573249d5f80ef0a"
