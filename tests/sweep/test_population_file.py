@@ -26,7 +26,8 @@ HAND_SET = REPO / "protocols" / "populations" / "hand-set.toml"
 TINY = Path(__file__).parent / "protocols" / "tiny.toml"
 TWO_BY_TWO = Path(__file__).parent / "protocols" / "two_by_two.toml"
 # The cell ids without a base population file: those of the Population() defaults (issue 21's mechanism fields, off,
-# changed them once, as a new Population field does; a base file of the same values keeps them).
+# changed them once; fields added since are left out while off, FIELDS_LEFT_OUT_AT_DEFAULT; a base file of the same
+# values keeps them).
 TWO_BY_TWO_IDS = ["9a0c073f-skill_mean=0.4-alpha_max=0.5", "e805c84c-skill_mean=0.4-alpha_max=0.8",
                   "c7a19cca-skill_mean=0.8-alpha_max=0.5", "64644ab7-skill_mean=0.8-alpha_max=0.8"]
 QUICK_IDS = ["8c38619d-skill_mean=0.45-alpha_max=0.6", "3c21e8c5-skill_mean=0.45-alpha_max=0.8",
