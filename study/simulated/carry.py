@@ -85,9 +85,13 @@ def place(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     tol_xy, tol_z = tolerances(op)
     resting = _resting(op, pos, exy < 2.0 * tol_xy and ez < NEAR_HEIGHT_M)
     if exy < tol_xy and (abs(ez) < tol_z or resting):
+        lapse = op.stick.lapse_push()
+        if lapse is not None:
+            return lapse  # its eyes elsewhere, its hand keeps pushing the held object on
         change_stage(op, Stage.OPENING)
         return op.stick.press(rt=True)
-    _update_xy_stage(op, exy, tol_xy, abs(ez) < tol_z)
+    if _update_xy_stage(op, exy, tol_xy, abs(ez) < tol_z):
+        return op.stick.push(op.stick.overshoot_dir, op.stick.mode)
     tool_target = target + hold.hold_offset
     clear = _clear_height(op, snap, ee, tool_target, exclude=goal.object_name, below_tool=_below_tool(op))
     # The held object must not come down on the fixture's edge nor sweep into anything on the way.
@@ -106,11 +110,13 @@ def place(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     return op.move(np.array([0.0, 0.0, ez]), ControlMode.Z, abs(ez), tool_target, snap)
 
 
-def _update_xy_stage(op: SimulatedOperator, exy: float, tol_xy: float, z_done: bool) -> None:
+def _update_xy_stage(op: SimulatedOperator, exy: float, tol_xy: float, z_done: bool) -> bool:
     """Lined up above the target ends the x-y stage; once in z, a larger drift brings it back, and so does
     a small one once the height is right (it then has to line up before it can close or open).
 
-    At the judged arrival it sometimes holds the stick a moment too long (an overshoot)."""
+    At the judged arrival it sometimes holds the stick a moment too long (an overshoot; it then presses B all
+    the same, and the switch's neutral stick ends it), or lapses (``Stick.lapse``): True when it lapsed, and
+    keeps pushing this tick rather than switching."""
     motion, stick = op.motion, op.stick
     if motion.xy_stage:
         motion.xy_stage = exy >= tol_xy
@@ -118,8 +124,12 @@ def _update_xy_stage(op: SimulatedOperator, exy: float, tol_xy: float, z_done: b
         if arrived and op.rng.random() < op.params.overshoot_probability:
             stick.overshoot_dir = stick.last_command.copy()
             stick.overshoot_until = op.clock.now + float(op.rng.uniform(0.1, 0.3))
+        if arrived and stick.lapse():
+            motion.xy_stage = True  # it has not seen itself arrive: after the lapse it judges x-y afresh
+            return True
     elif exy > DRIFT_LIMIT * tol_xy or (z_done and exy >= tol_xy):
         motion.xy_stage = True
+    return False
 
 
 def _needs_rise(op: SimulatedOperator, z: float, trigger_z: float, up_to_z: float) -> bool:

@@ -75,6 +75,9 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     motion.backing = False
     if inside:
         if abs(ex) < min(tol_xy, GRASP_DEPTH_TOL_M) and abs(ey) < room and abs(ez) < tol_z:
+            lapse = op.stick.lapse_push()
+            if lapse is not None:
+                return lapse  # its eyes elsewhere, its hand keeps pushing the gripper on into the object
             change_stage(op, Stage.CLOSING)
             op.hold.grasp_ee_z = float(snap.ee[2])
             op.hold.grasp_object_z = float(pos[2])

@@ -113,7 +113,12 @@ class SimulatedOperator(InputDevice):
         self.view = DelayedView(self.params.reaction_time_s)
         self.record = Experience(len(plan))
         self.counts = self.record.counts
-        self.stick = Stick(self.layout, self.clock, self.counts, self.rng, self.params.direction_noise_rad)
+        # Its lapses draw from their own stream, made only when it has them: off, nothing changes.
+        lapsing = self.params.lapse_probability > 0.0
+        lapse_rng = np.random.default_rng(stable_seed("operator-lapse", self.seed, key)) if lapsing else None
+        self.stick = Stick(self.layout, self.clock, self.counts, self.rng, self.params.direction_noise_rad,
+                           lapse_probability=self.params.lapse_probability,
+                           lapse_median_s=self.params.lapse_median_s, lapse_rng=lapse_rng)
         # Whether it starts this attempt hands off to watch (its own stream: the noise stays as it was); one who
         # keeps control never does.
         watch = np.random.default_rng(stable_seed("operator-let-go", self.seed, key)).random()

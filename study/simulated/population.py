@@ -77,6 +77,9 @@ class OperatorParams:
     wrong_object_notice_m: float = 0.0
     steer_forward_ratio: float = 0.0
     pause_notice_m: float = 0.0
+    # Attentional lapses (docs/simulated-participants.md section 3.3); population constants, probability 0: off.
+    lapse_probability: float = 0.0
+    lapse_median_s: float = 1.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -163,7 +166,9 @@ class Population:
     ``look_s``, so a slower tempo makes it costlier).
     ``stall_patience_s`` (s), ``wrong_object_notice_m`` (m), ``steer_forward_ratio`` (unitless) and
     ``pause_notice_m`` (m) are how people get out of trouble (section 3.2; 0, the default, is off), the same for
-    everyone.
+    everyone. ``lapse_probability`` ([0, 1), per stop it judges due; 0, the default, is off) and
+    ``lapse_median_s`` (s, the lognormal median of a lapse's length) are its attentional lapses (section 3.3),
+    the same for everyone.
     """
 
     reaction_median_s: float = 0.30
@@ -189,13 +194,18 @@ class Population:
     wrong_object_notice_m: float = 0.0
     steer_forward_ratio: float = 0.0
     pause_notice_m: float = 0.0
+    # Attentional lapses (section 3.3): 0 is off; the median matters only while the probability is above 0.
+    lapse_probability: float = 0.0
+    lapse_median_s: float = 1.0
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
         """(low, high, low_open, high_open) of a field's allowed values, from its name's suffix (a recovery
-        mechanism's field, ``RECOVERY_FIELDS``, may be 0: off)."""
+        mechanism's field, ``RECOVERY_FIELDS``, may be 0: off; a ``_probability`` is a chance below 1)."""
         if name in RECOVERY_FIELDS:
             return 0.0, math.inf, False, True
+        if name.endswith("_probability"):
+            return 0.0, 1.0, False, True
         if name.endswith("_mean"):
             return 0.0, 1.0, True, True
         if name.endswith("_log_sd"):
@@ -294,4 +304,6 @@ def draw_params(
         wrong_object_notice_m=pop.wrong_object_notice_m,
         steer_forward_ratio=pop.steer_forward_ratio,
         pause_notice_m=pop.pause_notice_m,
+        lapse_probability=pop.lapse_probability,
+        lapse_median_s=pop.lapse_median_s,
     )

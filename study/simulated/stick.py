@@ -4,7 +4,8 @@
 layout's stick frame, so a lab's mirrored layout is handled too): a push in a base-frame direction in the
 current mode, with its autocorrelated angular error (``direction_noise_rad``, time constant
 ``NOISE_TIME_CONSTANT_S``); momentary presses (pressed on one read, released on the next, so the mapper sees an
-edge); the pauses it holds the stick still (after a switch, while it looks); an overshoot it is carrying out.
+edge); the pauses it holds the stick still (after a switch, while it looks); an overshoot it is carrying out,
+and the attentional lapse that makes one of a push it meant to end (``Stick.lapse``).
 
 Units: base-frame unit directions (x forward, y left, z up); seconds on the world's clock; radians.
 """
@@ -22,6 +23,10 @@ from vosa.arrays import any_nonzero, norm
 from vosa.joystick import ControlMode, JoystickLayout, JoystickState
 
 NOISE_TIME_CONSTANT_S = 0.5  # correlation time of the angular stick error
+# A lapse's length is lognormal (reaction and lapse times have a long right tail: Luce 1986) about the
+# population's lapse_median_s: log-sd 0.6 puts 90 % of lapses within 0.37-2.7 x the median; none over LAPSE_MAX_S.
+LAPSE_LOG_SD = 0.6
+LAPSE_MAX_S = 5.0
 
 
 def _constant(values: tuple[float, ...]) -> np.ndarray:
@@ -54,6 +59,8 @@ class Stick:
     layout: the controller layout. clock: the attempt's clock (its ``now``, s, stamps each state). counts:
     the attempt's counters (``study.simulated.experience.COUNTERS``) it adds its presses and deflected ticks
     to. rng: the attempt's noise stream. noise_sd_rad: the standard deviation of its angular error.
+    lapse_probability / lapse_median_s: its attentional lapses (``OperatorParams``); lapse_rng: their own noise
+    stream (so the attempt's noise stays the person's), needed only when the probability is above 0.
 
     State: ``mode`` (the mode it believes the mapper is in; every attempt starts in x-y, as
     ``JoystickMapper.reset``), ``hold_until`` (s: a neutral stick until then), ``pending_release`` (a press
@@ -63,12 +70,17 @@ class Stick:
     """
 
     def __init__(self, layout: JoystickLayout, clock: Clock, counts: dict[str, int], rng: np.random.Generator,
-                 noise_sd_rad: float) -> None:
+                 noise_sd_rad: float, *, lapse_probability: float = 0.0, lapse_median_s: float = 1.0,
+                 lapse_rng: np.random.Generator | None = None) -> None:
         self.layout = layout
         self.clock = clock
         self.counts = counts
         self.rng = rng
         self.noise_sd_rad = noise_sd_rad
+        self.lapse_probability = lapse_probability
+        self.lapse_median_s = lapse_median_s
+        self.lapse_rng = lapse_rng
+        self.lapses = 0  # lapses so far this attempt (for tests and diagnosis; not an experience counter)
         self.mode = ControlMode.XY
         self.hold_until = -math.inf
         self.pending_release = False
@@ -148,6 +160,28 @@ class Stick:
         self.last_axes = (ax, ay)
         self.counts["active_ticks"] += 1
         return self.state(self.last_axes)
+
+    def lapse(self) -> bool:
+        """At a stop it judges due (the end of a tap, an arrival), while it pushes: whether its eyes are
+        elsewhere and its hand keeps the last push on, as an overshoot (``overshoot_dir`` / ``overshoot_until``)
+        for a lapse drawn from its own stream (lognormal, median ``lapse_median_s``, log-sd LAPSE_LOG_SD, at most
+        LAPSE_MAX_S s). With the hand off there is no push to keep; at probability 0 nothing is drawn."""
+        p = self.lapse_probability
+        if p <= 0.0 or self.lapse_rng is None or not any_nonzero(self.last_command):
+            return False
+        rng = self.lapse_rng
+        if rng.random() >= p:
+            return False
+        length_s = min(LAPSE_MAX_S, self.lapse_median_s * math.exp(LAPSE_LOG_SD * float(rng.standard_normal())))
+        self.overshoot_dir = self.last_command.copy()
+        self.overshoot_until = max(self.overshoot_until, self.clock.now + length_s)
+        self.lapses += 1
+        return True
+
+    def lapse_push(self) -> JoystickState | None:
+        """At an arrival where it would stop pushing: the push it keeps this tick if it lapses (``lapse``),
+        else None (it stops as it judged)."""
+        return self.push(self.overshoot_dir, self.mode) if self.lapse() else None
 
     def push_and_press(self, direction: np.ndarray, mode: ControlMode, button: int) -> JoystickState:
         """A push in ``mode`` with ``button`` pressed on the same read (released on the next)."""

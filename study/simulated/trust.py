@@ -439,8 +439,11 @@ class Trust:
         wary = self.wary()
         if remaining_m < reach_per_delay and not wary and not self.pushing_through:
             # Fine positioning: one tap, then a reaction time's look at where it went (not while the robot pulls:
-            # a hand off the stick would give it control).
-            self.stick.hold_until = self.clock.now + self.params.look_s
+            # a hand off the stick would give it control); in a lapse it keeps the tap's push on instead.
+            tap = self.stick.push(self.avoid_attractors(want, mode), mode)
+            if not self.stick.lapse():
+                self.stick.hold_until = self.clock.now + self.params.look_s
+            return tap
         elif not wary and self.params.glance_hz > 0.0 and \
                 self.rng.random() < 1.0 - math.exp(-self.params.glance_hz * self.view.tick_s()):
             # Far from the target, it stops now and then to look where the arm is (intermittent control).
