@@ -27,10 +27,10 @@ TINY = Path(__file__).parent / "protocols" / "tiny.toml"
 TWO_BY_TWO = Path(__file__).parent / "protocols" / "two_by_two.toml"
 # The cell ids without a base population file: those of the Population() defaults (issue 21's mechanism fields, off,
 # changed them once, as a new Population field does; a base file of the same values keeps them).
-TWO_BY_TWO_IDS = ["9a0c073f-skill_mean=0.4-alpha_max=0.5", "e805c84c-skill_mean=0.4-alpha_max=0.8",
-                  "c7a19cca-skill_mean=0.8-alpha_max=0.5", "64644ab7-skill_mean=0.8-alpha_max=0.8"]
-QUICK_IDS = ["8c38619d-skill_mean=0.45-alpha_max=0.6", "3c21e8c5-skill_mean=0.45-alpha_max=0.8",
-             "b0ae200d-skill_mean=0.8-alpha_max=0.6", "6aecfa17-skill_mean=0.8-alpha_max=0.8"]
+TWO_BY_TWO_IDS = ["893ee7fb-skill_mean=0.4-alpha_max=0.5", "c73ef805-skill_mean=0.4-alpha_max=0.8",
+                  "6a0b0d66-skill_mean=0.8-alpha_max=0.5", "39851a4c-skill_mean=0.8-alpha_max=0.8"]
+QUICK_IDS = ["dfe7620d-skill_mean=0.45-alpha_max=0.6", "73c70d4a-skill_mean=0.45-alpha_max=0.8",
+             "27a61d68-skill_mean=0.8-alpha_max=0.6", "b3a44233-skill_mean=0.8-alpha_max=0.8"]
 # tests/calibration/files/toy.toml's fingerprint since the targets say which fit takes them (Target.answers): a run
 # folder started since is still resumed.
 TOY_FINGERPRINT = "68416ea09bdfdd4569ddba1177dc2731f71bfb7f84be0a048573249d5f80ef0a"

@@ -158,6 +158,26 @@ def test_world_pushing_a_bottle_over_is_a_failure(world):
     assert st.reason.startswith("tipped: decoy_bottle")
 
 
+def test_world_a_lapse_at_the_grasp_slides_the_object_along_the_table_upright(world):
+    """A simulated person's lapse (docs/simulated-participants.md section 3.3) at its grasp: the open gripper,
+    the sports drink between its pads, keeps going forward at 5 cm/s for 2 s. The palm pushes the drink along
+    the table, upright (pushed across its grasp height, a squat object slides rather than tips): the attempt
+    goes on, and the operator grasps it where it now stands. Not a failure by itself, as in the paper."""
+    s = _scene("pick_and_place")
+    obs = world.reset(s, seed=0)
+    drink = s.object("sports_drink")
+    grasp = np.array([drink.position[0], drink.position[1], drink.grasp_height])
+    obs = _drive_to(world, obs, grasp - np.array([0.12, 0.0, 0.0]), speed=0.1)
+    obs = _drive_to(world, obs, grasp)
+    before = world.ground_truth().objects["sports_drink"].position.copy()
+    for _ in range(20):
+        obs = world.step(WorldCommand(velocity=np.array([0.05, 0.0, 0.0])))
+    after = world.ground_truth().objects["sports_drink"]
+    assert after.position[0] - before[0] > 0.05  # the palm reached it after 2 cm and pushed it the rest
+    assert abs(after.position[1] - before[1]) < 0.01 and after.tilt_deg < 5.0
+    assert world.status().state is TaskState.RUNNING
+
+
 def test_world_out_of_workspace_and_time_limit(world):
     s = _scene("practice_teleop_grasp")
     world.reset(s, seed=0, time_limit_s=0.5)
