@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from study.errors import ConfigError
-from study.simulated import OperatorParams, SimulatedOperator, SubGoal, draw_params
+from study.simulated import OperatorParams, SimulatedOperator, SubGoal, draw_params, grasp
 from study.simulated.population import Population, stable_seed
+from study.simulated.stages import Stage
 from study.simulated.stick import LAPSE_LOG_SD, LAPSE_MAX_S
 from study.simulated.view import Snapshot
 from study.worlds.gripper import GEN3_GRIPPER
@@ -119,3 +120,26 @@ def test_the_lapse_fields_are_population_constants_in_their_ranges() -> None:
         with pytest.raises(ConfigError) as err:
             Population.from_mapping({name: value}, "f.toml")
         assert str(err.value) == f"f.toml: population.{name}: expected {expected}, got {value!r}"
+
+
+@pytest.mark.parametrize("probability", [0.0, 1.0])
+def test_at_its_judged_grasp_a_lapse_pushes_on_into_the_object_instead_of_closing(probability: float) -> None:
+    """Pushing forward, the can between its pads and the tool at the can's centre: off, it closes (LT); in a
+    lapse it keeps pushing forward and stays in the grasp, the gripper going on into the can."""
+    op = _operator(dataclasses.replace(STILL, lapse_probability=probability))
+    op.motion.judgement = np.zeros(3)  # no judgement error: the tool is where it means to close
+    can = np.array([0.6, 0.0, 0.05])
+    goal = SubGoal("can", None, half_width_m=0.033, half_height_m=0.05)
+    for i in range(-10, 1):
+        op.clock.now = i * TICK_S
+        op.stick.push(FORWARD, ControlMode.XY)
+        snap = Snapshot(op.clock.now, can.copy(), False, False, {"can": can}, op.stick.last_command.copy())
+        op.view.add(snap)
+    state = grasp.grasp(op, goal, snap)
+    closing = state.axes[op.layout.axis_left_trigger] > 0.5
+    if probability == 0.0:
+        assert closing and op.progress.stage is Stage.CLOSING and op.stick.lapses == 0
+    else:
+        assert not closing and op.progress.stage is Stage.GRASP and op.stick.lapses == 1
+        assert state.axes[op.layout.axis_stick_y] * op.layout.x_sign > 0.5  # forward, along base +x
+        assert op.stick.overshoot_until > op.clock.now
