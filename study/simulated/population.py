@@ -82,6 +82,9 @@ class OperatorParams:
     pause_notice_m: float = 0.0
     resume_pause_s: float = 0.0
     practice_scale: float = 1.0
+    # Attentional lapses (docs/simulated-participants.md section 3.3); population constants, probability 0: off.
+    lapse_probability: float = 0.0
+    lapse_median_s: float = 1.0
 
     # Derived quantities; each formula is documented in docs/simulated-participants.md.
     @property
@@ -181,6 +184,8 @@ class Population:
     ``pause_notice_m`` (m) are how people get out of trouble, and ``resume_pause_s`` (s, at tempo 1) how long
     they hold the stick still on taking it back from a robot that drove alone (section 3.2; 0, the default, is
     off), the same for everyone.
+    ``lapse_probability`` ([0, 1), per stop it judges due; 0, the default, is off) and ``lapse_median_s`` (s, the
+    lognormal median of a lapse's length) are its attentional lapses (section 3.3), the same for everyone.
     """
 
     reaction_median_s: float = 0.30
@@ -208,13 +213,18 @@ class Population:
     steer_forward_ratio: float = 0.0
     pause_notice_m: float = 0.0
     resume_pause_s: float = 0.0
+    # Attentional lapses (section 3.3): 0 is off; the median matters only while the probability is above 0.
+    lapse_probability: float = 0.0
+    lapse_median_s: float = 1.0
 
     @staticmethod
     def field_range(name: str) -> tuple[float, float, bool, bool]:
         """(low, high, low_open, high_open) of a field's allowed values, from its name's suffix (a recovery
-        mechanism's field, ``RECOVERY_FIELDS``, may be 0: off)."""
+        mechanism's field, ``RECOVERY_FIELDS``, may be 0: off; a ``_probability`` is a chance below 1)."""
         if name in RECOVERY_FIELDS:
             return 0.0, math.inf, False, True
+        if name.endswith("_probability"):
+            return 0.0, 1.0, False, True
         if name.endswith("_mean"):
             return 0.0, 1.0, True, True
         if name.endswith("_log_sd"):
@@ -248,7 +258,7 @@ class Population:
 # Fields added after sweep folders and calibration runs were first kept: each is left out of a sweep cell's id
 # and a calibration's fingerprint while it has its default value (the mechanism off), so a folder made before
 # the field existed resumes with it off. A new field off by default belongs here.
-FIELDS_LEFT_OUT_AT_DEFAULT = ("practice_gain_log_sd", "resume_pause_s")
+FIELDS_LEFT_OUT_AT_DEFAULT = ("practice_gain_log_sd", "resume_pause_s", "lapse_probability", "lapse_median_s")
 
 
 def population_identity(population: Population) -> dict[str, float]:
@@ -334,4 +344,6 @@ def draw_params(
         pause_notice_m=pop.pause_notice_m,
         resume_pause_s=pop.resume_pause_s,
         practice_scale=practice_scale,
+        lapse_probability=pop.lapse_probability,
+        lapse_median_s=pop.lapse_median_s,
     )
