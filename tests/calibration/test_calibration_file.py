@@ -200,16 +200,16 @@ def _paper_variant(tmp_path: Path, old: str, new: str) -> Path:
 
 def test_the_world_settings_are_a_pilot_simulator_key_that_decides_the_run(tmp_path: Path) -> None:
     paper = load_calibration(PAPER)
-    assert paper.simulator.world_settings == "full"  # the default: the world the paper's calibration ran in
-    line = "participants = 18"
-    unsaid = load_calibration(_paper_variant(tmp_path, line, line)).fingerprint()
-    fast = load_calibration(_paper_variant(tmp_path, line, line + '\nworld_settings = "fast"'))
-    assert fast.simulator.world_settings == "fast" and fast.fingerprint() != unsaid
+    assert paper.simulator.world_settings == "fast"  # the world the paper's calibration ran in
+    line = 'world_settings = "fast"'
+    unsaid = load_calibration(_paper_variant(tmp_path, line, "")).fingerprint()
+    assert load_calibration(_paper_variant(tmp_path, line, "")).simulator.world_settings == "full"  # the default
+    assert load_calibration(_paper_variant(tmp_path, line, line)).fingerprint() != unsaid  # FAST is another run
     # "full" said is "full" unsaid, left out of the fingerprint: a run folder from before the key resumes.
-    said = load_calibration(_paper_variant(tmp_path, line, line + '\nworld_settings = "full"'))
+    said = load_calibration(_paper_variant(tmp_path, line, 'world_settings = "full"'))
     assert said.simulator.world_settings == "full" and said.fingerprint() == unsaid
     with pytest.raises(ConfigError) as caught:
-        load_calibration(_paper_variant(tmp_path, line, line + '\nworld_settings = "fats"'))
+        load_calibration(_paper_variant(tmp_path, line, 'world_settings = "fats"'))
     assert "simulator.world_settings: expected a world settings preset (did you mean fast? one of fast, full)" in str(
         caught.value) and "\n" not in str(caught.value)
     with pytest.raises(ConfigError, match=r"simulator\.world_settings: expected a key of the pilot simulator only "

@@ -131,7 +131,7 @@ def test_the_calibration_files_prior_sd_is_the_one_the_report_fits_with(monkeypa
     from study.calibration.report import fit_response_model
     from study.calibration.spec import load_calibration
 
-    text = (PAPER.read_text().replace("[seeds]", "[response_fit]\nprior_sd = 2.5\n\n[seeds]", 1)
+    text = (PAPER.read_text().replace("prior_sd = 2.0", "prior_sd = 2.5", 1)
             .replace('"../', f'"{PAPER.parent.parent}/'))  # the copy names the protocol and population absolutely
     copy = tmp_path / "paper.toml"
     copy.write_text(text)
