@@ -136,7 +136,9 @@ def test_sigkill_and_ctrl_c_mid_attempt_mid_questionnaire_and_between_steps_then
     assert "1 attempt(s) cut off last time are kept as interrupted" in cli.output
     cli.send("")
     wait_until(lambda: db_rows(db, begun)[0][0] > 0, cli)
-    time.sleep(0.3)  # into the control loop
+    # Into the control loop: a trajectory batch of the repeat is written (a fixed sleep after the attempt's row
+    # could land the signal while a loaded machine still builds the world).
+    wait_until(lambda: db_rows(db, in_flight)[0][0] > 0, cli)
     cli.proc.send_signal(signal.SIGINT)
     assert cli.finish() == 130
     assert "The arm is stopped. The attempt is kept as interrupted" in cli.output
