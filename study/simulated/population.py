@@ -285,8 +285,7 @@ def practice_factor(population: Population, attempts_done: int, scale: float = 1
     at gain 0."""
     if population.practice_gain == 0.0:
         return 1.0
-    gain = population.practice_gain if scale == 1.0 else population.practice_gain * scale
-    return 1.0 + gain * math.pow(attempts_done + 1, -population.practice_rate)
+    return 1.0 + population.practice_gain * scale * math.pow(attempts_done + 1, -population.practice_rate)
 
 
 PARAMETER_DISTRIBUTIONS: dict[str, str] = {

@@ -84,7 +84,9 @@ def test_a_cells_mean_and_standard_error_become_a_distribution_with_that_mean_an
     assert math.sqrt(p @ (levels - mean) ** 2) == pytest.approx(se * math.sqrt(18), abs=0.02)
 
 
-def test_the_fit_on_stored_answers_moves_each_cell_toward_the_paper() -> None:
+def _fighting_records() -> list[AnswerRecord]:
+    """30 simulated answers per shelving treatment whose "fight" feature rises from Teleop to VOSA (the other
+    features constant)."""
     rng = np.random.default_rng(4)
     records = []
     for treatment, fight in (("teleop", 0.0), ("sag", 0.5), ("vosa", 0.9)):
@@ -92,9 +94,17 @@ def test_the_fit_on_stored_answers_moves_each_cell_toward_the_paper() -> None:
             f = {"fight": float(np.clip(fight + 0.1 * rng.standard_normal(), 0, 1)), "robot_alone": 0.2,
                  "failures_before": 0.0, "never_succeeded": 0.0, "robot_share": 0.6}
             records.append(AnswerRecord(f"P{i}", "shelving", treatment, f, {"control": 4}))
+    return records
+
+
+CONTROL_CELLS = [LikertCell("shelving", treatment, "control", mean, 0.3)
+                 for treatment, mean in (("teleop", 6.2), ("sag", 3.5), ("vosa", 1.8))]
+
+
+def test_the_fit_on_stored_answers_moves_each_cell_toward_the_paper() -> None:
+    records = _fighting_records()
     # "control" falls with fighting; the paper's cells say it falls faster than the hand-set weight (-2.5).
-    cells = [LikertCell("shelving", "teleop", "control", 6.2, 0.3), LikertCell("shelving", "sag", "control", 3.5, 0.3),
-             LikertCell("shelving", "vosa", "control", 1.8, 0.3)]
+    cells = CONTROL_CELLS
     (fit,) = fit_responses(records, cells, prior_sd=3.0)
     assert set(fit.fixed) == {"robot_alone", "failures_before", "never_succeeded", "robot_share"}  # constant
     assert fit.coefficients[fit.features.index("robot_alone")] == pytest.approx(-0.5 / 0.837, abs=1e-3)
@@ -105,15 +115,7 @@ def test_the_fit_on_stored_answers_moves_each_cell_toward_the_paper() -> None:
 
 
 def test_a_narrow_prior_holds_the_fit_at_the_hand_set_model_and_a_wide_one_lets_the_cells_move_it() -> None:
-    rng = np.random.default_rng(4)
-    records = []
-    for treatment, fight in (("teleop", 0.0), ("sag", 0.5), ("vosa", 0.9)):
-        for i in range(30):
-            f = {"fight": float(np.clip(fight + 0.1 * rng.standard_normal(), 0, 1)), "robot_alone": 0.2,
-                 "failures_before": 0.0, "never_succeeded": 0.0, "robot_share": 0.6}
-            records.append(AnswerRecord(f"P{i}", "shelving", treatment, f, {"control": 4}))
-    cells = [LikertCell("shelving", "teleop", "control", 6.2, 0.3), LikertCell("shelving", "sag", "control", 3.5, 0.3),
-             LikertCell("shelving", "vosa", "control", 1.8, 0.3)]
+    records, cells = _fighting_records(), CONTROL_CELLS
     prior = HAND_SET_RESPONSES.items["control"].weights["fight"] / HAND_SET_NOISE
     misses = {}
     for prior_sd in (0.05, 1.0, 3.0):

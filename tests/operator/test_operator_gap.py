@@ -13,7 +13,7 @@ from study.simulated import OperatorParams, SimulatedOperator, SubGoal, draw_par
 from study.simulated.grasp import grasp
 from study.simulated.population import Population
 from study.worlds.gripper import GEN3_GRIPPER
-from tests.operator.test_operator_stuck import _see
+from tests.support.operator_views import see
 from vosa.joystick import ControlMode
 
 TICK_S = 0.1
@@ -56,7 +56,7 @@ def _keeping_off_the_box(ratio: float) -> np.ndarray:
     ee = np.array([0.60, 0.39, 0.05])
     snap = None
     for i in range(6):
-        snap = _see(op, i * TICK_S, ee, objects)
+        snap = see(op, i * TICK_S, ee, objects)
     assert snap is not None and op.stick.mode is ControlMode.XY
     grasp(op, op.progress.goal, snap)
     return op.stick.last_command.copy()
@@ -79,7 +79,7 @@ def _pausing_while_the_arm_drives_for_a_decoy(notice_m: float) -> np.ndarray:
     objects = {"can": np.array([0.65, 0.12, 0.05]), "decoy": np.array([0.62, 0.0, 0.07])}
     for i in range(14):
         t = i * TICK_S
-        _see(op, t, np.array([0.5 + 0.05 * t, 0.0, 0.1]), objects)
+        see(op, t, np.array([0.5 + 0.05 * t, 0.0, 0.1]), objects)
     op.clock.first = 0.0
     op.stick.hold_until = 5.0  # the pause goes on well beyond this tick
     op.read(1.3)

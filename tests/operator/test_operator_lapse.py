@@ -17,7 +17,7 @@ from study.simulated.population import Population, stable_seed
 from study.simulated.stages import Stage
 from study.simulated.stick import LAPSE_LOG_SD, LAPSE_MAX_S
 from study.simulated.view import Snapshot
-from study.worlds.gripper import GEN3_GRIPPER
+from tests.support.operator_views import can_operator, see
 from vosa.joystick import ControlMode
 
 TICK_S = 0.1
@@ -27,18 +27,9 @@ FORWARD = np.array([1.0, 0.0, 0.0])
 EE = np.array([0.5, 0.0, 0.1])
 
 
-def _operator(params: OperatorParams) -> SimulatedOperator:
-    op = SimulatedOperator(params, 1, GEN3_GRIPPER)
-    op.begin_attempt([SubGoal("can", None)], "k")
-    return op
-
-
 def _see(op: SimulatedOperator, t: float) -> Snapshot:
     """The arm standing at EE with no object on the table (the grasp then waits: a neutral stick)."""
-    op.clock.now = t
-    snap = Snapshot(t, EE.copy(), False, False, {}, op.stick.last_command.copy())
-    op.view.add(snap)
-    return snap
+    return see(op, t, EE, {})
 
 
 def _tap(op: SimulatedOperator, t: float) -> bool:
@@ -56,7 +47,7 @@ def _expected_lapse_s(median_s: float) -> float:
 
 
 def test_a_lapse_keeps_the_tap_pushing_for_its_drawn_length() -> None:
-    op = _operator(dataclasses.replace(STILL, lapse_probability=1.0, lapse_median_s=2.0))
+    op = can_operator(dataclasses.replace(STILL, lapse_probability=1.0, lapse_median_s=2.0))
     for i in range(-10, 0):
         _see(op, i * TICK_S)  # a second of view before the tap: what it acts on is a reaction time old
     assert _tap(op, 0.0)
@@ -74,10 +65,10 @@ def test_a_lapse_keeps_the_tap_pushing_for_its_drawn_length() -> None:
 
 
 def test_off_it_never_lapses_and_draws_nothing() -> None:
-    op = _operator(STILL)
+    op = can_operator(STILL)
     assert op.stick.lapse_rng is None  # no stream is even made
     state_before = op.rng.bit_generator.state
-    op_on = _operator(dataclasses.replace(STILL, lapse_probability=1.0))
+    op_on = can_operator(dataclasses.replace(STILL, lapse_probability=1.0))
     for i in range(40):
         t = i * TICK_S * 10
         _tap(op, t)
@@ -86,14 +77,14 @@ def test_off_it_never_lapses_and_draws_nothing() -> None:
     assert op.stick.lapses == 0
     # On, its lapses come from their own stream: the person's noise stream moves exactly as off.
     _tap(op_on, 0.0)
-    op_off = _operator(STILL)
+    op_off = can_operator(STILL)
     _tap(op_off, 0.0)
     assert op_on.stick.lapses == 1
     assert op_on.rng.bit_generator.state == op_off.rng.bit_generator.state != state_before
 
 
 def test_at_probability_1_every_stop_with_a_push_is_a_lapse_and_none_without_one() -> None:
-    op = _operator(dataclasses.replace(STILL, lapse_probability=1.0, lapse_median_s=1.0))
+    op = can_operator(dataclasses.replace(STILL, lapse_probability=1.0, lapse_median_s=1.0))
     stick = op.stick
     for i in range(50):
         op.clock.now = float(i)
@@ -126,7 +117,7 @@ def test_the_lapse_fields_are_population_constants_in_their_ranges() -> None:
 def test_at_its_judged_grasp_a_lapse_pushes_on_into_the_object_instead_of_closing(probability: float) -> None:
     """Pushing forward, the can between its pads and the tool at the can's centre: off, it closes (LT); in a
     lapse it keeps pushing forward and stays in the grasp, the gripper going on into the can."""
-    op = _operator(dataclasses.replace(STILL, lapse_probability=probability))
+    op = can_operator(dataclasses.replace(STILL, lapse_probability=probability))
     op.motion.judgement = np.zeros(3)  # no judgement error: the tool is where it means to close
     can = np.array([0.6, 0.0, 0.05])
     goal = SubGoal("can", None, half_width_m=0.033, half_height_m=0.05)

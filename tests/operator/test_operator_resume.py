@@ -10,13 +10,12 @@ import numpy as np
 import pytest
 
 from study.errors import ConfigError
-from study.simulated import AttemptExperience, OperatorParams, SimulatedOperator, SubGoal, draw_params
+from study.simulated import AttemptExperience, OperatorParams, SimulatedOperator, draw_params
 from study.simulated.population import Population
 from study.simulated.trust import WATCH_START_S
-from study.worlds.gripper import GEN3_GRIPPER
 from study.worlds.kinematic import KinematicScene
 from tests.operator.conftest import run_double
-from tests.operator.test_operator_stuck import _see
+from tests.support.operator_views import can_operator, see
 from vosa.joystick import ControlMode, JoystickState
 
 TICK_S = 0.1
@@ -26,19 +25,13 @@ CAN = np.array([0.70, 0.0, 0.1])
 START = np.array([0.5, 0.0, 0.1])
 
 
-def _operator(params: OperatorParams) -> SimulatedOperator:
-    op = SimulatedOperator(params, 1, GEN3_GRIPPER)
-    op.begin_attempt([SubGoal("can", None)], "k")
-    return op
-
-
 def _take_back(params: OperatorParams, arm: list[np.ndarray], *, remaining_m: float | None = None,
                watching: bool = False) -> tuple[SimulatedOperator, JoystickState, float]:
     """Hands off since t = 0 (a let-go probe, or ``watching`` from the start), the arm at ``arm[i]`` at tick i,
     its target the can ahead: each tick it drives toward the can (``Trust.move``) until it takes the stick
     back. The operator, its stick that tick and the time (s). remaining_m: how far it believes it still has to
     go (default: the distance to the can)."""
-    op = _operator(params)
+    op = can_operator(params)
     if watching:
         op.trust.watching = True
         op.trust.start_watching(0.0)
@@ -46,7 +39,7 @@ def _take_back(params: OperatorParams, arm: list[np.ndarray], *, remaining_m: fl
         op.trust.let_go(0.0)
     for i, ee in enumerate(arm):
         t = i * TICK_S
-        snap = _see(op, t, ee, {"can": CAN})
+        snap = see(op, t, ee, {"can": CAN})
         left = float(np.linalg.norm(CAN - ee)) if remaining_m is None else remaining_m
         state = op.trust.move(CAN - ee, ControlMode.XY, left, CAN, snap, 0.0, "can")
         if not op.trust.released:
@@ -81,7 +74,7 @@ def test_the_pause_holds_the_stick_through_the_operators_ticks_and_then_it_pushe
     states = []
     for k in range(1, 16):
         now = t + k * TICK_S
-        _see(op, now, still, {"can": CAN})
+        see(op, now, still, {"can": CAN})
         states.append(op.read(now))
     held = [not _deflected(s) for s in states]
     assert all(held[:9])  # 1 s from the take-over: the stick centred

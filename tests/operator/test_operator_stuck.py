@@ -16,8 +16,8 @@ from study.errors import ConfigError
 from study.simulated import OperatorParams, SimulatedOperator, SubGoal, draw_params, grasp, recovery
 from study.simulated.population import RECOVERY_FIELDS, Population
 from study.simulated.stages import finish_subgoal
-from study.simulated.view import Snapshot
 from study.worlds.gripper import GEN3_GRIPPER
+from tests.support.operator_views import can_operator, see
 from vosa.joystick import ControlMode
 
 REPO = Path(__file__).resolve().parents[2]
@@ -26,29 +26,16 @@ TICK_S = 0.1
 STILL = OperatorParams(0.3, 1e-9, trust=0.0, skill=0.5, switch_pause_s=0.5)
 
 
-def _operator(params: OperatorParams) -> SimulatedOperator:
-    op = SimulatedOperator(params, 1, GEN3_GRIPPER)
-    op.begin_attempt([SubGoal("can", None)], "k")
-    return op
-
-
-def _see(op: SimulatedOperator, t: float, ee: np.ndarray, objects: dict[str, np.ndarray]) -> Snapshot:
-    op.clock.now = t
-    snap = Snapshot(t, ee.copy(), False, False, objects, op.stick.last_command.copy())
-    op.view.add(snap)
-    return snap
-
-
 def _pushes_against_a_stuck_arm(patience_s: float, remaining: list[float]) -> list[bool]:
     """Each tick, it wants to go 1 cm forward (``remaining[i]`` m still to go) while the arm stays where it is
     (an assistance that holds it there): whether its stick was deflected that tick (the operator's own rule:
     a neutral stick while it looks after a tap)."""
-    op = _operator(dataclasses.replace(STILL, stall_patience_s=patience_s))
+    op = can_operator(dataclasses.replace(STILL, stall_patience_s=patience_s))
     ee = np.array([0.5, 0.0, 0.1])
     pushed = []
     for i, left in enumerate(remaining):
         t = i * TICK_S
-        snap = _see(op, t, ee, {})
+        snap = see(op, t, ee, {})
         if t < op.stick.hold_until:
             pushed.append(False)
             op.stick.neutral()
@@ -82,12 +69,12 @@ def _hands_off_arm_heading(notice_m: float, decoy: np.ndarray) -> SimulatedOpera
     38 deg to the left (within a trusting person's hand-over cone), ``decoy`` wherever the test puts it."""
     params = dataclasses.replace(STILL, trust=1.0, wrong_object_notice_m=notice_m)
     objects = {"can": np.array([0.65, 0.12, 0.05]), "decoy": decoy}
-    op = _operator(params)
+    op = can_operator(params)
     op.trust.let_go(0.0)
     snap = None
     for i in range(11):
         t = i * TICK_S
-        snap = _see(op, t, np.array([0.5 + 0.05 * t, 0.0, 0.1]), objects)
+        snap = see(op, t, np.array([0.5 + 0.05 * t, 0.0, 0.1]), objects)
     assert snap is not None
     target = objects["can"]
     op.trust.move(target - snap.ee, ControlMode.XY, float(np.linalg.norm(target - snap.ee)), target, snap, 0.0, "can")
@@ -176,7 +163,7 @@ def _line_up_correction(lost_line_ups: int) -> np.ndarray:
     ee = np.array([0.58, 0.337, 0.07])
     snap = None
     for i in range(5):  # the arm at rest
-        snap = _see(op, i * TICK_S, ee, SHELVING)
+        snap = see(op, i * TICK_S, ee, SHELVING)
     assert snap is not None
     grasp.grasp(op, op.progress.goal, snap)
     return op.stick.last_command.copy()
@@ -204,9 +191,9 @@ def test_it_still_steers_around_an_attractor_beside_its_object() -> None:
     op.motion.lost_line_ups = recovery.LINE_UP_TRIES
     ee = np.array([0.58, 0.337, 0.07])
     beside = dict(SHELVING, drink_a=np.array([0.62, 0.22, 0.07]))
-    snap = _see(op, 0.0, ee, beside)
+    snap = see(op, 0.0, ee, beside)
     assert recovery.attractors_passed_over(op, snap, DRINK_B, 0.035) == frozenset()
-    assert recovery.attractors_passed_over(op, _see(op, 0.1, ee, SHELVING), DRINK_B, 0.035) == {"drink_a"}
+    assert recovery.attractors_passed_over(op, see(op, 0.1, ee, SHELVING), DRINK_B, 0.035) == {"drink_a"}
 
 
 def test_it_counts_the_line_ups_it_loses_and_starts_afresh_with_the_next_sub_goal() -> None:
@@ -219,7 +206,7 @@ def test_it_counts_the_line_ups_it_loses_and_starts_afresh_with_the_next_sub_goa
     for k in range(3):
         for ee in (lane, lane + np.array([0.0, 0.04, 0.0])):  # lined up, then 4 cm off the lane
             t += TICK_S
-            grasp.grasp(op, goal, _see(op, t, ee, {"drink_b": DRINK_B}))
+            grasp.grasp(op, goal, see(op, t, ee, {"drink_b": DRINK_B}))
         assert op.motion.lost_line_ups == k + 1
     finish_subgoal(op)
     assert op.motion.lost_line_ups == 0
