@@ -10,7 +10,12 @@ simulations so far with the plain NPE loss, which that truncation keeps valid.
 
 The prior is uniform on each parameter's [low, high]. The statistics are given to the network as
 ``study.calibration.statistics.transformed`` makes them (the logarithm of F and p values), z-scored by sbi; a
-simulation whose statistics are not all finite is left out of the training.
+simulation whose statistics are not all finite is left out of the training. A statistic that every training
+simulation gave the same value (a failure count no simulated pilot ever had) says nothing about the parameters,
+and is left out of the network's input: sbi would z-score it with a spread of zero, and the paper's different
+value would reach the network as a number millions of standard deviations from anything it was trained on,
+which makes the posterior at the paper's statistics whatever the network extrapolates to there (the paper's
+calibration's first two runs: the posterior spanned most of every prior; docs/calibration.md).
 
 Every random step is seeded (the draws of a round, the network's initialisation and batches, the posterior's
 samples) and runs on one torch thread, so the same simulations give the same posterior: a resumed run ends where
@@ -90,9 +95,18 @@ def draw_prior(parameters: Sequence[Parameter], n: int, seed: int) -> np.ndarray
     return np.asarray(low + (high - low) * rng.random((n, len(parameters))))
 
 
+def constant_statistics(x: np.ndarray) -> tuple[int, ...]:
+    """The columns of ``x`` (rows: simulations' transformed statistics) that hold one value in every row, which
+    the posterior leaves out of the network's input."""
+    if len(x) == 0:
+        return ()
+    return tuple(int(j) for j in np.flatnonzero(np.all(x == x[0], axis=0)))
+
+
 class Posterior:
     """The posterior of the parameters at the paper's statistics ``observed`` (transformed), trained on the
-    simulations (theta: rows of parameters; x: rows of transformed statistics)."""
+    simulations (theta: rows of parameters; x: rows of transformed statistics). ``constant``: the statistics'
+    indices left out of the network's input, because every valid simulation gave the same value."""
 
     def __init__(self, parameters: Sequence[Parameter], theta: np.ndarray, x: np.ndarray, observed: Sequence[float],
                  seed: int, max_epochs: int) -> None:
@@ -105,13 +119,18 @@ class Posterior:
         if valid.sum() < max(4, 2 * len(parameters)):
             raise UserError(f"only {int(valid.sum())} of {len(x)} simulations gave every target's statistic; too "
                             "few to fit (a target the simulated pilots cannot compute?)")
+        self.constant = constant_statistics(x[valid])
+        used = [j for j in range(x.shape[1]) if j not in self.constant]
+        if not used:
+            raise UserError(f"every target's statistic was the same in all {int(valid.sum())} simulations: nothing "
+                            "to fit the parameters to (do the free parameters reach what the targets measure?)")
         self.prior = _prior(parameters)
-        self.observed = torch.tensor(np.asarray(observed, dtype=np.float32)).reshape(1, -1)
+        self.observed = torch.tensor(np.asarray(observed, dtype=np.float32)[used]).reshape(1, -1)
         with _deterministic(seed):
             builder = posterior_nn(model="maf", hidden_features=HIDDEN_FEATURES, num_transforms=TRANSFORMS)
             inference = NPE(self.prior, density_estimator=builder, show_progress_bars=False, tracker=_NoTracker())
             inference.append_simulations(torch.tensor(theta[valid], dtype=torch.float32),
-                                         torch.tensor(x[valid], dtype=torch.float32))
+                                         torch.tensor(x[valid][:, used], dtype=torch.float32))
             with contextlib.redirect_stdout(io.StringIO()):  # "Neural network successfully converged ..."
                 estimator = inference.train(force_first_round_loss=True, max_num_epochs=max_epochs,
                                             training_batch_size=min(BATCH_SIZE, max(2, int(valid.sum()) // 4)))

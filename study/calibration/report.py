@@ -156,10 +156,11 @@ def figure(rows: Sequence[TargetRow], checks: np.ndarray) -> Any:
 
 def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: dict[str, float],
                  checks: np.ndarray, simulations: int, wall_s: float,
-                 total_wall_s: float | None = None) -> ReportFiles:
+                 total_wall_s: float | None = None, constant_targets: Sequence[str] = ()) -> ReportFiles:
     """Write calibration.md, its figure, fitted.toml, posterior.csv and (with Likert targets and simulated
     answers) responses.toml into ``out``. wall_s: s, this run's wall time until the report; total_wall_s: s,
-    the calibration's over all its runs (None: this run is all of it)."""
+    the calibration's over all its runs (None: this run is all of it). constant_targets: the fit targets the
+    final posterior left out of its input (every simulation gave them one value, ``Posterior.constant``)."""
     from analysis.figures import render
     from study.calibration.runner import check_folder, write_fitted
 
@@ -217,6 +218,10 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
                      f"[{low:.4g}, {high:.4g}] |")
     lines += ["", f"The fitted population (the posterior medians) is `fitted.toml`; the posterior's "
                   f"{len(samples)} samples are `posterior.csv`.", ""]
+    if constant_targets:
+        lines += ["Left out of the posterior's input, because every simulation gave the same value (they say "
+                  "nothing about the parameters, and the paper's different value would be far outside anything "
+                  "the network was trained on): " + ", ".join(f"`{t}`" for t in constant_targets) + ".", ""]
     if response_lines:
         lines += ["## Response model", "", *response_lines, ""]
     written.append(write_atomic(out / REPORT_FILE, "\n".join(lines)))
