@@ -105,6 +105,7 @@ def _line_up(op: SimulatedOperator, goal: SubGoal, snap: Snapshot, pos: np.ndarr
     if motion.lined_up and (abs(ey) > max(tol_lane, room) or abs(ez) > 2.0 * tol_z):
         motion.lined_up = False
         motion.lost_line_ups += 1
+        motion.drift_sides += recovery.drift_side(ey)
     if not motion.lined_up and abs(ey) < tol_lane and abs(ez) < tol_z:
         motion.lined_up = True
     if motion.lined_up:
@@ -141,6 +142,9 @@ def _forward(op: SimulatedOperator, ex: float, ey: float, tol_y: float, target: 
         # that side; kept moving forward, the decoys fall behind and the pull fades (section 3.1).
         return op.move(np.array([_steer_forward(op, ex, ey), ey, 0.0]), ControlMode.XY, abs(ey), target, snap)
     motion.squaring = False
+    lean = recovery.pull_lean(op) if ex > 0.0 else 0.0
+    if lean != 0.0:
+        return op.move(np.array([ex, lean * ex, 0.0]), ControlMode.XY, abs(ex), target, snap)
     return op.move(np.array([ex, 0.0, 0.0]), ControlMode.XY, abs(ex), target, snap)
 
 

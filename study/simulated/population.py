@@ -62,7 +62,10 @@ class OperatorParams:
     0: a sideways nudge alone. pause_notice_m: m, its hand off the stick for a pause (after B, a look, a
     glance), the arm heading for another object closer than this: it takes the stick at once; 0: never.
     practice_scale: > 0, unitless, how much more than the population's ``practice_gain`` its first attempts
-    are slowed by unfamiliarity (1: as much; ``practice_factor``'s ``scale``).
+    are slowed by unfamiliarity (1: as much; ``practice_factor``'s ``scale``). pull_lean: unitless, having lost
+    its line-up in front of its object ``LINE_UP_TRIES`` times in a sub-goal, the sideways deflection per unit
+    of forward deflection it pushes with, against the side its lane was lost to on average (it leans against the
+    pull before it comes; 1: 45 degrees against a pull that always drew it one way); 0: it never does.
     """
 
     reaction_time_s: float
@@ -82,6 +85,7 @@ class OperatorParams:
     pause_notice_m: float = 0.0
     resume_pause_s: float = 0.0
     practice_scale: float = 1.0
+    pull_lean: float = 0.0
     # Attentional lapses (docs/simulated-participants.md section 3.3); population constants, probability 0: off.
     lapse_probability: float = 0.0
     lapse_median_s: float = 1.0
@@ -149,7 +153,7 @@ LET_GO_CONCENTRATION = 4.0
 # The recovery mechanisms' fields and the pause on taking the stick back (docs/simulated-participants.md section
 # 3.2): >= 0, 0 switches one off.
 RECOVERY_FIELDS = ("stall_patience_s", "wrong_object_notice_m", "steer_forward_ratio", "pause_notice_m",
-                   "resume_pause_s")
+                   "resume_pause_s", "pull_lean")
 
 # Where the lognormal draws are clipped (no person is outside these), in the units of their names.
 REACTION_RANGE_S = (0.15, 0.80)
@@ -182,8 +186,9 @@ class Population:
     ``look_s``, so a slower tempo makes it costlier).
     ``stall_patience_s`` (s), ``wrong_object_notice_m`` (m), ``steer_forward_ratio`` (unitless) and
     ``pause_notice_m`` (m) are how people get out of trouble, and ``resume_pause_s`` (s, at tempo 1) how long
-    they hold the stick still on taking it back from a robot that drove alone (section 3.2; 0, the default, is
-    off), the same for everyone.
+    they hold the stick still on taking it back from a robot that drove alone, and ``pull_lean`` (unitless) how
+    far it leans against a pull that keeps drawing it off its lane (section 3.2; 0, the default, is off), the
+    same for everyone.
     ``lapse_probability`` ([0, 1), per stop it judges due; 0, the default, is off) and ``lapse_median_s`` (s, the
     lognormal median of a lapse's length) are its attentional lapses (section 3.3), the same for everyone.
     """
@@ -213,6 +218,7 @@ class Population:
     steer_forward_ratio: float = 0.0
     pause_notice_m: float = 0.0
     resume_pause_s: float = 0.0
+    pull_lean: float = 0.0
     # Attentional lapses (section 3.3): 0 is off; the median matters only while the probability is above 0.
     lapse_probability: float = 0.0
     lapse_median_s: float = 1.0
@@ -258,7 +264,8 @@ class Population:
 # Fields added after sweep folders and calibration runs were first kept: each is left out of a sweep cell's id
 # and a calibration's fingerprint while it has its default value (the mechanism off), so a folder made before
 # the field existed resumes with it off. A new field off by default belongs here.
-FIELDS_LEFT_OUT_AT_DEFAULT = ("practice_gain_log_sd", "resume_pause_s", "lapse_probability", "lapse_median_s")
+FIELDS_LEFT_OUT_AT_DEFAULT = ("practice_gain_log_sd", "resume_pause_s", "lapse_probability", "lapse_median_s",
+                              "pull_lean")
 
 
 def population_identity(population: Population) -> dict[str, float]:
@@ -343,6 +350,7 @@ def draw_params(
         pause_notice_m=pop.pause_notice_m,
         resume_pause_s=pop.resume_pause_s,
         practice_scale=practice_scale,
+        pull_lean=pop.pull_lean,
         lapse_probability=pop.lapse_probability,
         lapse_median_s=pop.lapse_median_s,
     )

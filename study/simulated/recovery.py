@@ -24,6 +24,8 @@ What it notices, and what it does then (docs/simulated-participants.md section 3
   (each push in drifted off its lane and the correction back did not hold): it stops steering its pushes around
   the objects it saw the robot drawn to that lie beyond its object, within ``BEYOND_COS`` of its direction
   (``attractors_passed_over``);
+* and with ``pull_lean`` on, from then on it pushes forward leaning against the side its lane was lost to on
+  average, before the pull comes (``pull_lean``, ``drift_side``);
 * the robot's own return to the sensing pose does not start within ``RETURN_WAIT_S`` + its reaction time after
   the release: it presses Y (``return_overdue``);
 * back at the sensing pose, the object is not within ``PLACED_FRACTION`` of its placement's radius and at its
@@ -165,6 +167,24 @@ def attractors_passed_over(op: SimulatedOperator, snap: Snapshot, pos: np.ndarra
         if own_distance > 1e-9 and behind and float(offset.dot(own)) > BEYOND_COS * norm(offset) * own_distance:
             beyond.add(name)
     return frozenset(beyond)
+
+
+def drift_side(ey: float) -> float:
+    """The side the tool had drifted to when it lost its line-up, from ``ey`` (m, its object's y minus the
+    tool's): +1 the tool +y of its lane, -1 -y of it, 0 level (a loss in height)."""
+    return -1.0 if ey > 0.0 else 1.0 if ey < 0.0 else 0.0
+
+
+def pull_lean(op: SimulatedOperator) -> float:
+    """The sideways deflection (+ toward +y) per unit of forward deflection it pushes in with: 0 until it has
+    lost its line-up LINE_UP_TRIES times in this sub-goal; then ``pull_lean`` against the mean side its lane
+    was lost to (all to one side: the whole ``pull_lean``; as often to either side: none). People who meet a
+    steady push off their path learn to aim against it before it comes (adaptation to a force field, Shadmehr
+    and Mussa-Ivaldi 1994; docs/simulated-participants.md section 3.2)."""
+    motion = op.motion
+    if op.params.pull_lean == 0.0 or motion.lost_line_ups < LINE_UP_TRIES:
+        return 0.0
+    return -op.params.pull_lean * motion.drift_sides / motion.lost_line_ups
 
 
 def grasp_failed(rise_m: float, came_along_m: float) -> bool:

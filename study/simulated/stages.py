@@ -74,7 +74,8 @@ class Motion:
     error. rising: it goes up before it moves sideways. stall_z / stall_since: the lowest the held object got
     (m) and when (s), to see it rest. planned_object: (3,) m, where its target object was when it planned the
     approach (None: not yet). lost_line_ups: how often in this sub-goal its line-up in front of the object was
-    lost on the way in (study.simulated.recovery.LINE_UP_TRIES).
+    lost on the way in (study.simulated.recovery.LINE_UP_TRIES). drift_sides: the sum, over those losses, of the
+    side the tool had drifted to (+1: +y of its lane, -1: -y; ``recovery.pull_lean``).
     """
 
     judgement: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -87,6 +88,7 @@ class Motion:
     stall_since: float = 0.0
     planned_object: np.ndarray | None = None
     lost_line_ups: int = 0
+    drift_sides: float = 0.0
 
 
 @dataclass
@@ -143,6 +145,7 @@ def finish_subgoal(op: SimulatedOperator) -> None:
     progress.subgoal_since = None
     op.motion.planned_object = None
     op.motion.lost_line_ups = 0
+    op.motion.drift_sides = 0.0
     if progress.index >= len(progress.plan):
         change_stage(op, Stage.DONE)
     else:

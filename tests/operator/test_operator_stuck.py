@@ -210,3 +210,105 @@ def test_it_counts_the_line_ups_it_loses_and_starts_afresh_with_the_next_sub_goa
         assert op.motion.lost_line_ups == k + 1
     finish_subgoal(op)
     assert op.motion.lost_line_ups == 0
+
+
+def _lined_up_push(lost_line_ups: int, drift_sides: float, lean: float) -> np.ndarray:
+    """Its stick direction (base frame) lined up on the second drink's lane, fingertips well short of the face,
+    having lost its line-up ``lost_line_ups`` times in this sub-goal, ``drift_sides`` the sum of the sides the
+    tool had drifted to (+1: +y), with ``pull_lean`` = ``lean``."""
+    op = SimulatedOperator(dataclasses.replace(STILL, pull_lean=lean), 1, GEN3_GRIPPER)
+    op.begin_attempt([SubGoal("drink_b", None, half_width_m=0.035, half_height_m=0.07)], "k")
+    op.motion.judgement = np.zeros(3)
+    op.motion.lined_up = True
+    op.motion.lost_line_ups = lost_line_ups
+    op.motion.drift_sides = drift_sides
+    ee = np.array([0.56, 0.30, 0.07])  # on the lane, level with the drink, 6.5 cm before its face
+    snap = None
+    for i in range(5):
+        snap = see(op, i * TICK_S, ee, {"drink_b": DRINK_B})
+    assert snap is not None
+    grasp.grasp(op, op.progress.goal, snap)
+    return op.stick.last_command.copy()
+
+
+def test_dragged_off_its_lane_to_one_side_that_often_it_leans_against_the_pull_before_it_comes() -> None:
+    tries = recovery.LINE_UP_TRIES
+    straight = _lined_up_push(tries, tries, 0.0)  # off: straight on
+    assert straight[0] > 0.99 and abs(straight[1]) < 1e-9
+    assert abs(_lined_up_push(tries - 1, tries - 1, 1.0)[1]) < 1e-9  # not yet
+    lean = _lined_up_push(tries, tries, 1.0)  # always drawn to +y: 45 degrees toward -y
+    assert lean[0] > 0.5 and lean[1] / lean[0] == pytest.approx(-1.0)
+    half = _lined_up_push(tries, -tries / 2, 1.0)  # drawn to -y three times in four: half of it, toward +y
+    assert half[1] / half[0] == pytest.approx(0.5)
+    assert abs(_lined_up_push(2 * tries, 0.0, 1.0)[1]) < 1e-9  # as often either way: no lean
+
+
+def test_pull_lean_is_a_recovery_field_off_by_default_and_out_of_the_ids_while_off() -> None:
+    from study.simulated.population import FIELDS_LEFT_OUT_AT_DEFAULT, population_identity
+
+    assert "pull_lean" in RECOVERY_FIELDS and "pull_lean" in FIELDS_LEFT_OUT_AT_DEFAULT
+    default = draw_params(0, "P01")
+    assert default.pull_lean == 0.0
+    on = draw_params(0, "P01", Population.from_mapping({"pull_lean": 1.0}, "f.toml"))
+    assert on.pull_lean == 1.0 and dataclasses.replace(on, pull_lean=0.0) == default  # not a draw
+    assert "pull_lean" not in population_identity(Population())
+    assert population_identity(Population(pull_lean=1.0))["pull_lean"] == 1.0
+    with pytest.raises(ConfigError, match="pull_lean"):
+        Population.from_mapping({"pull_lean": -0.5}, "f.toml")
+
+
+def test_it_adds_up_the_sides_it_drifted_to_and_starts_afresh_with_the_next_sub_goal() -> None:
+    op = SimulatedOperator(STILL, 1, GEN3_GRIPPER)
+    goal = SubGoal("drink_b", None, half_width_m=0.035, half_height_m=0.07)
+    op.begin_attempt([goal, goal], "k")
+    op.motion.judgement = np.zeros(3)
+    lane = np.array([0.57, 0.30, 0.07])
+    t = 0.0
+    for side in (1.0, 1.0, -1.0):
+        for ee in (lane, lane + np.array([0.0, 0.04 * side, 0.0])):  # lined up, then 4 cm to one side
+            t += TICK_S
+            grasp.grasp(op, goal, see(op, t, ee, {"drink_b": DRINK_B}))
+    assert op.motion.lost_line_ups == 3 and op.motion.drift_sides == 1.0
+    assert recovery.drift_side(0.0) == 0.0
+    finish_subgoal(op)
+    assert op.motion.drift_sides == 0.0
+
+
+@pytest.mark.slow
+def test_make_pilots_stuck_p04_takes_the_second_drink_leaning_against_sags_pull() -> None:
+    """make pilot's P04 (seed 0, the second calibration's people) went in and backed out in front of the second
+    drink of shelving under SAG until the 420 s limit: SAG's pull toward the drink's old place dragged each push
+    in off its lane (292 lost line-ups; docs/pilot-findings.md). Leaning against the pull once it has lost its
+    line-up LINE_UP_TRIES times, it takes the drink."""
+    import tomllib
+
+    from study.protocol import load_protocol
+    from study.session import attempt_seed, build_policy, protocol_mapper
+    from study.simulated import plan_from_scene, practice_factor, stable_seed
+    from study.trial import run_attempt
+    from study.worlds.from_protocol import simulated_world
+
+    values = tomllib.loads((REPO / "tests" / "operator" / "files" / "second-calibration.toml").read_text())
+    population = Population.from_mapping({**values["population"], "pull_lean": 1.0}, "second-calibration.toml")
+    protocol = load_protocol(REPO / "protocols" / "paper.toml")
+    task = next(t for t in protocol.tasks if t.name == "shelving")
+    scene = task.load_scene()
+    key = "task/shelving/sag/attempt"
+    drawn = draw_params(0, "P04", population)
+    # In that pilot it had finished 10 attempts before this one (4 of practice, 6 of the other tasks).
+    params = drawn.practised(practice_factor(population, 10, drawn.practice_scale))
+    world = simulated_world(protocol, seed=stable_seed("world", 0, "P04") % (2**31))
+    try:
+        op = SimulatedOperator(params, stable_seed("operator", 0, "P04"), world.gripper, speed_m_s=protocol.speed_m_s)
+        op.begin_attempt(plan_from_scene(scene), f"{key}/1", table_height_m=scene.table.height)
+        with op:
+            result = run_attempt(world, op, build_policy(protocol, "sag", scene),
+                                 scene, control_rate_hz=protocol.control_rate_hz,
+                                 perception_rate_hz=protocol.perception_rate_hz, time_limit_s=task.time_limit_s,
+                                 on_sample=lambda row: None, on_intents=lambda t, s: None,
+                                 seed=attempt_seed("P04", key, 1), mapper=protocol_mapper(protocol))
+    finally:
+        world.close()
+    assert result.success and result.completion_time_s < 150.0  # 105.8 s; without the lean, the 420 s limit
+    # It got there by the lean: it had lost its line-up at the second drink that often, mostly to SAG's side.
+    assert op.motion.lost_line_ups >= recovery.LINE_UP_TRIES and op.motion.drift_sides > 0
