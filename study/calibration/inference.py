@@ -10,12 +10,17 @@ simulations so far with the plain NPE loss, which that truncation keeps valid.
 
 The prior is uniform on each parameter's [low, high]. The statistics are given to the network as
 ``study.calibration.statistics.transformed`` makes them (the logarithm of F and p values), z-scored by sbi; a
-simulation whose statistics are not all finite is left out of the training. A statistic that every training
-simulation gave the same value (a failure count no simulated pilot ever had) says nothing about the parameters,
-and is left out of the network's input: sbi would z-score it with a spread of zero, and the paper's different
-value would reach the network as a number millions of standard deviations from anything it was trained on,
-which makes the posterior at the paper's statistics whatever the network extrapolates to there (the paper's
-calibration's first two runs: the posterior spanned most of every prior; docs/calibration.md).
+simulation whose statistics are not all finite is left out of the training.
+
+The posterior is conditioned only on the statistics the training simulations cover (``uncovered_statistics``):
+a statistic that every simulation gave the same value (a failure count no simulated pilot ever had) says nothing
+about the parameters, and one whose paper value lies outside the range of all the simulations' (the paper's 2
+failures where the simulations had at most 1) puts the paper's statistics where the network never saw data: sbi
+z-scores each statistic by its spread over the simulations, so such a value reaches the network tens to millions
+of standard deviations out, and the posterior at the paper's statistics is whatever the network extrapolates to
+there (the paper's calibration's first two runs: the posterior spanned most of every prior; docs/calibration.md).
+Leaving them out gives the posterior given the other statistics; the report names them, and their targets show
+how far the model is from the paper there.
 
 Every random step is seeded (the draws of a round, the network's initialisation and batches, the posterior's
 samples) and runs on one torch thread, so the same simulations give the same posterior: a resumed run ends where
@@ -95,18 +100,22 @@ def draw_prior(parameters: Sequence[Parameter], n: int, seed: int) -> np.ndarray
     return np.asarray(low + (high - low) * rng.random((n, len(parameters))))
 
 
-def constant_statistics(x: np.ndarray) -> tuple[int, ...]:
-    """The columns of ``x`` (rows: simulations' transformed statistics) that hold one value in every row, which
-    the posterior leaves out of the network's input."""
+def uncovered_statistics(x: np.ndarray, observed: Sequence[float]) -> tuple[int, ...]:
+    """The columns of ``x`` (rows: simulations' transformed statistics) the posterior leaves out of the network's
+    input: those holding one value in every row, and those whose ``observed`` value lies outside the rows' range."""
     if len(x) == 0:
         return ()
-    return tuple(int(j) for j in np.flatnonzero(np.all(x == x[0], axis=0)))
+    obs = np.asarray(observed, dtype=float)
+    constant = np.all(x == x[0], axis=0)
+    outside = (obs < x.min(axis=0)) | (obs > x.max(axis=0))
+    return tuple(int(j) for j in np.flatnonzero(constant | outside))
 
 
 class Posterior:
     """The posterior of the parameters at the paper's statistics ``observed`` (transformed), trained on the
-    simulations (theta: rows of parameters; x: rows of transformed statistics). ``constant``: the statistics'
-    indices left out of the network's input, because every valid simulation gave the same value."""
+    simulations (theta: rows of parameters; x: rows of transformed statistics). ``uncovered``: the statistics'
+    indices left out of the network's input, because the valid simulations do not cover them
+    (``uncovered_statistics``)."""
 
     def __init__(self, parameters: Sequence[Parameter], theta: np.ndarray, x: np.ndarray, observed: Sequence[float],
                  seed: int, max_epochs: int) -> None:
@@ -119,11 +128,12 @@ class Posterior:
         if valid.sum() < max(4, 2 * len(parameters)):
             raise UserError(f"only {int(valid.sum())} of {len(x)} simulations gave every target's statistic; too "
                             "few to fit (a target the simulated pilots cannot compute?)")
-        self.constant = constant_statistics(x[valid])
-        used = [j for j in range(x.shape[1]) if j not in self.constant]
+        self.uncovered = uncovered_statistics(x[valid], observed)
+        used = [j for j in range(x.shape[1]) if j not in self.uncovered]
         if not used:
-            raise UserError(f"every target's statistic was the same in all {int(valid.sum())} simulations: nothing "
-                            "to fit the parameters to (do the free parameters reach what the targets measure?)")
+            raise UserError(f"no target's statistic is covered by the {int(valid.sum())} simulations (each was the "
+                            "same in all of them, or the paper's value lies outside all of theirs): nothing to fit "
+                            "the parameters to (do the free parameters reach what the targets measure?)")
         self.prior = _prior(parameters)
         self.observed = torch.tensor(np.asarray(observed, dtype=np.float32)[used]).reshape(1, -1)
         with _deterministic(seed):

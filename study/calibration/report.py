@@ -156,11 +156,11 @@ def figure(rows: Sequence[TargetRow], checks: np.ndarray) -> Any:
 
 def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: dict[str, float],
                  checks: np.ndarray, simulations: int, wall_s: float,
-                 total_wall_s: float | None = None, constant_targets: Sequence[str] = ()) -> ReportFiles:
+                 total_wall_s: float | None = None, uncovered_targets: Sequence[str] = ()) -> ReportFiles:
     """Write calibration.md, its figure, fitted.toml, posterior.csv and (with Likert targets and simulated
     answers) responses.toml into ``out``. wall_s: s, this run's wall time until the report; total_wall_s: s,
-    the calibration's over all its runs (None: this run is all of it). constant_targets: the fit targets the
-    final posterior left out of its input (every simulation gave them one value, ``Posterior.constant``)."""
+    the calibration's over all its runs (None: this run is all of it). uncovered_targets: the fit targets the
+    final posterior left out of its input (the simulations do not cover them, ``Posterior.uncovered``)."""
     from analysis.figures import render
     from study.calibration.runner import check_folder, write_fitted
 
@@ -218,10 +218,10 @@ def write_report(spec: CalibrationSpec, out: Path, samples: np.ndarray, fitted: 
                      f"[{low:.4g}, {high:.4g}] |")
     lines += ["", f"The fitted population (the posterior medians) is `fitted.toml`; the posterior's "
                   f"{len(samples)} samples are `posterior.csv`.", ""]
-    if constant_targets:
-        lines += ["Left out of the posterior's input, because every simulation gave the same value (they say "
-                  "nothing about the parameters, and the paper's different value would be far outside anything "
-                  "the network was trained on): " + ", ".join(f"`{t}`" for t in constant_targets) + ".", ""]
+    if uncovered_targets:
+        lines += ["Left out of the posterior's input, because the fit simulations do not cover them (every "
+                  "simulation gave the same value, or the paper's value lies outside all of theirs, where the "
+                  "network has seen no data): " + ", ".join(f"`{t}`" for t in uncovered_targets) + ".", ""]
     if response_lines:
         lines += ["## Response model", "", *response_lines, ""]
     written.append(write_atomic(out / REPORT_FILE, "\n".join(lines)))

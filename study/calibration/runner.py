@@ -206,7 +206,7 @@ def run_calibration(
         checks = _check_pilots(spec, state, out, fitted, get_backend, on, ran)
         this_run_s = time.perf_counter() - started
         files = write_report(spec, out, samples, fitted, checks, state.count()[0], this_run_s,
-                             state.add_wall_s(this_run_s), [fit_targets[j].id for j in posterior.constant])
+                             state.add_wall_s(this_run_s), [fit_targets[j].id for j in posterior.uncovered])
         responses = files.responses
         if files.checks is not None:
             checks = files.checks  # the answer targets on the pilots re-answered out of sample
