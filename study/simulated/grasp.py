@@ -134,7 +134,9 @@ def _forward(op: SimulatedOperator, ex: float, ey: float, tol_y: float, target: 
     """In the x-y mode, one axis at a time as a person nudges a stick: straight on along x, or, once off to
     one side by its tolerance, sideways until it is within half of it (ex, ey: m, target minus tool). With
     ``steer_forward_ratio`` > 0 the sideways correction keeps that multiple of its deflection forward (it
-    steers through the lane rather than stopping to square up; docs/simulated-participants.md section 3.2)."""
+    steers through the lane rather than stopping to square up; docs/simulated-participants.md section 3.2).
+    Straight on, having lost its line-up that often, it leans against the side it was drawn to
+    (``recovery.pull_lean``)."""
     motion = op.motion
     if abs(ey) >= (0.5 if motion.squaring else 1.0) * tol_y:
         motion.squaring = True

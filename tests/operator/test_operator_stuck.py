@@ -16,6 +16,7 @@ from study.errors import ConfigError
 from study.simulated import OperatorParams, SimulatedOperator, SubGoal, draw_params, grasp, recovery
 from study.simulated.population import RECOVERY_FIELDS, Population
 from study.simulated.stages import finish_subgoal
+from study.trial import AttemptResult
 from study.worlds.gripper import GEN3_GRIPPER
 from tests.support.operator_views import can_operator, see
 from vosa.joystick import ControlMode
@@ -112,11 +113,11 @@ def test_the_recovery_fields_are_off_by_default_and_may_be_zero() -> None:
             Population.from_mapping({name: -1.0}, "f.toml")
 
 
-@pytest.mark.slow
-def test_the_seed_2_participant_stuck_under_vosa_gets_out_with_stall_patience_on() -> None:
-    """With --seed 2, P05 took 278 s for pick and place under VOSA (everyone else 54-62 s): VOSA held the lifted
-    can about 1 cm below its carry height and it tapped the stick up and looked, for minutes. Noticing that nothing
-    progressed, it pushes through and carries on."""
+def _pilot_attempt(pilot_seed: int, code: str, task_name: str, treatment: str,
+                   params: OperatorParams) -> tuple[AttemptResult, SimulatedOperator]:
+    """Participant ``code``'s first attempt of ``task_name`` under ``treatment`` in a pilot of ``pilot_seed`` on
+    the paper's protocol, as the pilot runs it (its world, operator and attempt seeds), with ``params``: the
+    result and the operator after it."""
     from study.protocol import load_protocol
     from study.session import attempt_seed, build_policy, protocol_mapper
     from study.simulated import plan_from_scene, stable_seed
@@ -124,22 +125,32 @@ def test_the_seed_2_participant_stuck_under_vosa_gets_out_with_stall_patience_on
     from study.worlds.from_protocol import simulated_world
 
     protocol = load_protocol(REPO / "protocols" / "paper.toml")
-    task = next(t for t in protocol.tasks if t.name == "pick_and_place")
+    task = next(t for t in protocol.tasks if t.name == task_name)
     scene = task.load_scene()
-    key = "task/pick_and_place/vosa/attempt"
-    params = draw_params(2, "P05", Population(stall_patience_s=8.0))
-    world = simulated_world(protocol, seed=stable_seed("world", 2, "P05") % (2**31))
+    key = f"task/{task_name}/{treatment}/attempt"
+    world = simulated_world(protocol, seed=stable_seed("world", pilot_seed, code) % (2**31))
     try:
-        op = SimulatedOperator(params, stable_seed("operator", 2, "P05"), world.gripper, speed_m_s=protocol.speed_m_s)
+        op = SimulatedOperator(params, stable_seed("operator", pilot_seed, code), world.gripper,
+                               speed_m_s=protocol.speed_m_s)
         op.begin_attempt(plan_from_scene(scene), f"{key}/1", table_height_m=scene.table.height)
         with op:
-            result = run_attempt(world, op, build_policy(protocol, "vosa", scene),
+            result = run_attempt(world, op, build_policy(protocol, treatment, scene),
                                  scene, control_rate_hz=protocol.control_rate_hz,
                                  perception_rate_hz=protocol.perception_rate_hz, time_limit_s=task.time_limit_s,
                                  on_sample=lambda row: None, on_intents=lambda t, s: None,
-                                 seed=attempt_seed("P05", key, 1), mapper=protocol_mapper(protocol))
+                                 seed=attempt_seed(code, key, 1), mapper=protocol_mapper(protocol))
     finally:
         world.close()
+    return result, op
+
+
+@pytest.mark.slow
+def test_the_seed_2_participant_stuck_under_vosa_gets_out_with_stall_patience_on() -> None:
+    """With --seed 2, P05 took 278 s for pick and place under VOSA (everyone else 54-62 s): VOSA held the lifted
+    can about 1 cm below its carry height and it tapped the stick up and looked, for minutes. Noticing that nothing
+    progressed, it pushes through and carries on."""
+    params = draw_params(2, "P05", Population(stall_patience_s=8.0))
+    result, _ = _pilot_attempt(2, "P05", "pick_and_place", "vosa", params)
     assert result.success and result.completion_time_s < 120.0
 
 
@@ -282,33 +293,14 @@ def test_make_pilots_stuck_p04_takes_the_second_drink_leaning_against_sags_pull(
     line-up LINE_UP_TRIES times, it takes the drink."""
     import tomllib
 
-    from study.protocol import load_protocol
-    from study.session import attempt_seed, build_policy, protocol_mapper
-    from study.simulated import plan_from_scene, practice_factor, stable_seed
-    from study.trial import run_attempt
-    from study.worlds.from_protocol import simulated_world
+    from study.simulated import practice_factor
 
     values = tomllib.loads((REPO / "tests" / "operator" / "files" / "second-calibration.toml").read_text())
     population = Population.from_mapping({**values["population"], "pull_lean": 1.0}, "second-calibration.toml")
-    protocol = load_protocol(REPO / "protocols" / "paper.toml")
-    task = next(t for t in protocol.tasks if t.name == "shelving")
-    scene = task.load_scene()
-    key = "task/shelving/sag/attempt"
     drawn = draw_params(0, "P04", population)
     # In that pilot it had finished 10 attempts before this one (4 of practice, 6 of the other tasks).
-    params = drawn.practised(practice_factor(population, 10, drawn.practice_scale))
-    world = simulated_world(protocol, seed=stable_seed("world", 0, "P04") % (2**31))
-    try:
-        op = SimulatedOperator(params, stable_seed("operator", 0, "P04"), world.gripper, speed_m_s=protocol.speed_m_s)
-        op.begin_attempt(plan_from_scene(scene), f"{key}/1", table_height_m=scene.table.height)
-        with op:
-            result = run_attempt(world, op, build_policy(protocol, "sag", scene),
-                                 scene, control_rate_hz=protocol.control_rate_hz,
-                                 perception_rate_hz=protocol.perception_rate_hz, time_limit_s=task.time_limit_s,
-                                 on_sample=lambda row: None, on_intents=lambda t, s: None,
-                                 seed=attempt_seed("P04", key, 1), mapper=protocol_mapper(protocol))
-    finally:
-        world.close()
+    result, op = _pilot_attempt(0, "P04", "shelving", "sag",
+                                drawn.practised(practice_factor(population, 10, drawn.practice_scale)))
     assert result.success and result.completion_time_s < 150.0  # 105.8 s; without the lean, the 420 s limit
     # It got there by the lean: it had lost its line-up at the second drink that often, mostly to SAG's side.
     assert op.motion.lost_line_ups >= recovery.LINE_UP_TRIES and op.motion.drift_sides > 0
