@@ -147,7 +147,7 @@ def run_calibration(
         if backend is None and active:
             active[0].close()
         raise
-    ran = [0]
+    ran = _RunCount(state, started)
 
     def on(phase: str, done: int, total: int) -> None:
         if progress is not None:
@@ -185,7 +185,7 @@ def run_calibration(
                        done: list[int] = done) -> None:
                 state.store_result(r, index, stats)
                 done[0] += 1
-                ran[0] += 1
+                ran.stored()
                 on(phase, done[0], n)
 
             if jobs:
@@ -206,7 +206,7 @@ def run_calibration(
         checks = _check_pilots(spec, state, out, fitted, get_backend, on, ran)
         this_run_s = time.perf_counter() - started
         files = write_report(spec, out, samples, fitted, checks, state.count()[0], this_run_s,
-                             state.add_wall_s(this_run_s), [fit_targets[j].id for j in posterior.uncovered])
+                             ran.finish(), [fit_targets[j].id for j in posterior.uncovered])
         responses = files.responses
         if files.checks is not None:
             checks = files.checks  # the answer targets on the pilots re-answered out of sample
@@ -215,11 +215,34 @@ def run_calibration(
         if backend is None and active:
             active[0].close()
     return CalibrationResult(spec, samples, fitted, checks, responses, files.paths, time.perf_counter() - started,
-                             ran[0])
+                             ran.simulations)
 
 
 def _values(spec: CalibrationSpec, theta: Sequence[float]) -> dict[str, float]:
     return {p.name: float(v) for p, v in zip(spec.parameters, theta, strict=True)}
+
+
+class _RunCount:
+    """What this run has done, kept as it goes: the simulations it ran, and its wall time, added to the
+    calibration's total (``CalibrationState.add_wall_s``) with every result it stores, so that a run killed later
+    still counts its time up to its last stored result."""
+
+    def __init__(self, state: CalibrationState, started: float) -> None:
+        self.state, self.last, self.simulations = state, started, 0
+
+    def stored(self) -> None:
+        self.simulations += 1
+        self._add()
+
+    def finish(self) -> float:
+        """Add the time since the last stored result; the calibration's total wall seconds."""
+        return self._add()
+
+    def _add(self) -> float:
+        now = time.perf_counter()
+        total = self.state.add_wall_s(now - self.last)
+        self.last = now
+        return total
 
 
 def check_folder(out: Path, index: int) -> Path:
@@ -229,7 +252,7 @@ def check_folder(out: Path, index: int) -> Path:
 
 def _check_pilots(spec: CalibrationSpec, state: CalibrationState, out: Path, fitted: dict[str, float],
                   get_backend: Callable[[], Backend], on: Callable[[str, int, int], None],
-                  ran: list[int]) -> np.ndarray:
+                  ran: _RunCount) -> np.ndarray:
     """Every target's statistic (the held-out ones too) on each check pilot, run where not stored yet."""
     targets: Sequence[Target] = spec.all_targets
     mappings = [t.mapping() for t in targets]
@@ -243,7 +266,7 @@ def _check_pilots(spec: CalibrationSpec, state: CalibrationState, out: Path, fit
     def stored(index: int, stats: list[float]) -> None:
         state.store_check(index, spec.check_seed + index, stats)
         done[0] += 1
-        ran[0] += 1
+        ran.stored()
         on("check pilots", done[0], k)
 
     if jobs:

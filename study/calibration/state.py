@@ -121,8 +121,9 @@ class CalibrationState:
         return int(done), int(drawn)
 
     def add_wall_s(self, seconds: float) -> float:
-        """Add a run's wall ``seconds`` to the calibration's total (meta ``wall_s``) and return the total: what
-        the calibration took over all the runs that reached their report (a killed run's time is not counted)."""
+        """Add wall ``seconds`` to the calibration's total (meta ``wall_s``) and return the total: what the
+        calibration took over all its runs (the runner adds a run's time with each result it stores, so a killed
+        run's counts up to its last stored result)."""
         row = self.conn.execute("SELECT value FROM meta WHERE key = 'wall_s'").fetchone()
         total = (float(row[0]) if row is not None else 0.0) + float(seconds)
         with self.conn:

@@ -1,8 +1,10 @@
 """A calibration killed mid-run (SIGKILL of the real command, on a Dask local cluster) and run again ends with
-the same posterior, fitted values, check statistics and report table as an uninterrupted run."""
+the same posterior, fitted values, check statistics and report table as an uninterrupted run, and its report's
+wall time counts the killed run's too."""
 
 from __future__ import annotations
 
+import re
 import sqlite3
 import subprocess
 import sys
@@ -35,6 +37,15 @@ def _results(out: Path) -> int:
         conn.close()
 
 
+def _wall_s(out: Path) -> float:
+    conn = sqlite3.connect(out / "calibration.db", timeout=5)
+    try:
+        row = conn.execute("SELECT value FROM meta WHERE key = 'wall_s'").fetchone()
+        return float(row[0]) if row is not None else 0.0
+    finally:
+        conn.close()
+
+
 def _table(report: str) -> list[str]:
     return [line for line in report.splitlines() if line.startswith("| `")]
 
@@ -47,9 +58,18 @@ def test_a_killed_calibration_resumes_to_the_uninterrupted_result(tmp_path: Path
     cut = _results(killed)
     assert 10 <= cut < 120  # killed mid-run: the first round's results kept, the rest not run
     assert not (killed / "calibration.md").exists()
+    killed_s = _wall_s(killed)
+    assert killed_s > 0  # the killed run's time up to its last stored result counts
     resumed = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     assert f"{124 - cut} simulation(s) run now" in resumed.stderr.replace("\n", " ")
+
+    # The report's total is both runs', more than the resumed one's own.
+    header = (killed / "calibration.md").read_text()
+    total_min, last_min = (float(m) for m in re.search(r"([0-9.]+) min of wall time in all its runs \(([0-9.]+) min "
+                                                       r"in the last", header).groups())
+    assert total_min == pytest.approx(_wall_s(killed) / 60, abs=0.051) and _wall_s(killed) > killed_s
+    assert total_min >= last_min + killed_s / 60 - 0.051
 
     whole = run_calibration(SLOW, tmp_path / "whole", backend=InlineBackend())
     assert np.array_equal(np.loadtxt(killed / "posterior.csv", delimiter=",", skiprows=1).reshape(-1, 1),
