@@ -18,7 +18,8 @@ about the parameters, and one whose paper value lies outside the range of all th
 failures where the simulations had at most 1) puts the paper's statistics where the network never saw data: sbi
 z-scores each statistic by its spread over the simulations, so such a value reaches the network tens to millions
 of standard deviations out, and the posterior at the paper's statistics is whatever the network extrapolates to
-there (the paper's calibration's first two runs: the posterior spanned most of every prior; docs/calibration.md).
+there (tests/calibration/test_inference.py: an interval of [0.07, 0.92] for a parameter the other statistics pin
+down; docs/calibration.md).
 Leaving them out gives the posterior given the other statistics; the report names them, and their targets show
 how far the model is from the paper there.
 

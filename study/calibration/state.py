@@ -5,8 +5,8 @@ Tables: ``meta`` (the calibration's fingerprint and file, and the wall seconds o
 NULL until then) and ``checks`` (the check pilots at the fitted parameters: index, seed, statistics). A round's
 parameters are stored, all at once, before any of its simulations starts, and each result as it arrives (one
 transaction each): a run killed at any moment loses at most the simulations in flight, and run again it draws
-nothing anew, only runs what has no result. The wall seconds are added when a run reaches its report (a killed
-run's are lost).
+nothing anew, only runs what has no result. The runner adds its wall seconds to ``meta``'s ``wall_s`` with each
+result it stores and at its report, so a killed run's time counts up to its last stored result.
 
 A folder is a run's only when its database's fingerprint is the calibration's (``study.calibration.spec``): a
 different calibration into the same folder, or a folder holding other files, is refused.
