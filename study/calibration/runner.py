@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
@@ -205,7 +206,7 @@ def run_calibration(
 
         checks = _check_pilots(spec, state, out, fitted, get_backend, on, ran)
         this_run_s = time.perf_counter() - started
-        files = write_report(spec, out, samples, fitted, checks, state.count()[0], this_run_s,
+        files = write_report(spec, out, samples, fitted, checks, state.count(spec.budget.rounds)[0], this_run_s,
                              ran.finish(), [fit_targets[j].id for j in posterior.uncovered])
         responses = files.responses
         if files.checks is not None:
@@ -257,6 +258,11 @@ def _check_pilots(spec: CalibrationSpec, state: CalibrationState, out: Path, fit
     targets: Sequence[Target] = spec.all_targets
     mappings = [t.mapping() for t in targets]
     k = spec.budget.check_pilots
+    # Checks of another fit (the run has been given more rounds since) are no checks of this one: run anew, in
+    # fresh folders (a check pilot's folder left over would resume the other fit's pilot).
+    if state.start_checks(spec.budget.rounds, fitted):
+        for folder in sorted((out / CHECKS_DIR).glob("c*")):
+            shutil.rmtree(folder)
     have = state.checks()
     jobs = [(i, (spec.simulator, str(spec.path), fitted, spec.check_seed + i, str(check_folder(out, i)),
                  mappings, True)) for i in range(k) if i not in have]

@@ -147,6 +147,10 @@ class SimulatorSpec:
         return None if self.population is None else load_population_file(self.population, display(self.population))
 
 
+# The budget's keys a finished run may be given more of (or less): out of the fingerprint (``fingerprint``).
+EXTENSIBLE_BUDGET = ("rounds", "check_pilots")
+
+
 @dataclass(frozen=True)
 class Budget:
     """How much to simulate: rounds of NPE, simulated pilots per round, posterior samples, check pilots, and
@@ -198,30 +202,39 @@ class CalibrationSpec:
         return self.targets + self.held_out
 
     def fingerprint(self) -> str:
-        """A hash of everything that decides the run's stored results, its draws, simulations and check pilots
-        (not the file's comments or layout): a run folder holds one calibration, and a different one into it is
-        refused. The protocol is named by its path from the calibration file's folder, so a checkout moved or
-        copied elsewhere (the same files) keeps the fingerprint. ``response_folds`` and
-        ``response_prior_sd`` are left out: they decide only the report, which every run writes anew from the
-        stored check pilots (a folder from before the keys resumes; other values rewrite the report)."""
+        """A hash of everything that decides each stored result, a round's draws and simulations (not the file's
+        comments or layout): a run folder holds one calibration, and a different one into it is refused. The
+        protocol is named by its path from the calibration file's folder, so a checkout moved or copied elsewhere
+        (the same files) keeps the fingerprint. ``response_folds`` and ``response_prior_sd`` are left out: they
+        decide only the report, which every run writes anew from the stored check pilots (a folder from before
+        the keys resumes; other values rewrite the report). So are the budget's ``rounds`` and ``check_pilots``:
+        round r's draws depend only on the rounds before it, so a finished run given more rounds (or check
+        pilots) resumes, keeps every stored simulation and runs only the new ones; its check pilots are run again
+        when the fit they were made at changed (``CalibrationState.checks_made_for``)."""
         return self._fingerprint(None if self.simulator.protocol is None
                                  else os.path.relpath(self.simulator.protocol, self.path.parent))
 
     def earlier_fingerprints(self) -> tuple[str, ...]:
         """Fingerprints this calibration had in earlier versions of the code, which ``CalibrationState.open``
         accepts (and replaces by ``fingerprint()``): the protocol named by its absolute path (a folder that only
-        the checkout it was made in could resume)."""
-        return (self._fingerprint(str(self.simulator.protocol)),)
+        the checkout it was made in could resume), and with the whole budget in the hash (before a run could be
+        given more rounds)."""
+        relative = None if self.simulator.protocol is None else os.path.relpath(self.simulator.protocol,
+                                                                               self.path.parent)
+        absolute = str(self.simulator.protocol)
+        return (self._fingerprint(absolute), self._fingerprint(relative, whole_budget=True),
+                self._fingerprint(absolute, whole_budget=True))
 
-    def _fingerprint(self, protocol: str | None) -> str:
+    def _fingerprint(self, protocol: str | None, whole_budget: bool = False) -> str:
         simulator = asdict(self.simulator)
         del simulator["population"]  # a run without a base population file keeps the fingerprint it had
         if simulator["world_settings"] == "full":  # a run from before the key (it ran in FULL) keeps its fingerprint
             del simulator["world_settings"]
+        budget = {k: v for k, v in asdict(self.budget).items() if whole_budget or k not in EXTENSIBLE_BUDGET}
         content = {"simulator": {**simulator, "protocol": str(protocol)},
                    "parameters": [asdict(p) for p in self.parameters],
                    "targets": [{**asdict(t), "keys": dict(t.keys)} for t in self.all_targets],
-                   "budget": asdict(self.budget), "seeds": [self.fit_seed, self.check_seed]}
+                   "budget": budget, "seeds": [self.fit_seed, self.check_seed]}
         if self.simulator.protocol is not None:
             content["protocol_text"] = self.simulator.protocol.read_text(encoding="utf-8")
         base = self.simulator.population_file()

@@ -1,6 +1,7 @@
 """A calibration run's record on disk, ``DIR/calibration.db`` (SQLite): what makes a killed run resumable.
 
-Tables: ``meta`` (the calibration's fingerprint and file, and the wall seconds of its runs so far),
+Tables: ``meta`` (the calibration's fingerprint and file, the wall seconds of its runs so far, and the fit the
+check pilots were made at: ``checks_made_for``),
 ``simulations`` (round, index, pilot seed, the parameters drawn, and the statistics once the simulation finished:
 NULL until then) and ``checks`` (the check pilots at the fitted parameters: index, seed, statistics). A round's
 parameters are stored, all at once, before any of its simulations starts, and each result as it arrives (one
@@ -19,6 +20,7 @@ import math
 import sqlite3
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -73,6 +75,12 @@ class CalibrationState:
         elif row[0] in earlier:
             with conn:
                 conn.execute("UPDATE meta SET value = ? WHERE key = 'fingerprint'", (fingerprint,))
+                # Its check pilots were made at the fit of all the rounds it had: a run never checks before then.
+                made = conn.execute("SELECT 1 FROM meta WHERE key = 'checks_made_for'").fetchone()
+                rounds = conn.execute("SELECT max(round) FROM simulations").fetchone()[0]
+                if made is None and rounds is not None and conn.execute("SELECT 1 FROM checks").fetchone():
+                    conn.execute("INSERT INTO meta VALUES ('checks_made_for', ?)",
+                                 (json.dumps({"rounds": int(rounds) + 1, "fitted": None}),))
         elif row[0] != fingerprint:
             before = conn.execute("SELECT value FROM meta WHERE key = 'file'").fetchone()
             conn.close()
@@ -114,10 +122,14 @@ class CalibrationState:
             return np.empty((0, 0)), np.empty((0, 0))
         return np.array([_load(t) for t, _ in rows]), np.array([_load(s) for _, s in rows])
 
-    def count(self) -> tuple[int, int]:
-        """(simulations with a result, simulations drawn)."""
-        done = self.conn.execute("SELECT count(*) FROM simulations WHERE stats IS NOT NULL").fetchone()[0]
-        drawn = self.conn.execute("SELECT count(*) FROM simulations").fetchone()[0]
+    def count(self, rounds: int | None = None) -> tuple[int, int]:
+        """(simulations with a result, simulations drawn), of the first ``rounds`` rounds (default: all stored;
+        a run given fewer rounds than it has keeps the later ones, unused)."""
+        last = -1 if rounds is None else rounds - 1
+        where = "" if rounds is None else " AND round <= ?"
+        args = () if rounds is None else (last,)
+        done = self.conn.execute(f"SELECT count(*) FROM simulations WHERE stats IS NOT NULL{where}", args).fetchone()[0]
+        drawn = self.conn.execute(f"SELECT count(*) FROM simulations WHERE 1{where}", args).fetchone()[0]
         return int(done), int(drawn)
 
     def add_wall_s(self, seconds: float) -> float:
@@ -129,6 +141,26 @@ class CalibrationState:
         with self.conn:
             self.conn.execute("INSERT OR REPLACE INTO meta VALUES ('wall_s', ?)", (repr(total),))
         return total
+
+    def checks_made_for(self) -> dict[str, Any] | None:
+        """The fit the stored check pilots were made at: {"rounds": the rounds the posterior had, "fitted": the
+        fitted parameter values, or None for checks stored before this was kept}; None before any check."""
+        row = self.conn.execute("SELECT value FROM meta WHERE key = 'checks_made_for'").fetchone()
+        return None if row is None else dict(json.loads(row[0]))
+
+    def start_checks(self, rounds: int, fitted: dict[str, float]) -> bool:
+        """Make the stored check pilots those of the fit of ``rounds`` rounds at ``fitted``; whether they start
+        afresh: checks stored at another fit (the run was given more rounds, or fewer), or of a fit not known
+        (none recorded), are deleted, and then any check pilot's folder left over is the caller's to remove.
+        One transaction."""
+        made = self.checks_made_for()
+        same = made is not None and made["rounds"] == rounds and made["fitted"] in (None, fitted)
+        with self.conn:
+            if not same:
+                self.conn.execute("DELETE FROM checks")
+            self.conn.execute("INSERT OR REPLACE INTO meta VALUES ('checks_made_for', ?)",
+                              (json.dumps({"rounds": rounds, "fitted": fitted}),))
+        return not same
 
     def checks(self) -> dict[int, list[float]]:
         """{check index: statistics} of the check pilots done."""

@@ -232,16 +232,31 @@ def test_a_run_folder_follows_its_checkout_when_it_is_moved(tmp_path: Path) -> N
     CalibrationState.open(tmp_path / "elsewhere" / "run", elsewhere.fingerprint(), elsewhere.source).close()
 
 
-def test_a_folder_from_the_code_that_fingerprinted_absolute_paths_resumes(tmp_path: Path) -> None:
+@pytest.mark.parametrize("which", ["absolute protocol", "whole budget", "absolute protocol, whole budget"])
+def test_a_folder_from_the_code_of_earlier_fingerprints_resumes(tmp_path: Path, which: str) -> None:
+    # The code fingerprinted the protocol's absolute path, then its path from the file; and, until a run could be
+    # given more rounds, the whole budget.
     spec = load_calibration(PAPER)
-    (earlier,) = spec.earlier_fingerprints()
-    assert earlier != spec.fingerprint()
+    earlier = dict(zip(["absolute protocol", "whole budget", "absolute protocol, whole budget"],
+                       spec.earlier_fingerprints(), strict=True))[which]
+    assert earlier != spec.fingerprint() and len(set(spec.earlier_fingerprints())) == 3
     out = tmp_path / "run"
     CalibrationState.open(out, earlier, spec.source).close()  # as the earlier code stored it
     CalibrationState.open(out, spec.fingerprint(), spec.source, spec.earlier_fingerprints()).close()
     CalibrationState.open(out, spec.fingerprint(), spec.source).close()  # now stored as today's
     with pytest.raises(UserError, match="holds a run of another calibration"):
         CalibrationState.open(out, earlier, spec.source)
+
+
+def test_the_rounds_and_check_pilots_are_out_of_the_fingerprint_the_rest_of_the_budget_in(tmp_path: Path) -> None:
+    def fingerprint(line: str, other: str) -> str:
+        return load_calibration(_paper_variant(tmp_path, line, other)).fingerprint()
+
+    for line, other in (("rounds = 2", "rounds = 5"), ("check_pilots = 10", "check_pilots = 30")):
+        assert fingerprint(line, other) == fingerprint(line, line)
+    for line, other in (("simulations = 20", "simulations = 21"), ("max_epochs = 300", "max_epochs = 200"),
+                        ("posterior_samples = 2000", "posterior_samples = 1000")):
+        assert fingerprint(line, other) != fingerprint(line, line)
 
 
 def test_the_shipped_fitted_population_names_the_calibration_file_as_it_is() -> None:
