@@ -252,7 +252,9 @@ def test_the_rounds_and_check_pilots_are_out_of_the_fingerprint_the_rest_of_the_
     def fingerprint(line: str, other: str) -> str:
         return load_calibration(_paper_variant(tmp_path, line, other)).fingerprint()
 
-    for line, other in (("rounds = 2", "rounds = 5"), ("check_pilots = 10", "check_pilots = 30")):
+    rounds = re.search(r"^rounds = \d+$", PAPER.read_text(), re.MULTILINE)
+    assert rounds is not None
+    for line, other in ((rounds.group(0), "rounds = 7"), ("check_pilots = 10", "check_pilots = 30")):
         assert fingerprint(line, other) == fingerprint(line, line)
     for line, other in (("simulations = 20", "simulations = 21"), ("max_epochs = 300", "max_epochs = 200"),
                         ("posterior_samples = 2000", "posterior_samples = 1000")):

@@ -32,9 +32,11 @@ TWO_BY_TWO_IDS = ["9a0c073f-skill_mean=0.4-alpha_max=0.5", "e805c84c-skill_mean=
                   "c7a19cca-skill_mean=0.8-alpha_max=0.5", "64644ab7-skill_mean=0.8-alpha_max=0.8"]
 QUICK_IDS = ["8c38619d-skill_mean=0.45-alpha_max=0.6", "3c21e8c5-skill_mean=0.45-alpha_max=0.8",
              "b0ae200d-skill_mean=0.8-alpha_max=0.6", "6aecfa17-skill_mean=0.8-alpha_max=0.8"]
-# tests/calibration/files/toy.toml's fingerprint since the targets say which fit takes them (Target.answers): a run
-# folder started since is still resumed.
-TOY_FINGERPRINT = "68416ea09bdfdd4569ddba1177dc2731f71bfb7f84be0a048573249d5f80ef0a"
+# tests/calibration/files/toy.toml's fingerprint since the targets say which fit takes them (Target.answers), with
+# the whole budget in it: a run folder started then is still resumed (it is one of the earlier fingerprints) ...
+TOY_FINGERPRINT_WHOLE_BUDGET = "68416ea09bdfdd4569ddba1177dc2731f71bfb7f84be0a048573249d5f80ef0a"
+# ... and the one since the rounds and the check pilots left it (a run can be given more of them).
+TOY_FINGERPRINT = "56bb7215835f4a852784068fb8ba0bf09bf06723a911ff0843349e3698bde05e"
 
 LOW_SKILL = '[source]\nkind = "hand-set"\ndoc = "a test"\n\n[population]\nskill_mean = 0.3\ntrust_mean = 0.5\n'
 # A [responses] table of plain values (the response model's own keys are study.responses' to check).
@@ -197,7 +199,8 @@ def _calibration(tmp_path: Path, population: str | None) -> Path:
 
 
 def test_a_calibration_may_name_a_base_population_file_which_changes_its_fingerprint(tmp_path: Path) -> None:
-    assert load_calibration(REPO / "tests" / "calibration" / "files" / "toy.toml").fingerprint() == TOY_FINGERPRINT
+    toy = load_calibration(REPO / "tests" / "calibration" / "files" / "toy.toml")
+    assert toy.fingerprint() == TOY_FINGERPRINT and TOY_FINGERPRINT_WHOLE_BUDGET in toy.earlier_fingerprints()
     without = load_calibration(_calibration(tmp_path, None))
     assert without.simulator.population is None
     _write(tmp_path / "low.toml", LOW_SKILL)
