@@ -17,8 +17,15 @@ $(STAMP): pyproject.toml
 # who they are (protocols/populations/: hand-set.toml, the population before any calibration; the fitted one
 # is written by vosa-study calibrate, docs/calibration.md); `make pilot POPULATION=...` runs another.
 POPULATION ?= protocols/populations/paper.toml
+# WORLD is the simulated world's settings preset (study/worlds/sim_settings.py): FAST, the world the paper's
+# population was fitted in, which gives its people's outcomes in distribution as FULL does (docs/pilot-findings.md,
+# "Throughput and the world settings") at about half the CPU. `vosa-study pilot`'s own default is FULL, because the
+# hand-set people still get stuck in FAST more often: `make pilot POPULATION=protocols/populations/hand-set.toml
+# WORLD=full` for them.
+WORLD ?= fast
 pilot: $(STAMP)
-	$(VENV)/bin/vosa-study pilot --participants 18 --protocol protocols/paper.toml --population $(POPULATION)
+	$(VENV)/bin/vosa-study pilot --participants 18 --protocol protocols/paper.toml --population $(POPULATION) \
+		--world-settings $(WORLD)
 
 demo: $(STAMP)
 	$(VENV)/bin/vosa-study demo
