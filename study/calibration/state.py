@@ -125,11 +125,9 @@ class CalibrationState:
     def count(self, rounds: int | None = None) -> tuple[int, int]:
         """(simulations with a result, simulations drawn), of the first ``rounds`` rounds (default: all stored;
         a run given fewer rounds than it has keeps the later ones, unused)."""
-        last = -1 if rounds is None else rounds - 1
-        where = "" if rounds is None else " AND round <= ?"
-        args = () if rounds is None else (last,)
-        done = self.conn.execute(f"SELECT count(*) FROM simulations WHERE stats IS NOT NULL{where}", args).fetchone()[0]
-        drawn = self.conn.execute(f"SELECT count(*) FROM simulations WHERE 1{where}", args).fetchone()[0]
+        below = 2**62 if rounds is None else rounds
+        done, drawn = self.conn.execute("SELECT count(stats), count(*) FROM simulations WHERE round < ?",
+                                        (below,)).fetchone()
         return int(done), int(drawn)
 
     def add_wall_s(self, seconds: float) -> float:
