@@ -192,7 +192,7 @@ class TerminalExperimenter:
         confirmed) are common to every prompt; anything else is re-asked with ``hint``."""
         while True:
             choice = self.io.ask(prompt).strip().lower()
-            if choice in own:
+            if choice in own and not (choice == "" and self.io.keys_only):  # a stray key is not Enter
                 return own[choice]
             if choice == "n":
                 self._note(step)

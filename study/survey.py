@@ -83,6 +83,7 @@ class TerminalIO:
     def __init__(self, stdin: TextIO | None = None, stdout: TextIO | None = None) -> None:
         self.stdin = sys.stdin if stdin is None else stdin
         self.stdout = sys.stdout if stdout is None else stdout
+        self.keys_only = False  # the last answer was only arrow or function keys (``ask`` returned "")
 
     def say(self, text: str = "") -> None:
         """Print one line (or several) and flush, so a pipe's reader sees it at once."""
@@ -116,7 +117,10 @@ class TerminalIO:
             self.stdout.flush()
             line = self.stdin.readline()
             if line != "":
-                return strip_keys(line.rstrip("\r\n"))
+                typed = line.rstrip("\r\n")
+                answer = strip_keys(typed)
+                self.keys_only = answer == "" and typed.strip() != ""
+                return answer
             self.stdout.write("\n")
             if not self._is_terminal():
                 raise UserError(INPUT_ENDED)

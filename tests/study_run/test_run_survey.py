@@ -130,3 +130,12 @@ def test_experimenter_note_stop_abort_and_no_retry_when_used_up():
     t, out = terminal(["r", "m"])
     assert TerminalExperimenter(t, notes.append).after_failure(STEP, None, False) is Decision.ACCEPT_FAILURE
     assert "no attempts left" in out.getvalue() and "please type m, n, q or a" in out.getvalue()
+
+
+@pytest.mark.parametrize("keys", ["\x1b", "\x1b[A", "\x1b[B\x1b[D"])
+def test_a_line_of_only_arrow_keys_at_the_experimenter_prompt_is_not_enter(keys):
+    # A stray key then Enter must not start an attempt: it is re-asked like any other junk; Enter alone starts.
+    t, out = terminal([keys, ""])
+    exp = TerminalExperimenter(t, lambda text, step: None)
+    assert exp.before_attempt(STEP, 1) is Decision.START
+    assert out.getvalue().count("please type Enter (or s), n, q or a") == 1
