@@ -69,7 +69,8 @@ def test_a_killed_calibration_resumes_to_the_uninterrupted_result(tmp_path: Path
     total_min, last_min = (float(m) for m in re.search(r"([0-9.]+) min of wall time in all its runs \(([0-9.]+) min "
                                                        r"in the last", header).groups())
     assert total_min == pytest.approx(_wall_s(killed) / 60, abs=0.051) and _wall_s(killed) > killed_s
-    assert total_min >= last_min + killed_s / 60 - 0.051
+    # Both minutes are rounded to 0.1 in the header: their difference can be off by twice the rounding.
+    assert total_min >= last_min + killed_s / 60 - 0.101
 
     whole = run_calibration(SLOW, tmp_path / "whole", backend=InlineBackend())
     assert np.array_equal(np.loadtxt(killed / "posterior.csv", delimiter=",", skiprows=1).reshape(-1, 1),
