@@ -53,6 +53,13 @@ def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
         conn.execute("BEGIN IMMEDIATE")
     except sqlite3.Error as exc:
         raise refusal(_db_name(conn), exc) from None
+    except BaseException:
+        # Ctrl-C (or SIGTERM) raised just after BEGIN returned: an open transaction would refuse every later
+        # write on this connection ("cannot start a transaction within a transaction").
+        if conn.in_transaction:
+            with contextlib.suppress(sqlite3.Error):
+                conn.execute("ROLLBACK")
+        raise
     try:
         yield conn
         conn.execute("COMMIT")

@@ -140,7 +140,7 @@ def test_sigkill_and_ctrl_c_mid_attempt_mid_questionnaire_and_between_steps_then
     # could land the signal while a loaded machine still builds the world).
     wait_until(lambda: db_rows(db, in_flight)[0][0] > 0, cli)
     cli.proc.send_signal(signal.SIGINT)
-    assert cli.finish() == 130
+    assert cli.finish() == 130, cli.output
     assert "The arm is stopped. The attempt is kept as interrupted" in cli.output
     assert "Traceback" not in cli.output
     # 3. resumed again; killed after one answer
