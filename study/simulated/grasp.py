@@ -68,7 +68,7 @@ def grasp(op: SimulatedOperator, goal: SubGoal, snap: Snapshot) -> JoystickState
     inside = tips_x > face_x - ENTRY_M and float(ee[0]) < float(pos[0]) + half
     away = recovery.keep_off(snap.objects, ee, goal.object_name, op.gripper, op.table_h)
     if away is not None:
-        return recovery.move_off(op, away, ee, snap, ahead=ex > 0.0)
+        return recovery.move_off(op, away, ee, snap, ahead=ex > 0.0 and not motion.backing)
     seen_ey = float(target[1] - snap.ee[1])  # what it sees now, not where it expects the tool to be
     if recovery.finger_against(inside, motion.backing, seen_ey, room):
         return recovery.back_out(op, ee, face_x, tips_x, STANDOFF_M, snap)

@@ -49,9 +49,11 @@ def test_on_it_leans_against_the_pull_and_keeps_going(ratio: float) -> None:
     assert float(np.linalg.norm(stick)) == pytest.approx(1.0)
 
 
-def _keeping_off_the_box(ratio: float) -> np.ndarray:
-    """Between the decoys, 2 cm off its lane toward the box (closer than its keep-off margin): its stick."""
+def _keeping_off_the_box(ratio: float, backing: bool = False) -> np.ndarray:
+    """Between the decoys, 2 cm off its lane toward the box (closer than its keep-off margin): its stick.
+    backing: it was backing out from a finger against its object when the box came that close."""
     op = _operator(dataclasses.replace(STILL, steer_forward_ratio=ratio), SubGoal("can", half_width_m=0.03))
+    op.motion.backing = backing
     objects = {"can": CAN, **DECOYS}
     ee = np.array([0.60, 0.39, 0.05])
     snap = None
@@ -70,6 +72,13 @@ def test_off_it_keeps_off_a_neighbour_by_moving_sideways_alone() -> None:
 def test_on_it_slides_past_the_neighbour_toward_its_object() -> None:
     command = _keeping_off_the_box(1.0)
     assert command[1] < -0.5 and command[0] == pytest.approx(abs(command[1]))
+
+
+def test_on_it_does_not_slide_forward_past_the_neighbour_while_it_backs_out() -> None:
+    """Backing out, it keeps off sideways alone: a forward slide would push the finger back into its object
+    (practice 4's P08 in make pilot, seed 0: 170 s of backing out and sliding back in, the time limit)."""
+    command = _keeping_off_the_box(1.0, backing=True)
+    assert command[1] < -0.99 and abs(command[0]) < 1e-6
 
 
 def _pausing_while_the_arm_drives_for_a_decoy(notice_m: float) -> np.ndarray:

@@ -18,6 +18,7 @@ from study.simulated.population import RECOVERY_FIELDS, Population
 from study.simulated.stages import finish_subgoal
 from study.trial import AttemptResult
 from study.worlds.gripper import GEN3_GRIPPER
+from study.worlds.sim_settings import SimSettings
 from tests.support.operator_views import can_operator, see
 from vosa.joystick import ControlMode
 
@@ -304,3 +305,53 @@ def test_make_pilots_stuck_p04_takes_the_second_drink_leaning_against_sags_pull(
     assert result.success and result.completion_time_s < 150.0  # 105.8 s; without the lean, the 420 s limit
     # It got there by the lean: it had lost its line-up at the second drink that often, mostly to SAG's side.
     assert op.motion.lost_line_ups >= recovery.LINE_UP_TRIES and op.motion.drift_sides > 0
+
+
+def _pilot_practice_attempt(pilot_seed: int, code: str, number: int, params: OperatorParams,
+                            settings: SimSettings) -> AttemptResult:
+    """Participant ``code``'s first attempt of practice task ``number`` (1-based) in a pilot of ``pilot_seed`` on
+    the paper's protocol, as the pilot runs it (its world, operator and attempt seeds), in a world of
+    ``settings``, with ``params``: the result."""
+    from study.protocol import load_protocol
+    from study.session import attempt_seed, build_policy, protocol_mapper
+    from study.simulated import plan_from_scene, stable_seed
+    from study.trial import run_attempt
+    from study.worlds.from_protocol import simulated_world
+
+    protocol = load_protocol(REPO / "protocols" / "paper.toml")
+    task = protocol.practice[number - 1]
+    scene = protocol.scene_for(task)
+    key = f"practice/{number}"
+    world = simulated_world(protocol, seed=stable_seed("world", pilot_seed, code) % (2**31), settings=settings)
+    try:
+        op = SimulatedOperator(params, stable_seed("operator", pilot_seed, code), world.gripper,
+                               speed_m_s=protocol.speed_m_s)
+        op.begin_attempt(plan_from_scene(scene), f"{key}/1", table_height_m=scene.table.height)
+        with op:
+            return run_attempt(world, op, build_policy(protocol, task.treatment, scene), scene,
+                               control_rate_hz=protocol.control_rate_hz,
+                               perception_rate_hz=protocol.perception_rate_hz, time_limit_s=task.time_limit_s,
+                               on_sample=lambda row: None, on_intents=lambda t, s: None,
+                               seed=attempt_seed(code, key, 1), mapper=protocol_mapper(protocol))
+    finally:
+        world.close()
+
+
+@pytest.mark.slow
+def test_make_pilots_stuck_p08_backs_out_of_practice_4_without_sliding_back_in() -> None:
+    """make pilot's P08 (seed 0, the fourth calibration's people, FAST) ran practice 4 (guide past wrong, SAG) to
+    its 180 s limit: a finger against the can, it backed out, came within its keep-off margin of the bottle
+    beside it, and slid past the bottle forward (steer_forward_ratio), back against the can; for 170 s. Keeping
+    off sideways alone while it backs out, it takes the can."""
+    import tomllib
+
+    from study.simulated import practice_factor
+    from study.worlds.sim_settings import FAST
+
+    values = tomllib.loads((REPO / "tests" / "operator" / "files" / "fourth-calibration.toml").read_text())
+    population = Population.from_mapping(values["population"], "fourth-calibration.toml")
+    drawn = draw_params(0, "P08", population)
+    # Practice 4 comes after the three other practice attempts.
+    result = _pilot_practice_attempt(0, "P08", 4, drawn.practised(practice_factor(population, 3, drawn.practice_scale)),
+                                     FAST)
+    assert result.success and result.completion_time_s < 60.0
