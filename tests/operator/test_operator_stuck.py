@@ -114,11 +114,12 @@ def test_the_recovery_fields_are_off_by_default_and_may_be_zero() -> None:
             Population.from_mapping({name: -1.0}, "f.toml")
 
 
-def _pilot_attempt(pilot_seed: int, code: str, task_name: str, treatment: str,
-                   params: OperatorParams) -> tuple[AttemptResult, SimulatedOperator]:
+def _pilot_attempt(pilot_seed: int, code: str, task_name: str, treatment: str, params: OperatorParams,
+                   settings: SimSettings | None = None) -> tuple[AttemptResult, SimulatedOperator]:
     """Participant ``code``'s first attempt of ``task_name`` under ``treatment`` in a pilot of ``pilot_seed`` on
     the paper's protocol, as the pilot runs it (its world, operator and attempt seeds), with ``params``: the
-    result and the operator after it."""
+    result and the operator after it. ``task_name`` "practice/<i>" is the i-th practice task (1-based), under
+    its own treatment; ``settings``: the world's (default: ``default_settings()``)."""
     from study.protocol import load_protocol
     from study.session import attempt_seed, build_policy, protocol_mapper
     from study.simulated import plan_from_scene, stable_seed
@@ -126,10 +127,14 @@ def _pilot_attempt(pilot_seed: int, code: str, task_name: str, treatment: str,
     from study.worlds.from_protocol import simulated_world
 
     protocol = load_protocol(REPO / "protocols" / "paper.toml")
-    task = next(t for t in protocol.tasks if t.name == task_name)
-    scene = task.load_scene()
-    key = f"task/{task_name}/{treatment}/attempt"
-    world = simulated_world(protocol, seed=stable_seed("world", pilot_seed, code) % (2**31))
+    if task_name.startswith("practice/"):
+        practice = protocol.practice[int(task_name.split("/")[1]) - 1]
+        scene, time_limit_s, treatment, key = (protocol.scene_for(practice), practice.time_limit_s,
+                                               practice.treatment, task_name)
+    else:
+        task = next(t for t in protocol.tasks if t.name == task_name)
+        scene, time_limit_s, key = task.load_scene(), task.time_limit_s, f"task/{task_name}/{treatment}/attempt"
+    world = simulated_world(protocol, seed=stable_seed("world", pilot_seed, code) % (2**31), settings=settings)
     try:
         op = SimulatedOperator(params, stable_seed("operator", pilot_seed, code), world.gripper,
                                speed_m_s=protocol.speed_m_s)
@@ -137,7 +142,7 @@ def _pilot_attempt(pilot_seed: int, code: str, task_name: str, treatment: str,
         with op:
             result = run_attempt(world, op, build_policy(protocol, treatment, scene),
                                  scene, control_rate_hz=protocol.control_rate_hz,
-                                 perception_rate_hz=protocol.perception_rate_hz, time_limit_s=task.time_limit_s,
+                                 perception_rate_hz=protocol.perception_rate_hz, time_limit_s=time_limit_s,
                                  on_sample=lambda row: None, on_intents=lambda t, s: None,
                                  seed=attempt_seed(code, key, 1), mapper=protocol_mapper(protocol))
     finally:
@@ -307,36 +312,6 @@ def test_make_pilots_stuck_p04_takes_the_second_drink_leaning_against_sags_pull(
     assert op.motion.lost_line_ups >= recovery.LINE_UP_TRIES and op.motion.drift_sides > 0
 
 
-def _pilot_practice_attempt(pilot_seed: int, code: str, number: int, params: OperatorParams,
-                            settings: SimSettings) -> AttemptResult:
-    """Participant ``code``'s first attempt of practice task ``number`` (1-based) in a pilot of ``pilot_seed`` on
-    the paper's protocol, as the pilot runs it (its world, operator and attempt seeds), in a world of
-    ``settings``, with ``params``: the result."""
-    from study.protocol import load_protocol
-    from study.session import attempt_seed, build_policy, protocol_mapper
-    from study.simulated import plan_from_scene, stable_seed
-    from study.trial import run_attempt
-    from study.worlds.from_protocol import simulated_world
-
-    protocol = load_protocol(REPO / "protocols" / "paper.toml")
-    task = protocol.practice[number - 1]
-    scene = protocol.scene_for(task)
-    key = f"practice/{number}"
-    world = simulated_world(protocol, seed=stable_seed("world", pilot_seed, code) % (2**31), settings=settings)
-    try:
-        op = SimulatedOperator(params, stable_seed("operator", pilot_seed, code), world.gripper,
-                               speed_m_s=protocol.speed_m_s)
-        op.begin_attempt(plan_from_scene(scene), f"{key}/1", table_height_m=scene.table.height)
-        with op:
-            return run_attempt(world, op, build_policy(protocol, task.treatment, scene), scene,
-                               control_rate_hz=protocol.control_rate_hz,
-                               perception_rate_hz=protocol.perception_rate_hz, time_limit_s=task.time_limit_s,
-                               on_sample=lambda row: None, on_intents=lambda t, s: None,
-                               seed=attempt_seed(code, key, 1), mapper=protocol_mapper(protocol))
-    finally:
-        world.close()
-
-
 @pytest.mark.slow
 def test_make_pilots_stuck_p08_backs_out_of_practice_4_without_sliding_back_in() -> None:
     """make pilot's P08 (seed 0, the fourth calibration's people, FAST) ran practice 4 (guide past wrong, SAG) to
@@ -352,6 +327,6 @@ def test_make_pilots_stuck_p08_backs_out_of_practice_4_without_sliding_back_in()
     population = Population.from_mapping(values["population"], "fourth-calibration.toml")
     drawn = draw_params(0, "P08", population)
     # Practice 4 comes after the three other practice attempts.
-    result = _pilot_practice_attempt(0, "P08", 4, drawn.practised(practice_factor(population, 3, drawn.practice_scale)),
-                                     FAST)
+    params = drawn.practised(practice_factor(population, 3, drawn.practice_scale))
+    result, _ = _pilot_attempt(0, "P08", "practice/4", "sag", params, FAST)
     assert result.success and result.completion_time_s < 60.0
