@@ -111,8 +111,9 @@ def keep_off(objects: Mapping[str, np.ndarray], ee: np.ndarray, exclude: str, gr
 def move_off(op: SimulatedOperator, away: float, ee: np.ndarray, snap: Snapshot, ahead: bool = False) -> JoystickState:
     """The gripper is about to brush against something beside it: away from it first (``away``: the side,
     +1 toward +y), whatever else, even toward an object the robot pulls to; it takes the stick back. ahead:
-    its object is still ahead (+x): with ``steer_forward_ratio`` > 0 it keeps that much forward deflection
-    per unit sideways (it slides past what it keeps off; docs/simulated-participants.md section 3.2)."""
+    it is going in to its object, still ahead (+x), not backing out from it: with ``steer_forward_ratio`` > 0 it
+    keeps that much forward deflection per unit sideways (it slides past what it keeps off;
+    docs/simulated-participants.md section 3.2)."""
     if op.trust.released:
         op.trust.take_over()
     op.motion.lined_up = False

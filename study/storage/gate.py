@@ -56,26 +56,27 @@ def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
     except BaseException:
         # Ctrl-C (or SIGTERM) raised just after BEGIN returned: an open transaction would refuse every later
         # write on this connection ("cannot start a transaction within a transaction").
-        if conn.in_transaction:
-            with contextlib.suppress(sqlite3.Error):
-                conn.execute("ROLLBACK")
+        _roll_back(conn)
         raise
     try:
         yield conn
         conn.execute("COMMIT")
     except sqlite3.IntegrityError:
-        with contextlib.suppress(sqlite3.Error):
-            conn.execute("ROLLBACK")
+        _roll_back(conn)
         raise
     except sqlite3.Error as exc:
         # A full disk or a read-only file shows at the write or at COMMIT; the transaction is undone whole.
-        with contextlib.suppress(sqlite3.Error):
-            conn.execute("ROLLBACK")
+        _roll_back(conn)
         raise refusal(_db_name(conn), exc) from None
     except BaseException:
-        with contextlib.suppress(sqlite3.Error):
-            conn.execute("ROLLBACK")
+        _roll_back(conn)
         raise
+
+
+def _roll_back(conn: sqlite3.Connection) -> None:
+    """Undo the open transaction, if any (with none, SQLite's "no transaction is active" is no news)."""
+    with contextlib.suppress(sqlite3.Error):
+        conn.execute("ROLLBACK")
 
 
 _RESTORE = "restore the latest backup (made with `vosa-study backup DEST`) and keep this file for inspection"
