@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 POPULATION ?= protocols/populations/paper.toml
 # WORLD is the simulated world's settings preset (study/worlds/sim_settings.py): FAST, the world the paper's
 # population was fitted in, which gives its people's outcomes in distribution as FULL does (docs/pilot-findings.md,
-# "Throughput and the world settings") at about half the CPU. `vosa-study pilot`'s own default is FULL, because the
+# "Throughput and the world settings") at about 0.4 of the CPU. `vosa-study pilot`'s own default is FULL, because the
 # hand-set people still get stuck in FAST more often: `make pilot POPULATION=protocols/populations/hand-set.toml
 # WORLD=full` for them.
 WORLD ?= fast

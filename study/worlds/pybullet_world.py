@@ -43,10 +43,12 @@ from study.worlds.base import GripperCommand, Observation, TaskState, TaskStatus
 from study.worlds.sim_arm import ArmController, quat_matrix
 from study.worlds.sim_quiet import Held, KinematicTicks
 from study.worlds.sim_render import (
+    FAR_PLANE_M,
+    NEAR_PLANE_M,
     RenderResult,
+    choose_renderer,
     connect,
     disconnect,
-    load_egl_plugin,
     look_at,
     p,
     render,
@@ -168,12 +170,14 @@ class PyBulletWorld(World):
         # Also at interpreter exit for a world never closed: its disconnect prints too, silenced there.
         self._finalizer = weakref.finalize(self, _release, self.client, self._tmpdir)
         self._urdf = gen3.write_gen3_urdf(self._tmpdir)
-        self.renderer_name = "opengl" if gui else "tiny"
-        self._renderer = p.ER_BULLET_HARDWARE_OPENGL if gui else p.ER_TINY_RENDERER
-        if not gui and renderer in ("auto", "egl") and load_egl_plugin(self.client) >= 0:
-            self.renderer_name, self._renderer = "egl", p.ER_BULLET_HARDWARE_OPENGL
-        elif renderer == "egl" and not gui:
-            raise UserError("the EGL renderer plugin did not load here; use renderer 'auto' or 'tiny'")
+        try:
+            self.renderer_name, self._renderer, self._shadow_pass = choose_renderer(
+                self.client, renderer, gui, self.settings.wrist_shadows, self.settings.name,
+                self.settings.render_threads)
+        except UserError:
+            self._closed = True
+            self._finalizer()
+            raise
         self._video_path = video_path
         self._video_fps = video_fps
         self._writer: cv2.VideoWriter | None = None
@@ -622,7 +626,8 @@ class PyBulletWorld(World):
             x, quat, q = np.array(self._settled[0]), np.array(self._settled[1]), np.array(self._settled[2])
         else:
             (x, quat), q = self._tcp_pose(), self.arm.joint_positions()
-        frame = self.render_wrist(segmentation=self.settings.wrist_segmentation) if want_frame else None
+        frame = (self.render_wrist(segmentation=self.settings.wrist_segmentation, shadows=self.settings.wrist_shadows)
+                 if want_frame else None)
         return Observation(
             time=self.time,
             ee_position=x,
@@ -727,22 +732,22 @@ class PyBulletWorld(World):
         self._render_sizes.add(key)
         return quiet
 
-    def render_wrist(self, segmentation: bool = True) -> RGBDFrame:
+    def _render(self, pose: np.ndarray, intr: CameraIntrinsics, *, near: float = NEAR_PLANE_M,
+                far: float = FAR_PLANE_M, segmentation: bool = True, shadows: bool = True) -> RenderResult:
+        """``render`` from this world's client, with the EGL renderer's shadow pass on or off (``shadows``; off
+        for this render alone: every other render in the process keeps the plugin's default)."""
+        return render(self.client, pose, intr, self._renderer, near=near, far=far, segmentation=segmentation,
+                      quiet=self._quiet_render(intr), without_shadow_pass=None if shadows else self._shadow_pass)
+
+    def render_wrist(self, segmentation: bool = True, shadows: bool = True) -> RGBDFrame:
         """Render the wrist camera now: noisy metric depth (0 invalid), OpenCV pose, and the segmentation (body
-        ids) unless ``segmentation`` is False (then the frame has none: None)."""
+        ids) unless ``segmentation`` is False (then the frame has none: None). shadows: with the EGL renderer's
+        shadow pass (``SimSettings.wrist_shadows``)."""
         pose = self.camera_pose()
-        res = render(self.client, pose, self.intrinsics, self._renderer, segmentation=segmentation,
-                     quiet=self._quiet_render(self.intrinsics))
-        rng = self._rng if self.depth_noise else None
-        frame = RGBDFrame(
-            rgb=res.rgb,
-            depth=sensor_depth(res.depth, rng),
-            intrinsics=self.intrinsics,
-            base_T_camera=pose,
-            time=self.time,
-            segmentation=res.segmentation if segmentation else None,
-        )
-        return frame
+        res = self._render(pose, self.intrinsics, segmentation=segmentation, shadows=shadows)
+        depth = sensor_depth(res.depth, self._rng if self.depth_noise else None)
+        return RGBDFrame(rgb=res.rgb, depth=depth, intrinsics=self.intrinsics, base_T_camera=pose, time=self.time,
+                         segmentation=res.segmentation if segmentation else None)
 
     def overview_camera(self, width: int = 320, height: int = 240) -> tuple[np.ndarray, CameraIntrinsics]:
         """The fixed overview camera: base_T_camera (OpenCV axes) and intrinsics (about 60 degrees wide).
@@ -757,16 +762,14 @@ class PyBulletWorld(World):
     def render_overview(self, width: int = 320, height: int = 240) -> tuple[np.ndarray, np.ndarray, CameraIntrinsics]:
         """Render the overview: rgb (H, W, 3) uint8, its base_T_camera and intrinsics."""
         pose, intr = self.overview_camera(width, height)
-        quiet = self._quiet_render(intr)
-        res = render(self.client, pose, intr, self._renderer, near=0.1, far=4.0, segmentation=False, quiet=quiet)
+        res = self._render(pose, intr, near=0.1, far=4.0, segmentation=False)
         return res.rgb, pose, intr
 
     def render_view(self, base_T_camera: np.ndarray, intrinsics: CameraIntrinsics, near: float = 0.05,
                     far: float = 8.0) -> RenderResult:
         """Render any camera now (base_T_camera in OpenCV axes, clipping planes in metres): noise-free rgb,
         depth and segmentation (body ids, -1 background). The participant's view and its tests use it."""
-        quiet = self._quiet_render(intrinsics)
-        return render(self.client, base_T_camera, intrinsics, self._renderer, near=near, far=far, quiet=quiet)
+        return self._render(base_T_camera, intrinsics, near=near, far=far)
 
     def _open_video(self, path: str) -> None:
         import cv2
@@ -787,7 +790,6 @@ class PyBulletWorld(World):
         if frame is not None:
             wrist = frame.rgb
         else:
-            pose, quiet = self.camera_pose(), self._quiet_render(self.intrinsics)
-            wrist = render(self.client, pose, self.intrinsics, self._renderer, segmentation=False, quiet=quiet).rgb
+            wrist = self._render(self.camera_pose(), self.intrinsics, segmentation=False).rgb
         both = np.concatenate([overview, wrist], axis=1)
         writer.write(cv2.cvtColor(both, cv2.COLOR_RGB2BGR))

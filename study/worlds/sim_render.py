@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from study.errors import UserError
 from vosa.camera import CameraIntrinsics
 
 # D435i-like depth model: RMS error grows with the square of the distance (stereo disparity), plus a floor.
@@ -101,6 +102,114 @@ def load_egl_plugin(client: int) -> int:
     return int(plugin)
 
 
+# The EGL plugin (bullet3's GLInstancingRenderer) draws every frame twice: first the scene's depth from the light
+# into a 4096 x 4096 shadow map, whose mipmaps it then regenerates, and only then the camera's view. getCameraImage's
+# ``shadow`` argument does not reach that pass; a file-local flag of the plugin, ``useShadowMap``, does. With
+# llvmpipe the pass is about three quarters of a 320 x 240 frame's CPU.
+EGL_SHADOW_FLAG = b"useShadowMap"
+LLVMPIPE_THREADS_ENV = "LP_NUM_THREADS"  # Mesa's llvmpipe: rasterising threads, read when a renderer starts
+
+
+def _elf_symbol(path: str, name: bytes) -> tuple[int, int] | None:
+    """(address relative to the load base, size in bytes) of symbol ``name`` in the 64-bit little-endian ELF
+    file ``path``'s full symbol table (``.symtab``, which also lists file-local symbols); None if absent."""
+    import struct
+
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
+        return None
+    (section_offset,) = struct.unpack_from("<Q", data, 0x28)
+    entry_size, count = struct.unpack_from("<HH", data, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", data, section_offset + i * entry_size) for i in range(count)]
+    for _, kind, _, _, offset, size, link, _, _, symbol_size in sections:
+        if kind != 2 or symbol_size != 24:  # SHT_SYMTAB of Elf64_Sym entries
+            continue
+        names = sections[link][4]
+        for entry in range(offset, offset + size, symbol_size):
+            name_at, _, _, _, value, length = struct.unpack_from("<IBBHQQ", data, entry)
+            start = names + name_at
+            if data[start:data.index(b"\0", start)] == name:
+                return value, length
+    return None
+
+
+def _load_base(path: str) -> int | None:
+    """Where ``path`` (a shared library this process has loaded) is mapped: its first mapping's address."""
+    real = os.path.realpath(path)
+    with open("/proc/self/maps") as maps:
+        for line in maps:
+            fields = line.split()
+            if len(fields) >= 6 and int(fields[2], 16) == 0 and os.path.realpath(fields[5]) == real:
+                return int(fields[0].split("-")[0], 16)
+    return None
+
+
+class EglShadowPass:
+    """The loaded EGL plugin's shadow-pass flag, switched before each render (``set``). Made by
+    ``egl_shadow_pass``; valid while the client that loaded the plugin is connected (it keeps it mapped)."""
+
+    def __init__(self, flag: ctypes.c_uint8) -> None:
+        self._flag = flag
+
+    def set(self, on: bool) -> None:
+        """Draw the next EGL renders with (True, the plugin's default) or without the shadow pass."""
+        want = int(on)
+        if self._flag.value != want:
+            self._flag.value = want
+
+    @property
+    def on(self) -> bool:
+        return bool(self._flag.value)
+
+
+@contextlib.contextmanager
+def _shadow_pass_restored(switch: EglShadowPass | None) -> Iterator[None]:
+    try:
+        yield
+    finally:
+        if switch is not None:
+            switch.set(True)
+
+
+def egl_shadow_pass() -> EglShadowPass | None:
+    """The shadow-pass switch of the EGL plugin ``load_egl_plugin`` loaded; None where it cannot be found (the
+    plugin not loaded, no ``.symtab``, not Linux, or the flag not a bool), so nothing is written blindly."""
+    spec = importlib.util.find_spec("eglRenderer")
+    if spec is None or spec.origin is None or not os.path.exists("/proc/self/maps"):
+        return None
+    symbol = _elf_symbol(spec.origin, EGL_SHADOW_FLAG)
+    base = _load_base(spec.origin)
+    if symbol is None or symbol[1] != 1 or base is None:
+        return None
+    flag = ctypes.c_uint8.from_address(base + symbol[0])
+    return EglShadowPass(flag) if flag.value in (0, 1) else None
+
+
+def choose_renderer(client: int, renderer: str, gui: bool, shadows: bool, settings_name: str,
+                    threads: int | None = None) -> tuple[str, int, EglShadowPass | None]:
+    """The renderer of a world on ``client``: its name ("opengl" with a window, "egl" or "tiny"), pybullet's
+    renderer id and, with EGL, the plugin's shadow-pass switch. renderer: "auto" (EGL where its plugin loads,
+    else the TinyRenderer), "egl" or "tiny". shadows: whether the world's perception frames keep the shadow
+    pass (``SimSettings.wrist_shadows``, of the preset ``settings_name``): without it, an EGL renderer whose
+    switch cannot be found is refused, since its frames would not be the preset's. threads: llvmpipe's
+    rasterising threads (``LP_NUM_THREADS``, set unless the environment has it; None: Mesa's default)."""
+    if gui:
+        return "opengl", p.ER_BULLET_HARDWARE_OPENGL, None
+    if threads is not None and renderer in ("auto", "egl"):
+        os.environ.setdefault(LLVMPIPE_THREADS_ENV, str(threads))
+    if renderer in ("auto", "egl") and load_egl_plugin(client) >= 0:
+        switch = egl_shadow_pass()
+        if switch is None and not shadows:
+            raise UserError(f"simulation settings {settings_name!r}: this pybullet's EGL renderer has no shadow-pass "
+                            "flag to switch off (pybullet 3.2.7 has one); use the full preset (VOSA_SIM_SETTINGS=full) "
+                            "or renderer 'tiny'")
+        return "egl", p.ER_BULLET_HARDWARE_OPENGL, switch
+    if renderer == "egl":
+        raise UserError("the EGL renderer plugin did not load here; use renderer 'auto' or 'tiny'")
+    return "tiny", p.ER_TINY_RENDERER, None
+
+
 @dataclass(frozen=True)
 class RenderResult:
     """One rendered view: rgb (H, W, 3) uint8, depth (H, W) float32 metres (noise-free, 0 beyond far),
@@ -144,11 +253,15 @@ def render(
     shadow: bool = False,
     segmentation: bool = True,
     quiet: bool = False,
+    without_shadow_pass: EglShadowPass | None = None,
 ) -> RenderResult:
     """Render ``intr``-sized RGB, metric z-depth and (unless ``segmentation`` is False, which saves about a
     fifth of the frame's cost) the segmentation from ``base_T_camera``. ``quiet``: silence the C-level
-    console output around the call (the EGL renderer prints on a client's first renders)."""
-    with quiet_stdout() if quiet else contextlib.nullcontext():
+    console output around the call (the EGL renderer prints on a client's first renders).
+    ``without_shadow_pass``: the EGL plugin's switch, to draw this render alone without its shadow pass."""
+    if without_shadow_pass is not None:
+        without_shadow_pass.set(False)
+    with quiet_stdout() if quiet else contextlib.nullcontext(), _shadow_pass_restored(without_shadow_pass):
         images = p.getCameraImage(
             intr.width,
             intr.height,

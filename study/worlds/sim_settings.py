@@ -13,11 +13,19 @@ A ``SimSettings`` is a plain, frozen value; two presets are named:
   fingers, and no part of the arm (nor the object it holds) is within ``contact_margin_m`` plus the farthest
   any of its points can move in the tick of anything else (a run of quiet ticks bounds that clearance from the
   one it last measured instead of querying it every tick, deciding as the query would: ``study.worlds.sim_quiet``).
+  FAST's margin is 2 mm: a quiet tick's motion is known exactly (it is kinematic) and is already in the bound, so
+  the margin is only a safety on top; 1 cm, its first value, made the approach to every grasp and placement
+  dynamic from a centimetre out (two thirds of the dynamic ticks, docs/pilot-findings.md).
   A quiet tick moves the arm kinematically: its joints advance by exactly the commanded joint velocities (the
   velocity motors' sag under gravity is not simulated there) and a held object is carried rigidly with the
   gripper, as the grasp constraint holds it; nothing else moves, as nothing else would. Every other tick is the
   full physics step. Wrist frames rendered for perception carry no segmentation mask (VOSA never reads it;
-  ``render_wrist`` called directly still renders it). The arm's resolved-rate solve takes its two matrices from one SVD.
+  ``render_wrist`` called directly still renders it) and, with the EGL renderer, are drawn without its shadow
+  pass (no cast shadows, no specular highlights: the TinyRenderer's frames never had them; about three quarters
+  of a frame's CPU, ``study.worlds.sim_render.EGL_SHADOW_FLAG``), by one rasterising thread of Mesa's llvmpipe
+  (``LP_NUM_THREADS=1`` unless the environment already says otherwise; the same pixels, about a third less CPU
+  for a 320 x 240 frame than its default of a thread per core, which cost more to wake than they save). The
+  arm's resolved-rate solve takes its two matrices from one SVD.
 
 The world's clock, the control period and every dynamic step are the same in both. Select a preset by name
 with ``preset`` (``VOSA_SIM_SETTINGS=fast`` in the environment makes ``default_settings`` return ``FAST``; a pilot
@@ -48,8 +56,12 @@ class SimSettings:
     rest_speed_m_s / rest_rate_rad_s: an object moving slower than both is at rest; rest_ticks: the
     consecutive dynamic ticks it must end at rest before it may be frozen. finger_tolerance_m: the fingers are
     at their target within this. wrist_segmentation: the wrist frames of ``step(want_frame=True)`` carry the
-    segmentation mask. one_svd_solve: the arm's resolved-rate solve takes its damped inverse and its
-    null-space projector from one SVD of the Jacobian (equal to FULL's inverse and pseudo-inverse to rounding).
+    segmentation mask. wrist_shadows: they are drawn with the EGL renderer's shadow pass (cast shadows and
+    specular highlights; the TinyRenderer has neither way). render_threads: the number of rasterising threads
+    the EGL renderer's llvmpipe is given, through ``LP_NUM_THREADS`` (process-wide, read when the renderer
+    starts; kept if the environment sets it; None: Mesa's default, a thread per core). one_svd_solve: the arm's
+    resolved-rate solve takes its damped inverse and its null-space projector from one SVD of the Jacobian
+    (equal to FULL's inverse and pseudo-inverse to rounding).
     """
 
     name: str
@@ -63,6 +75,8 @@ class SimSettings:
     rest_ticks: int = 2
     finger_tolerance_m: float = 0.0005
     wrist_segmentation: bool = False
+    wrist_shadows: bool = False
+    render_threads: int | None = 1
     one_svd_solve: bool = True
 
     def __post_init__(self) -> None:
@@ -70,12 +84,15 @@ class SimSettings:
             raise ValueError(f"simulation settings {self.name!r}: physics_hz must be > 0, got {self.physics_hz}")
         if self.solver_iterations < 1 or self.held_solver_iterations < 1:
             raise ValueError(f"simulation settings {self.name!r}: solver iterations must be >= 1")
+        if self.render_threads is not None and self.render_threads < 1:
+            raise ValueError(f"simulation settings {self.name!r}: render_threads must be >= 1 or None")
         if self.contact_margin_m < 0 or self.rest_ticks < 1:
             raise ValueError(f"simulation settings {self.name!r}: need contact_margin_m >= 0 and rest_ticks >= 1")
 
 
-FULL = SimSettings("full", kinematic_free_space=False, wrist_segmentation=True, one_svd_solve=False)
-FAST = SimSettings("fast")
+FULL = SimSettings("full", kinematic_free_space=False, wrist_segmentation=True, wrist_shadows=True,
+                   render_threads=None, one_svd_solve=False)
+FAST = SimSettings("fast", contact_margin_m=0.002)
 PRESETS = {s.name: s for s in (FULL, FAST)}
 
 

@@ -317,8 +317,11 @@ def test_make_pilots_stuck_p08_backs_out_of_practice_4_without_sliding_back_in()
     """make pilot's P08 (seed 0, the fourth calibration's people, FAST) ran practice 4 (guide past wrong, SAG) to
     its 180 s limit: a finger against the can, it backed out, came within its keep-off margin of the bottle
     beside it, and slid past the bottle forward (steer_forward_ratio), back against the can; for 170 s. Keeping
-    off sideways alone while it backs out, it takes the can."""
+    off sideways alone while it backs out, it takes the can. Run in the world it was found in: FAST as it was
+    then (a 1 cm contact margin, the shadow pass on); in today's FAST the finger meets the can otherwise and the
+    attempt is another (97 s, 68 lost line-ups)."""
     import tomllib
+    from dataclasses import replace
 
     from study.simulated import practice_factor
     from study.worlds.sim_settings import FAST
@@ -328,5 +331,6 @@ def test_make_pilots_stuck_p08_backs_out_of_practice_4_without_sliding_back_in()
     drawn = draw_params(0, "P08", population)
     # Practice 4 comes after the three other practice attempts.
     params = drawn.practised(practice_factor(population, 3, drawn.practice_scale))
-    result, _ = _pilot_attempt(0, "P08", "practice/4", "sag", params, FAST)
+    then = replace(FAST, name="fast, fourth calibration", contact_margin_m=0.01, wrist_shadows=True)
+    result, _ = _pilot_attempt(0, "P08", "practice/4", "sag", params, then)
     assert result.success and result.completion_time_s < 60.0

@@ -9,6 +9,7 @@ ticks' cheap bookkeeping (the clearance bound, the cached link frames) against t
 from __future__ import annotations
 
 import copy
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -62,6 +63,8 @@ def test_world_settings_presets_and_the_environment(monkeypatch):
     assert (FULL.physics_hz, FULL.solver_iterations, FULL.held_solver_iterations) == (240.0, 10, 50)
     assert not FULL.kinematic_free_space and FULL.wrist_segmentation and not FULL.one_svd_solve
     assert FAST.kinematic_free_space and not FAST.wrist_segmentation and FAST.one_svd_solve
+    assert FULL.wrist_shadows and not FAST.wrist_shadows
+    assert (FULL.contact_margin_m, FAST.contact_margin_m) == (0.01, 0.002)
     assert (FAST.physics_hz, FAST.solver_iterations, FAST.held_solver_iterations) == (240.0, 10, 50)
     assert preset("full") is FULL and preset("fast") is FAST
     with pytest.raises(UserError, match="no preset 'quick'; expected one of fast, full"):
@@ -157,7 +160,8 @@ def test_world_held_object_is_carried_where_the_grasp_holds_it_and_placed_by_the
         assert fast["carry_offset_error"] < 1e-3 and fast["carry_tilt"] < 1.0
         # Near the table the physics runs again: the fingers and the can stop on the table as in FULL (the TCP
         # short of the target, the can not pushed into the table), and it is placed where FULL places it.
-        assert fast["lowered_dynamic"] > 30
+        # (Half of the 60 lowering ticks, from where the can comes within the 2 mm margin of the table.)
+        assert fast["lowered_dynamic"] >= 25
         assert np.linalg.norm(fast["tcp"] - full["tcp"]) < 0.002
         assert fast["can_bottom"] > -0.002 and abs(fast["can_bottom"] - full["can_bottom"]) < 0.002
         assert np.linalg.norm(fast["placed"] - full["placed"]) < 0.003
@@ -202,6 +206,100 @@ def test_world_perception_frames_carry_segmentation_only_when_the_settings_say()
             assert frame is not None and (frame.segmentation is not None) is has_mask
             assert np.count_nonzero(frame.depth) > 0.5 * frame.depth.size
             assert world.render_wrist().segmentation is not None  # a direct render has it in both
+
+
+def _egl_world(settings) -> PyBulletWorld:
+    world = PyBulletWorld(renderer="auto", settings=settings)
+    if world.renderer_name != "egl":
+        world.close()
+        pytest.skip("the EGL renderer plugin does not load here")
+    return world
+
+
+def test_world_fast_perception_frames_skip_the_egl_shadow_pass_and_nothing_else():
+    scene = _scene("pick_and_place")
+    full, fast = _egl_world(FULL), _egl_world(FAST)
+    try:
+        full.reset(scene, seed=0)
+        fast.reset(scene, seed=0)
+        a = full.step(WorldCommand(), want_frame=True).frame
+        b = fast.step(WorldCommand(), want_frame=True).frame
+        assert a is not None and b is not None
+        # The same view: the same geometry (depth, its noise drawn alike), only the shading differs, and only
+        # where the shadow pass put a cast shadow or a highlight.
+        assert np.array_equal(a.base_T_camera, b.base_T_camera)
+        assert np.mean(np.abs(a.depth - b.depth) < 1e-3) > 0.999
+        shading = np.abs(a.rgb.astype(int) - b.rgb.astype(int)).sum(axis=2)
+        assert 0.01 < np.mean(shading > 0) < 0.9
+        # Interleaved worlds of one process each draw theirs: the plugin's flag is off for FAST's renders alone.
+        # A view with the shadow pass depends a little on what the renderer drew before it (tens of pixels, in
+        # FULL as before this setting; why, in the plugin, is not known here); a view without the pass does not.
+        def close_to(x: np.ndarray, y: np.ndarray) -> bool:
+            return float(np.mean((x != y).any(axis=2))) < 0.002
+
+        assert close_to(full.render_wrist(segmentation=False).rgb, a.rgb)
+        assert np.array_equal(fast.render_wrist(segmentation=False, shadows=False).rgb, b.rgb)
+        assert close_to(full.render_wrist(segmentation=False).rgb, a.rgb)
+        assert np.array_equal(fast.render_wrist(segmentation=False, shadows=False).rgb, b.rgb)
+        # FAST's other views (the video, the participant's window) keep the shadow pass.
+        assert close_to(fast.render_wrist(segmentation=False).rgb, a.rgb)
+        overview, pose, intr = fast.render_overview()
+        flat = fast._render(pose, intr, near=0.1, far=4.0, segmentation=False, shadows=False).rgb
+        assert np.mean((overview != flat).any(axis=2)) > 0.01
+        assert close_to(fast.render_overview()[0], overview)
+        assert fast._shadow_pass is not None and fast._shadow_pass.on  # left as the plugin has it
+    finally:
+        full.close()
+        fast.close()
+
+
+def test_world_fast_refuses_an_egl_renderer_whose_shadow_pass_it_cannot_switch(monkeypatch):
+    import study.worlds.sim_render as sim_render
+
+    monkeypatch.setattr(sim_render, "egl_shadow_pass", lambda: None)
+    world = PyBulletWorld(renderer="auto", settings=FULL)  # FULL keeps the pass: nothing to switch
+    egl = world.renderer_name == "egl"
+    world.close()
+    if not egl:
+        pytest.skip("the EGL renderer plugin does not load here")
+    with pytest.raises(UserError, match="simulation settings 'fast': this pybullet's EGL renderer has no "
+                                        r"shadow-pass flag .* use the full preset"):
+        PyBulletWorld(renderer="auto", settings=FAST)
+    with PyBulletWorld(renderer="tiny", settings=FAST) as world:  # the TinyRenderer draws no shadows anyway
+        assert world.renderer_name == "tiny"
+
+
+def test_world_fast_gives_llvmpipe_one_thread_unless_the_environment_says_otherwise(monkeypatch):
+    from study.worlds.sim_render import LLVMPIPE_THREADS_ENV
+
+    assert FAST.render_threads == 1 and FULL.render_threads is None
+    with pytest.raises(ValueError, match="render_threads"):
+        replace(FAST, render_threads=0)
+    monkeypatch.delenv(LLVMPIPE_THREADS_ENV, raising=False)
+    PyBulletWorld(renderer="auto", settings=FULL).close()
+    assert LLVMPIPE_THREADS_ENV not in os.environ  # FULL leaves Mesa its default
+    PyBulletWorld(renderer="tiny", settings=FAST).close()
+    assert LLVMPIPE_THREADS_ENV not in os.environ  # no EGL, no llvmpipe to tell
+    PyBulletWorld(renderer="auto", settings=FAST).close()
+    assert os.environ[LLVMPIPE_THREADS_ENV] == "1"
+    monkeypatch.setenv(LLVMPIPE_THREADS_ENV, "3")
+    PyBulletWorld(renderer="auto", settings=FAST).close()
+    assert os.environ[LLVMPIPE_THREADS_ENV] == "3"  # a lab's own choice is kept
+
+
+def test_world_elf_symbol_reads_the_full_symbol_table(tmp_path):
+    import importlib.util
+
+    from study.worlds.sim_render import EGL_SHADOW_FLAG, _elf_symbol
+
+    spec = importlib.util.find_spec("eglRenderer")
+    if spec is None or spec.origin is None:
+        pytest.skip("no EGL renderer plugin here")
+    found = _elf_symbol(spec.origin, EGL_SHADOW_FLAG)
+    assert found is not None and found[1] == 1 and found[0] > 0  # a file-local bool in its data
+    assert _elf_symbol(spec.origin, b"noSuchSymbolAnywhere") is None
+    (tmp_path / "not-elf.so").write_bytes(b"#!/bin/sh\n")
+    assert _elf_symbol(str(tmp_path / "not-elf.so"), EGL_SHADOW_FLAG) is None
 
 
 def test_world_one_svd_solve_equals_the_inverse_and_pseudo_inverse():
@@ -253,7 +351,7 @@ def test_world_the_clearance_bound_declares_quiet_only_what_the_exact_check_woul
         world.step(WorldCommand(gripper=GripperCommand.OPEN))
         for _ in range(15):
             world.step(WorldCommand(velocity=np.array([-0.05, 0.0, 0.0])))
-        assert decided["checked"] == world.quiet_ticks and world.dynamic_ticks > 30
+        assert decided["checked"] == world.quiet_ticks and world.dynamic_ticks > 15
     # Most quiet ticks were passed by the bound alone (the test is not vacuous).
     assert decided["bound"] > 0.5 * decided["checked"] > 20
 
@@ -268,18 +366,19 @@ def _quiet_run(world: PyBulletWorld) -> Observation:
 
 def test_world_an_object_moved_into_the_arm_ends_the_bound_even_unannounced():
     with PyBulletWorld(renderer="tiny", settings=FAST) as world:
-        obs = _quiet_run(world)
+        _quiet_run(world)
         kinematic = world._kinematic
         assert kinematic is not None
         # The can put in the gripper's way (white-box), without telling the quiet ticks (no disturbed()): its new
         # pose is not the one the bound was measured with, so the clearance is measured again, and fails.
         uid = world._bodies["soup_can"].uid
-        p.resetBasePositionAndOrientation(uid, obs.ee_position.tolist(), [0, 0, 0, 1], physicsClientId=world.client)
+        finger = p.getLinkState(world.robot, world._fingers[0], physicsClientId=world.client)[0]
+        p.resetBasePositionAndOrientation(uid, finger, [0, 0, 0, 1], physicsClientId=world.client)  # into a finger
         dynamic = world.dynamic_ticks
         world.step(WorldCommand(velocity=np.array([0.0, 0.0, 0.03])))
         assert world.dynamic_ticks == dynamic + 1 and kinematic.clearance is None
         # Announced (the roommate's way), the bound is dropped at once.
-        obs = _quiet_run(world)
+        _quiet_run(world)
         kinematic = world._kinematic
         assert kinematic is not None and kinematic.clearance is not None
         kinematic.disturbed(world._bodies["soup_can"].uid)
