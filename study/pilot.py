@@ -63,7 +63,7 @@ from study.simulated import (
     stable_seed,
 )
 from study.storage import PILOT_EVENT  # the pilot's mark, which the default database search skips
-from study.worlds.sim_settings import SimSettings, default_settings, preset
+from study.worlds.sim_settings import SimSettings, changed_values, default_settings, preset, settings_values
 
 if TYPE_CHECKING:
     from study.protocol import Protocol
@@ -465,6 +465,15 @@ def check_pilot_settings(store: StudyStore, seed: int, population: Population,
             f"{store.path}: this pilot was started in the {stored_world!r} world settings, not {world.name!r}; run "
             f"it again with --world-settings {stored_world} to continue, or pass another --db for a new pilot"
         )
+    stored_values = payload.get("world_values")
+    # FULL (c397e18's world) does not change; a preset that can must be the one the pilot started in.
+    if stored_world is not None and world.name != "full":
+        changed = ["the values were not stored then"] if stored_values is None else changed_values(stored_values,
+                                                                                                 world)
+        if changed:
+            raise UserError(f"{store.path}: this pilot was started in the {world.name!r} world settings as they "
+                            f"were then ({'; '.join(changed)}); its attempts would change world mid-way: pass "
+                            f"another --db for a new pilot, or remove this one")
     stored = int(payload.get("seed", seed))
     if stored != seed:
         raise UserError(
@@ -504,7 +513,7 @@ def _pilot_settings(store: StudyStore, seed: int, population: Population,
     if check_pilot_settings(store, seed, population, population_file, responses, world):
         return
     record: dict[str, Any] = {"seed": seed, "population": _population_payload(population),
-                              "world_settings": world.name}
+                              "world_settings": world.name, "world_values": settings_values(world)}
     if population_file is not None:
         record["population_file"] = population_file.record()
     model = responses_of(population_file, responses)

@@ -143,7 +143,8 @@ def run_calibration(
         if announce is not None:
             announce(active[0])
     try:
-        state = CalibrationState.open(out, spec.fingerprint(), spec.source, spec.earlier_fingerprints())
+        state = CalibrationState.open(out, spec.fingerprint(), spec.source, spec.earlier_fingerprints(),
+                                      spec.other_world_fingerprints())
     except BaseException:
         if backend is None and active:
             active[0].close()

@@ -210,22 +210,39 @@ class CalibrationSpec:
         the keys resumes; other values rewrite the report). So are the budget's ``rounds`` and ``check_pilots``:
         round r's draws depend only on the rounds before it, so a finished run given more rounds (or check
         pilots) resumes, keeps every stored simulation and runs only the new ones; its check pilots are run again
-        when the fit they were made at changed (``CalibrationState.checks_made_for``)."""
-        return self._fingerprint(None if self.simulator.protocol is None
-                                 else os.path.relpath(self.simulator.protocol, self.path.parent))
+        when the fit they were made at changed (``CalibrationState.checks_made_for``). A world settings preset
+        other than FULL (the world of c397e18, which does not change) enters with its values, so that a folder
+        whose simulations ran in a preset's earlier values is not resumed in its present ones."""
+        return self._fingerprint(self._relative_protocol())
+
+    def _relative_protocol(self) -> str | None:
+        return None if self.simulator.protocol is None else os.path.relpath(self.simulator.protocol,
+                                                                            self.path.parent)
 
     def earlier_fingerprints(self) -> tuple[str, ...]:
         """Fingerprints this calibration had in earlier versions of the code, which ``CalibrationState.open``
         accepts (and replaces by ``fingerprint()``): the protocol named by its absolute path (a folder that only
         the checkout it was made in could resume), and with the whole budget in the hash (before a run could be
         given more rounds)."""
-        relative = None if self.simulator.protocol is None else os.path.relpath(self.simulator.protocol,
-                                                                               self.path.parent)
-        absolute = str(self.simulator.protocol)
+        relative, absolute = self._relative_protocol(), str(self.simulator.protocol)
         return (self._fingerprint(absolute), self._fingerprint(relative, whole_budget=True),
                 self._fingerprint(absolute, whole_budget=True))
 
-    def _fingerprint(self, protocol: str | None, whole_budget: bool = False) -> str:
+    def other_world_fingerprints(self) -> dict[str, str]:
+        """Fingerprints this calibration had before its world settings preset's values were part of the hash
+        (each of ``fingerprint`` and ``earlier_fingerprints``'s kinds), with why a folder under one is refused:
+        its simulations ran in the preset's values of then, which FAST's since issue 20's sixth pass are not.
+        Empty in FULL, whose fingerprint never held the values."""
+        if self.simulator.world_settings == "full":
+            return {}
+        relative, absolute = self._relative_protocol(), str(self.simulator.protocol)
+        why = (f"its simulations ran in the {self.simulator.world_settings!r} world settings as they were before "
+               "the preset's values were part of the run (FAST changed since: docs/pilot-findings.md, \"Throughput "
+               "and the world settings\"); use a new folder, or the code it was made with")
+        return {self._fingerprint(protocol, whole_budget, world_values=False): why
+                for protocol in (relative, absolute) for whole_budget in (False, True)}
+
+    def _fingerprint(self, protocol: str | None, whole_budget: bool = False, world_values: bool = True) -> str:
         simulator = asdict(self.simulator)
         del simulator["population"]  # a run without a base population file keeps the fingerprint it had
         if simulator["world_settings"] == "full":  # a run from before the key (it ran in FULL) keeps its fingerprint
@@ -235,6 +252,8 @@ class CalibrationSpec:
                    "parameters": [asdict(p) for p in self.parameters],
                    "targets": [{**asdict(t), "keys": dict(t.keys)} for t in self.all_targets],
                    "budget": budget, "seeds": [self.fit_seed, self.check_seed]}
+        if world_values and "world_settings" in simulator:
+            content["world"] = asdict(PRESETS[simulator["world_settings"]])
         if self.simulator.protocol is not None:
             content["protocol_text"] = self.simulator.protocol.read_text(encoding="utf-8")
         base = self.simulator.population_file()

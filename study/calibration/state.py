@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import math
 import sqlite3
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,11 +52,13 @@ class CalibrationState:
         self.conn, self.path = conn, path
 
     @classmethod
-    def open(cls, folder: Path, fingerprint: str, source: str, earlier: Sequence[str] = ()) -> CalibrationState:
+    def open(cls, folder: Path, fingerprint: str, source: str, earlier: Sequence[str] = (),
+             refused: Mapping[str, str] | None = None) -> CalibrationState:
         """Open or create the run's state in ``folder`` for the calibration with ``fingerprint`` (from the file
         ``source``); a folder stored under one of the ``earlier`` fingerprints of the same calibration (an
         earlier version of the code's) is taken and given ``fingerprint``. UserError for a folder holding another
-        calibration or files that are not a run's."""
+        calibration or files that are not a run's, and for one under a ``refused`` fingerprint (this calibration,
+        its results not this code's: the message says why)."""
         if folder.exists() and not folder.is_dir():
             raise UserError(f"--out {folder}: exists and is not a folder; expected a folder for the calibration")
         path = folder / STATE_FILE
@@ -81,6 +83,10 @@ class CalibrationState:
                 if made is None and rounds is not None and conn.execute("SELECT 1 FROM checks").fetchone():
                     conn.execute("INSERT INTO meta VALUES ('checks_made_for', ?)",
                                  (json.dumps({"rounds": int(rounds) + 1, "fitted": None}),))
+        elif refused and row[0] in refused:
+            conn.close()
+            raise UserError(f"--out {folder}: holds a run of {source} whose results this code would not give: "
+                            f"{refused[row[0]]}")
         elif row[0] != fingerprint:
             before = conn.execute("SELECT value FROM meta WHERE key = 'file'").fetchone()
             conn.close()

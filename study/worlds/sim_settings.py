@@ -36,7 +36,8 @@ stores the name of the preset it started in and its workers build their worlds f
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
 
 from study.errors import UserError
 
@@ -94,6 +95,19 @@ FULL = SimSettings("full", kinematic_free_space=False, wrist_segmentation=True, 
                    render_threads=None, one_svd_solve=False)
 FAST = SimSettings("fast", contact_margin_m=0.002)
 PRESETS = {s.name: s for s in (FULL, FAST)}
+
+
+def settings_values(settings: SimSettings) -> dict[str, object]:
+    """The settings' values by field, without the name: what a run stores to know its world again."""
+    return {k: v for k, v in asdict(settings).items() if k != "name"}
+
+
+def changed_values(stored: Mapping[str, object], settings: SimSettings) -> list[str]:
+    """"field: stored -> now" for each field whose ``stored`` value (``settings_values`` of then) is not the
+    settings' own; a field stored then and gone since, or new since, counts too."""
+    now = settings_values(settings)
+    return [f"{k}: {stored.get(k, '(none)')} -> {now.get(k, '(none)')}"
+            for k in sorted(set(stored) | set(now)) if stored.get(k, "(none)") != now.get(k, "(none)")]
 
 
 def preset(name: str, where: str = "simulation settings") -> SimSettings:

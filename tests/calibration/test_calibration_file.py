@@ -217,6 +217,39 @@ def test_the_world_settings_are_a_pilot_simulator_key_that_decides_the_run(tmp_p
         load_calibration(_variant(tmp_path, 'kind = "toy"', 'kind = "toy"\nworld_settings = "fast"'))
 
 
+def test_a_presets_values_decide_the_run_so_a_folder_of_its_earlier_values_is_refused(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from dataclasses import replace
+
+    import study.worlds.sim_settings as sim_settings
+
+    spec = load_calibration(PAPER)  # world_settings = "fast"
+    now = spec.fingerprint()
+    # FAST with other values is another world: another fingerprint.
+    monkeypatch.setitem(sim_settings.PRESETS, "fast", replace(sim_settings.FAST, contact_margin_m=0.01))
+    assert load_calibration(PAPER).fingerprint() != now
+    monkeypatch.undo()
+    # FULL (c397e18's world) keeps the fingerprint it always had: no values in it.
+    line = 'world_settings = "fast"'
+    full = load_calibration(_paper_variant(tmp_path, line, 'world_settings = "full"'))
+    assert full.other_world_fingerprints() == {}
+    # A folder stored before the values were in the hash (FAST's values of then) is refused, in one error line of
+    # the command, with why; nothing in it is touched.
+    before = spec.other_world_fingerprints()
+    assert len(before) == 4 and now not in before and not set(before) & set(spec.earlier_fingerprints())
+    out = tmp_path / "run"
+    CalibrationState.open(out, next(iter(before)), spec.source).close()  # as the earlier code stored it
+    stamp = (out / "calibration.db").stat().st_mtime_ns
+    proc = subprocess.run([sys.executable, "-m", "study", "calibrate", str(PAPER), "--out", str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]  # after the run's header
+    assert len(lines) == 1 and "whose results this code would not give" in lines[0], proc.stderr
+    assert "'fast' world settings as they were before" in lines[0] and "use a new folder" in lines[0]
+    assert (out / "calibration.db").stat().st_mtime_ns == stamp
+    assert sorted(p.name for p in out.iterdir()) == ["calibration.db"]
+
+
 def test_a_run_folder_follows_its_checkout_when_it_is_moved(tmp_path: Path) -> None:
     import shutil
 

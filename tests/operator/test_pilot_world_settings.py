@@ -22,6 +22,16 @@ def _stored_world(db: Path) -> Any:
     return pilot_event(db).get("world_settings")
 
 
+def _drop_stored(db: Path, *keys: str) -> None:
+    """Make the pilot in ``db`` look started by older code, which stored none of ``keys``."""
+    conn = sqlite3.connect(db)
+    with conn:
+        (payload,) = conn.execute("SELECT payload FROM events WHERE kind = 'pilot_started'").fetchone()
+        old = {k: v for k, v in json.loads(payload).items() if k not in keys}
+        conn.execute("UPDATE events SET payload = ? WHERE kind = 'pilot_started'", (json.dumps(old),))
+    conn.close()
+
+
 def test_every_worker_builds_the_world_the_pilot_stored_not_the_one_its_environment_names(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     db = tmp_path / "p.db"
@@ -47,12 +57,7 @@ def test_a_pilot_started_before_world_settings_were_stored_runs_in_the_default(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     db = tmp_path / "p.db"
     prepare_pilot(db, TINY, 1, seed=0)
-    conn = sqlite3.connect(db)
-    with conn:
-        (payload,) = conn.execute("SELECT payload FROM events WHERE kind = 'pilot_started'").fetchone()
-        old = {k: v for k, v in json.loads(payload).items() if k != "world_settings"}
-        conn.execute("UPDATE events SET payload = ? WHERE kind = 'pilot_started'", (json.dumps(old),))
-    conn.close()
+    _drop_stored(db, "world_settings", "world_values")
     monkeypatch.delenv(SETTINGS_ENV, raising=False)
     with StudyStore.open(db) as store:
         assert pilot_world_settings(store) is FULL
@@ -60,6 +65,33 @@ def test_a_pilot_started_before_world_settings_were_stored_runs_in_the_default(
     with StudyStore.open(db) as store:
         assert pilot_world_settings(store) is FAST
     prepare_pilot(db, TINY, 1, seed=0)  # nothing stored to disagree with: it goes on
+
+
+def test_a_pilot_is_resumed_only_in_the_values_its_preset_had_when_it_started(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from study.errors import UserError
+    from study.worlds.sim_settings import settings_values
+
+    db = tmp_path / "p.db"
+    prepare_pilot(db, TINY, 1, seed=0, world=FAST)
+    assert pilot_event(db)["world_values"] == settings_values(FAST)
+    prepare_pilot(db, TINY, 1, seed=0, world=FAST)  # the same values: it goes on
+    # FAST as another version of the code has it: the attempts would change world mid-way.
+    other = replace(FAST, contact_margin_m=0.01, wrist_shadows=True)
+    with pytest.raises(UserError, match=r"p\.db: this pilot was started in the 'fast' world settings as they were "
+                                        r"then \(contact_margin_m: 0\.002 -> 0\.01; wrist_shadows: False -> True\); "
+                                        r"its attempts would change world mid-way: pass another --db"):
+        prepare_pilot(db, TINY, 1, seed=0, world=other)
+    # A FAST pilot from before the values were stored cannot be told apart from an older FAST's: refused.
+    _drop_stored(db, "world_values")
+    with pytest.raises(UserError, match="as they were then \\(the values were not stored then\\)"):
+        prepare_pilot(db, TINY, 1, seed=0, world=FAST)
+    # FULL does not change: a FULL pilot from before goes on.
+    full = tmp_path / "full.db"
+    prepare_pilot(full, TINY, 1, seed=0, world=FULL)
+    _drop_stored(full, "world_values")
+    prepare_pilot(full, TINY, 1, seed=0, world=FULL)
 
 
 @pytest.mark.slow
