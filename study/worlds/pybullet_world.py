@@ -735,7 +735,9 @@ class PyBulletWorld(World):
     def _render(self, pose: np.ndarray, intr: CameraIntrinsics, *, near: float = NEAR_PLANE_M,
                 far: float = FAR_PLANE_M, segmentation: bool = True, shadows: bool = True) -> RenderResult:
         """``render`` from this world's client, with the EGL renderer's shadow pass on or off (``shadows``; off
-        for this render alone: every other render in the process keeps the plugin's default)."""
+        for this render alone: every other render in the process keeps the plugin's default). Never on a closed
+        world: the switch writes into the plugin, which the world's client kept loaded."""
+        self._check_open()
         return render(self.client, pose, intr, self._renderer, near=near, far=far, segmentation=segmentation,
                       quiet=self._quiet_render(intr), without_shadow_pass=None if shadows else self._shadow_pass)
 

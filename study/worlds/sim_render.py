@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import importlib.util
 import os
 import sys
@@ -134,6 +135,13 @@ def _elf_symbol(path: str, name: bytes) -> tuple[int, int] | None:
     return None
 
 
+@functools.lru_cache(maxsize=4)
+def _shadow_flag_symbol(path: str, mtime_ns: int) -> tuple[int, int] | None:
+    """``_elf_symbol`` of the shadow flag, read once per file version (``mtime_ns``): a world per participant
+    would otherwise read the 12 MB plugin each time."""
+    return _elf_symbol(path, EGL_SHADOW_FLAG)
+
+
 def _load_base(path: str) -> int | None:
     """Where ``path`` (a shared library this process has loaded) is mapped: its first mapping's address."""
     real = os.path.realpath(path)
@@ -178,7 +186,7 @@ def egl_shadow_pass() -> EglShadowPass | None:
     spec = importlib.util.find_spec("eglRenderer")
     if spec is None or spec.origin is None or not os.path.exists("/proc/self/maps"):
         return None
-    symbol = _elf_symbol(spec.origin, EGL_SHADOW_FLAG)
+    symbol = _shadow_flag_symbol(spec.origin, os.stat(spec.origin).st_mtime_ns)
     base = _load_base(spec.origin)
     if symbol is None or symbol[1] != 1 or base is None:
         return None

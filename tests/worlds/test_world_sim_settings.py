@@ -251,6 +251,8 @@ def test_world_fast_perception_frames_skip_the_egl_shadow_pass_and_nothing_else(
     finally:
         full.close()
         fast.close()
+    with pytest.raises(RuntimeError, match="closed"):  # the plugin may be gone with its client: no write
+        fast._render(pose, intr, shadows=False)
 
 
 def test_world_fast_refuses_an_egl_renderer_whose_shadow_pass_it_cannot_switch(monkeypatch):
