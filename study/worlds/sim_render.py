@@ -11,6 +11,7 @@ import ctypes
 import functools
 import importlib.util
 import os
+import struct
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -114,8 +115,6 @@ LLVMPIPE_THREADS_ENV = "LP_NUM_THREADS"  # Mesa's llvmpipe: rasterising threads,
 def _elf_symbol(path: str, name: bytes) -> tuple[int, int] | None:
     """(address relative to the load base, size in bytes) of symbol ``name`` in the 64-bit little-endian ELF
     file ``path``'s full symbol table (``.symtab``, which also lists file-local symbols); None if absent."""
-    import struct
-
     with open(path, "rb") as fh:
         data = fh.read()
     if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
@@ -154,8 +153,8 @@ def _load_base(path: str) -> int | None:
 
 
 class EglShadowPass:
-    """The loaded EGL plugin's shadow-pass flag, switched before each render (``set``). Made by
-    ``egl_shadow_pass``; valid while the client that loaded the plugin is connected (it keeps it mapped)."""
+    """The loaded EGL plugin's shadow-pass flag (``set``; ``render`` switches it off for one render and back on).
+    Made by ``egl_shadow_pass``; valid while the client that loaded the plugin is connected (it keeps it mapped)."""
 
     def __init__(self, flag: ctypes.c_uint8) -> None:
         self._flag = flag
