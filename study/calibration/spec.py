@@ -74,7 +74,7 @@ from study.config_file import NAME, NAME_EXPECTED, ConfigTable, parse_toml, read
 from study.errors import ConfigError
 from study.population_file import PopulationFile, load_population_file
 from study.simulated.population import population_identity
-from study.worlds.sim_settings import PRESETS
+from study.worlds.sim_settings import PRESETS, settings_values
 
 SIMULATOR_KINDS: tuple[str, ...] = ("pilot", "toy")
 TARGET_TABLES: tuple[str, ...] = ("targets", "held_out")
@@ -253,7 +253,7 @@ class CalibrationSpec:
                    "targets": [{**asdict(t), "keys": dict(t.keys)} for t in self.all_targets],
                    "budget": budget, "seeds": [self.fit_seed, self.check_seed]}
         if world_values and "world_settings" in simulator:
-            content["world"] = asdict(PRESETS[simulator["world_settings"]])
+            content["world"] = settings_values(PRESETS[simulator["world_settings"]])
         if self.simulator.protocol is not None:
             content["protocol_text"] = self.simulator.protocol.read_text(encoding="utf-8")
         base = self.simulator.population_file()

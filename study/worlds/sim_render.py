@@ -171,12 +171,16 @@ class EglShadowPass:
 
 
 @contextlib.contextmanager
-def _shadow_pass_restored(switch: EglShadowPass | None) -> Iterator[None]:
+def _shadow_pass_off(switch: EglShadowPass | None) -> Iterator[None]:
+    """The block drawn without the shadow pass, the plugin's default back after it (None: nothing to switch)."""
+    if switch is None:
+        yield
+        return
+    switch.set(False)
     try:
         yield
     finally:
-        if switch is not None:
-            switch.set(True)
+        switch.set(True)
 
 
 def egl_shadow_pass() -> EglShadowPass | None:
@@ -266,9 +270,7 @@ def render(
     fifth of the frame's cost) the segmentation from ``base_T_camera``. ``quiet``: silence the C-level
     console output around the call (the EGL renderer prints on a client's first renders).
     ``without_shadow_pass``: the EGL plugin's switch, to draw this render alone without its shadow pass."""
-    if without_shadow_pass is not None:
-        without_shadow_pass.set(False)
-    with quiet_stdout() if quiet else contextlib.nullcontext(), _shadow_pass_restored(without_shadow_pass):
+    with quiet_stdout() if quiet else contextlib.nullcontext(), _shadow_pass_off(without_shadow_pass):
         images = p.getCameraImage(
             intr.width,
             intr.height,
