@@ -528,21 +528,29 @@ def _abort(store: StudyStore, code: str, step: Step) -> None:
     raise _Stop(SessionEnd.ABORTED)
 
 
-def _prior_attempts(store: StudyStore, code: str, step: Step) -> tuple[int, int]:
-    """(finished, begun) attempts of this step; interrupted ones do not count against the attempts allowed."""
+def _prior_attempts(store: StudyStore, code: str, step: Step) -> tuple[int, int, int | None]:
+    """(finished, begun, the id of one that succeeded or None) attempts of this step; interrupted ones do not
+    count against the attempts allowed."""
     finished = begun = 0
+    succeeded = None
     for a in store.attempts(code):
         if a.task == step.task and a.treatment == step.treatment and a.phase == step.phase:
             begun += 1
             finished += a.outcome not in (None, "interrupted")
-    return finished, begun
+            if a.outcome == "success":
+                succeeded = a.id
+    return finished, begun, succeeded
 
 
 def _run_attempt_step(session: _Session, task_step: TaskStep) -> None:
     """Run ``task_step``'s attempts until one succeeds or the experimenter accepts a failure (or stops)."""
     store, code, io, experimenter, step = session.store, session.code, session.io, session.experimenter, task_step.step
     assert session.world is not None  # built before the first attempt step
-    finished, begun = _prior_attempts(store, code, step)
+    finished, begun, succeeded = _prior_attempts(store, code, step)
+    if succeeded is not None:
+        # A run killed after the successful attempt was stored and before its step was: the step is done.
+        store.record_step_done(code, step.key, {"attempt_id": succeeded, "outcome": "success"})
+        return
     io.say(f"\n{_describe(step)}")
     if task_step.task.instructions:
         io.say(f"  instructions: {task_step.task.instructions}")

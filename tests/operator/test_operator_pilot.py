@@ -187,3 +187,44 @@ def test_prepare_pilot_enrolls_simulated_participants_up_to_n(protocol: Path, tm
     assert prepare_pilot(db, protocol, 3, seed=1) == ["P01", "P02", "P03"]  # a larger N adds participants
     with StudyStore.open(db, verify=False) as store:
         assert all(p.simulated for p in store.participants())
+
+
+# Run in a fresh interpreter: the participant's session until its first successful attempt is stored, then the
+# process dies (os._exit, as SIGKILL would end it) before that attempt's step is recorded done.
+_DIES_BETWEEN_ATTEMPT_AND_STEP = """
+import os, sys
+from study.pilot import run_participant
+from study.storage import StudyStore
+
+real = StudyStore.record_step_done
+def record_step_done(self, code, step_key, payload=None):
+    if payload and payload.get("outcome") == "success":
+        os._exit(137)
+    return real(self, code, step_key, payload)
+StudyStore.record_step_done = record_step_done
+run_participant(sys.argv[1], "P01", 0)
+"""
+
+
+@pytest.mark.slow
+def test_a_run_killed_between_a_successful_attempt_and_its_step_does_not_attempt_it_again(
+        protocol: Path, tmp_path: Path) -> None:
+    import subprocess
+
+    from study.pilot import run_participant
+
+    db = tmp_path / "pilot.db"
+    prepare_pilot(db, protocol, 1, seed=0)
+    died = subprocess.run([sys.executable, "-c", _DIES_BETWEEN_ATTEMPT_AND_STEP, str(db)], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+    assert died.returncode == 137, died.stderr
+    with StudyStore.open(db, verify=False) as store:
+        (won,) = [a for a in store.attempts("P01") if a.outcome == "success"]
+        assert not store.completed_steps("P01")  # the attempt is stored, its step is not
+    _, end, done, total = run_participant(str(db), "P01", 0)
+    assert (end, done) == ("completed", total)
+    assert _duplicates(db) == []  # the resumed run took the stored success; it did not attempt the step again
+    with StudyStore.open(db, verify=False) as store:
+        again = [a for a in store.attempts("P01") if (a.task, a.treatment, a.phase) == (won.task, won.treatment,
+                                                                                          won.phase)]
+        assert [a.id for a in again] == [won.id]
